@@ -1,0 +1,135 @@
+//! Motion laws: the classic cam laws, splines through via-points, and the
+//! periodic cycle of dwells and moves they form (SI: s, rad).
+
+pub mod classic;
+pub mod profile;
+
+pub use classic::{ClassicLaw, Shape};
+pub use profile::{LawSpec, Profile, ProfileSegment, SegmentSpec};
+
+/// Position and its first three time derivatives.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Kin {
+    pub pos: f64,
+    pub vel: f64,
+    pub acc: f64,
+    pub jerk: f64,
+}
+
+/// How a segment moves between its end angles.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Motion {
+    Dwell,
+    /// A classic normalised shape scaled to the stroke and duration.
+    Classic(Shape),
+}
+
+/// One segment of the cycle, in time and motor angle.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Segment {
+    pub t0: f64,
+    pub dt: f64,
+    pub theta0: f64,
+    pub theta1: f64,
+    pub motion: Motion,
+    /// Equal intervals the segment is split into for per-interval maxima.
+    pub intervals: usize,
+}
+
+impl Segment {
+    pub fn eval(&self, t: f64) -> Kin {
+        let h = self.theta1 - self.theta0;
+        match &self.motion {
+            Motion::Dwell => Kin { pos: self.theta0, ..Kin::default() },
+            Motion::Classic(shape) => {
+                let inv = 1.0 / self.dt;
+                let tau = ((t - self.t0) * inv).clamp(0.0, 1.0);
+                let [s, s1, s2, s3] = shape.eval(tau);
+                Kin { pos: self.theta0 + h * s, vel: h * s1 * inv, acc: h * s2 * inv * inv, jerk: h * s3 * inv * inv * inv }
+            }
+        }
+    }
+
+    pub fn is_move(&self) -> bool {
+        !matches!(self.motion, Motion::Dwell)
+    }
+}
+
+/// One interval of the law, for per-interval maxima (spec §7).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Interval {
+    pub segment: usize,
+    pub index: usize,
+    pub t_start: f64,
+    pub t_end: f64,
+}
+
+/// A periodic motion law: the master cycle as a sequence of segments.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MotionLaw {
+    /// Cycle period `T` [s].
+    pub period: f64,
+    /// Master degrees per cycle (for output only).
+    pub cycle_deg: f64,
+    /// Net motor displacement per cycle [rad]: 0, or whole turns for a rotating crank.
+    pub advance: f64,
+    pub segments: Vec<Segment>,
+}
+
+impl MotionLaw {
+    fn segment_at(&self, t: f64) -> usize {
+        self.segments.partition_point(|s| s.t0 <= t).saturating_sub(1)
+    }
+
+    /// The law at `t ∈ [0, T)`.
+    pub fn eval(&self, t: f64) -> Kin {
+        self.segments[self.segment_at(t)].eval(t)
+    }
+
+    /// The law at any `t ≥ 0`: evaluated at `t mod T`, advanced by whole cycles.
+    pub fn eval_periodic(&self, t: f64) -> Kin {
+        let (c, tm) = self.wrap(t);
+        let mut k = self.eval(tm);
+        k.pos += c * self.advance;
+        k
+    }
+
+    /// Cycle count and time within the cycle.
+    pub fn wrap(&self, t: f64) -> (f64, f64) {
+        let c = (t / self.period).floor();
+        let tm = t - c * self.period;
+        if tm >= self.period {
+            (c + 1.0, tm - self.period)
+        } else if tm < 0.0 {
+            (c - 1.0, tm + self.period)
+        } else {
+            (c, tm)
+        }
+    }
+
+    /// All intervals in cycle order.
+    pub fn intervals(&self) -> Vec<Interval> {
+        let mut out = vec![];
+        for (si, s) in self.segments.iter().enumerate() {
+            for j in 0..s.intervals {
+                let w = s.dt / s.intervals as f64;
+                out.push(Interval { segment: si, index: j, t_start: s.t0 + j as f64 * w, t_end: s.t0 + (j + 1) as f64 * w });
+            }
+        }
+        out
+    }
+
+    /// Index into `intervals()` of the interval holding `t ∈ [0, T)` (half-open).
+    pub fn interval_of(&self, t: f64) -> usize {
+        let si = self.segment_at(t);
+        let s = &self.segments[si];
+        let before: usize = self.segments[..si].iter().map(|s| s.intervals).sum();
+        let j = (((t - s.t0) / s.dt * s.intervals as f64).floor().max(0.0) as usize).min(s.intervals - 1);
+        before + j
+    }
+
+    /// Master angle [deg] of a time within the cycle.
+    pub fn master_deg(&self, t: f64) -> f64 {
+        t / self.period * self.cycle_deg
+    }
+}

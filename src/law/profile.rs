@@ -1,0 +1,238 @@
+//! Profile files: a cycle of segments in master degrees at a master speed in rpm.
+//! The user-facing form (degrees); `Profile::build` turns it into a `MotionLaw` (SI).
+
+use super::*;
+use crate::config::{read, Num, Rule, Source};
+use crate::error::{Error, Result};
+use serde::Deserialize;
+use std::path::Path;
+
+/// The law of one move.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LawSpec {
+    Classic(ClassicLaw),
+}
+
+impl LawSpec {
+    pub fn parse(s: &str) -> Option<LawSpec> {
+        ClassicLaw::parse(s).map(LawSpec::Classic)
+    }
+    pub fn name(&self) -> String {
+        match self {
+            LawSpec::Classic(c) => c.name().to_string(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum SegmentSpec {
+    Dwell,
+    /// A move to an absolute motor angle [deg].
+    Move { to_deg: f64, law: LawSpec },
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProfileSegment {
+    /// Length of the segment in master degrees.
+    pub master_deg: f64,
+    pub spec: SegmentSpec,
+}
+
+/// A duty cycle as the user writes it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Profile {
+    pub master_rpm: f64,
+    pub start_deg: f64,
+    pub segments: Vec<ProfileSegment>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ProfileFile {
+    #[allow(dead_code)]
+    name: Option<String>,
+    #[allow(dead_code)]
+    notes: Option<String>,
+    master_rpm: Num,
+    start_deg: Num,
+    /// Default law of every move that names none.
+    law: Option<toml::Spanned<String>>,
+    #[serde(default)]
+    segment: Vec<SegmentFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SegmentFile {
+    #[serde(rename = "type")]
+    kind: toml::Spanned<String>,
+    master_deg: Num,
+    to_deg: Num,
+    law: Option<toml::Spanned<String>>,
+}
+
+impl Profile {
+    /// The reference cycle: rise 0→100° over 360° of master, dwell 30°,
+    /// return over 360°, 3-4-5 laws, master at 500 rpm.
+    pub fn reference() -> Profile {
+        let law = LawSpec::Classic(ClassicLaw::Poly345);
+        Profile {
+            master_rpm: 500.0,
+            start_deg: 0.0,
+            segments: vec![
+                ProfileSegment { master_deg: 360.0, spec: SegmentSpec::Move { to_deg: 100.0, law: law.clone() } },
+                ProfileSegment { master_deg: 30.0, spec: SegmentSpec::Dwell },
+                ProfileSegment { master_deg: 360.0, spec: SegmentSpec::Move { to_deg: 0.0, law } },
+            ],
+        }
+    }
+
+    pub fn from_file(path: &Path) -> Result<Profile> {
+        let text = read(path)?;
+        let name = path.display().to_string();
+        Profile::from_toml(Source { file: &name, text: &text })
+    }
+
+    pub fn from_toml(src: Source) -> Result<Profile> {
+        let f: ProfileFile = src.parse()?;
+        let law_of = |s: &toml::Spanned<String>, field: &str| -> Result<LawSpec> {
+            LawSpec::parse(s.get_ref())
+                .ok_or_else(|| src.err_at(s.span(), field, format!("unknown law `{}`: use one of {}", s.get_ref(), ClassicLaw::NAMES)))
+        };
+        let default_law = f.law.as_ref().map(|l| law_of(l, "law")).transpose()?;
+        let master_rpm = src.num("profile", "master_rpm", &f.master_rpm, Rule::Positive, None)?;
+        let start_deg = src.num("profile", "start_deg", &f.start_deg, Rule::Finite, Some(0.0))?;
+        if f.segment.is_empty() {
+            return Err(src.err("segment", "a profile needs at least one [[segment]]"));
+        }
+        let mut segments = vec![];
+        for (i, s) in f.segment.iter().enumerate() {
+            let sec = format!("segment[{}]", i + 1);
+            let master_deg = src.num(&sec, "master_deg", &s.master_deg, Rule::Positive, None)?;
+            let spec = match s.kind.get_ref().as_str() {
+                "dwell" => {
+                    if let Some(t) = &s.to_deg {
+                        return Err(src.err_at(t.span(), &format!("{sec}.to_deg"), "a dwell has no target angle: it holds the angle reached so far"));
+                    }
+                    if let Some(l) = &s.law {
+                        return Err(src.err_at(l.span(), &format!("{sec}.law"), "a dwell has no law"));
+                    }
+                    SegmentSpec::Dwell
+                }
+                "move" => {
+                    let to_deg = src.num(&sec, "to_deg", &s.to_deg, Rule::Finite, None)?;
+                    let law = match (&s.law, &default_law) {
+                        (Some(l), _) => law_of(l, &format!("{sec}.law"))?,
+                        (None, Some(d)) => d.clone(),
+                        (None, None) => return Err(src.err(&sec, "missing field `law` (and no profile-wide `law`)")),
+                    };
+                    SegmentSpec::Move { to_deg, law }
+                }
+                other => return Err(src.err_at(s.kind.span(), &format!("{sec}.type"), format!("unknown segment type `{other}`: use `move` or `dwell`"))),
+            };
+            segments.push(ProfileSegment { master_deg, spec });
+        }
+        let p = Profile { master_rpm, start_deg, segments };
+        p.check().map_err(|m| src.err("profile", m))?;
+        Ok(p)
+    }
+
+    /// Rules a profile must satisfy, as a message.
+    fn check(&self) -> std::result::Result<(), String> {
+        let mut at = self.start_deg;
+        for (i, s) in self.segments.iter().enumerate() {
+            if let SegmentSpec::Move { to_deg, .. } = s.spec {
+                if to_deg == at {
+                    return Err(format!("segment[{}] moves from {at}° to {to_deg}°: a zero-length move (use a dwell)", i + 1));
+                }
+                at = to_deg;
+            }
+        }
+        let net = at - self.start_deg;
+        let turns = (net / 360.0).round();
+        if (net - 360.0 * turns).abs() > 1e-9 * net.abs().max(1.0) {
+            return Err(format!(
+                "the cycle ends at {at}° but starts at {}°: a periodic cycle must return to its start (or advance by whole turns)",
+                self.start_deg
+            ));
+        }
+        Ok(())
+    }
+
+    /// Override the master speed.
+    pub fn with_rpm(mut self, rpm: f64) -> Result<Profile> {
+        if !(rpm.is_finite() && rpm > 0.0) {
+            return Err(Error::input(format!("--rpm {rpm}: the master speed must be a finite number > 0")));
+        }
+        self.master_rpm = rpm;
+        Ok(self)
+    }
+
+    /// Scale every move so that the largest stroke becomes `stroke_deg`
+    /// (all strokes by the same factor, which keeps the cycle periodic).
+    pub fn with_stroke(mut self, stroke_deg: f64) -> Result<Profile> {
+        if !(stroke_deg.is_finite() && stroke_deg > 0.0) {
+            return Err(Error::input(format!("--stroke-deg {stroke_deg}: the stroke must be a finite number > 0")));
+        }
+        let mut at = self.start_deg;
+        let mut max: f64 = 0.0;
+        for s in &self.segments {
+            if let SegmentSpec::Move { to_deg, .. } = s.spec {
+                max = max.max((to_deg - at).abs());
+                at = to_deg;
+            }
+        }
+        if max == 0.0 {
+            return Err(Error::input("--stroke-deg: the profile has no move to scale"));
+        }
+        if at != self.start_deg {
+            return Err(Error::input("--stroke-deg: the profile advances by whole turns per cycle; scaling its strokes would break that"));
+        }
+        let f = stroke_deg / max;
+        let start = self.start_deg;
+        for s in &mut self.segments {
+            if let SegmentSpec::Move { to_deg, .. } = &mut s.spec {
+                *to_deg = start + (*to_deg - start) * f;
+            }
+        }
+        Ok(self)
+    }
+
+    /// Replace the law of every move.
+    pub fn with_law(mut self, law: &LawSpec) -> Profile {
+        for s in &mut self.segments {
+            if let SegmentSpec::Move { law: l, .. } = &mut s.spec {
+                *l = law.clone();
+            }
+        }
+        self
+    }
+
+    /// The motion law in SI.
+    pub fn build(&self) -> Result<MotionLaw> {
+        self.check().map_err(Error::input)?;
+        let deg = std::f64::consts::PI / 180.0;
+        let sec_per_master_deg = 1.0 / (6.0 * self.master_rpm);
+        let cycle_deg: f64 = self.segments.iter().map(|s| s.master_deg).sum();
+        let period = cycle_deg * sec_per_master_deg;
+        let mut t = 0.0;
+        let mut master = 0.0;
+        let mut at = self.start_deg;
+        let mut segments = vec![];
+        for s in &self.segments {
+            let t0 = t;
+            master += s.master_deg;
+            t = master * sec_per_master_deg;
+            let (theta1, motion, intervals) = match &s.spec {
+                SegmentSpec::Dwell => (at, Motion::Dwell, 1),
+                SegmentSpec::Move { to_deg, law } => match law {
+                    LawSpec::Classic(c) => (*to_deg, Motion::Classic(c.shape()), 1),
+                },
+            };
+            segments.push(Segment { t0, dt: t - t0, theta0: at * deg, theta1: theta1 * deg, motion, intervals });
+            at = theta1;
+        }
+        let advance = (at - self.start_deg) * deg;
+        Ok(MotionLaw { period, cycle_deg, advance, segments })
+    }
+}

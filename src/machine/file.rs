@@ -1,0 +1,289 @@
+//! Machine files (TOML). Every quantity carries its unit in the key; human units
+//! (mm, mH, µF as `uf`, µs as `us`, rpm) are accepted beside SI. See README.
+
+use super::*;
+use crate::config::{read, Int, Num, Rule, Source};
+use crate::error::{Error, Result};
+use serde::Deserialize;
+use std::path::Path;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MachineFile {
+    #[allow(dead_code)]
+    name: Option<String>,
+    #[allow(dead_code)]
+    notes: Option<String>,
+    mechanism: MechanismFile,
+    friction: Option<FrictionFile>,
+    motor: MotorFile,
+    drive: DriveFile,
+    bus: BusFile,
+    simulation: Option<SimulationFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+enum MechanismFile {
+    SliderCrank {
+        crank_radius_m: Num,
+        crank_radius_mm: Num,
+        rod_length_m: Num,
+        rod_length_mm: Num,
+        offset_m: Num,
+        offset_mm: Num,
+        slider_mass_kg: Num,
+        rod_mass_kg: Num,
+        rod_com_fraction: Num,
+        rod_inertia_kgm2: Num,
+        crank_inertia_kgm2: Num,
+        slider_axis: Option<SliderAxis>,
+        gravity_m_s2: Num,
+    },
+    Table {
+        /// CSV path, relative to the machine file.
+        file: String,
+    },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FrictionFile {
+    viscous_nms_per_rad: Num,
+    coulomb_nm: Num,
+    coulomb_smoothing_rad_s: Num,
+    coulomb_smoothing_rpm: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MotorFile {
+    pole_pairs: Int,
+    resistance_ohm: Num,
+    ld_h: Num,
+    ld_mh: Num,
+    lq_h: Num,
+    lq_mh: Num,
+    kt_nm_per_a: Num,
+    torque_max_nm: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DriveFile {
+    kp_pos_per_s: Num,
+    kff_pos: Num,
+    kp_vel_as_per_rad: Num,
+    ki_vel_a_per_rad: Num,
+    kp_cur_v_per_a: Num,
+    ki_cur_v_per_as: Num,
+    tp_s: Num,
+    tp_us: Num,
+    tv_s: Num,
+    tv_us: Num,
+    ti_s: Num,
+    ti_us: Num,
+    n_sub: Int,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BusFile {
+    capacitance_f: Num,
+    capacitance_uf: Num,
+    vdc_v: Num,
+    vbrake_v: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimulationFile {
+    warmup_cycles: Int,
+}
+
+const RPM: f64 = std::f64::consts::TAU / 60.0;
+
+impl Machine {
+    /// Load a machine file; a table mechanism's CSV is read relative to it.
+    pub fn from_file(path: &Path) -> Result<Machine> {
+        let text = read(path)?;
+        let name = path.display().to_string();
+        Machine::from_toml(Source { file: &name, text: &text }, path.parent())
+    }
+
+    /// Parse machine TOML text; `dir` resolves a table mechanism's CSV.
+    pub fn from_toml(src: Source, dir: Option<&Path>) -> Result<Machine> {
+        let f: MachineFile = src.parse()?;
+        let mechanism = match &f.mechanism {
+            MechanismFile::SliderCrank {
+                crank_radius_m,
+                crank_radius_mm,
+                rod_length_m,
+                rod_length_mm,
+                offset_m,
+                offset_mm,
+                slider_mass_kg,
+                rod_mass_kg,
+                rod_com_fraction,
+                rod_inertia_kgm2,
+                crank_inertia_kgm2,
+                slider_axis,
+                gravity_m_s2,
+            } => {
+                let s = "mechanism";
+                let r = src.quantity(s, &[("crank_radius_m", crank_radius_m, 1.0), ("crank_radius_mm", crank_radius_mm, 1e-3)], Rule::Positive, None)?;
+                let l = src.quantity(s, &[("rod_length_m", rod_length_m, 1.0), ("rod_length_mm", rod_length_mm, 1e-3)], Rule::Positive, None)?;
+                let e = src.quantity(s, &[("offset_m", offset_m, 1.0), ("offset_mm", offset_mm, 1e-3)], Rule::Finite, Some(0.0))?;
+                if l <= r + e.abs() {
+                    return Err(src.err(
+                        s,
+                        format!("rod_length {l} m <= crank_radius {r} m + |offset| {} m: the slider-crank locks (needs l > r + |e|)", e.abs()),
+                    ));
+                }
+                Mechanism::SliderCrank(SliderCrank {
+                    r,
+                    l,
+                    e,
+                    m_s: src.num(s, "slider_mass_kg", slider_mass_kg, Rule::Positive, None)?,
+                    m_b: src.num(s, "rod_mass_kg", rod_mass_kg, Rule::Positive, None)?,
+                    a: src.num(s, "rod_com_fraction", rod_com_fraction, Rule::Range(0.0, 1.0), Some(0.5))?,
+                    j_b: src.num(s, "rod_inertia_kgm2", rod_inertia_kgm2, Rule::Positive, None)?,
+                    j_c: src.num(s, "crank_inertia_kgm2", crank_inertia_kgm2, Rule::Positive, None)?,
+                    axis: slider_axis.unwrap_or(SliderAxis::Vertical),
+                    g: src.num(s, "gravity_m_s2", gravity_m_s2, Rule::NonNegative, Some(9.81))?,
+                })
+            }
+            MechanismFile::Table { file } => {
+                let p = dir.map_or_else(|| Path::new(file).to_path_buf(), |d| d.join(file));
+                Mechanism::Table(load_table(&p)?)
+            }
+        };
+        let friction = match &f.friction {
+            None => Friction { b: 0.0, mc: 0.0, w_eps: 1.0 },
+            Some(fr) => {
+                let s = "friction";
+                Friction {
+                    b: src.num(s, "viscous_nms_per_rad", &fr.viscous_nms_per_rad, Rule::NonNegative, Some(0.0))?,
+                    mc: src.num(s, "coulomb_nm", &fr.coulomb_nm, Rule::NonNegative, Some(0.0))?,
+                    w_eps: src.quantity(
+                        s,
+                        &[("coulomb_smoothing_rad_s", &fr.coulomb_smoothing_rad_s, 1.0), ("coulomb_smoothing_rpm", &fr.coulomb_smoothing_rpm, RPM)],
+                        Rule::Positive,
+                        Some(0.05),
+                    )?,
+                }
+            }
+        };
+        let m = &f.motor;
+        let s = "motor";
+        let motor = Motor {
+            pole_pairs: src.int(s, "pole_pairs", &m.pole_pairs, 1, 1000, None)? as u32,
+            rs: src.num(s, "resistance_ohm", &m.resistance_ohm, Rule::Positive, None)?,
+            ld: src.quantity(s, &[("ld_h", &m.ld_h, 1.0), ("ld_mh", &m.ld_mh, 1e-3)], Rule::Positive, None)?,
+            lq: src.quantity(s, &[("lq_h", &m.lq_h, 1.0), ("lq_mh", &m.lq_mh, 1e-3)], Rule::Positive, None)?,
+            kt: src.num(s, "kt_nm_per_a", &m.kt_nm_per_a, Rule::Positive, None)?,
+            m_max: src.num(s, "torque_max_nm", &m.torque_max_nm, Rule::Positive, None)?,
+        };
+        let d = &f.drive;
+        let s = "drive";
+        let t_i = src.quantity(s, &[("ti_s", &d.ti_s, 1.0), ("ti_us", &d.ti_us, 1e-6)], Rule::Positive, None)?;
+        let t_p = src.quantity(s, &[("tp_s", &d.tp_s, 1.0), ("tp_us", &d.tp_us, 1e-6)], Rule::Positive, None)?;
+        let t_v = src.quantity(s, &[("tv_s", &d.tv_s, 1.0), ("tv_us", &d.tv_us, 1e-6)], Rule::Positive, None)?;
+        let multiple = |name: &str, t: f64| -> Result<u32> {
+            let k = (t / t_i).round();
+            if k < 1.0 || ((t / t_i) - k).abs() > 1e-9 * k {
+                return Err(src.err(s, format!("{name} = {t} s is not an integer multiple of the current period ti = {t_i} s")));
+            }
+            Ok(k as u32)
+        };
+        let drive = Drive {
+            kp_pos: src.num(s, "kp_pos_per_s", &d.kp_pos_per_s, Rule::NonNegative, None)?,
+            kff_pos: src.num(s, "kff_pos", &d.kff_pos, Rule::Finite, None)?,
+            kp_vel: src.num(s, "kp_vel_as_per_rad", &d.kp_vel_as_per_rad, Rule::NonNegative, None)?,
+            ki_vel: src.num(s, "ki_vel_a_per_rad", &d.ki_vel_a_per_rad, Rule::NonNegative, None)?,
+            kp_cur: src.num(s, "kp_cur_v_per_a", &d.kp_cur_v_per_a, Rule::NonNegative, None)?,
+            ki_cur: src.num(s, "ki_cur_v_per_as", &d.ki_cur_v_per_as, Rule::NonNegative, None)?,
+            t_i,
+            pos_every: multiple("tp", t_p)?,
+            vel_every: multiple("tv", t_v)?,
+            n_sub: src.int(s, "n_sub", &d.n_sub, 1, 1024, Some(4))? as u32,
+        };
+        let b = &f.bus;
+        let s = "bus";
+        let bus = Bus {
+            c: src.quantity(s, &[("capacitance_f", &b.capacitance_f, 1.0), ("capacitance_uf", &b.capacitance_uf, 1e-6)], Rule::Positive, None)?,
+            vdc: src.num(s, "vdc_v", &b.vdc_v, Rule::Positive, None)?,
+            vbrake: src.num(s, "vbrake_v", &b.vbrake_v, Rule::Positive, None)?,
+        };
+        if bus.vbrake <= bus.vdc {
+            return Err(src.err(s, format!("vbrake_v = {} V must be above vdc_v = {} V", bus.vbrake, bus.vdc)));
+        }
+        let warmup_cycles = match &f.simulation {
+            None => 1,
+            Some(sim) => src.int("simulation", "warmup_cycles", &sim.warmup_cycles, 0, 1000, Some(1))? as u32,
+        };
+        Ok(Machine { mechanism, friction, motor, drive, bus, warmup_cycles })
+    }
+}
+
+/// Read a mechanism table: CSV with header `theta_deg,j_kgm2,dj_kgm2_per_rad,dw_nm`,
+/// rows on a uniform grid `0, 360/n, …` over one turn (the last node is not repeated).
+pub fn load_table(path: &Path) -> Result<MechTable> {
+    let text = read(path)?;
+    parse_table(&path.display().to_string(), &text)
+}
+
+pub fn parse_table(file: &str, text: &str) -> Result<MechTable> {
+    const HEADER: [&str; 4] = ["theta_deg", "j_kgm2", "dj_kgm2_per_rad", "dw_nm"];
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
+    let (hl, header) = lines.next().ok_or_else(|| Error::input(format!("{file}: empty mechanism table")))?;
+    let cols: Vec<_> = header.split(',').map(str::trim).collect();
+    if cols != HEADER {
+        return Err(Error::input(format!("{file}:{}: header must be `{}`, found `{header}`", hl + 1, HEADER.join(","))));
+    }
+    let (mut th, mut j, mut dj, mut dw) = (vec![], vec![], vec![], vec![]);
+    for (ln, line) in lines {
+        let vals: Vec<_> = line.split(',').map(str::trim).collect();
+        if vals.len() != 4 {
+            return Err(Error::input(format!("{file}:{}: expected 4 columns, found {}", ln + 1, vals.len())));
+        }
+        let mut row = [0.0; 4];
+        for (c, v) in vals.iter().enumerate() {
+            row[c] = v
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| Error::input(format!("{file}:{}: {} = `{v}` is not a finite number", ln + 1, HEADER[c])))?;
+        }
+        if row[1] <= 0.0 {
+            return Err(Error::input(format!("{file}:{}: j_kgm2 = {} must be > 0", ln + 1, row[1])));
+        }
+        th.push((ln, row[0]));
+        j.push(row[1]);
+        dj.push(row[2]);
+        dw.push(row[3]);
+    }
+    let n = j.len();
+    if n < 8 {
+        return Err(Error::input(format!("{file}: a mechanism table needs at least 8 rows over one turn, found {n}")));
+    }
+    let step = 360.0 / n as f64;
+    for (i, &(ln, t)) in th.iter().enumerate() {
+        if (t - i as f64 * step).abs() > 1e-6 {
+            return Err(Error::input(format!(
+                "{file}:{}: theta_deg = {t}: rows must lie on the uniform grid i*360/{n} (expected {}), covering one turn without repeating 360",
+                ln + 1,
+                i as f64 * step
+            )));
+        }
+    }
+    let t = MechTable::new(j, dj, dw);
+    let scale: f64 = t.dw.iter().map(|x| x.abs()).sum::<f64>() * std::f64::consts::TAU / n as f64;
+    if t.potential_drift().abs() > 1e-6 * scale.max(1e-12) {
+        return Err(Error::input(format!(
+            "{file}: dw_nm integrates to {:.6e} J over one turn; a potential (gravity, springs) must come back to its start value",
+            t.potential_drift()
+        )));
+    }
+    Ok(t)
+}
