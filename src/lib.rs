@@ -8,6 +8,7 @@ pub mod config;
 pub mod error;
 pub mod law;
 pub mod machine;
+pub mod report;
 pub mod sim;
 
 pub use error::{Error, Result};

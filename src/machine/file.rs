@@ -22,28 +22,27 @@ struct MachineFile {
     simulation: Option<SimulationFile>,
 }
 
+/// Flat (not a tagged enum): serde's tagged enums lose the value positions.
 #[derive(Deserialize)]
-#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
-enum MechanismFile {
-    SliderCrank {
-        crank_radius_m: Num,
-        crank_radius_mm: Num,
-        rod_length_m: Num,
-        rod_length_mm: Num,
-        offset_m: Num,
-        offset_mm: Num,
-        slider_mass_kg: Num,
-        rod_mass_kg: Num,
-        rod_com_fraction: Num,
-        rod_inertia_kgm2: Num,
-        crank_inertia_kgm2: Num,
-        slider_axis: Option<SliderAxis>,
-        gravity_m_s2: Num,
-    },
-    Table {
-        /// CSV path, relative to the machine file.
-        file: String,
-    },
+#[serde(deny_unknown_fields)]
+struct MechanismFile {
+    #[serde(rename = "type")]
+    kind: toml::Spanned<String>,
+    crank_radius_m: Num,
+    crank_radius_mm: Num,
+    rod_length_m: Num,
+    rod_length_mm: Num,
+    offset_m: Num,
+    offset_mm: Num,
+    slider_mass_kg: Num,
+    rod_mass_kg: Num,
+    rod_com_fraction: Num,
+    rod_inertia_kgm2: Num,
+    crank_inertia_kgm2: Num,
+    slider_axis: Option<SliderAxis>,
+    gravity_m_s2: Num,
+    /// Table: CSV path, relative to the machine file.
+    file: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -114,26 +113,16 @@ impl Machine {
     /// Parse machine TOML text; `dir` resolves a table mechanism's CSV.
     pub fn from_toml(src: Source, dir: Option<&Path>) -> Result<Machine> {
         let f: MachineFile = src.parse()?;
-        let mechanism = match &f.mechanism {
-            MechanismFile::SliderCrank {
-                crank_radius_m,
-                crank_radius_mm,
-                rod_length_m,
-                rod_length_mm,
-                offset_m,
-                offset_mm,
-                slider_mass_kg,
-                rod_mass_kg,
-                rod_com_fraction,
-                rod_inertia_kgm2,
-                crank_inertia_kgm2,
-                slider_axis,
-                gravity_m_s2,
-            } => {
-                let s = "mechanism";
-                let r = src.quantity(s, &[("crank_radius_m", crank_radius_m, 1.0), ("crank_radius_mm", crank_radius_mm, 1e-3)], Rule::Positive, None)?;
-                let l = src.quantity(s, &[("rod_length_m", rod_length_m, 1.0), ("rod_length_mm", rod_length_mm, 1e-3)], Rule::Positive, None)?;
-                let e = src.quantity(s, &[("offset_m", offset_m, 1.0), ("offset_mm", offset_mm, 1e-3)], Rule::Finite, Some(0.0))?;
+        let mech = &f.mechanism;
+        let s = "mechanism";
+        let mechanism = match mech.kind.get_ref().as_str() {
+            "slider-crank" => {
+                if mech.file.is_some() {
+                    return Err(src.err(s, "`file` belongs to a `table` mechanism, not a slider-crank"));
+                }
+                let r = src.quantity(s, &[("crank_radius_m", &mech.crank_radius_m, 1.0), ("crank_radius_mm", &mech.crank_radius_mm, 1e-3)], Rule::Positive, None)?;
+                let l = src.quantity(s, &[("rod_length_m", &mech.rod_length_m, 1.0), ("rod_length_mm", &mech.rod_length_mm, 1e-3)], Rule::Positive, None)?;
+                let e = src.quantity(s, &[("offset_m", &mech.offset_m, 1.0), ("offset_mm", &mech.offset_mm, 1e-3)], Rule::Finite, Some(0.0))?;
                 if l <= r + e.abs() {
                     return Err(src.err(
                         s,
@@ -144,18 +133,26 @@ impl Machine {
                     r,
                     l,
                     e,
-                    m_s: src.num(s, "slider_mass_kg", slider_mass_kg, Rule::Positive, None)?,
-                    m_b: src.num(s, "rod_mass_kg", rod_mass_kg, Rule::Positive, None)?,
-                    a: src.num(s, "rod_com_fraction", rod_com_fraction, Rule::Range(0.0, 1.0), Some(0.5))?,
-                    j_b: src.num(s, "rod_inertia_kgm2", rod_inertia_kgm2, Rule::Positive, None)?,
-                    j_c: src.num(s, "crank_inertia_kgm2", crank_inertia_kgm2, Rule::Positive, None)?,
-                    axis: slider_axis.unwrap_or(SliderAxis::Vertical),
-                    g: src.num(s, "gravity_m_s2", gravity_m_s2, Rule::NonNegative, Some(9.81))?,
+                    m_s: src.num(s, "slider_mass_kg", &mech.slider_mass_kg, Rule::Positive, None)?,
+                    m_b: src.num(s, "rod_mass_kg", &mech.rod_mass_kg, Rule::Positive, None)?,
+                    a: src.num(s, "rod_com_fraction", &mech.rod_com_fraction, Rule::Range(0.0, 1.0), Some(0.5))?,
+                    j_b: src.num(s, "rod_inertia_kgm2", &mech.rod_inertia_kgm2, Rule::Positive, None)?,
+                    j_c: src.num(s, "crank_inertia_kgm2", &mech.crank_inertia_kgm2, Rule::Positive, None)?,
+                    axis: mech.slider_axis.unwrap_or(SliderAxis::Vertical),
+                    g: src.num(s, "gravity_m_s2", &mech.gravity_m_s2, Rule::NonNegative, Some(9.81))?,
                 })
             }
-            MechanismFile::Table { file } => {
+            "table" => {
+                let geometry = [&mech.crank_radius_m, &mech.crank_radius_mm, &mech.rod_length_m, &mech.rod_length_mm, &mech.slider_mass_kg, &mech.rod_mass_kg];
+                if geometry.iter().any(|v| v.is_some()) || mech.slider_axis.is_some() {
+                    return Err(src.err(s, "a `table` mechanism takes only `file`: geometry and masses belong to a slider-crank"));
+                }
+                let file = mech.file.as_ref().ok_or_else(|| src.err(s, "missing field `file` (the CSV table of a `table` mechanism)"))?;
                 let p = dir.map_or_else(|| Path::new(file).to_path_buf(), |d| d.join(file));
                 Mechanism::Table(load_table(&p)?)
+            }
+            other => {
+                return Err(src.err_at(mech.kind.span(), "mechanism.type", format!("unknown mechanism type `{other}`: use `slider-crank` or `table`")))
             }
         };
         let friction = match &f.friction {

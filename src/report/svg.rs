@@ -1,0 +1,133 @@
+//! Minimal SVG line charts: stacked panels sharing an x axis. Written by hand
+//! because plotting crates need system fonts to lay out text; SVG text needs none.
+
+use std::fmt::Write;
+
+pub struct Series {
+    pub name: String,
+    pub points: Vec<(f64, f64)>,
+    pub color: &'static str,
+}
+
+pub struct Panel {
+    pub y_label: String,
+    pub series: Vec<Series>,
+}
+
+pub struct Figure {
+    pub title: String,
+    pub x_label: String,
+    pub panels: Vec<Panel>,
+}
+
+pub const COLORS: [&str; 6] = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"];
+
+/// Round tick steps (1, 2, 5 × 10^k) covering [lo, hi].
+fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
+    let span = (hi - lo).max(1e-300);
+    let raw = span / target as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= raw).unwrap_or(10.0 * mag);
+    let mut t = (lo / step).ceil() * step;
+    let mut out = vec![];
+    while t <= hi + 1e-9 * step {
+        out.push(if t.abs() < 1e-12 * step { 0.0 } else { t });
+        t += step;
+    }
+    out
+}
+
+fn fmt_tick(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if v.abs() >= 1e4 || v.abs() < 1e-2 {
+        format!("{v:.1e}")
+    } else {
+        let s = format!("{v:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-12 * (1.0 + hi.abs()) {
+        return (lo - 1.0, hi + 1.0);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+impl Figure {
+    pub fn render(&self) -> String {
+        let (w, ph, left, right, top, gap) = (900.0, 200.0, 80.0, 170.0, 40.0, 30.0);
+        let h = top + self.panels.len() as f64 * (ph + gap) + 30.0;
+        let mut s = String::new();
+        let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#);
+        let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
+        let _ = writeln!(s, r#"<text x="{}" y="22" font-size="15" text-anchor="middle">{}</text>"#, w / 2.0, esc(&self.title));
+        let (x0, x1) = range(self.panels.iter().flat_map(|p| p.series.iter().flat_map(|s| s.points.iter().map(|p| p.0))));
+        let pw = w - left - right;
+        for (pi, p) in self.panels.iter().enumerate() {
+            let py = top + pi as f64 * (ph + gap);
+            let (y0, y1) = range(p.series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+            let sx = |x: f64| left + (x - x0) / (x1 - x0) * pw;
+            let sy = |y: f64| py + ph - (y - y0) / (y1 - y0) * ph;
+            let _ = writeln!(s, r##"<rect x="{left}" y="{py}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##);
+            for t in ticks(y0, y1, 5) {
+                let y = sy(t);
+                let _ = writeln!(s, r##"<line x1="{left}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}" stroke="#ddd"/>"##, left + pw);
+                let _ = writeln!(s, r#"<text x="{:.2}" y="{:.2}" text-anchor="end">{}</text>"#, left - 5.0, y + 4.0, fmt_tick(t));
+            }
+            for t in ticks(x0, x1, 10) {
+                let x = sx(t);
+                let _ = writeln!(s, r##"<line x1="{x:.2}" y1="{py}" x2="{x:.2}" y2="{:.2}" stroke="#eee"/>"##, py + ph);
+                if pi + 1 == self.panels.len() {
+                    let _ = writeln!(s, r#"<text x="{x:.2}" y="{:.2}" text-anchor="middle">{}</text>"#, py + ph + 15.0, fmt_tick(t));
+                }
+            }
+            let _ = writeln!(
+                s,
+                r#"<text x="18" y="{:.2}" transform="rotate(-90 18 {:.2})" text-anchor="middle">{}</text>"#,
+                py + ph / 2.0,
+                py + ph / 2.0,
+                esc(&p.y_label)
+            );
+            for (si, ser) in p.series.iter().enumerate() {
+                let mut d = String::new();
+                for &(x, y) in ser.points.iter().filter(|(x, y)| x.is_finite() && y.is_finite()) {
+                    let _ = write!(d, "{:.2},{:.2} ", sx(x), sy(y));
+                }
+                let _ = writeln!(s, r#"<polyline fill="none" stroke="{}" stroke-width="1.3" points="{}"/>"#, ser.color, d.trim_end());
+                let ly = py + 15.0 + si as f64 * 16.0;
+                let lx = left + pw + 10.0;
+                let _ = writeln!(s, r#"<line x1="{lx}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{}" stroke-width="2"/>"#, ly - 4.0, lx + 18.0, ly - 4.0, ser.color);
+                let _ = writeln!(s, r#"<text x="{:.1}" y="{ly:.1}">{}</text>"#, lx + 23.0, esc(&ser.name));
+            }
+        }
+        let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, left + pw / 2.0, h - 8.0, esc(&self.x_label));
+        s.push_str("</svg>\n");
+        s
+    }
+}
+
+fn esc(t: &str) -> String {
+    t.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn ticks_are_round_and_cover() {
+        assert_eq!(ticks(0.0, 10.0, 5), vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
+        let t = ticks(-0.37, 0.81, 5);
+        assert!(t.first().unwrap() >= &-0.37 && t.last().unwrap() <= &0.81 && t.len() >= 4);
+    }
+}
