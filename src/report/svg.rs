@@ -27,7 +27,8 @@ fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
     let span = (hi - lo).max(1e-300);
     let raw = span / target as f64;
     let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= raw).unwrap_or(10.0 * mag);
+    let count = |s: f64| (span / s - target as f64).abs();
+    let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).fold(10.0 * mag, |best, s| if count(s) < count(best) { s } else { best });
     let mut t = (lo / step).ceil() * step;
     let mut out = vec![];
     while t <= hi + 1e-9 * step {
