@@ -41,9 +41,13 @@ struct CaseArgs {
 struct SimulateArgs {
     #[command(flatten)]
     case: CaseArgs,
-    /// Replace the law of every move: 345, cycloidal, modified-trapezoid, modified-sine.
+    /// Replace the law of every move: 345, cycloidal, modified-trapezoid, modified-sine,
+    /// cubic-spline, quintic-spline (splines start from the 3-4-5 law's knot samples).
     #[arg(long, value_name = "L")]
     law: Option<String>,
+    /// Intervals per move of a spline given by --law.
+    #[arg(long, value_name = "N", default_value_t = ecocam::law::profile::DEFAULT_INTERVALS)]
+    intervals: usize,
     /// Print one JSON object instead of the summary.
     #[arg(long)]
     json: bool,
@@ -87,7 +91,10 @@ fn load_case(a: &CaseArgs) -> Result<Case> {
 fn run_simulate(a: &SimulateArgs) -> Result<()> {
     let mut case = load_case(&a.case)?;
     if let Some(l) = &a.law {
-        let spec = LawSpec::parse(l).ok_or_else(|| Error::input(format!("--law {l}: unknown law; use one of {}", ecocam::law::ClassicLaw::NAMES)))?;
+        let mut spec = LawSpec::parse(l).ok_or_else(|| Error::input(format!("--law {l}: unknown law; use one of {}", LawSpec::NAMES)))?;
+        if let LawSpec::Spline { intervals, .. } = &mut spec {
+            *intervals = a.intervals;
+        }
         case.profile = case.profile.with_law(&spec);
     }
     let law = case.profile.build()?;

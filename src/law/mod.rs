@@ -2,10 +2,14 @@
 //! periodic cycle of dwells and moves they form (SI: s, rad).
 
 pub mod classic;
+pub mod limits;
 pub mod profile;
+pub mod spline;
 
 pub use classic::{ClassicLaw, Shape};
+pub use limits::{KinLimits, LinearIneq};
 pub use profile::{LawSpec, Profile, ProfileSegment, SegmentSpec};
+pub use spline::{PiecewisePoly, SplineBasis, SplineDegree};
 
 /// Position and its first three time derivatives.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -22,6 +26,8 @@ pub enum Motion {
     Dwell,
     /// A classic normalised shape scaled to the stroke and duration.
     Classic(Shape),
+    /// Piecewise polynomials on `intervals` equal pieces (splines), absolute angles.
+    Poly(PiecewisePoly),
 }
 
 /// One segment of the cycle, in time and motor angle.
@@ -46,6 +52,12 @@ impl Segment {
                 let tau = ((t - self.t0) * inv).clamp(0.0, 1.0);
                 let [s, s1, s2, s3] = shape.eval(tau);
                 Kin { pos: self.theta0 + h * s, vel: h * s1 * inv, acc: h * s2 * inv * inv, jerk: h * s3 * inv * inv * inv }
+            }
+            Motion::Poly(pp) => {
+                let n = pp.coeffs.len() as f64;
+                let inv = n / self.dt;
+                let [p, v, a, j] = pp.eval_u(((t - self.t0) * inv).clamp(0.0, n));
+                Kin { pos: p, vel: v * inv, acc: a * inv * inv, jerk: j * inv * inv * inv }
             }
         }
     }

@@ -2,7 +2,8 @@
 //! The user-facing form (degrees); `Profile::build` turns it into a `MotionLaw` (SI).
 
 use super::*;
-use crate::config::{read, Num, Rule, Source};
+use crate::config::{read, Int, Num, Rule, Source};
+use super::spline::MAX_INTERVALS;
 use crate::error::{Error, Result};
 use serde::Deserialize;
 use std::path::Path;
@@ -11,15 +12,34 @@ use std::path::Path;
 #[derive(Clone, Debug, PartialEq)]
 pub enum LawSpec {
     Classic(ClassicLaw),
+    /// A spline through `intervals + 1` knots; `free_deg` are `q_2 … q_{n−2}`
+    /// (absolute motor angles, degrees), or `None` for the 3-4-5 law's samples.
+    Spline { degree: SplineDegree, intervals: usize, free_deg: Option<Vec<f64>> },
 }
 
+/// Intervals of a spline when none are given (the paper's n = 12).
+pub const DEFAULT_INTERVALS: usize = 12;
+
 impl LawSpec {
+    pub const NAMES: &'static str = "345, cycloidal, modified-trapezoid, modified-sine, cubic-spline, quintic-spline";
+
+    /// A law by name; splines get `DEFAULT_INTERVALS` and the 3-4-5 start.
     pub fn parse(s: &str) -> Option<LawSpec> {
-        ClassicLaw::parse(s).map(LawSpec::Classic)
+        if let Some(c) = ClassicLaw::parse(s) {
+            return Some(LawSpec::Classic(c));
+        }
+        match s {
+            "cubic-spline" | "quintic-spline" => {
+                Some(LawSpec::Spline { degree: SplineDegree::parse(s)?, intervals: DEFAULT_INTERVALS, free_deg: None })
+            }
+            _ => None,
+        }
     }
+
     pub fn name(&self) -> String {
         match self {
             LawSpec::Classic(c) => c.name().to_string(),
+            LawSpec::Spline { degree, intervals, .. } => format!("{}-spline(n={intervals})", degree.name()),
         }
     }
 }
@@ -44,6 +64,19 @@ pub struct Profile {
     pub master_rpm: f64,
     pub start_deg: f64,
     pub segments: Vec<ProfileSegment>,
+    /// Kinematic limits of every move (for the optimiser), SI.
+    pub limits: KinLimits,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LimitsFile {
+    velocity_max_rad_s: Num,
+    velocity_max_rpm: Num,
+    acceleration_max_rad_s2: Num,
+    jerk_max_rad_s3: Num,
+    position_min_deg: Num,
+    position_max_deg: Num,
 }
 
 #[derive(Deserialize)]
@@ -57,6 +90,9 @@ struct ProfileFile {
     start_deg: Num,
     /// Default law of every move that names none.
     law: Option<toml::Spanned<String>>,
+    /// Default spline intervals of every spline move that names none.
+    intervals: Int,
+    limits: Option<LimitsFile>,
     #[serde(default)]
     segment: Vec<SegmentFile>,
 }
@@ -69,6 +105,8 @@ struct SegmentFile {
     master_deg: Num,
     to_deg: Num,
     law: Option<toml::Spanned<String>>,
+    intervals: Int,
+    free_points_deg: Option<toml::Spanned<Vec<f64>>>,
 }
 
 impl Profile {
@@ -84,6 +122,7 @@ impl Profile {
                 ProfileSegment { master_deg: 30.0, spec: SegmentSpec::Dwell },
                 ProfileSegment { master_deg: 360.0, spec: SegmentSpec::Move { to_deg: 0.0, law } },
             ],
+            limits: KinLimits::default(),
         }
     }
 
@@ -97,9 +136,40 @@ impl Profile {
         let f: ProfileFile = src.parse()?;
         let law_of = |s: &toml::Spanned<String>, field: &str| -> Result<LawSpec> {
             LawSpec::parse(s.get_ref())
-                .ok_or_else(|| src.err_at(s.span(), field, format!("unknown law `{}`: use one of {}", s.get_ref(), ClassicLaw::NAMES)))
+                .ok_or_else(|| src.err_at(s.span(), field, format!("unknown law `{}`: use one of {}", s.get_ref(), LawSpec::NAMES)))
         };
         let default_law = f.law.as_ref().map(|l| law_of(l, "law")).transpose()?;
+        let n_max = MAX_INTERVALS as i64;
+        let default_n = src.int("profile", "intervals", &f.intervals, 4, n_max, Some(DEFAULT_INTERVALS as i64))? as usize;
+        let deg = std::f64::consts::PI / 180.0;
+        let limits = match &f.limits {
+            None => KinLimits::default(),
+            Some(l) => {
+                let opt = |key: &str, v: &Num, factor: f64, rule: Rule| -> Result<Option<f64>> {
+                    Ok(match v {
+                        None => None,
+                        Some(_) => Some(src.quantity("limits", &[(key, v, factor)], rule, None)?),
+                    })
+                };
+                if l.velocity_max_rad_s.is_some() && l.velocity_max_rpm.is_some() {
+                    return Err(src.err("limits", "the same quantity is given twice (`velocity_max_rad_s` and `velocity_max_rpm`): keep one"));
+                }
+                let lim = KinLimits {
+                    vel_max: opt("velocity_max_rad_s", &l.velocity_max_rad_s, 1.0, Rule::Positive)?
+                        .or(opt("velocity_max_rpm", &l.velocity_max_rpm, std::f64::consts::TAU / 60.0, Rule::Positive)?),
+                    acc_max: opt("acceleration_max_rad_s2", &l.acceleration_max_rad_s2, 1.0, Rule::Positive)?,
+                    jerk_max: opt("jerk_max_rad_s3", &l.jerk_max_rad_s3, 1.0, Rule::Positive)?,
+                    pos_min: opt("position_min_deg", &l.position_min_deg, deg, Rule::Finite)?,
+                    pos_max: opt("position_max_deg", &l.position_max_deg, deg, Rule::Finite)?,
+                };
+                if let (Some(a), Some(b)) = (lim.pos_min, lim.pos_max) {
+                    if a >= b {
+                        return Err(src.err("limits", format!("position_min_deg {} must be below position_max_deg {}", a / deg, b / deg)));
+                    }
+                }
+                lim
+            }
+        };
         let master_rpm = src.num("profile", "master_rpm", &f.master_rpm, Rule::Positive, None)?;
         let start_deg = src.num("profile", "start_deg", &f.start_deg, Rule::Finite, Some(0.0))?;
         if f.segment.is_empty() {
@@ -121,18 +191,51 @@ impl Profile {
                 }
                 "move" => {
                     let to_deg = src.num(&sec, "to_deg", &s.to_deg, Rule::Finite, None)?;
-                    let law = match (&s.law, &default_law) {
+                    let mut law = match (&s.law, &default_law) {
                         (Some(l), _) => law_of(l, &format!("{sec}.law"))?,
                         (None, Some(d)) => d.clone(),
                         (None, None) => return Err(src.err(&sec, "missing field `law` (and no profile-wide `law`)")),
                     };
+                    match &mut law {
+                        LawSpec::Spline { intervals, free_deg, degree } => {
+                            *intervals = src.int(&sec, "intervals", &s.intervals, 4, n_max, Some(default_n as i64))? as usize;
+                            if let Some(pts) = &s.free_points_deg {
+                                let field = format!("{sec}.free_points_deg");
+                                let need = *intervals - 3;
+                                if pts.get_ref().len() != need {
+                                    return Err(src.err_at(
+                                        pts.span(),
+                                        &field,
+                                        format!(
+                                            "{} points given; a {} spline with intervals = {} has {need} free points (q_2 … q_{{n-2}})",
+                                            pts.get_ref().len(),
+                                            degree.name(),
+                                            intervals
+                                        ),
+                                    ));
+                                }
+                                if let Some((k, v)) = pts.get_ref().iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                                    return Err(src.err_at(pts.span(), &field, format!("point {} = {v} must be a finite number", k + 1)));
+                                }
+                                *free_deg = Some(pts.get_ref().clone());
+                            }
+                        }
+                        LawSpec::Classic(_) => {
+                            if let Some(v) = &s.intervals {
+                                return Err(src.err_at(v.span(), &format!("{sec}.intervals"), "only a spline law has intervals"));
+                            }
+                            if let Some(v) = &s.free_points_deg {
+                                return Err(src.err_at(v.span(), &format!("{sec}.free_points_deg"), "only a spline law has free points"));
+                            }
+                        }
+                    }
                     SegmentSpec::Move { to_deg, law }
                 }
                 other => return Err(src.err_at(s.kind.span(), &format!("{sec}.type"), format!("unknown segment type `{other}`: use `move` or `dwell`"))),
             };
             segments.push(ProfileSegment { master_deg, spec });
         }
-        let p = Profile { master_rpm, start_deg, segments };
+        let p = Profile { master_rpm, start_deg, segments, limits };
         p.check().map_err(|m| src.err("profile", m))?;
         Ok(p)
     }
@@ -191,8 +294,11 @@ impl Profile {
         let f = stroke_deg / max;
         let start = self.start_deg;
         for s in &mut self.segments {
-            if let SegmentSpec::Move { to_deg, .. } = &mut s.spec {
+            if let SegmentSpec::Move { to_deg, law } = &mut s.spec {
                 *to_deg = start + (*to_deg - start) * f;
+                if let LawSpec::Spline { free_deg: Some(pts), .. } = law {
+                    pts.iter_mut().for_each(|q| *q = start + (*q - start) * f);
+                }
             }
         }
         Ok(self)
@@ -227,6 +333,25 @@ impl Profile {
                 SegmentSpec::Dwell => (at, Motion::Dwell, 1),
                 SegmentSpec::Move { to_deg, law } => match law {
                     LawSpec::Classic(c) => (*to_deg, Motion::Classic(c.shape()), 1),
+                    LawSpec::Spline { degree, intervals, free_deg } => {
+                        let basis = SplineBasis::new(*degree, *intervals)?;
+                        let (q0, qn) = (at * deg, to_deg * deg);
+                        let free = match free_deg {
+                            Some(p) => {
+                                if p.len() != basis.free_count() || p.iter().any(|v| !v.is_finite()) {
+                                    return Err(Error::input(format!(
+                                        "{}: needs {} finite free points, got {:?}",
+                                        law.name(),
+                                        basis.free_count(),
+                                        p
+                                    )));
+                                }
+                                p.iter().map(|v| v * deg).collect()
+                            }
+                            None => basis.from_345(q0, qn),
+                        };
+                        (*to_deg, Motion::Poly(PiecewisePoly { coeffs: basis.coeffs(q0, qn, &free) }), *intervals)
+                    }
                 },
             };
             segments.push(Segment { t0, dt: t - t0, theta0: at * deg, theta1: theta1 * deg, motion, intervals });
