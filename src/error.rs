@@ -11,6 +11,8 @@ pub enum Error {
     Diverged(String),
     /// Reading or writing a file failed.
     Io(String),
+    /// The GPU could not be used (no adapter, device lost, out of memory).
+    Device(String),
 }
 
 impl Error {
@@ -26,6 +28,7 @@ impl Error {
             Error::Input(_) => 2,
             Error::Diverged(_) => 3,
             Error::Io(_) => 1,
+            Error::Device(_) => 4,
         }
     }
 }
@@ -36,6 +39,7 @@ impl fmt::Display for Error {
             Error::Input(m) => write!(f, "input error: {m}"),
             Error::Diverged(m) => write!(f, "simulation diverged: {m}"),
             Error::Io(m) => write!(f, "i/o error: {m}"),
+            Error::Device(m) => write!(f, "GPU unavailable: {m}"),
         }
     }
 }

@@ -1,6 +1,9 @@
 //! Simulation of one machine cycle (spec virtual-prototype.md): the f64
 //! reference (the truth the batch backends are checked against).
 
+pub mod batch;
+pub mod gpu;
+pub mod lanes;
 pub mod reference;
 
 pub use reference::simulate;

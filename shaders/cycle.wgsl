@@ -1,0 +1,323 @@
+// One machine cycle per invocation: the f32 batch kernel of ecocam.
+// Mirror of `run_chunk` in src/sim/batch.rs, statement for statement (the Rust
+// kernel runs LANES candidates at once; here one invocation is one lane).
+//
+// Bit-for-bit rules (see src/sim/batch.rs):
+// - every multiply that feeds an add is an explicit fma(); the host probes
+//   whether this adapter fuses it and runs the CPU kernel in the same mode;
+// - no division, sqrt or transcendental: host-side constants, Newton
+//   reciprocals from integer seeds, a mechanism table;
+// - reductions in tick order, one invocation per candidate;
+// - min/max only on non-NaN values; no float->int conversion (bit tricks).
+
+struct Params {
+    tab_n: u32, n_sub: u32, pos_every: u32, vel_every: u32,
+    tab_scale: f32, fr_b: f32, fr_mc: f32, fr_inv_weps: f32,
+    k_lambda: f32, k_rel: f32, inv_k_lambda: f32, inv_ld: f32,
+    r_ld: f32, plq_ld: f32, inv_lq: f32, r_lq: f32,
+    p_lq: f32, ld: f32, lambda: f32, k15r: f32,
+    m_ld: f32, m_lq: f32, rs: f32, i_max: f32,
+    i_lim2: f32, kp_pos: f32, kff_pos: f32, kp_vel: f32,
+    ki_vel_tv: f32, kp_cur: f32, ki_cur_ti: f32, t_i: f32,
+    h: f32, h_half: f32, h_sixth: f32, v_lim: f32,
+    v_lim2: f32, e_max: f32, warmup: u32, n_candidates: u32,
+    max_intervals: u32, pad0: u32, pad1: u32, pad2: u32,
+}
+
+struct Header {
+    first_piece: u32, n_pieces: u32, n_ticks: u32, pad0: u32,
+    period: f32, inv_period: f32, advance: f32, pad1: f32,
+}
+
+struct Piece {
+    c: array<f32, 6>,
+    t_start: f32,
+    inv_h: f32,
+}
+
+struct Out {
+    status: u32, tick: u32, energy: f32, peak_torque: f32,
+    max_track: f32, rms_current: f32, copper: f32, friction: f32,
+    brake: f32, kinetic: f32, potential: f32, magnetic: f32,
+    capacitor: f32, pad0: f32, pad1: f32, pad2: f32,
+}
+
+@group(0) @binding(0) var<uniform> P: Params;
+@group(0) @binding(1) var<storage, read> tab: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> headers: array<Header>;
+@group(0) @binding(3) var<storage, read> pieces: array<Piece>;
+@group(0) @binding(4) var<storage, read_write> outs: array<Out>;
+@group(0) @binding(5) var<storage, read_write> ivs: array<vec2<f32>>;
+
+const STATUS_OK: u32 = 0u;
+const STATUS_NONFINITE: u32 = 1u;
+const STATUS_OVERCURRENT: u32 = 2u;
+
+fn recip(x: f32) -> f32 {
+    var y = bitcast<f32>(0x7EF311C3u - bitcast<u32>(x));
+    for (var i = 0; i < 3; i++) {
+        let e = fma(-x, y, 1.0);
+        y = fma(y, e, y);
+    }
+    return y;
+}
+
+fn rsqrt(x: f32) -> f32 {
+    var y = bitcast<f32>(0x5F3759DFu - (bitcast<u32>(x) >> 1u));
+    for (var i = 0; i < 3; i++) {
+        let t = (x * y) * y;
+        y = y * fma(-0.5, t, 1.5);
+    }
+    return y;
+}
+
+fn table_index(fl: f32, mask: u32) -> u32 {
+    return bitcast<u32>(fl + 12582912.0) & mask;
+}
+
+// [J, J', dW/dθ, W] at th, linearly interpolated.
+fn mech(th: f32) -> vec4<f32> {
+    let x = th * P.tab_scale;
+    let fl = floor(x);
+    let u = x - fl;
+    let i = table_index(fl, P.tab_n - 1u);
+    let val = tab[2u * i];
+    let del = tab[2u * i + 1u];
+    return vec4<f32>(fma(u, del.x, val.x), fma(u, del.y, val.y), fma(u, del.z, val.z), fma(u, del.w, val.w));
+}
+
+// Plant state: θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²), friction energy.
+struct S {
+    th: f32, w: f32, id: f32, iq: f32, qd: f32, qq: f32, cu: f32, fr: f32,
+}
+
+fn deriv(x: S, vd: f32, vq: f32) -> S {
+    let th = x.th;
+    let w = x.w;
+    let id = x.id;
+    let iq = x.iq;
+    let m = mech(th);
+    let jm = m.x;
+    let dj = m.y;
+    let dw = m.z;
+    let inv_j = recip(jm);
+    let tm = fma(P.k_rel, id, P.k_lambda) * iq;
+    let wc = min(max(w * P.fr_inv_weps, -1.0), 1.0);
+    let mr = fma(P.fr_b, w, P.fr_mc * wc);
+    var f = (tm - mr) - dw;
+    f = fma(-0.5 * dj, w * w, f);
+    let dwdt = f * inv_j;
+    let did = fma(P.plq_ld * w, iq, fma(-P.r_ld, id, vd * P.inv_ld));
+    let diq = fma(-P.p_lq * w, fma(P.ld, id, P.lambda), fma(-P.r_lq, iq, vq * P.inv_lq));
+    // ∫(i_d² + i_q²): the 3/2 R_s factor is applied per tick, since a factor
+    // common to all RK4 stages invites the compiler to factor it out (NIR does).
+    let isq = fma(id, id, iq * iq);
+    return S(w, dwdt, did, diq, id, iq, isq, mr * w);
+}
+
+fn axpy(x: S, k: S, h: f32) -> S {
+    return S(fma(k.th, h, x.th), fma(k.w, h, x.w), fma(k.id, h, x.id), fma(k.iq, h, x.iq),
+             fma(k.qd, h, x.qd), fma(k.qq, h, x.qq), fma(k.cu, h, x.cu), fma(k.fr, h, x.fr));
+}
+
+fn rk4_combine(x: f32, k1: f32, k2: f32, k3: f32, k4: f32) -> f32 {
+    let s = fma(2.0, k2 + k3, k1 + k4);
+    return fma(P.h_sixth, s, x);
+}
+
+// Kinetic, potential, magnetic energy of a state.
+fn stored(x: S) -> vec3<f32> {
+    let m = mech(x.th);
+    let jm = m.x;
+    let wp = m.w;
+    let ek = (0.5 * jm) * (x.w * x.w);
+    let em = fma(P.m_ld * x.id, x.id, (P.m_lq * x.iq) * x.iq);
+    return vec3<f32>(ek, wp, em);
+}
+
+struct LawOut { th: f32, om: f32, idx: u32, cur: u32 }
+
+fn law(hd: Header, t: f32, cur_in: u32) -> LawOut {
+    let cyc = floor(t * hd.inv_period);
+    var tm = fma(-cyc, hd.period, t);
+    var cy = cyc;
+    let neg = tm < 0.0;
+    tm = select(tm, tm + hd.period, neg);
+    cy = select(cy, cy - 1.0, neg);
+    let ge = tm >= hd.period;
+    tm = select(tm, tm - hd.period, ge);
+    cy = select(cy, cy + 1.0, ge);
+    let end = hd.first_piece + hd.n_pieces;
+    var k = cur_in;
+    if (tm < pieces[k].t_start) {
+        k = hd.first_piece;
+    }
+    while (k + 1u < end && tm >= pieces[k + 1u].t_start) {
+        k += 1u;
+    }
+    let pc = pieces[k];
+    let u = (tm - pc.t_start) * pc.inv_h;
+    let cf = pc.c;
+    let pos = fma(fma(fma(fma(fma(cf[5], u, cf[4]), u, cf[3]), u, cf[2]), u, cf[1]), u, cf[0]);
+    let dpos = fma(fma(fma(fma(5.0 * cf[5], u, 4.0 * cf[4]), u, 3.0 * cf[3]), u, 2.0 * cf[2]), u, cf[1]);
+    return LawOut(fma(cy, hd.advance, pos), dpos * pc.inv_h, k - hd.first_piece, k);
+}
+
+fn is_finite(v: f32) -> bool {
+    // exponent bits all ones: inf or NaN
+    return (bitcast<u32>(v) & 0x7F800000u) != 0x7F800000u;
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let ci = gid.x + gid.y * nwg.x * 64u;
+    if (ci >= P.n_candidates) {
+        return;
+    }
+    let hd = headers[ci];
+    let mi = P.max_intervals;
+    let ivb = ci * mi;
+    for (var q = 0u; q < mi; q++) {
+        ivs[ivb + q] = vec2<f32>(0.0, 0.0);
+    }
+    let total = hd.n_ticks * (P.warmup + 1u);
+    let first_measured = hd.n_ticks * P.warmup;
+    var cur = hd.first_piece;
+
+    let l0 = law(hd, 0.0, cur);
+    cur = l0.cur;
+    let th0 = l0.th;
+    let dw0 = mech(th0).z;
+    let iq0 = dw0 * P.inv_k_lambda;
+    var x = S(th0, 0.0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0);
+    var i_v = iq0;
+    var i_d_int = 0.0;
+    var i_q_int = P.rs * iq0;
+    var w_ref = 0.0;
+    var iq_ref = iq0;
+    var e_cap = 0.0;
+    var e_grid = 0.0;
+    var copper = 0.0;
+    var friction = 0.0;
+    var brake = 0.0;
+    var peak = 0.0;
+    var track = 0.0;
+    var i2 = 0.0;
+    var start = vec4<f32>(0.0, 0.0, 0.0, 0.0);
+    var status = STATUS_OK;
+    var tick_out = 0u;
+    let h = P.h;
+    let hh = P.h_half;
+
+    for (var k = 0u; k < total; k++) {
+        let meas = k >= first_measured;
+        let t = f32(k) * P.t_i;
+        let lw = law(hd, t, cur);
+        cur = lw.cur;
+        let th_ref = lw.th;
+        let om_ref = lw.om;
+        let idx = lw.idx;
+        if (k == first_measured) {
+            let st = stored(x);
+            start = vec4<f32>(st.x, st.y, st.z, e_cap);
+        }
+        // 1. position loop
+        if (k % P.pos_every == 0u) {
+            let err = th_ref - x.th;
+            w_ref = fma(P.kp_pos, err, P.kff_pos * om_ref);
+            let ae = abs(err);
+            track = select(track, max(track, ae), meas);
+            if (meas) {
+                var s = ivs[ivb + idx];
+                s.y = select(s.y, ae, ae > s.y);
+                ivs[ivb + idx] = s;
+            }
+        }
+        // 2. velocity loop
+        if (k % P.vel_every == 0u) {
+            let e = w_ref - x.w;
+            let u = fma(P.kp_vel, e, i_v);
+            let sat = abs(u) > P.i_max;
+            let lim = select(-P.i_max, P.i_max, u > 0.0);
+            iq_ref = select(u, lim, sat);
+            i_v = select(fma(P.ki_vel_tv, e, i_v), i_v, sat);
+        }
+        // 3. current loops and the voltage circle
+        let ed = -x.id;
+        let eq = iq_ref - x.iq;
+        var vd = fma(P.kp_cur, ed, i_d_int);
+        var vq = fma(P.kp_cur, eq, i_q_int);
+        let v2 = fma(vd, vd, vq * vq);
+        let over = v2 > P.v_lim2;
+        let sc = P.v_lim * rsqrt(select(1.0, v2, over));
+        vd = select(vd, vd * sc, over);
+        vq = select(vq, vq * sc, over);
+        i_d_int = select(fma(P.ki_cur_ti, ed, i_d_int), i_d_int, over);
+        i_q_int = select(fma(P.ki_cur_ti, eq, i_q_int), i_q_int, over);
+        // 4. plant: RK4, n_sub steps
+        x.qd = 0.0;
+        x.qq = 0.0;
+        x.cu = 0.0;
+        x.fr = 0.0;
+        for (var sub = 0u; sub < P.n_sub; sub++) {
+            let k1 = deriv(x, vd, vq);
+            let k2 = deriv(axpy(x, k1, hh), vd, vq);
+            let k3 = deriv(axpy(x, k2, hh), vd, vq);
+            let k4 = deriv(axpy(x, k3, h), vd, vq);
+            x = S(rk4_combine(x.th, k1.th, k2.th, k3.th, k4.th),
+                  rk4_combine(x.w, k1.w, k2.w, k3.w, k4.w),
+                  rk4_combine(x.id, k1.id, k2.id, k3.id, k4.id),
+                  rk4_combine(x.iq, k1.iq, k2.iq, k3.iq, k4.iq),
+                  rk4_combine(x.qd, k1.qd, k2.qd, k3.qd, k4.qd),
+                  rk4_combine(x.qq, k1.qq, k2.qq, k3.qq, k4.qq),
+                  rk4_combine(x.cu, k1.cu, k2.cu, k3.cu, k4.cu),
+                  rk4_combine(x.fr, k1.fr, k2.fr, k3.fr, k4.fr));
+        }
+        let e_in = 1.5 * fma(vd, x.qd, vq * x.qq);
+        // 5. DC bus in energy form
+        let pos_in = e_in > 0.0;
+        let take = min(e_cap, e_in);
+        let e_cap_a = e_cap - take;
+        let grid = select(0.0, e_in - take, pos_in);
+        var e_cap_n = select(e_cap - e_in, e_cap_a, pos_in);
+        let br_on = e_cap_n > P.e_max;
+        let br = select(0.0, e_cap_n - P.e_max, br_on);
+        e_cap_n = select(e_cap_n, P.e_max, br_on);
+        let i_sq = fma(x.id, x.id, x.iq * x.iq);
+        let finite = is_finite(x.th) && is_finite(x.w) && is_finite(x.id) && is_finite(x.iq) && is_finite(x.qd)
+            && is_finite(x.qq) && is_finite(x.cu) && is_finite(x.fr) && is_finite(e_cap_n);
+        if (!finite) {
+            status = STATUS_NONFINITE;
+            tick_out = k;
+            break;
+        } else if (i_sq > P.i_lim2) {
+            status = STATUS_OVERCURRENT;
+            tick_out = k;
+            break;
+        }
+        e_cap = e_cap_n;
+        let tq = abs(fma(P.k_rel, x.id, P.k_lambda) * x.iq);
+        if (meas) {
+            e_grid = e_grid + grid;
+            copper = fma(P.k15r, x.cu, copper);
+            friction = friction + x.fr;
+            brake = brake + br;
+            peak = max(peak, tq);
+            i2 = i2 + i_sq;
+            var s = ivs[ivb + idx];
+            s.x = select(s.x, tq, tq > s.x);
+            ivs[ivb + idx] = s;
+        }
+    }
+    let st = stored(x);
+    let n = f32(hd.n_ticks);
+    let inv_2n = 0.5 * recip(n);
+    let ms = i2 * inv_2n;
+    let rms = select(0.0, ms * rsqrt(select(1.0, ms, ms > 0.0)), ms > 0.0);
+    if (status != STATUS_OK) {
+        outs[ci] = Out(status, tick_out, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        return;
+    }
+    outs[ci] = Out(status, tick_out, e_grid, peak, track, rms, copper, friction, brake,
+                   st.x - start.x, st.y - start.y, st.z - start.z, e_cap - start.w, 0.0, 0.0, 0.0);
+}

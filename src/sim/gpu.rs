@@ -1,0 +1,337 @@
+//! GPU host side of the batched evaluator (wgpu): adapter selection, the
+//! arithmetic probe, buffers reused across calls, batches split to fit the
+//! device's limits, and errors turned into `Error::Device` for the caller's
+//! fallback.
+
+use super::batch::{ArithMode, BatchMachine, BatchOut, Candidates, Header, Out, Params};
+use crate::error::{Error, Result};
+use bytemuck::Zeroable;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use wgpu::util::DeviceExt;
+
+const KERNEL: &str = include_str!("../../shaders/cycle.wgsl");
+const PROBE: &str = include_str!("../../shaders/probe.wgsl");
+const WORKGROUP: u32 = 64;
+
+/// What `ecocam doctor` lists of an adapter.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+}
+
+impl From<&wgpu::AdapterInfo> for AdapterSummary {
+    fn from(i: &wgpu::AdapterInfo) -> Self {
+        AdapterSummary {
+            name: i.name.clone(),
+            backend: format!("{:?}", i.backend),
+            device_type: format!("{:?}", i.device_type),
+            driver: format!("{} {}", i.driver, i.driver_info).trim().to_string(),
+        }
+    }
+}
+
+fn instance() -> wgpu::Instance {
+    wgpu::Instance::new(wgpu::InstanceDescriptor { backends: wgpu::Backends::PRIMARY, ..wgpu::InstanceDescriptor::new_without_display_handle() })
+}
+
+/// Hardware first; llvmpipe and other software adapters last.
+fn rank(i: &wgpu::AdapterInfo) -> u32 {
+    match i.device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+/// All adapters of the primary backends (Vulkan, Metal, DX12), best first.
+pub fn adapters() -> Vec<AdapterSummary> {
+    let mut a = pollster::block_on(instance().enumerate_adapters(wgpu::Backends::PRIMARY));
+    a.sort_by_key(|x| rank(&x.get_info()));
+    a.iter().map(|x| AdapterSummary::from(&x.get_info())).collect()
+}
+
+struct Buffers {
+    params: wgpu::Buffer,
+    table: wgpu::Buffer,
+    table_data: Vec<[f32; 4]>,
+    headers: wgpu::Buffer,
+    pieces: wgpu::Buffer,
+    outs: wgpu::Buffer,
+    ivs: wgpu::Buffer,
+    read_outs: wgpu::Buffer,
+    read_ivs: wgpu::Buffer,
+    /// Capacities in elements: candidates, pieces, interval pairs.
+    cap: (u64, u64, u64),
+}
+
+/// A GPU ready to evaluate batches.
+pub struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pipeline: wgpu::ComputePipeline,
+    pub info: AdapterSummary,
+    /// What this adapter's `fma` and denormals do (probed at start).
+    pub arith: ArithMode,
+    bufs: Option<Buffers>,
+    max_binding: u64,
+    lost: Arc<AtomicBool>,
+}
+
+fn device_err(what: &str, e: impl std::fmt::Display) -> Error {
+    Error::Device(format!("{what}: {e}"))
+}
+
+impl Gpu {
+    /// Open the best adapter (or the first whose name contains `ECOCAM_ADAPTER`).
+    pub fn new() -> Result<Gpu> {
+        let inst = instance();
+        let mut all = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::PRIMARY));
+        all.sort_by_key(|x| rank(&x.get_info()));
+        if let Ok(want) = std::env::var("ECOCAM_ADAPTER") {
+            all.retain(|a| a.get_info().name.to_lowercase().contains(&want.to_lowercase()));
+        }
+        let adapter = all.into_iter().next().ok_or_else(|| Error::Device("no GPU adapter found (Vulkan, Metal or DX12)".into()))?;
+        let info = adapter.get_info();
+        let al = adapter.limits();
+        let limits = wgpu::Limits {
+            max_storage_buffer_binding_size: al.max_storage_buffer_binding_size,
+            max_buffer_size: al.max_buffer_size,
+            max_compute_workgroups_per_dimension: al.max_compute_workgroups_per_dimension,
+            ..wgpu::Limits::default()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("ecocam"),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| device_err("request_device", e))?;
+        let lost = Arc::new(AtomicBool::new(false));
+        let l2 = lost.clone();
+        device.set_device_lost_callback(move |_, _| l2.store(true, Ordering::SeqCst));
+        device.on_uncaptured_error(Arc::new(|e| eprintln!("ecocam: GPU error: {e}")));
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("cycle.wgsl"), source: wgpu::ShaderSource::Wgsl(KERNEL.into()) });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("cycle"),
+            layout: None,
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(device_err("shader", e));
+        }
+        let max_binding = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        let mut g = Gpu { device, queue, pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: None, max_binding, lost };
+        g.arith = g.probe()?;
+        Ok(g)
+    }
+
+    /// Run `shaders/probe.wgsl`: is `fma` fused, are denormals flushed?
+    fn probe(&self) -> Result<ArithMode> {
+        let d = &self.device;
+        let a = 1.0f32 + 2f32.powi(-12);
+        // fma(a, a, -1) keeps 2^-24 only when fused; 2^-70 squared is denormal.
+        let inp: [f32; 4] = [a, -1.0, 2f32.powi(-70), 0.0];
+        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("probe"), source: wgpu::ShaderSource::Wgsl(PROBE.into()) });
+        let p = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("probe"),
+            layout: None,
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: bytemuck::cast_slice(&inp), usage: wgpu::BufferUsages::STORAGE });
+        let ob = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false });
+        let rb = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
+        let bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &p.get_bind_group_layout(0),
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: ib.as_entire_binding() }, wgpu::BindGroupEntry { binding: 1, resource: ob.as_entire_binding() }],
+        });
+        let mut enc = d.create_command_encoder(&Default::default());
+        {
+            let mut cp = enc.begin_compute_pass(&Default::default());
+            cp.set_pipeline(&p);
+            cp.set_bind_group(0, &bg, &[]);
+            cp.dispatch_workgroups(1, 1, 1);
+        }
+        enc.copy_buffer_to_buffer(&ob, 0, &rb, 0, 16);
+        self.queue.submit([enc.finish()]);
+        let out: Vec<f32> = self.read_prefix(&rb, 16)?;
+        let fused = out[0].to_bits() == a.mul_add(a, -1.0).to_bits();
+        let unfused = out[0].to_bits() == (a * a - 1.0).to_bits();
+        if !fused && !unfused {
+            return Err(Error::Device(format!("fma probe gave {:e}: neither fused nor unfused IEEE arithmetic", out[0])));
+        }
+        Ok(ArithMode { fused_fma: fused, flush_denormals: out[1] == 0.0 })
+    }
+
+    fn ensure(&mut self, m: &BatchMachine, n: u64, pieces: u64, ivs: u64) {
+        let d = &self.device;
+        let fits = self.bufs.as_ref().is_some_and(|b| b.cap.0 >= n && b.cap.1 >= pieces && b.cap.2 >= ivs);
+        if !fits {
+            // Grow to at least double, so repeated calls with growing batches reallocate rarely.
+            let old = self.bufs.as_ref().map_or((0, 0, 0), |b| b.cap);
+            let cap = (n.max(old.0).max(64), pieces.max(old.1).max(64), ivs.max(old.2).max(64));
+            let storage = |label, size: u64, extra| {
+                d.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage: wgpu::BufferUsages::STORAGE | extra, mapped_at_creation: false })
+            };
+            let cd = wgpu::BufferUsages::COPY_DST;
+            let cs = wgpu::BufferUsages::COPY_SRC;
+            let read = |label, size| d.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage: wgpu::BufferUsages::MAP_READ | cd, mapped_at_creation: false });
+            let out_sz = cap.0 * std::mem::size_of::<Out>() as u64;
+            let iv_sz = cap.2 * 8;
+            self.bufs = Some(Buffers {
+                params: d.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("params"),
+                    size: std::mem::size_of::<Params>() as u64,
+                    usage: wgpu::BufferUsages::UNIFORM | cd,
+                    mapped_at_creation: false,
+                }),
+                table: storage("table", (m.table.len() * 16) as u64, cd),
+                table_data: vec![],
+                headers: storage("headers", cap.0 * std::mem::size_of::<Header>() as u64, cd),
+                pieces: storage("pieces", cap.1 * 32, cd),
+                outs: storage("outs", out_sz, cs),
+                ivs: storage("ivs", iv_sz, cs),
+                read_outs: read("read_outs", out_sz),
+                read_ivs: read("read_ivs", iv_sz),
+                cap,
+            });
+        }
+        let b = self.bufs.as_mut().unwrap();
+        if b.table_data != m.table {
+            if b.table.size() < (m.table.len() * 16) as u64 {
+                b.table = storage_buffer(d, "table", (m.table.len() * 16) as u64);
+            }
+            self.queue.write_buffer(&b.table, 0, bytemuck::cast_slice(&m.table));
+            b.table_data = m.table.clone();
+        }
+    }
+
+    /// Largest chunk (in candidates, from `start`) whose buffers fit one binding.
+    fn chunk_end(&self, c: &Candidates, start: usize, mi: u64) -> usize {
+        let mut end = start;
+        let mut pieces = 0u64;
+        let lim = self.max_binding;
+        while end < c.len() {
+            let np = c.headers[end].n_pieces as u64;
+            let n = (end - start + 1) as u64;
+            if (pieces + np) * 32 > lim || n * 64 > lim || n * mi * 8 > lim || n > 4_000_000 {
+                break;
+            }
+            pieces += np;
+            end += 1;
+        }
+        end.max(start + 1)
+    }
+
+    /// Evaluate a batch. Any device failure comes back as `Error::Device`;
+    /// the caller decides to fall back.
+    pub fn run(&mut self, m: &BatchMachine, c: &Candidates) -> Result<BatchOut> {
+        if self.lost.load(Ordering::SeqCst) {
+            return Err(Error::Device("the GPU device was lost".into()));
+        }
+        let mi = c.max_intervals().max(1);
+        let mut out = Vec::with_capacity(c.len());
+        let mut intervals = Vec::with_capacity(c.len() * mi);
+        let mut start = 0;
+        while start < c.len() {
+            let end = self.chunk_end(c, start, mi as u64);
+            let (o, iv) = self.run_chunk(m, c, start, end, mi)?;
+            out.extend_from_slice(&o);
+            intervals.extend_from_slice(&iv);
+            start = end;
+        }
+        Ok(BatchOut { out, intervals, max_intervals: mi })
+    }
+
+    fn run_chunk(&mut self, m: &BatchMachine, c: &Candidates, start: usize, end: usize, mi: usize) -> Result<(Vec<Out>, Vec<[f32; 2]>)> {
+        let n = end - start;
+        let p0 = c.headers[start].first_piece as usize;
+        let p1 = c.headers[end - 1].first_piece as usize + c.headers[end - 1].n_pieces as usize;
+        let headers: Vec<Header> = c.headers[start..end].iter().map(|h| Header { first_piece: h.first_piece - p0 as u32, ..*h }).collect();
+        let mut params = m.params;
+        params.n_candidates = n as u32;
+        params.max_intervals = mi as u32;
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        self.ensure(m, n as u64, (p1 - p0) as u64, (n * mi) as u64);
+        let b = self.bufs.as_ref().unwrap();
+        let q = &self.queue;
+        q.write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
+        q.write_buffer(&b.headers, 0, bytemuck::cast_slice(&headers));
+        q.write_buffer(&b.pieces, 0, bytemuck::cast_slice(&c.pieces[p0..p1]));
+        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &self.pipeline.get_bind_group_layout(0),
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: b.params.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: b.table.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 2, resource: b.headers.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 3, resource: b.pieces.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 4, resource: b.outs.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 5, resource: b.ivs.as_entire_binding() },
+            ],
+        });
+        let groups = (n as u32).div_ceil(WORKGROUP);
+        let gx = groups.min(65_535);
+        let gy = groups.div_ceil(gx);
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        {
+            let mut cp = enc.begin_compute_pass(&Default::default());
+            cp.set_pipeline(&self.pipeline);
+            cp.set_bind_group(0, &bg, &[]);
+            cp.dispatch_workgroups(gx, gy, 1);
+        }
+        let out_bytes = (n * std::mem::size_of::<Out>()) as u64;
+        let iv_bytes = (n * mi * 8) as u64;
+        enc.copy_buffer_to_buffer(&b.outs, 0, &b.read_outs, 0, out_bytes);
+        enc.copy_buffer_to_buffer(&b.ivs, 0, &b.read_ivs, 0, iv_bytes);
+        q.submit([enc.finish()]);
+        if let Some(e) = pollster::block_on(val.pop()) {
+            drop(oom);
+            return Err(device_err("validation", e));
+        }
+        if let Some(e) = pollster::block_on(oom.pop()) {
+            return Err(device_err("out of memory", e));
+        }
+        let o = self.read_prefix::<Out>(&b.read_outs, out_bytes)?;
+        let iv = self.read_prefix::<[f32; 2]>(&b.read_ivs, iv_bytes)?;
+        if self.lost.load(Ordering::SeqCst) {
+            return Err(Error::Device("the GPU device was lost".into()));
+        }
+        Ok((o, iv))
+    }
+
+    fn read_prefix<T: bytemuck::Pod + Zeroable>(&self, b: &wgpu::Buffer, bytes: u64) -> Result<Vec<T>> {
+        let slice = b.slice(..bytes);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| device_err("poll", e))?;
+        rx.recv().map_err(|e| device_err("map", e))?.map_err(|e| device_err("map", e))?;
+        let v = bytemuck::cast_slice(&slice.get_mapped_range().map_err(|e| device_err("map range", e))?).to_vec();
+        b.unmap();
+        Ok(v)
+    }
+}
+
+fn storage_buffer(d: &wgpu::Device, label: &str, size: u64) -> wgpu::Buffer {
+    d.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}

@@ -1,0 +1,191 @@
+//! Lane vectors for the CPU batch kernel: `V` holds one f32 per candidate of a
+//! chunk; every operation is a plain loop over lanes that the compiler turns
+//! into SIMD. The arithmetic mode `A` fixes what `fma` means, so the CPU kernel
+//! can reproduce a GPU whose `fma` is fused (hardware) or not (llvmpipe).
+
+use std::ops::{Add, Mul, Neg, Sub};
+
+pub const LANES: usize = 8;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(32))]
+pub struct V(pub [f32; LANES]);
+
+/// Meaning of `fma(a, b, c)`.
+pub trait Arith: Copy + Send + Sync + 'static {
+    const FUSED: bool;
+    fn fma(a: f32, b: f32, c: f32) -> f32;
+}
+
+/// IEEE fused multiply-add: one rounding.
+#[derive(Clone, Copy)]
+pub struct Fused;
+/// Multiply, round, add, round: what llvmpipe's WGSL `fma` does.
+#[derive(Clone, Copy)]
+pub struct Unfused;
+
+impl Arith for Fused {
+    const FUSED: bool = true;
+    #[inline(always)]
+    fn fma(a: f32, b: f32, c: f32) -> f32 {
+        a.mul_add(b, c)
+    }
+}
+
+impl Arith for Unfused {
+    const FUSED: bool = false;
+    #[inline(always)]
+    fn fma(a: f32, b: f32, c: f32) -> f32 {
+        a * b + c
+    }
+}
+
+macro_rules! lanewise {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for V {
+            type Output = V;
+            #[inline(always)]
+            fn $f(self, o: V) -> V {
+                let mut r = [0.0; LANES];
+                for l in 0..LANES {
+                    r[l] = self.0[l] $op o.0[l];
+                }
+                V(r)
+            }
+        }
+    };
+}
+lanewise!(Add, add, +);
+lanewise!(Sub, sub, -);
+lanewise!(Mul, mul, *);
+
+impl Neg for V {
+    type Output = V;
+    #[inline(always)]
+    fn neg(self) -> V {
+        self.map(|x| -x)
+    }
+}
+
+/// A lane mask.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct M(pub [bool; LANES]);
+
+impl M {
+    #[inline(always)]
+    pub fn any(self) -> bool {
+        self.0.iter().any(|b| *b)
+    }
+    #[inline(always)]
+    pub fn and(self, o: M) -> M {
+        let mut r = [false; LANES];
+        for l in 0..LANES {
+            r[l] = self.0[l] && o.0[l];
+        }
+        M(r)
+    }
+}
+
+impl V {
+    #[inline(always)]
+    pub fn splat(x: f32) -> V {
+        V([x; LANES])
+    }
+    #[inline(always)]
+    pub fn map(self, f: impl Fn(f32) -> f32) -> V {
+        let mut r = [0.0; LANES];
+        for l in 0..LANES {
+            r[l] = f(self.0[l]);
+        }
+        V(r)
+    }
+    #[inline(always)]
+    pub fn zip(self, o: V, f: impl Fn(f32, f32) -> f32) -> V {
+        let mut r = [0.0; LANES];
+        for l in 0..LANES {
+            r[l] = f(self.0[l], o.0[l]);
+        }
+        V(r)
+    }
+    #[inline(always)]
+    pub fn fma<A: Arith>(a: V, b: V, c: V) -> V {
+        let mut r = [0.0; LANES];
+        for l in 0..LANES {
+            r[l] = A::fma(a.0[l], b.0[l], c.0[l]);
+        }
+        V(r)
+    }
+    /// WGSL `min`/`max` on non-NaN inputs.
+    #[inline(always)]
+    pub fn min(self, o: V) -> V {
+        self.zip(o, |a, b| if b < a { b } else { a })
+    }
+    #[inline(always)]
+    pub fn max(self, o: V) -> V {
+        self.zip(o, |a, b| if b > a { b } else { a })
+    }
+    #[inline(always)]
+    pub fn abs(self) -> V {
+        self.map(f32::abs)
+    }
+    #[inline(always)]
+    pub fn floor(self) -> V {
+        self.map(f32::floor)
+    }
+    #[inline(always)]
+    pub fn gt(self, o: V) -> M {
+        let mut r = [false; LANES];
+        for l in 0..LANES {
+            r[l] = self.0[l] > o.0[l];
+        }
+        M(r)
+    }
+    #[inline(always)]
+    pub fn ge(self, o: V) -> M {
+        let mut r = [false; LANES];
+        for l in 0..LANES {
+            r[l] = self.0[l] >= o.0[l];
+        }
+        M(r)
+    }
+    #[inline(always)]
+    pub fn lt(self, o: V) -> M {
+        o.gt(self)
+    }
+    /// WGSL `select(f, t, m)`: `t` where `m`, else `f`.
+    #[inline(always)]
+    pub fn select(f: V, t: V, m: M) -> V {
+        let mut r = [0.0; LANES];
+        for l in 0..LANES {
+            r[l] = if m.0[l] { t.0[l] } else { f.0[l] };
+        }
+        V(r)
+    }
+    /// `1/x` for positive normal `x`: integer seed and three Newton steps
+    /// (no division, so every backend gets the same bits).
+    #[inline(always)]
+    pub fn recip<A: Arith>(x: V) -> V {
+        let mut y = V([0.0; LANES]);
+        for l in 0..LANES {
+            y.0[l] = f32::from_bits(0x7EF3_11C3u32.wrapping_sub(x.0[l].to_bits()));
+        }
+        for _ in 0..3 {
+            let e = V::fma::<A>(-x, y, V::splat(1.0));
+            y = V::fma::<A>(y, e, y);
+        }
+        y
+    }
+    /// `1/sqrt(x)` for positive normal `x`: integer seed and three Newton steps.
+    #[inline(always)]
+    pub fn rsqrt<A: Arith>(x: V) -> V {
+        let mut y = V([0.0; LANES]);
+        for l in 0..LANES {
+            y.0[l] = f32::from_bits(0x5F37_59DFu32.wrapping_sub(x.0[l].to_bits() >> 1));
+        }
+        for _ in 0..3 {
+            let t = (x * y) * y;
+            y = y * V::fma::<A>(V::splat(-0.5), t, V::splat(1.5));
+        }
+        y
+    }
+}
