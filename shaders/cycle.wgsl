@@ -9,6 +9,12 @@
 //   reciprocals from integer seeds, a mechanism table;
 // - reductions in tick order, one invocation per candidate;
 // - min/max only on non-NaN values; no float->int conversion (bit tricks).
+//
+// A dispatch advances every candidate by at most P.slice ticks and keeps the
+// whole loop state in `states`: llvmpipe ends any invocation after 65535 loop
+// iterations in all (its loop limiter), and long dispatches stall hardware
+// GPUs. The host issues dispatches until every candidate is done; saving and
+// restoring f32 state changes no bit, so the CPU kernel runs one long loop.
 
 struct Params {
     tab_n: u32, n_sub: u32, pos_every: u32, vel_every: u32,
@@ -21,7 +27,7 @@ struct Params {
     ki_vel_tv: f32, kp_cur: f32, ki_cur_ti: f32, t_i: f32,
     h: f32, h_half: f32, h_sixth: f32, v_lim: f32,
     v_lim2: f32, e_max: f32, warmup: u32, n_candidates: u32,
-    max_intervals: u32, pad0: u32, pad1: u32, pad2: u32,
+    max_intervals: u32, slice: u32, pad1: u32, pad2: u32,
 }
 
 struct Header {
@@ -48,27 +54,43 @@ struct Out {
 @group(0) @binding(3) var<storage, read> pieces: array<Piece>;
 @group(0) @binding(4) var<storage, read_write> outs: array<Out>;
 @group(0) @binding(5) var<storage, read_write> ivs: array<vec2<f32>>;
+@group(0) @binding(6) var<storage, read_write> states: array<Loop>;
+
+// Everything the tick loop carries from one tick to the next.
+struct Loop {
+    th: f32, w: f32, id: f32, iq: f32,
+    i_v: f32, i_d_int: f32, i_q_int: f32, w_ref: f32,
+    iq_ref: f32, e_cap: f32, e_grid: f32, copper: f32,
+    friction: f32, brake: f32, peak: f32, track: f32,
+    i2: f32, st_k: f32, st_p: f32, st_m: f32,
+    st_c: f32, pad0: f32, pad1: f32, pad2: f32,
+    k_next: u32, cur: u32, status: u32, tick_out: u32,
+    pad3: u32, pad4: u32, pad5: u32, pad6: u32,
+}
 
 const STATUS_OK: u32 = 0u;
 const STATUS_NONFINITE: u32 = 1u;
 const STATUS_OVERCURRENT: u32 = 2u;
 
+// Newton steps written out: no loops, which llvmpipe's limiter would count.
+fn recip_step(x: f32, y: f32) -> f32 {
+    let e = fma(-x, y, 1.0);
+    return fma(y, e, y);
+}
+
 fn recip(x: f32) -> f32 {
-    var y = bitcast<f32>(0x7EF311C3u - bitcast<u32>(x));
-    for (var i = 0; i < 3; i++) {
-        let e = fma(-x, y, 1.0);
-        y = fma(y, e, y);
-    }
-    return y;
+    let y = bitcast<f32>(0x7EF311C3u - bitcast<u32>(x));
+    return recip_step(x, recip_step(x, recip_step(x, y)));
+}
+
+fn rsqrt_step(x: f32, y: f32) -> f32 {
+    let t = (x * y) * y;
+    return y * fma(-0.5, t, 1.5);
 }
 
 fn rsqrt(x: f32) -> f32 {
-    var y = bitcast<f32>(0x5F3759DFu - (bitcast<u32>(x) >> 1u));
-    for (var i = 0; i < 3; i++) {
-        let t = (x * y) * y;
-        y = y * fma(-0.5, t, 1.5);
-    }
-    return y;
+    let y = bitcast<f32>(0x5F3759DFu - (bitcast<u32>(x) >> 1u));
+    return rsqrt_step(x, rsqrt_step(x, rsqrt_step(x, y)));
 }
 
 fn table_index(fl: f32, mask: u32) -> u32 {
@@ -177,39 +199,47 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let hd = headers[ci];
     let mi = P.max_intervals;
     let ivb = ci * mi;
-    for (var q = 0u; q < mi; q++) {
-        ivs[ivb + q] = vec2<f32>(0.0, 0.0);
-    }
     let total = hd.n_ticks * (P.warmup + 1u);
     let first_measured = hd.n_ticks * P.warmup;
-    var cur = hd.first_piece;
-
-    let l0 = law(hd, 0.0, cur);
-    cur = l0.cur;
-    let th0 = l0.th;
-    let dw0 = mech(th0).z;
-    let iq0 = dw0 * P.inv_k_lambda;
-    var x = S(th0, 0.0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0);
-    var i_v = iq0;
-    var i_d_int = 0.0;
-    var i_q_int = P.rs * iq0;
-    var w_ref = 0.0;
-    var iq_ref = iq0;
-    var e_cap = 0.0;
-    var e_grid = 0.0;
-    var copper = 0.0;
-    var friction = 0.0;
-    var brake = 0.0;
-    var peak = 0.0;
-    var track = 0.0;
-    var i2 = 0.0;
-    var start = vec4<f32>(0.0, 0.0, 0.0, 0.0);
-    var status = STATUS_OK;
-    var tick_out = 0u;
+    var L = states[ci];
+    if (L.k_next == 0u) {
+        // First slice: static equilibrium at θ*(0).
+        for (var q = 0u; q < mi; q++) {
+            ivs[ivb + q] = vec2<f32>(0.0, 0.0);
+        }
+        let l0 = law(hd, 0.0, hd.first_piece);
+        let th0 = l0.th;
+        let dw0 = mech(th0).z;
+        let iq0 = dw0 * P.inv_k_lambda;
+        L = Loop(th0, 0.0, 0.0, iq0, iq0, 0.0, P.rs * iq0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0u, l0.cur, STATUS_OK, 0u, 0u, 0u, 0u, 0u);
+    } else if (L.k_next >= total || L.status != STATUS_OK) {
+        return;
+    }
+    var x = S(L.th, L.w, L.id, L.iq, 0.0, 0.0, 0.0, 0.0);
+    var i_v = L.i_v;
+    var i_d_int = L.i_d_int;
+    var i_q_int = L.i_q_int;
+    var w_ref = L.w_ref;
+    var iq_ref = L.iq_ref;
+    var e_cap = L.e_cap;
+    var e_grid = L.e_grid;
+    var copper = L.copper;
+    var friction = L.friction;
+    var brake = L.brake;
+    var peak = L.peak;
+    var track = L.track;
+    var i2 = L.i2;
+    var start = vec4<f32>(L.st_k, L.st_p, L.st_m, L.st_c);
+    var status = L.status;
+    var tick_out = L.tick_out;
+    var cur = L.cur;
     let h = P.h;
     let hh = P.h_half;
+    let k_end = min(total, L.k_next + P.slice);
+    var k = L.k_next;
 
-    for (var k = 0u; k < total; k++) {
+    for (; k < k_end; k++) {
         let meas = k >= first_measured;
         let t = f32(k) * P.t_i;
         let lw = law(hd, t, cur);
@@ -309,6 +339,16 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             ivs[ivb + idx] = s;
         }
     }
+    if (status == STATUS_OK && k < total) {
+        // Slice done, cycle not: keep the state for the next dispatch.
+        states[ci] = Loop(x.th, x.w, x.id, x.iq, i_v, i_d_int, i_q_int, w_ref, iq_ref, e_cap, e_grid, copper,
+                          friction, brake, peak, track, i2, start.x, start.y, start.z, start.w, 0.0, 0.0, 0.0,
+                          k, cur, status, tick_out, 0u, 0u, 0u, 0u);
+        return;
+    }
+    // Finished (or diverged): mark done for later dispatches, write the result.
+    states[ci].k_next = total;
+    states[ci].status = status;
     let st = stored(x);
     let n = f32(hd.n_ticks);
     let inv_2n = 0.5 * recip(n);

@@ -9,6 +9,7 @@ pub mod error;
 pub mod law;
 pub mod machine;
 pub mod report;
+pub mod rng;
 pub mod sim;
 
 pub use error::{Error, Result};

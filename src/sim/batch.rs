@@ -73,7 +73,9 @@ pub struct Params {
     pub warmup: u32,
     pub n_candidates: u32,
     pub max_intervals: u32,
-    pub _pad: [u32; 3],
+    /// Ticks per GPU dispatch (see cycle.wgsl); the CPU kernel ignores it.
+    pub slice: u32,
+    pub _pad: [u32; 2],
 }
 
 /// One candidate's cycle. Layout shared with WGSL (`struct Header`).
@@ -198,7 +200,10 @@ impl BatchMachine {
             warmup: m.warmup_cycles,
             n_candidates: 0,
             max_intervals: 0,
-            _pad: [0; 3],
+            // llvmpipe stops an invocation after 65535 loop iterations: a tick
+            // costs 1 + n_sub of them, plus piece steps of the law.
+            slice: (24_576 / (d.n_sub + 2)).max(16),
+            _pad: [0; 2],
         };
         assert_eq!(table.len(), 2 * params.tab_n as usize);
         BatchMachine { params, table, t_i: d.t_i }

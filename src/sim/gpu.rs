@@ -13,6 +13,8 @@ use wgpu::util::DeviceExt;
 const KERNEL: &str = include_str!("../../shaders/cycle.wgsl");
 const PROBE: &str = include_str!("../../shaders/probe.wgsl");
 const WORKGROUP: u32 = 64;
+/// Size of the WGSL `Loop` struct: the per-candidate state kept between dispatches.
+const STATE_BYTES: u64 = 128;
 
 /// What `ecocam doctor` lists of an adapter.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -64,6 +66,7 @@ struct Buffers {
     pieces: wgpu::Buffer,
     outs: wgpu::Buffer,
     ivs: wgpu::Buffer,
+    states: wgpu::Buffer,
     read_outs: wgpu::Buffer,
     read_ivs: wgpu::Buffer,
     /// Capacities in elements: candidates, pieces, interval pairs.
@@ -81,6 +84,61 @@ pub struct Gpu {
     bufs: Option<Buffers>,
     max_binding: u64,
     lost: Arc<AtomicBool>,
+    /// Shaders loaded as SPIR-V with every float operation `NoContraction`.
+    pub exact: bool,
+}
+
+/// Storage bindings of the kernel: (binding, read-only); binding 0 is the uniform.
+const KERNEL_BINDINGS: [(u32, bool); 6] = [(1, true), (2, true), (3, true), (4, false), (5, false), (6, false)];
+const PROBE_BINDINGS: [(u32, bool); 2] = [(0, true), (1, false)];
+
+/// A compute pipeline with an explicit layout (passthrough modules carry no
+/// reflection), from decorated SPIR-V when `exact`, else from WGSL.
+fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, storage: &[(u32, bool)], exact: bool) -> Result<wgpu::ComputePipeline> {
+    let mut entries: Vec<wgpu::BindGroupLayoutEntry> = storage
+        .iter()
+        .map(|&(binding, read_only)| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only }, has_dynamic_offset: false, min_binding_size: None },
+            count: None,
+        })
+        .collect();
+    if !storage.iter().any(|s| s.0 == 0) {
+        entries.insert(
+            0,
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
+                count: None,
+            },
+        );
+    }
+    let bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(name), entries: &entries });
+    let layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some(name), bind_group_layouts: &[Some(&bgl)], immediate_size: 0 });
+    let module = if exact {
+        let words = super::spirv::compile(wgsl, name)?;
+        let desc = wgpu::ShaderModuleDescriptorPassthrough {
+            label: Some(name),
+            spirv: Some(std::borrow::Cow::Owned(words)),
+            entry_points: std::borrow::Cow::Owned(vec![wgpu::PassthroughShaderEntryPoint { name: std::borrow::Cow::Borrowed("main"), workgroup_size: (0, 0, 0) }]),
+            ..Default::default()
+        };
+        // SAFETY: the SPIR-V comes from naga's validated module with bounds
+        // checks; only NoContraction decorations were added.
+        unsafe { d.create_shader_module_passthrough(desc) }
+    } else {
+        d.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(name), source: wgpu::ShaderSource::Wgsl(wgsl.into()) })
+    };
+    Ok(d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(name),
+        layout: Some(&layout),
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    }))
 }
 
 fn device_err(what: &str, e: impl std::fmt::Display) -> Error {
@@ -105,9 +163,12 @@ impl Gpu {
             max_compute_workgroups_per_dimension: al.max_compute_workgroups_per_dimension,
             ..wgpu::Limits::default()
         };
+        let exact = adapter.features().contains(wgpu::Features::PASSTHROUGH_SHADERS) && std::env::var("ECOCAM_NO_PASSTHROUGH").is_err();
+        let required_features = if exact { wgpu::Features::PASSTHROUGH_SHADERS } else { wgpu::Features::empty() };
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("ecocam"),
             required_limits: limits.clone(),
+            required_features,
             ..Default::default()
         }))
         .map_err(|e| device_err("request_device", e))?;
@@ -116,20 +177,12 @@ impl Gpu {
         device.set_device_lost_callback(move |_, _| l2.store(true, Ordering::SeqCst));
         device.on_uncaptured_error(Arc::new(|e| eprintln!("ecocam: GPU error: {e}")));
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("cycle.wgsl"), source: wgpu::ShaderSource::Wgsl(KERNEL.into()) });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("cycle"),
-            layout: None,
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let pipeline = make_pipeline(&device, KERNEL, "cycle.wgsl", &KERNEL_BINDINGS, exact)?;
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(device_err("shader", e));
         }
         let max_binding = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
-        let mut g = Gpu { device, queue, pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: None, max_binding, lost };
+        let mut g = Gpu { device, queue, pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: None, max_binding, lost, exact };
         g.arith = g.probe()?;
         Ok(g)
     }
@@ -140,15 +193,7 @@ impl Gpu {
         let a = 1.0f32 + 2f32.powi(-12);
         // fma(a, a, -1) keeps 2^-24 only when fused; 2^-70 squared is denormal.
         let inp: [f32; 4] = [a, -1.0, 2f32.powi(-70), 0.0];
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("probe"), source: wgpu::ShaderSource::Wgsl(PROBE.into()) });
-        let p = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("probe"),
-            layout: None,
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let p = make_pipeline(d, PROBE, "probe.wgsl", &PROBE_BINDINGS, self.exact)?;
         let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: bytemuck::cast_slice(&inp), usage: wgpu::BufferUsages::STORAGE });
         let ob = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false });
         let rb = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
@@ -203,6 +248,7 @@ impl Gpu {
                 pieces: storage("pieces", cap.1 * 32, cd),
                 outs: storage("outs", out_sz, cs),
                 ivs: storage("ivs", iv_sz, cs),
+                states: storage("states", cap.0 * STATE_BYTES, cd),
                 read_outs: read("read_outs", out_sz),
                 read_ivs: read("read_ivs", iv_sz),
                 cap,
@@ -226,7 +272,7 @@ impl Gpu {
         while end < c.len() {
             let np = c.headers[end].n_pieces as u64;
             let n = (end - start + 1) as u64;
-            if (pieces + np) * 32 > lim || n * 64 > lim || n * mi * 8 > lim || n > 4_000_000 {
+            if (pieces + np) * 32 > lim || n * STATE_BYTES > lim || n * mi * 8 > lim || n > 4_000_000 {
                 break;
             }
             pieces += np;
@@ -281,17 +327,25 @@ impl Gpu {
                 wgpu::BindGroupEntry { binding: 3, resource: b.pieces.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 4, resource: b.outs.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 5, resource: b.ivs.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 6, resource: b.states.as_entire_binding() },
             ],
         });
         let groups = (n as u32).div_ceil(WORKGROUP);
         let gx = groups.min(65_535);
         let gy = groups.div_ceil(gx);
+        let max_total = headers.iter().map(|h| h.n_ticks as u64 * (params.warmup as u64 + 1)).max().unwrap_or(0);
+        let dispatches = max_total.div_ceil(params.slice as u64).max(1);
         let mut enc = self.device.create_command_encoder(&Default::default());
+        enc.clear_buffer(&b.states, 0, Some(n as u64 * STATE_BYTES));
         {
+            // Each dispatch advances every candidate by one slice of ticks;
+            // WebGPU orders the dispatches' storage accesses.
             let mut cp = enc.begin_compute_pass(&Default::default());
             cp.set_pipeline(&self.pipeline);
             cp.set_bind_group(0, &bg, &[]);
-            cp.dispatch_workgroups(gx, gy, 1);
+            for _ in 0..dispatches {
+                cp.dispatch_workgroups(gx, gy, 1);
+            }
         }
         let out_bytes = (n * std::mem::size_of::<Out>()) as u64;
         let iv_bytes = (n * mi * 8) as u64;

@@ -1,11 +1,14 @@
 //! Simulation of one machine cycle (spec virtual-prototype.md): the f64
 //! reference (the truth the batch backends are checked against).
 
+pub mod backend;
 pub mod batch;
 pub mod gpu;
 pub mod lanes;
 pub mod reference;
+pub mod spirv;
 
+pub use backend::{Backend, Evaluator};
 pub use reference::simulate;
 
 use serde::Serialize;

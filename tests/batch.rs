@@ -1,0 +1,229 @@
+//! The batched evaluator: shared layouts, CPU-GPU bit equality, thread-count
+//! invariance, agreement with the f64 reference, divergence reports.
+
+use ecocam::law::{LawSpec, Profile};
+use ecocam::machine::Machine;
+use ecocam::sim::backend::random_laws;
+use ecocam::sim::batch::*;
+use ecocam::sim::{simulate, SimOptions};
+use std::mem::{offset_of, size_of};
+
+fn batch(m: &Machine, laws: &[ecocam::law::MotionLaw]) -> (BatchMachine, Candidates) {
+    let bm = BatchMachine::new(m);
+    let mut c = Candidates::default();
+    for l in laws {
+        c.push(l, m.drive.t_i).unwrap();
+    }
+    (bm, c)
+}
+
+/// Field names of a WGSL struct, in order.
+fn wgsl_fields(src: &str, name: &str) -> Vec<String> {
+    let start = src.find(&format!("struct {name} {{")).unwrap_or_else(|| panic!("struct {name}"));
+    let body = &src[start..src[start..].find('}').unwrap() + start];
+    let body = &body[body.find('{').unwrap() + 1..];
+    // Fields are `name: type`; a comma inside `array<f32, 6>` starts no field.
+    body.split(',').filter(|f| f.contains(':')).filter_map(|f| f.split(':').next()).map(|s| s.trim().to_string()).collect()
+}
+
+#[test]
+fn shared_struct_layouts_match_the_shader() {
+    let src = include_str!("../shaders/cycle.wgsl");
+    assert_eq!(size_of::<Params>(), 176);
+    assert_eq!(size_of::<Params>() % 16, 0, "uniform buffers bind in 16-byte units");
+    assert_eq!(size_of::<Header>(), 32);
+    assert_eq!(size_of::<Piece>(), 32);
+    assert_eq!(size_of::<Out>(), 64);
+    let params = wgsl_fields(src, "Params");
+    assert_eq!(params.len(), 44);
+    // Every Rust field sits at 4 × its index in the WGSL struct.
+    let rust = [
+        ("tab_n", offset_of!(Params, tab_n)),
+        ("tab_scale", offset_of!(Params, tab_scale)),
+        ("k_lambda", offset_of!(Params, k_lambda)),
+        ("p_lq", offset_of!(Params, p_lq)),
+        ("k15r", offset_of!(Params, k15r)),
+        ("i_lim2", offset_of!(Params, i_lim2)),
+        ("t_i", offset_of!(Params, t_i)),
+        ("h_sixth", offset_of!(Params, h_sixth)),
+        ("v_lim2", offset_of!(Params, v_lim2)),
+        ("e_max", offset_of!(Params, e_max)),
+        ("warmup", offset_of!(Params, warmup)),
+        ("n_candidates", offset_of!(Params, n_candidates)),
+        ("max_intervals", offset_of!(Params, max_intervals)),
+        ("slice", offset_of!(Params, slice)),
+    ];
+    for (name, off) in rust {
+        let i = params.iter().position(|f| f == name).unwrap_or_else(|| panic!("WGSL Params lacks {name}"));
+        assert_eq!(4 * i, off, "Params.{name}");
+    }
+    let header = wgsl_fields(src, "Header");
+    assert_eq!(header, ["first_piece", "n_pieces", "n_ticks", "pad0", "period", "inv_period", "advance", "pad1"]);
+    assert_eq!(offset_of!(Header, period), 16);
+    assert_eq!(offset_of!(Header, advance), 24);
+    assert_eq!(wgsl_fields(src, "Piece"), ["c", "t_start", "inv_h"]);
+    assert_eq!(offset_of!(Piece, t_start), 24);
+    let out = wgsl_fields(src, "Out");
+    assert_eq!(&out[..13], ["status", "tick", "energy", "peak_torque", "max_track", "rms_current", "copper", "friction", "brake", "kinetic", "potential", "magnetic", "capacitor"]);
+    assert_eq!(offset_of!(Out, energy), 8);
+    assert_eq!(offset_of!(Out, capacitor), 48);
+}
+
+/// f32 batch against the f64 reference. Tolerances: candidates inside the
+/// torque limit 1e-4 (energy, peak torque, RMS current) and 1e-3 or 1e-6 rad
+/// (tracking); candidates that drive the velocity loop into its current limit
+/// switch on a threshold, where one rounding can flip a tick's decision, so
+/// they get 1e-3 and 1e-2. Per-interval maxima: a tick within f32 rounding of a
+/// knot may fall on either side, so 98 % of them to 1e-4, all to 1e-2.
+/// Torques also get an absolute floor: the position loop turns one f32 ulp of
+/// θ (2.4e-7 rad near 1 rad) into K_P^p K_P^v k_T ulp ≈ 6e-4 N m of current
+/// reference, so a peak torque cannot agree better than about 1e-3 N m.
+#[test]
+fn f32_batch_agrees_with_the_f64_reference() {
+    let m = Machine::reference();
+    let laws = random_laws(48, 7);
+    let (bm, c) = batch(&m, &laws);
+    let reference: Vec<_> = laws.iter().map(|l| simulate(&m, l, &SimOptions::default()).unwrap()).collect();
+    let saturated = |r: &ecocam::sim::SimResult| r.peak_torque_nm >= m.motor.m_max;
+    let n_sat = reference.iter().filter(|r| saturated(r)).count();
+    assert!(n_sat > 0 && n_sat < laws.len(), "both kinds of candidate are covered ({n_sat} saturated)");
+    for mode in [ArithMode::default(), ArithMode { fused_fma: false, flush_denormals: false }] {
+        let out = run_cpu(&bm, &c, mode);
+        let (mut worst, mut worst_sat) = ([0.0f64; 3], [0.0f64; 3]);
+        let (mut iv_total, mut iv_loose) = (0, 0);
+        for (i, r) in reference.iter().enumerate() {
+            let b = out.result(i, &c).unwrap();
+            let sat = saturated(r);
+            let (tol, tol_t) = if sat { (1e-3, 1e-2) } else { (1e-4, 1e-3) };
+            let de = (b.energy_j - r.energy_j).abs() / r.energy_j;
+            const TORQUE_FLOOR: f64 = 2e-3;
+            let dp = ((b.peak_torque_nm - r.peak_torque_nm).abs() - TORQUE_FLOOR).max(0.0) / r.peak_torque_nm;
+            let dt = (b.max_tracking_error_rad - r.max_tracking_error_rad).abs();
+            assert!(de < tol, "candidate {i}: energy {} vs {}", b.energy_j, r.energy_j);
+            assert!(dp < tol, "candidate {i}: peak torque {} vs {}", b.peak_torque_nm, r.peak_torque_nm);
+            assert!(dt < tol_t * r.max_tracking_error_rad || dt < 1e-6, "candidate {i}: tracking {} vs {}", b.max_tracking_error_rad, r.max_tracking_error_rad);
+            assert!((b.rms_current_a - r.rms_current_a).abs() < tol * r.rms_current_a);
+            // The ledger closes in f32 too, to f32 summation error.
+            assert!(b.ledger_residual_j.abs() < 2e-5 * b.energy_j, "candidate {i}: residual {}", b.ledger_residual_j);
+            for (x, y) in b.intervals.iter().zip(&r.intervals) {
+                let d = ((x.peak_torque_nm - y.peak_torque_nm).abs() - TORQUE_FLOOR).max(0.0) / r.peak_torque_nm;
+                assert!(d < 1e-2, "candidate {i} interval {}/{}: {} vs {}", x.segment, x.index, x.peak_torque_nm, y.peak_torque_nm);
+                iv_total += 1;
+                iv_loose += (d > 1e-4) as usize;
+            }
+            let w = if sat { &mut worst_sat } else { &mut worst };
+            w[0] = w[0].max(de);
+            w[1] = w[1].max(dp);
+            w[2] = w[2].max(dt / r.max_tracking_error_rad);
+        }
+        assert!(iv_loose * 50 <= iv_total, "{iv_loose} of {iv_total} interval maxima beyond 1e-4");
+        eprintln!(
+            "{mode:?}: max relative difference vs f64 (energy, peak torque, tracking): inside the torque limit {:.1e} {:.1e} {:.1e}, saturated {:.1e} {:.1e} {:.1e}; interval maxima beyond 1e-4: {iv_loose}/{iv_total}",
+            worst[0], worst[1], worst[2], worst_sat[0], worst_sat[1], worst_sat[2]
+        );
+    }
+}
+
+#[test]
+fn cpu_batch_is_identical_for_any_thread_count() {
+    let m = Machine::reference();
+    let laws = random_laws(67, 11);
+    let (bm, c) = batch(&m, &laws);
+    for mode in [ArithMode::default(), ArithMode { fused_fma: false, flush_denormals: false }] {
+        let runs: Vec<BatchOut> = [1, 2, 7]
+            .iter()
+            .map(|&t| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap().install(|| run_cpu(&bm, &c, mode)))
+            .collect();
+        assert_eq!(runs[0].mismatches(&runs[1]), (0, None));
+        assert_eq!(runs[0].mismatches(&runs[2]), (0, None));
+    }
+}
+
+#[test]
+fn a_candidate_does_not_depend_on_its_batch_neighbours() {
+    let m = Machine::reference();
+    let laws = random_laws(13, 5);
+    let (bm, c) = batch(&m, &laws);
+    let all = run_cpu(&bm, &c, ArithMode::default());
+    for i in [0, 7, 12] {
+        let (_, one) = batch(&m, &laws[i..i + 1]);
+        let o = run_cpu(&bm, &one, ArithMode::default());
+        assert_eq!(o.out[0], all.out[i], "candidate {i}");
+    }
+}
+
+#[test]
+fn table_grid_is_fine_enough() {
+    // Spec §1: doubling the grid changes the cycle energy by < 1e-5 relative.
+    let m = Machine::reference();
+    let law = Profile::reference().build().unwrap();
+    let e = |nodes| {
+        let bm = BatchMachine::with_table(&m, nodes);
+        let mut c = Candidates::default();
+        c.push(&law, m.drive.t_i).unwrap();
+        run_cpu(&bm, &c, ArithMode::default()).out[0].energy as f64
+    };
+    let (a, b) = (e(TABLE_NODES), e(2 * TABLE_NODES));
+    assert!((a - b).abs() < 1e-5 * a, "{a} vs {b}");
+}
+
+#[test]
+fn diverging_candidate_is_reported_and_isolated() {
+    let mut m = Machine::reference();
+    let laws = random_laws(9, 3);
+    let (bm, c) = batch(&m, &laws);
+    let good = run_cpu(&bm, &c, ArithMode::default());
+    // A stroke far beyond what the motor can follow at 1000 rpm trips the current check? No:
+    // the torque limit holds the current; make the plant itself unstable instead.
+    m.motor.ld = 1e-6;
+    m.motor.lq = 1e-6;
+    let bad = BatchMachine::new(&m);
+    let o = run_cpu(&bad, &c, ArithMode::default());
+    for i in 0..c.len() {
+        assert_ne!(o.out[i].status, STATUS_OK);
+        let e = o.result(i, &c).unwrap_err().to_string();
+        assert!(e.contains(&format!("candidate {i}")) && e.contains("tick"), "{e}");
+    }
+    assert!(o.out.iter().all(|x| x.energy == 0.0), "a diverged candidate reports no numbers");
+    assert!(good.out.iter().all(|x| x.status == STATUS_OK));
+}
+
+#[test]
+fn non_polynomial_laws_are_refused_by_the_batch() {
+    let law = Profile::reference().with_law(&LawSpec::parse("cycloidal").unwrap()).build().unwrap();
+    let mut c = Candidates::default();
+    let e = c.push(&law, 62.5e-6).unwrap_err().to_string();
+    assert!(e.contains("piecewise polynomials") && e.contains("--backend reference"), "{e}");
+    assert!(c.is_empty() && c.pieces.is_empty());
+}
+
+/// GPU and CPU give the same bits. Skips without an adapter unless
+/// ECOCAM_REQUIRE_GPU=1 (CI sets it, with llvmpipe installed).
+#[test]
+fn gpu_and_cpu_agree_bit_for_bit() {
+    let mut gpu = match ecocam::sim::gpu::Gpu::new() {
+        Ok(g) => g,
+        Err(e) => {
+            if std::env::var("ECOCAM_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+                panic!("ECOCAM_REQUIRE_GPU=1 but no GPU: {e}");
+            }
+            eprintln!("skipping: {e}");
+            return;
+        }
+    };
+    let m = Machine::reference();
+    let laws = random_laws(1024, 42);
+    let (bm, c) = batch(&m, &laws);
+    let g = gpu.run(&bm, &c).unwrap();
+    let cpu = run_cpu(&bm, &c, gpu.arith);
+    assert_eq!(g.out.len(), 1024);
+    let (count, first) = g.mismatches(&cpu);
+    if let Some((i, _)) = first {
+        eprintln!("gpu {:?}\ncpu {:?}", g.out[i], cpu.out[i]);
+    }
+    assert_eq!(count, 0, "{count} candidates differ; first: {first:?} on {:?} ({:?})", gpu.info.name, gpu.arith);
+    assert!(g.out.iter().all(|o| o.status == STATUS_OK));
+    // The second call reuses the buffers and gives the same bits again.
+    let again = gpu.run(&bm, &c).unwrap();
+    assert_eq!(again.mismatches(&g), (0, None));
+}
