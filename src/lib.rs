@@ -5,6 +5,7 @@
 //! CSV, SVG). All quantities are SI inside; degrees and rpm only at the edges.
 
 pub mod config;
+pub mod doctor;
 pub mod error;
 pub mod law;
 pub mod machine;

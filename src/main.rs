@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 use ecocam::law::{LawSpec, Profile};
 use ecocam::machine::Machine;
 use ecocam::report;
-use ecocam::sim::{simulate, SimOptions};
+use ecocam::sim::{simulate, Backend, Evaluator, SimOptions};
 use ecocam::{Error, Result};
 use std::path::PathBuf;
 
@@ -19,6 +19,18 @@ struct Cli {
 enum Cmd {
     /// Simulate one machine cycle on the virtual prototype (default: the paper's reference case).
     Simulate(SimulateArgs),
+    /// List GPU adapters, check CPU-GPU bit equality, f32 accuracy and throughput.
+    Doctor(DoctorArgs),
+}
+
+#[derive(clap::Args)]
+struct DoctorArgs {
+    /// Random candidates to run on every backend.
+    #[arg(long, default_value_t = 1024)]
+    candidates: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -54,6 +66,10 @@ struct SimulateArgs {
     /// Write the trace (CSV), plots (SVG) and result (JSON) into this folder.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Which simulator: the f64 reference (default), or the f32 batch kernel on
+    /// the CPU, the GPU, or auto (a hardware GPU if any, else the CPU).
+    #[arg(long, value_enum, default_value_t = Backend::Reference)]
+    backend: Backend,
 }
 
 struct Case {
@@ -98,8 +114,20 @@ fn run_simulate(a: &SimulateArgs) -> Result<()> {
         case.profile = case.profile.with_law(&spec);
     }
     let law = case.profile.build()?;
-    let r = simulate(&case.machine, &law, &SimOptions { trace: a.out.is_some() })?;
+    let (r, backend, adapter) = if a.backend == Backend::Reference {
+        (simulate(&case.machine, &law, &SimOptions { trace: a.out.is_some() })?, "reference", None)
+    } else {
+        let mut ev = Evaluator::new(a.backend)?;
+        let mut r = ev.evaluate(&case.machine, std::slice::from_ref(&law)).pop().expect("one result")?;
+        if a.out.is_some() {
+            // The batch kernels keep no trace: the plots and CSV come from the f64 reference.
+            r.trace = simulate(&case.machine, &law, &SimOptions { trace: true })?.trace;
+        }
+        (r, ev.active(), ev.gpu_name().map(str::to_string))
+    };
     let mut v = serde_json::to_value(&r).expect("result serialises");
+    v["backend"] = serde_json::json!(backend);
+    v["adapter"] = serde_json::json!(adapter);
     v["case"] = serde_json::json!({
         "label": case.label,
         "master_rpm": case.profile.master_rpm,
@@ -113,7 +141,7 @@ fn run_simulate(a: &SimulateArgs) -> Result<()> {
     if a.json {
         println!("{json}");
     } else {
-        print!("{}", report::summary(&format!("ecocam simulate: {}", case.label), &case.machine, &law, &r));
+        print!("{}", report::summary(&format!("ecocam simulate: {} [backend {backend}]", case.label), &case.machine, &law, &r));
     }
     if let Some(dir) = &a.out {
         let files = report::write_simulation(dir, &case.machine, &law, &r, &json)?;
@@ -126,10 +154,32 @@ fn run_simulate(a: &SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_doctor(a: &DoctorArgs) -> Result<()> {
+    if a.candidates == 0 {
+        return Err(Error::input("--candidates 0: run at least one candidate"));
+    }
+    let quiet = a.json;
+    let rep = ecocam::doctor::run(a.candidates, &mut |stage| {
+        if !quiet {
+            eprintln!("doctor: {stage} ...");
+        }
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rep).expect("json"));
+    } else {
+        print!("{}", rep.text());
+    }
+    if rep.bit_mismatches.is_some_and(|k| k > 0) {
+        std::process::exit(5);
+    }
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let res = match &cli.cmd {
         Cmd::Simulate(a) => run_simulate(a),
+        Cmd::Doctor(a) => run_doctor(a),
     };
     if let Err(e) = res {
         eprintln!("ecocam: {e}");

@@ -458,21 +458,55 @@ fn table_index(fl: f32, mask: u32) -> usize {
 /// interpolated at `th`.
 #[inline(always)]
 fn mech<A: Arith, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V) -> [V; Q] {
+    let mut cache = Cell::default();
+    mech_cached::<A, Q>(p, tab, th, &mut cache)
+}
+
+/// The table cell each lane used last, as lane vectors: consecutive RK4
+/// stages nearly always fall in the same cell, and reusing its values skips
+/// the per-lane loads (the values, hence the bits, are the same).
+#[derive(Clone, Copy)]
+struct Cell {
+    idx: [u32; LANES],
+    val: [V; 4],
+    del: [V; 4],
+}
+
+impl Default for Cell {
+    fn default() -> Self {
+        Cell { idx: [u32::MAX; LANES], val: [V::splat(0.0); 4], del: [V::splat(0.0); 4] }
+    }
+}
+
+#[inline(always)]
+fn mech_cached<A: Arith, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V, cache: &mut Cell) -> [V; Q] {
     let x = th * V::splat(p.tab_scale);
     let fl = x.floor();
     let u = x - fl;
-    let mut r = [V::splat(0.0); Q];
     let mask = p.tab_n - 1;
     debug_assert_eq!(tab.len(), 2 * p.tab_n as usize);
+    let mut idx = [0u32; LANES];
+    let mut changed = false;
     for l in 0..LANES {
-        let i = table_index(fl.0[l], mask);
-        // SAFETY: i ≤ mask = tab_n − 1 and tab.len() == 2 tab_n (BatchMachine::with_table).
-        let (val, del) = unsafe { (tab.get_unchecked(2 * i), tab.get_unchecked(2 * i + 1)) };
-        for q in 0..Q {
-            r[q].0[l] = A::fma(u.0[l], del[q], val[q]);
+        idx[l] = table_index(fl.0[l], mask) as u32;
+        changed |= idx[l] != cache.idx[l];
+    }
+    if !changed {
+        return std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]));
+    }
+    for l in 0..LANES {
+        let i = idx[l] as usize;
+        if cache.idx[l] != i as u32 {
+            cache.idx[l] = i as u32;
+            // SAFETY: i ≤ mask = tab_n − 1 and tab.len() == 2 tab_n (BatchMachine::with_table).
+            let (val, del) = unsafe { (tab.get_unchecked(2 * i), tab.get_unchecked(2 * i + 1)) };
+            for q in 0..4 {
+                cache.val[q].0[l] = val[q];
+                cache.del[q].0[l] = del[q];
+            }
         }
     }
-    r
+    std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]))
 }
 
 /// Plant state: θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²), friction energy.
@@ -480,9 +514,9 @@ type S = [V; 8];
 
 /// Right-hand side of the plant (mirrors `deriv` in cycle.wgsl).
 #[inline(always)]
-fn deriv<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S, vd: V, vq: V) -> S {
+fn deriv<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S, vd: V, vq: V, cell: &mut Cell) -> S {
     let [th, w, id, iq, ..] = *x;
-    let [jm, dj, dw] = mech::<A, 3>(p, tab, th);
+    let [jm, dj, dw] = mech_cached::<A, 3>(p, tab, th, cell);
     let inv_j = V::recip::<A>(jm);
     let tm = V::fma::<A>(V::splat(p.k_rel), id, V::splat(p.k_lambda)) * iq;
     let wc = (w * V::splat(p.fr_inv_weps)).max(V::splat(-1.0)).min(V::splat(1.0));
@@ -596,6 +630,7 @@ fn run_chunk<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o: &mut 
     let mut status = [STATUS_OK; LANES];
     let mut tick_out = [0u32; LANES];
     let mut ivl = vec![[0f32; 2]; LANES * mi];
+    let mut cell = Cell::default();
     let h = V::splat(p.h);
     let hh = V::splat(p.h_half);
     let h6 = V::splat(p.h_sixth);
@@ -658,10 +693,10 @@ fn run_chunk<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o: &mut 
             x[q] = z;
         }
         for _ in 0..p.n_sub {
-            let k1 = deriv::<A>(p, tab, &x, vd, vq);
-            let k2 = deriv::<A>(p, tab, &axpy::<A>(&x, &k1, hh), vd, vq);
-            let k3 = deriv::<A>(p, tab, &axpy::<A>(&x, &k2, hh), vd, vq);
-            let k4 = deriv::<A>(p, tab, &axpy::<A>(&x, &k3, h), vd, vq);
+            let k1 = deriv::<A>(p, tab, &x, vd, vq, &mut cell);
+            let k2 = deriv::<A>(p, tab, &axpy::<A>(&x, &k1, hh), vd, vq, &mut cell);
+            let k3 = deriv::<A>(p, tab, &axpy::<A>(&x, &k2, hh), vd, vq, &mut cell);
+            let k4 = deriv::<A>(p, tab, &axpy::<A>(&x, &k3, h), vd, vq, &mut cell);
             for q in 0..8 {
                 let s = V::fma::<A>(V::splat(2.0), k2[q] + k3[q], k1[q] + k4[q]);
                 x[q] = V::fma::<A>(h6, s, x[q]);
@@ -679,8 +714,15 @@ fn run_chunk<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o: &mut 
         e_cap_n = V::select(e_cap_n, V::splat(p.e_max), br_on);
         // divergence: non-finite state or |i|² beyond (10 i_max)²
         let i_sq = V::fma::<A>(x[2], x[2], x[3] * x[3]);
+        // Exponent bits all ones (inf, NaN) in any state, or overcurrent, in any lane?
+        const EXP: u32 = 0x7F80_0000;
+        let mut bad = false;
         for l in 0..LANES {
-            if !run.0[l] {
+            let nonfinite = x.iter().chain(std::iter::once(&e_cap_n)).any(|v| v.0[l].to_bits() & EXP == EXP);
+            bad |= nonfinite | (i_sq.0[l] > p.i_lim2);
+        }
+        for l in 0..LANES {
+            if !bad || !run.0[l] {
                 continue;
             }
             let finite = x.iter().all(|v| v.0[l].is_finite()) && e_cap_n.0[l].is_finite();

@@ -1,0 +1,48 @@
+//! Candidates per second of each backend on the reference case:
+//! f64 reference (one core), CPU batch (all cores), GPU batch (if an adapter).
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use ecocam::law::{LawSpec, Profile};
+use ecocam::machine::Machine;
+use ecocam::sim::batch::{run_cpu, ArithMode, BatchMachine, Candidates};
+use ecocam::sim::gpu::Gpu;
+use ecocam::sim::{simulate, SimOptions};
+use std::time::Duration;
+
+fn candidates(m: &Machine, n: usize) -> Candidates {
+    let law = Profile::reference().with_law(&LawSpec::parse("cubic-spline").unwrap()).build().unwrap();
+    let mut c = Candidates::default();
+    for _ in 0..n {
+        c.push(&law, m.drive.t_i).unwrap();
+    }
+    c
+}
+
+fn backends(cr: &mut Criterion) {
+    let m = Machine::reference();
+    let law = Profile::reference().with_law(&LawSpec::parse("cubic-spline").unwrap()).build().unwrap();
+    let bm = BatchMachine::new(&m);
+    let mut g = cr.benchmark_group("candidates");
+    g.sample_size(10).measurement_time(Duration::from_secs(8)).warm_up_time(Duration::from_secs(1));
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("reference_f64_1core", |b| b.iter(|| simulate(&m, &law, &SimOptions::default()).unwrap().energy_j));
+    let n = 1024;
+    let c = candidates(&m, n);
+    g.throughput(Throughput::Elements(n as u64));
+    g.bench_function("cpu_batch_all_cores", |b| b.iter(|| run_cpu(&bm, &c, ArithMode::default()).out[0].energy));
+    match Gpu::new() {
+        Ok(mut gpu) => {
+            let n = if gpu.info.device_type == "Cpu" { 256 } else { 65536 };
+            let c = candidates(&m, n);
+            gpu.run(&bm, &c).unwrap();
+            g.throughput(Throughput::Elements(n as u64));
+            let name = format!("gpu_batch [{}]", gpu.info.name);
+            g.bench_function(name, |b| b.iter(|| gpu.run(&bm, &c).unwrap().out[0].energy));
+        }
+        Err(e) => eprintln!("no GPU benchmark: {e}"),
+    }
+    g.finish();
+}
+
+criterion_group!(benches, backends);
+criterion_main!(benches);

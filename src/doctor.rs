@@ -1,0 +1,173 @@
+//! `ecocam doctor`: which backends this machine has, whether CPU and GPU give
+//! the same bits, how far f32 is from the f64 reference, and how fast each is.
+
+use crate::machine::Machine;
+use crate::sim::backend::random_laws;
+use crate::sim::batch::{run_cpu, ArithMode, BatchMachine, BatchOut, Candidates};
+use crate::sim::gpu::{adapters, AdapterSummary, Gpu};
+use crate::sim::{simulate, SimOptions, SimResult};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Debug, Serialize, Default, Clone, Copy)]
+pub struct RelDiff {
+    pub energy: f64,
+    pub peak_torque: f64,
+    pub tracking_error: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct BackendReport {
+    pub candidates_per_s: f64,
+    pub seconds: f64,
+    /// Largest of the three relative differences below (null for the reference).
+    pub max_rel_diff_vs_reference: Option<f64>,
+    pub rel_diff_vs_reference: Option<RelDiff>,
+    /// The same, over candidates that stay inside the torque limit.
+    pub rel_diff_inside_torque_limit: Option<RelDiff>,
+    pub arith: Option<ArithMode>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct GpuReport {
+    pub adapter: AdapterSummary,
+    pub arith: ArithMode,
+    /// Kernel loaded as SPIR-V with every float operation NoContraction.
+    pub exact_spirv: bool,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Report {
+    pub candidates: usize,
+    pub adapters: Vec<AdapterSummary>,
+    pub gpu: Option<GpuReport>,
+    pub gpu_error: Option<String>,
+    /// CPU (in the GPU's arithmetic) against GPU, over all fields and candidates.
+    pub bit_mismatches: Option<usize>,
+    pub first_mismatch: Option<String>,
+    pub backends: std::collections::BTreeMap<String, BackendReport>,
+}
+
+fn diffs(out: &BatchOut, c: &Candidates, reference: &[SimResult], m_max: f64) -> (RelDiff, RelDiff) {
+    let (mut all, mut inside) = (RelDiff::default(), RelDiff::default());
+    for (i, r) in reference.iter().enumerate() {
+        let Ok(b) = out.result(i, c) else { continue };
+        let d = RelDiff {
+            energy: (b.energy_j - r.energy_j).abs() / r.energy_j.abs().max(1e-12),
+            peak_torque: (b.peak_torque_nm - r.peak_torque_nm).abs() / r.peak_torque_nm.abs().max(1e-12),
+            tracking_error: (b.max_tracking_error_rad - r.max_tracking_error_rad).abs() / r.max_tracking_error_rad.abs().max(1e-12),
+        };
+        for (acc, take) in [(&mut all, true), (&mut inside, r.peak_torque_nm < m_max)] {
+            if take {
+                acc.energy = acc.energy.max(d.energy);
+                acc.peak_torque = acc.peak_torque.max(d.peak_torque);
+                acc.tracking_error = acc.tracking_error.max(d.tracking_error);
+            }
+        }
+    }
+    (all, inside)
+}
+
+fn batch_report(out: &BatchOut, c: &Candidates, reference: &[SimResult], secs: f64, m_max: f64, arith: ArithMode) -> BackendReport {
+    let (all, inside) = diffs(out, c, reference, m_max);
+    BackendReport {
+        candidates_per_s: c.len() as f64 / secs,
+        seconds: secs,
+        max_rel_diff_vs_reference: Some(all.energy.max(all.peak_torque).max(all.tracking_error)),
+        rel_diff_vs_reference: Some(all),
+        rel_diff_inside_torque_limit: Some(inside),
+        arith: Some(arith),
+    }
+}
+
+/// Run the checks on `n` random candidates (seeded: the same on every machine).
+pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
+    let m = Machine::reference();
+    let laws = random_laws(n, 20261213);
+    let bm = BatchMachine::new(&m);
+    let mut c = Candidates::default();
+    for l in &laws {
+        c.push(l, m.drive.t_i).expect("random laws are polynomial");
+    }
+    let mut backends = std::collections::BTreeMap::new();
+    progress("f64 reference");
+    let t = Instant::now();
+    let reference: Vec<SimResult> = laws.par_iter().map(|l| simulate(&m, l, &SimOptions::default()).expect("random laws simulate")).collect();
+    let secs = t.elapsed().as_secs_f64();
+    backends.insert(
+        "reference".into(),
+        BackendReport { candidates_per_s: n as f64 / secs, seconds: secs, max_rel_diff_vs_reference: None, rel_diff_vs_reference: None, rel_diff_inside_torque_limit: None, arith: None },
+    );
+    progress("CPU batch");
+    let canonical = ArithMode::default();
+    let t = Instant::now();
+    let cpu = run_cpu(&bm, &c, canonical);
+    let secs = t.elapsed().as_secs_f64();
+    backends.insert("cpu".into(), batch_report(&cpu, &c, &reference, secs, m.motor.m_max, canonical));
+    let (mut gpu_report, mut gpu_error, mut bit_mismatches, mut first_mismatch) = (None, None, None, None);
+    progress("GPU");
+    match Gpu::new() {
+        Err(e) => gpu_error = Some(e.to_string()),
+        Ok(mut g) => {
+            // Warm-up call: pipeline compilation and buffer allocation are not throughput.
+            let mut small = Candidates::default();
+            small.push(&laws[0], m.drive.t_i).unwrap();
+            let _ = g.run(&bm, &small);
+            let t = Instant::now();
+            match g.run(&bm, &c) {
+                Err(e) => gpu_error = Some(e.to_string()),
+                Ok(out) => {
+                    let secs = t.elapsed().as_secs_f64();
+                    backends.insert("gpu".into(), batch_report(&out, &c, &reference, secs, m.motor.m_max, g.arith));
+                    let same = if g.arith == canonical { cpu.clone() } else { run_cpu(&bm, &c, g.arith) };
+                    let (count, first) = out.mismatches(&same);
+                    bit_mismatches = Some(count);
+                    first_mismatch = first.map(|(i, f)| format!("candidate {i}, field {f}"));
+                }
+            }
+            gpu_report = Some(GpuReport { adapter: g.info.clone(), arith: g.arith, exact_spirv: g.exact });
+        }
+    }
+    Report { candidates: n, adapters: adapters(), gpu: gpu_report, gpu_error, bit_mismatches, first_mismatch, backends }
+}
+
+impl Report {
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        s += &format!("adapters ({}):\n", self.adapters.len());
+        for a in &self.adapters {
+            s += &format!("  {} [{} {}] {}\n", a.name, a.backend, a.device_type, a.driver);
+        }
+        match (&self.gpu, &self.gpu_error) {
+            (Some(g), _) => s += &format!(
+                "GPU in use: {} (fma {}, denormals {}, kernel {})\n",
+                g.adapter.name,
+                if g.arith.fused_fma { "fused" } else { "unfused" },
+                if g.arith.flush_denormals { "flushed" } else { "kept" },
+                if g.exact_spirv { "SPIR-V with NoContraction" } else { "WGSL (driver may contract)" }
+            ),
+            (None, Some(e)) => s += &format!("GPU: none ({e})\n"),
+            _ => {}
+        }
+        match self.bit_mismatches {
+            Some(0) => s += &format!("CPU vs GPU: all {} candidates equal bit for bit\n", self.candidates),
+            Some(k) => s += &format!("CPU vs GPU: {k} of {} candidates differ; first: {}\n", self.candidates, self.first_mismatch.as_deref().unwrap_or("?")),
+            None => s += "CPU vs GPU: not compared (no GPU)\n",
+        }
+        s += &format!("{} random candidates (100-1000 rpm, strokes 20-160°, cubic and quintic splines):\n", self.candidates);
+        s += "  backend     cand/s   max rel diff vs f64: energy   peak torque   tracking   (inside the torque limit: energy, torque)\n";
+        for (name, b) in &self.backends {
+            match (&b.rel_diff_vs_reference, &b.rel_diff_inside_torque_limit) {
+                (Some(d), Some(i)) => {
+                    s += &format!(
+                        "  {name:<10} {:>8.0}   {:>26.1e} {:>13.1e} {:>10.1e}   ({:.1e}, {:.1e})\n",
+                        b.candidates_per_s, d.energy, d.peak_torque, d.tracking_error, i.energy, i.peak_torque
+                    )
+                }
+                _ => s += &format!("  {name:<10} {:>8.0}   (the reference)\n", b.candidates_per_s),
+            }
+        }
+        s
+    }
+}
