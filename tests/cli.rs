@@ -1,0 +1,56 @@
+//! The command line: JSON interfaces of `simulate` and `doctor`.
+
+use std::process::Command;
+
+fn run(args: &[&str]) -> (i32, serde_json::Value, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    let v = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("json: {e}: {}\n{err}", String::from_utf8_lossy(&o.stdout)));
+    (o.status.code().unwrap(), v, err)
+}
+
+#[test]
+fn simulate_json_has_the_promised_keys() {
+    let (code, v, _) = run(&["simulate", "--json"]);
+    assert_eq!(code, 0);
+    for k in ["energy_j", "peak_torque_nm", "max_tracking_error_rad", "rms_current_a", "ledger", "backend"] {
+        assert!(v.get(k).is_some(), "missing {k}");
+    }
+    for k in ["copper_j", "friction_j", "brake_j", "kinetic_j", "potential_j", "magnetic_j", "capacitor_j"] {
+        assert!(v["ledger"][k].is_f64(), "missing ledger.{k}");
+    }
+    assert!((v["energy_j"].as_f64().unwrap() - 46.46).abs() < 0.1);
+}
+
+#[test]
+fn simulate_backends_agree_on_the_reference_case() {
+    let (_, r, _) = run(&["simulate", "--json", "--backend", "reference"]);
+    let (_, c, _) = run(&["simulate", "--json", "--backend", "cpu"]);
+    assert_eq!(c["backend"], "cpu");
+    let (er, ec) = (r["energy_j"].as_f64().unwrap(), c["energy_j"].as_f64().unwrap());
+    assert!((er - ec).abs() < 1e-4 * er, "{er} vs {ec}");
+    // A law the batch kernels cannot take is a clear input error.
+    let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).args(["simulate", "--backend", "cpu", "--law", "cycloidal"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("piecewise polynomials"));
+}
+
+#[test]
+fn doctor_json_reports_backends() {
+    let (code, v, err) = run(&["doctor", "--candidates", "24", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(v["adapters"].is_array());
+    assert!(v.get("bit_mismatches").is_some());
+    let gpu = !v["gpu"].is_null();
+    if gpu {
+        assert_eq!(v["bit_mismatches"], 0, "CPU and GPU differ: {}", v["first_mismatch"]);
+    } else {
+        assert!(v["bit_mismatches"].is_null());
+    }
+    for b in ["reference", "cpu"] {
+        assert!(v["backends"][b]["candidates_per_s"].as_f64().unwrap() > 0.0);
+    }
+    let d = v["backends"]["cpu"]["max_rel_diff_vs_reference"].as_f64().unwrap();
+    assert!(d < 1e-2, "cpu vs reference {d}");
+    assert!(v["backends"]["reference"]["max_rel_diff_vs_reference"].is_null());
+}
