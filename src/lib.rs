@@ -9,6 +9,7 @@ pub mod doctor;
 pub mod error;
 pub mod law;
 pub mod machine;
+pub mod opt;
 pub mod report;
 pub mod rng;
 pub mod sim;

@@ -1,0 +1,39 @@
+//! Optimisation: the problem of the paper (eqs. 15-20) and its solvers —
+//! CMA-ES on the batched evaluator, then a quasi-Newton SQP.
+
+pub mod qp;
+pub mod sqp;
+
+use nalgebra::{DMatrix, DVector};
+
+/// Cost and nonlinear constraints at one point: `c[..n_eq] = 0`, `c[n_eq..] ≤ 0`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Eval {
+    pub f: f64,
+    pub c: Vec<f64>,
+}
+
+/// A smooth constrained problem whose evaluations come in batches.
+pub trait Problem: Sync {
+    fn dim(&self) -> usize;
+    fn n_eq(&self) -> usize {
+        0
+    }
+    fn n_ineq(&self) -> usize {
+        0
+    }
+    /// Box bounds (may be infinite).
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (vec![f64::NEG_INFINITY; self.dim()], vec![f64::INFINITY; self.dim()])
+    }
+    /// Linear inequalities `A x ≤ b`, kept exact by the SQP.
+    fn linear(&self) -> (DMatrix<f64>, DVector<f64>) {
+        (DMatrix::zeros(0, self.dim()), DVector::zeros(0))
+    }
+    /// Evaluate many points at once; an `Err` marks a point that could not be evaluated.
+    fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, String>>;
+    /// Name of nonlinear constraint `i`, for reports.
+    fn constraint_name(&self, i: usize) -> String {
+        format!("constraint {i}")
+    }
+}

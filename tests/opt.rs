@@ -1,0 +1,108 @@
+//! The solvers on problems with known optima.
+
+use ecocam::opt::sqp::{sqp, SqpOptions};
+use ecocam::opt::{Eval, Problem};
+use nalgebra::{DMatrix, DVector};
+
+struct Hs {
+    n: usize,
+    ne: usize,
+    ni: usize,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    a: DMatrix<f64>,
+    b: DVector<f64>,
+    f: fn(&DVector<f64>) -> Eval,
+}
+
+impl Problem for Hs {
+    fn dim(&self) -> usize {
+        self.n
+    }
+    fn n_eq(&self) -> usize {
+        self.ne
+    }
+    fn n_ineq(&self) -> usize {
+        self.ni
+    }
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.lo.clone(), self.hi.clone())
+    }
+    fn linear(&self) -> (DMatrix<f64>, DVector<f64>) {
+        (self.a.clone(), self.b.clone())
+    }
+    fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, String>> {
+        xs.iter().map(|x| Ok((self.f)(x))).collect()
+    }
+}
+
+fn check(p: &Hs, x0: &[f64], xs: &[f64], fs: f64) {
+    let r = &sqp(p, &[x0.to_vec()], &SqpOptions { fd_step: 1e-6, ..SqpOptions::default() })[0];
+    assert!(r.converged, "{r:?}");
+    for (a, b) in r.x.iter().zip(xs) {
+        assert!((a - b).abs() < 1e-6, "x {:?} vs {xs:?}", r.x);
+    }
+    assert!((r.f - fs).abs() < 1e-6 * (1.0 + fs.abs()), "f {} vs {fs}", r.f);
+    assert!(r.violation < 1e-8);
+    eprintln!("{} iterations, {} evaluations", r.iterations, r.evaluations);
+}
+
+#[test]
+fn hs35() {
+    let p = Hs {
+        n: 3,
+        ne: 0,
+        ni: 0,
+        lo: vec![0.0; 3],
+        hi: vec![f64::INFINITY; 3],
+        a: DMatrix::from_row_slice(1, 3, &[1.0, 1.0, 2.0]),
+        b: DVector::from_column_slice(&[3.0]),
+        f: |x| Eval { f: 9.0 - 8.0 * x[0] - 6.0 * x[1] - 4.0 * x[2] + 2.0 * x[0] * x[0] + 2.0 * x[1] * x[1] + x[2] * x[2] + 2.0 * x[0] * x[1] + 2.0 * x[0] * x[2], c: vec![] },
+    };
+    check(&p, &[0.5, 0.5, 0.5], &[4.0 / 3.0, 7.0 / 9.0, 4.0 / 9.0], 1.0 / 9.0);
+}
+
+#[test]
+fn hs71() {
+    let p = Hs {
+        n: 4,
+        ne: 1,
+        ni: 1,
+        lo: vec![1.0; 4],
+        hi: vec![5.0; 4],
+        a: DMatrix::zeros(0, 4),
+        b: DVector::zeros(0),
+        f: |x| Eval {
+            f: x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
+            c: vec![x.dot(x) - 40.0, 25.0 - x[0] * x[1] * x[2] * x[3]],
+        },
+    };
+    check(&p, &[1.0, 5.0, 5.0, 1.0], &[1.0, 4.742_999_63, 3.821_149_98, 1.379_408_29], 17.014_017_3);
+}
+
+#[test]
+fn hs76() {
+    let p = Hs {
+        n: 4,
+        ne: 0,
+        ni: 0,
+        lo: vec![0.0; 4],
+        hi: vec![f64::INFINITY; 4],
+        a: DMatrix::from_row_slice(3, 4, &[1.0, 2.0, 1.0, 1.0, 3.0, 1.0, 2.0, -1.0, 0.0, -1.0, -4.0, 0.0]),
+        b: DVector::from_column_slice(&[5.0, 4.0, -1.5]),
+        f: |x| Eval {
+            f: x[0] * x[0] + 0.5 * x[1] * x[1] + x[2] * x[2] + 0.5 * x[3] * x[3] - x[0] * x[2] + x[2] * x[3] - x[0] - 3.0 * x[1] + x[2] - x[3],
+            c: vec![],
+        },
+    };
+    check(&p, &[0.5; 4], &[3.0 / 11.0, 23.0 / 11.0, 0.0, 6.0 / 11.0], -4.681_818_181_8);
+}
+
+#[test]
+fn infeasible_problem_names_the_violated_constraint() {
+    // x ≥ 2 (nonlinear form) inside the box [0, 1]: cannot hold.
+    let p = Hs { n: 1, ne: 0, ni: 1, lo: vec![0.0], hi: vec![1.0], a: DMatrix::zeros(0, 1), b: DVector::zeros(0), f: |x| Eval { f: x[0] * x[0], c: vec![2.0 - x[0]] } };
+    let r = &sqp(&p, &[vec![0.5]], &SqpOptions::default())[0];
+    assert!(!r.converged || r.violation > 0.5, "{r:?}");
+    assert!((r.violation - 1.0).abs() < 1e-6, "closest point x = 1 violates by 1: {r:?}");
+}
