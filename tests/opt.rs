@@ -106,3 +106,32 @@ fn infeasible_problem_names_the_violated_constraint() {
     assert!(!r.converged || r.violation > 0.5, "{r:?}");
     assert!((r.violation - 1.0).abs() < 1e-6, "closest point x = 1 violates by 1: {r:?}");
 }
+
+#[test]
+fn cmaes_solves_rosenbrock_10d() {
+    use ecocam::opt::cmaes::{rank_key, Cmaes};
+    let f = |x: &DVector<f64>| (0..9).map(|i| 100.0 * (x[i + 1] - x[i] * x[i]).powi(2) + (1.0 - x[i]).powi(2)).sum::<f64>();
+    let mut es = Cmaes::new(&[0.0; 10], 0.5, vec![-5.0; 10], vec![5.0; 10], 64, 1);
+    let mut best = f64::INFINITY;
+    let mut evals = 0;
+    while evals < 200_000 && best > 1e-10 {
+        let xs = es.ask();
+        let keys: Vec<_> = xs.iter().map(|x| rank_key(f(x), 0.0)).collect();
+        best = best.min(keys.iter().map(|k| k.1).fold(f64::INFINITY, f64::min));
+        evals += xs.len();
+        es.tell(&xs, &keys);
+    }
+    eprintln!("Rosenbrock 10-D: f = {best:.2e} after {evals} evaluations");
+    assert!(best < 1e-10, "{best}");
+    assert!((es.mean.iter().map(|v| (v - 1.0).abs()).fold(0.0, f64::max)) < 1e-4);
+}
+
+#[test]
+fn cmaes_is_deterministic_and_respects_bounds() {
+    use ecocam::opt::cmaes::Cmaes;
+    let mut a = Cmaes::new(&[0.0; 3], 1.0, vec![-0.1; 3], vec![0.2; 3], 16, 9);
+    let mut b = Cmaes::new(&[0.0; 3], 1.0, vec![-0.1; 3], vec![0.2; 3], 16, 9);
+    let (xa, xb) = (a.ask(), b.ask());
+    assert_eq!(xa, xb);
+    assert!(xa.iter().all(|x| x.iter().all(|v| (-0.1..=0.2).contains(v))));
+}

@@ -1,6 +1,7 @@
 //! Optimisation: the problem of the paper (eqs. 15-20) and its solvers —
 //! CMA-ES on the batched evaluator, then a quasi-Newton SQP.
 
+pub mod cmaes;
 pub mod qp;
 pub mod sqp;
 

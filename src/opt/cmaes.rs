@@ -1,0 +1,140 @@
+//! CMA-ES (Hansen's (μ/μ_w, λ) evolution strategy) with an ask/tell interface:
+//! one generation is one batch call. Points are clamped into the box before
+//! they are evaluated, and the clamped point is what the distribution learns
+//! from; ranking is feasibility-first (Deb's rule) on a key the caller gives.
+
+use crate::rng::Rng;
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+
+pub struct Cmaes {
+    n: usize,
+    pub lambda: usize,
+    mu: usize,
+    w: Vec<f64>,
+    mueff: f64,
+    cs: f64,
+    ds: f64,
+    cc: f64,
+    c1: f64,
+    cmu: f64,
+    chi_n: f64,
+    pub mean: DVector<f64>,
+    pub sigma: f64,
+    c: DMatrix<f64>,
+    b: DMatrix<f64>,
+    d: DVector<f64>,
+    ps: DVector<f64>,
+    pc: DVector<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    rng: Rng,
+    pub generation: usize,
+    eigen_age: usize,
+}
+
+/// Feasibility-first ranking key: feasible points by cost, then infeasible by violation.
+pub fn rank_key(f: f64, violation: f64) -> (bool, f64) {
+    if violation > 0.0 || !f.is_finite() {
+        (true, if violation.is_finite() { violation } else { f64::INFINITY })
+    } else {
+        (false, f)
+    }
+}
+
+impl Cmaes {
+    pub fn new(x0: &[f64], sigma: f64, lo: Vec<f64>, hi: Vec<f64>, lambda: usize, seed: u64) -> Cmaes {
+        let n = x0.len();
+        let lambda = lambda.max(4);
+        let mu = lambda / 2;
+        let mut w: Vec<f64> = (0..mu).map(|i| ((mu as f64) + 0.5).ln() - ((i + 1) as f64).ln()).collect();
+        let sw: f64 = w.iter().sum();
+        w.iter_mut().for_each(|x| *x /= sw);
+        let mueff = 1.0 / w.iter().map(|x| x * x).sum::<f64>();
+        let nf = n as f64;
+        let cs = (mueff + 2.0) / (nf + mueff + 5.0);
+        let ds = 1.0 + 2.0 * (((mueff - 1.0) / (nf + 1.0)).sqrt() - 1.0).max(0.0) + cs;
+        let cc = (4.0 + mueff / nf) / (nf + 4.0 + 2.0 * mueff / nf);
+        let c1 = 2.0 / ((nf + 1.3).powi(2) + mueff);
+        let cmu = (1.0 - c1).min(2.0 * (mueff - 2.0 + 1.0 / mueff) / ((nf + 2.0).powi(2) + mueff));
+        Cmaes {
+            n,
+            lambda,
+            mu,
+            w,
+            mueff,
+            cs,
+            ds,
+            cc,
+            c1,
+            cmu,
+            chi_n: nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf)),
+            mean: DVector::from_column_slice(x0),
+            sigma,
+            c: DMatrix::identity(n, n),
+            b: DMatrix::identity(n, n),
+            d: DVector::from_element(n, 1.0),
+            ps: DVector::zeros(n),
+            pc: DVector::zeros(n),
+            lo,
+            hi,
+            rng: Rng::new(seed),
+            generation: 0,
+            eigen_age: 0,
+        }
+    }
+
+    /// The next generation's points (already inside the box).
+    pub fn ask(&mut self) -> Vec<DVector<f64>> {
+        (0..self.lambda)
+            .map(|_| {
+                let z = DVector::from_iterator(self.n, (0..self.n).map(|_| self.rng.normal()));
+                let y = &self.b * z.component_mul(&self.d);
+                let x = &self.mean + self.sigma * y;
+                DVector::from_iterator(self.n, (0..self.n).map(|i| x[i].clamp(self.lo[i], self.hi[i])))
+            })
+            .collect()
+    }
+
+    /// Update from the evaluated generation: `keys` as from `rank_key`.
+    pub fn tell(&mut self, xs: &[DVector<f64>], keys: &[(bool, f64)]) {
+        let n = self.n as f64;
+        let mut order: Vec<usize> = (0..xs.len()).collect();
+        order.sort_by(|&a, &b| keys[a].0.cmp(&keys[b].0).then(keys[a].1.total_cmp(&keys[b].1)).then(a.cmp(&b)));
+        let old = self.mean.clone();
+        let ys: Vec<DVector<f64>> = order[..self.mu].iter().map(|&k| (&xs[k] - &old) / self.sigma).collect();
+        let mut yw = DVector::zeros(self.n);
+        for (wi, y) in self.w.iter().zip(&ys) {
+            yw += *wi * y;
+        }
+        self.mean = &old + self.sigma * &yw;
+        // C^{-1/2} yw = B D^{-1} Bᵀ yw
+        let cinv = &self.b * DMatrix::from_diagonal(&self.d.map(|x| 1.0 / x)) * self.b.transpose();
+        self.ps = (1.0 - self.cs) * &self.ps + (self.cs * (2.0 - self.cs) * self.mueff).sqrt() * (&cinv * &yw);
+        let gen = (self.generation + 1) as f64;
+        let hsig = self.ps.norm() / (1.0 - (1.0 - self.cs).powf(2.0 * gen)).sqrt() / self.chi_n < 1.4 + 2.0 / (n + 1.0);
+        let hs = if hsig { 1.0 } else { 0.0 };
+        self.pc = (1.0 - self.cc) * &self.pc + hs * (self.cc * (2.0 - self.cc) * self.mueff).sqrt() * &yw;
+        let mut rank_mu = DMatrix::zeros(self.n, self.n);
+        for (wi, y) in self.w.iter().zip(&ys) {
+            rank_mu += *wi * y * y.transpose();
+        }
+        let dh = (1.0 - hs) * self.cc * (2.0 - self.cc);
+        self.c = (1.0 - self.c1 - self.cmu) * &self.c + self.c1 * (&self.pc * self.pc.transpose() + dh * &self.c) + self.cmu * rank_mu;
+        self.sigma *= ((self.cs / self.ds) * (self.ps.norm() / self.chi_n - 1.0)).exp();
+        self.generation += 1;
+        self.eigen_age += 1;
+        if self.eigen_age as f64 > 1.0 / ((self.c1 + self.cmu) * n * 10.0) {
+            self.eigen_age = 0;
+            let c = 0.5 * (&self.c + self.c.transpose());
+            let e = SymmetricEigen::new(c.clone());
+            self.c = c;
+            self.b = e.eigenvectors;
+            self.d = e.eigenvalues.map(|v| v.max(1e-30).sqrt());
+        }
+    }
+
+    /// Largest standard deviation of the distribution along a coordinate.
+    pub fn spread(&self) -> f64 {
+        self.sigma * (0..self.n).map(|i| self.c[(i, i)].sqrt()).fold(0.0, f64::max)
+    }
+}
