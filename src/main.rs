@@ -21,6 +21,52 @@ enum Cmd {
     Simulate(SimulateArgs),
     /// List GPU adapters, check CPU-GPU bit equality, f32 accuracy and throughput.
     Doctor(DoctorArgs),
+    /// Find the motion law of least mains energy (CMA-ES, then SQP); default: the paper's Table 2.
+    Optimize(OptimizeArgs),
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SplineArg {
+    Cubic,
+    Quintic,
+    Both,
+}
+
+#[derive(clap::Args)]
+struct OptimizeArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// Spline degree of the optimised moves.
+    #[arg(long, value_enum, default_value_t = SplineArg::Both)]
+    spline: SplineArg,
+    /// Equal intervals per move (n); n − 3 free via-points each.
+    #[arg(long, default_value_t = 12)]
+    intervals: usize,
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+    /// Seed of the population stage: same seed, same bits.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Evaluations of the population stage (CMA-ES) per spline.
+    #[arg(long, default_value_t = 20_000)]
+    budget: usize,
+    /// Per-interval peak torque limit [N m] (default: the motor's M_max).
+    #[arg(long = "torque-limit-nm")]
+    torque_limit: Option<f64>,
+    /// Per-interval tracking error limit [rad].
+    #[arg(long = "tracking-limit-rad")]
+    tracking_limit: Option<f64>,
+    /// RMS phase current limit [A] (thermal).
+    #[arg(long = "rms-limit-a")]
+    rms_limit: Option<f64>,
+    /// Master resolution of the cam tables written by --out [deg].
+    #[arg(long = "cam-step-deg", default_value_t = 0.1)]
+    cam_step: f64,
+    #[arg(long)]
+    json: bool,
+    /// Write each optimal law (profile TOML, cam table CSV) and comparison plots here.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -175,11 +221,82 @@ fn run_doctor(a: &DoctorArgs) -> Result<()> {
     Ok(())
 }
 
+fn positive(flag: &str, v: Option<f64>) -> Result<Option<f64>> {
+    match v {
+        Some(x) if !(x.is_finite() && x > 0.0) => Err(Error::input(format!("{flag} {x}: must be a finite number > 0"))),
+        _ => Ok(v),
+    }
+}
+
+fn run_optimize(a: &OptimizeArgs) -> Result<()> {
+    use ecocam::opt::run::{optimize, OptOptions};
+    let case = load_case(&a.case)?;
+    if a.intervals <= 3 || a.intervals > ecocam::law::spline::MAX_INTERVALS {
+        return Err(Error::input(format!("--intervals {}: needs 3 < n <= {}", a.intervals, ecocam::law::spline::MAX_INTERVALS)));
+    }
+    if !(a.cam_step.is_finite() && a.cam_step > 0.0) {
+        return Err(Error::input(format!("--cam-step-deg {}: must be > 0", a.cam_step)));
+    }
+    let limits = ecocam::opt::cam::Limits {
+        torque_nm: positive("--torque-limit-nm", a.torque_limit)?.unwrap_or(case.machine.motor.m_max),
+        tracking_rad: positive("--tracking-limit-rad", a.tracking_limit)?,
+        rms_current_a: positive("--rms-limit-a", a.rms_limit)?,
+    };
+    let baseline_law = case.profile.build()?;
+    let baseline = simulate(&case.machine, &baseline_law, &SimOptions { trace: a.out.is_some() })?;
+    let degrees = match a.spline {
+        SplineArg::Cubic => vec![ecocam::law::SplineDegree::Cubic],
+        SplineArg::Quintic => vec![ecocam::law::SplineDegree::Quintic],
+        SplineArg::Both => vec![ecocam::law::SplineDegree::Cubic, ecocam::law::SplineDegree::Quintic],
+    };
+    let mut results = vec![];
+    for d in degrees {
+        let mut o = OptOptions::new(d);
+        o.intervals = a.intervals;
+        o.seed = a.seed;
+        o.backend = a.backend;
+        o.cma_budget = a.budget;
+        o.limits = Some(limits);
+        let bar = ecocam::report::progress::Bar::new(&format!("{} spline", d.name()), a.json);
+        let r = optimize(&case.machine, &case.profile, &o, &mut |stage, frac| bar.set(stage, frac))?;
+        bar.finish();
+        results.push(r);
+    }
+    let saving = |e: f64| 100.0 * (1.0 - e / baseline.energy_j);
+    let v = serde_json::json!({
+        "case": case.label,
+        "baseline": { "law": "345", "energy_j": baseline.energy_j, "peak_torque_nm": baseline.peak_torque_nm, "max_tracking_error_rad": baseline.max_tracking_error_rad },
+        "results": results.iter().map(|r| {
+            let mut x = serde_json::to_value(r).expect("json");
+            x["saving_pct"] = serde_json::json!(saving(r.energy_j));
+            x
+        }).collect::<Vec<_>>(),
+        "limits": limits,
+        "backend": format!("{:?}", a.backend).to_lowercase(),
+        "seed": a.seed,
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+    } else {
+        print!("{}", report::optimize_table(&case.label, a.case.machine.is_none() && a.case.profile.is_none(), &baseline, &results));
+    }
+    if let Some(dir) = &a.out {
+        let files = report::write_optimization(dir, &case.machine, &baseline_law, &baseline, &results, a.cam_step)?;
+        if !a.json {
+            for f in files {
+                println!("wrote {}", f.display());
+            }
+        }
+    }
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let res = match &cli.cmd {
         Cmd::Simulate(a) => run_simulate(a),
         Cmd::Doctor(a) => run_doctor(a),
+        Cmd::Optimize(a) => run_optimize(a),
     };
     if let Err(e) = res {
         eprintln!("ecocam: {e}");

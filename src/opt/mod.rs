@@ -1,8 +1,10 @@
 //! Optimisation: the problem of the paper (eqs. 15-20) and its solvers —
 //! CMA-ES on the batched evaluator, then a quasi-Newton SQP.
 
+pub mod cam;
 pub mod cmaes;
 pub mod qp;
+pub mod run;
 pub mod sqp;
 
 use nalgebra::{DMatrix, DVector};

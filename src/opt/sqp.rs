@@ -240,9 +240,6 @@ pub fn sqp(p: &dyn Problem, x0s: &[Vec<f64>], opt: &SqpOptions) -> Vec<SqpResult
             // Predicted decrease of the merit function for the full step.
             let pred = -(s.g.dot(&s.d)) + s.mu * violation(p, &s.ev.c) - 0.0;
             let mut accepted = None;
-            if std::env::var("ECOCAM_SQP_DEBUG").is_ok() {
-                eprintln!("seed {si} it {} f {:.10} viol {:.2e} |d| {:.2e} trust {:.2e} gd {:.3e} trials {:?}", s.iterations, s.ev.f, violation(p, &s.ev.c), s.d.amax(), s.trust, s.g.dot(&s.d), tr.iter().map(|t| t.2.f).collect::<Vec<_>>());
-            }
             for (a, x, e) in tr {
                 let m1 = merit(&e);
                 if m1.is_finite() && m1 <= m0 - 1e-4 * a * pred.max(0.0) && m1 < m0 + 1e-12 * m0.abs().max(1.0) {

@@ -139,3 +139,154 @@ pub fn write_simulation(dir: &Path, m: &Machine, law: &MotionLaw, r: &SimResult,
     }
     Ok(out)
 }
+
+pub mod progress;
+
+/// The paper's Table 2, side by side with this run.
+pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, results: &[crate::opt::run::OptResult]) -> String {
+    let mut s = format!("ecocam optimize: {label}\n");
+    let paper = |spline: &str| match spline {
+        "cubic" => "32.4 J (-30.0 %)",
+        "quintic" => "33.2 J (-28.3 %)",
+        _ => "",
+    };
+    s += "law                      energy      saving   peak torque  max track   feasible  evals   time    paper (simulated)\n";
+    s += &format!(
+        "3-4-5 polynomial       {:>8.3} J         -   {:>8.2} N m  {:>7.4} rad   {:>5}        1  {:>5}    {}\n",
+        base.energy_j,
+        base.peak_torque_nm,
+        base.max_tracking_error_rad,
+        "-",
+        "-",
+        if reference_case { "46.3 J" } else { "" }
+    );
+    for r in results {
+        s += &format!(
+            "optimal {:<8} n={:<3} {:>8.3} J  {:>7.2} %   {:>8.2} N m  {:>7.4} rad   {:>5}  {:>6}  {:>4.1} s   {}\n",
+            r.spline,
+            r.intervals,
+            r.energy_j,
+            100.0 * (1.0 - r.energy_j / base.energy_j),
+            r.peak_torque_nm,
+            r.max_tracking_error_rad,
+            if r.feasible { "yes" } else { "NO" },
+            r.evaluations,
+            r.seconds,
+            if reference_case { paper(&r.spline) } else { "" }
+        );
+        if let Some(v) = &r.violated {
+            s += &format!("  infeasible: {v}\n");
+        }
+        for st in &r.stages {
+            s += &format!("  {:<10} {:>4} iterations {:>6} evaluations {:>6.2} s\n", st.name, st.iterations, st.evaluations, st.seconds);
+        }
+    }
+    if reference_case {
+        s += "Energies are the f64 reference's. The paper's mechanism is not published: this machine is a reconstruction\n(shared/spec/reference-case.md), so compare savings, not joules.\n";
+    }
+    s
+}
+
+/// A profile as TOML that `ecocam simulate --profile` reads back.
+pub fn profile_toml(p: &crate::law::Profile, title: &str) -> String {
+    use crate::law::{LawSpec, SegmentSpec};
+    let mut s = format!("# {title}\nname = \"{title}\"\nmaster_rpm = {:?}\nstart_deg = {:?}\n", p.master_rpm, p.start_deg);
+    let l = &p.limits;
+    if !l.is_empty() {
+        s += "\n[limits]\n";
+        if let Some(v) = l.vel_max {
+            s += &format!("velocity_max_rad_s = {v:?}\n");
+        }
+        if let Some(v) = l.acc_max {
+            s += &format!("acceleration_max_rad_s2 = {v:?}\n");
+        }
+        if let Some(v) = l.jerk_max {
+            s += &format!("jerk_max_rad_s3 = {v:?}\n");
+        }
+        if let Some(v) = l.pos_min {
+            s += &format!("position_min_deg = {:?}\n", v.to_degrees());
+        }
+        if let Some(v) = l.pos_max {
+            s += &format!("position_max_deg = {:?}\n", v.to_degrees());
+        }
+    }
+    for seg in &p.segments {
+        s += &format!("\n[[segment]]\nmaster_deg = {:?}\n", seg.master_deg);
+        match &seg.spec {
+            SegmentSpec::Dwell => s += "type = \"dwell\"\n",
+            SegmentSpec::Move { to_deg, law } => {
+                s += &format!("type = \"move\"\nto_deg = {to_deg:?}\n");
+                match law {
+                    LawSpec::Classic(c) => s += &format!("law = \"{}\"\n", c.name()),
+                    LawSpec::Spline { degree, intervals, free_deg } => {
+                        s += &format!("law = \"{}-spline\"\nintervals = {intervals}\n", degree.name());
+                        if let Some(f) = free_deg {
+                            let v: Vec<String> = f.iter().map(|x| format!("{x:?}")).collect();
+                            s += &format!("free_points_deg = [{}]\n", v.join(", "));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    s
+}
+
+/// Cam table: slave angle and its derivatives with respect to the master
+/// angle (speed-independent, as drives take them) every `step` master degrees.
+pub fn cam_table(law: &MotionLaw, step_deg: f64) -> String {
+    let mut s = String::from("master_deg,slave_deg,velocity_deg_per_deg,acceleration_deg_per_deg2,jerk_deg_per_deg3\n");
+    // dφ/dt of the master in deg/s: t = φ / rate.
+    let rate = law.cycle_deg / law.period;
+    let n = (law.cycle_deg / step_deg).round() as usize;
+    for i in 0..=n {
+        let phi = (i as f64 * step_deg).min(law.cycle_deg);
+        let t = (phi / rate).min(law.period * (1.0 - 1e-15));
+        let k = law.eval(t);
+        s += &format!(
+            "{:.4},{:.9},{:.9e},{:.9e},{:.9e}\n",
+            phi,
+            k.pos * DEG,
+            k.vel * DEG / rate,
+            k.acc * DEG / (rate * rate),
+            k.jerk * DEG / (rate * rate * rate)
+        );
+    }
+    s
+}
+
+/// `--out DIR` of `optimize`: per optimum a profile and a cam table; plots
+/// comparing the laws and their mains power; the results as JSON.
+pub fn write_optimization(dir: &Path, m: &Machine, base_law: &MotionLaw, base: &SimResult, results: &[crate::opt::run::OptResult], cam_step: f64) -> Result<Vec<std::path::PathBuf>> {
+    let mut out = vec![];
+    let mut laws: Vec<(String, MotionLaw)> = vec![("3-4-5".into(), base_law.clone())];
+    let mut traces: Vec<(String, Vec<TraceRow>)> = vec![("3-4-5".into(), base.trace.clone().unwrap_or_default())];
+    for r in results {
+        let law = r.profile.build()?;
+        let name = format!("optimal-{}", r.spline);
+        let files = [
+            (format!("{name}.toml"), profile_toml(&r.profile, &format!("{name} spline, n = {}, {:.3} J per cycle", r.intervals, r.energy_j))),
+            (format!("cam-{}.csv", r.spline), cam_table(&law, cam_step)),
+        ];
+        for (f, text) in files {
+            let p = dir.join(f);
+            write_file(&p, &text)?;
+            out.push(p);
+        }
+        let tr = crate::sim::simulate(m, &law, &crate::sim::SimOptions { trace: true })?.trace.unwrap_or_default();
+        traces.push((name.clone(), tr));
+        laws.push((name, law));
+    }
+    let lr: Vec<(&str, &MotionLaw)> = laws.iter().map(|(n, l)| (n.as_str(), l)).collect();
+    let tr: Vec<(&str, &[TraceRow])> = traces.iter().map(|(n, t)| (n.as_str(), t.as_slice())).collect();
+    for (f, text) in [
+        ("laws.svg".to_string(), law_figure("motion laws (cf. the paper's Fig. 6)", &lr).render()),
+        ("power.svg".to_string(), power_figure("mains and inverter power (cf. the paper's Fig. 7)", &tr, m.drive.pos_every as usize).render()),
+        ("results.json".to_string(), serde_json::to_string_pretty(results).expect("json")),
+    ] {
+        let p = dir.join(f);
+        write_file(&p, &text)?;
+        out.push(p);
+    }
+    Ok(out)
+}

@@ -1,0 +1,210 @@
+//! The optimisation pipeline: CMA-ES on the batched evaluator, the best
+//! distinct points refined side by side by SQP, the winner checked on the f64
+//! reference.
+
+use super::cam::{CamProblem, Limits};
+use super::cmaes::{rank_key, Cmaes};
+use super::sqp::{sqp, violation, SqpOptions};
+use super::Problem;
+use crate::error::Result;
+use crate::law::{Profile, SplineDegree};
+use crate::machine::Machine;
+use crate::sim::{simulate, Backend, Evaluator, SimOptions};
+use nalgebra::DVector;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct OptOptions {
+    pub degree: SplineDegree,
+    pub intervals: usize,
+    pub seed: u64,
+    pub backend: Backend,
+    /// Evaluations of the population stage.
+    pub cma_budget: usize,
+    pub population: usize,
+    /// Initial step of CMA-ES, in strokes.
+    pub sigma0: f64,
+    /// Distinct seeds handed to SQP.
+    pub seeds: usize,
+    pub sqp: SqpOptions,
+    pub limits: Option<Limits>,
+}
+
+impl OptOptions {
+    pub fn new(degree: SplineDegree) -> OptOptions {
+        OptOptions {
+            degree,
+            intervals: 12,
+            seed: 1,
+            backend: Backend::Auto,
+            cma_budget: 20_000,
+            population: 64,
+            sigma0: 0.01,
+            seeds: 3,
+            // FD step 1e-4 stroke: the f32 energy's noise (~3e-6 J here) over
+            // the step is ~1e-2 J/stroke against gradients of ~10-100 J/stroke.
+            sqp: SqpOptions { max_iter: 40, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6 },
+            limits: None,
+        }
+    }
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Stage {
+    pub name: String,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct OptResult {
+    pub spline: String,
+    pub intervals: usize,
+    /// Mains energy of the optimum on the f64 reference [J].
+    pub energy_j: f64,
+    /// The same on the backend that optimised (f32).
+    pub energy_batch_j: f64,
+    pub peak_torque_nm: f64,
+    pub max_tracking_error_rad: f64,
+    pub rms_current_a: f64,
+    pub feasible: bool,
+    /// The most violated constraint, when infeasible.
+    pub violated: Option<String>,
+    pub evaluations: usize,
+    pub seconds: f64,
+    /// Knots q_0 … q_n of each move [deg].
+    pub points: Vec<Vec<f64>>,
+    pub stages: Vec<Stage>,
+    #[serde(skip)]
+    pub profile: Profile,
+}
+
+/// Optimise every move of `profile` as a spline of the given degree.
+pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: &mut dyn FnMut(&str, f64)) -> Result<OptResult> {
+    let t0 = Instant::now();
+    let limits = o.limits.unwrap_or(Limits { torque_nm: machine.motor.m_max, tracking_rad: None, rms_current_a: None });
+    let p = CamProblem::new(machine, profile, o.degree, o.intervals, limits, Evaluator::new(o.backend)?)?;
+    let n = p.dim();
+    let (a, b) = p.linear();
+    let (lo, hi) = p.bounds();
+    let lin_violation = |z: &DVector<f64>| (&a * z - &b).iter().map(|v| v.max(0.0)).sum::<f64>();
+    let mut stages = vec![];
+
+    // Population stage.
+    let t = Instant::now();
+    let mut es = Cmaes::new(&vec![0.0; n], o.sigma0, lo.clone(), hi.clone(), o.population, o.seed);
+    let mut archive: Vec<((bool, f64), DVector<f64>)> = vec![];
+    let mut used = 0;
+    while used + es.lambda <= o.cma_budget.max(es.lambda) && es.spread() > 1e-6 {
+        let zs = es.ask();
+        let evs = p.eval(&zs);
+        let keys: Vec<(bool, f64)> = zs
+            .iter()
+            .zip(&evs)
+            .map(|(z, e)| match e {
+                Ok(e) => rank_key(e.f, violation(&p, &e.c) + lin_violation(z)),
+                Err(_) => (true, f64::INFINITY),
+            })
+            .collect();
+        for (z, k) in zs.iter().zip(&keys) {
+            archive.push((*k, z.clone()));
+        }
+        archive.sort_by(|x, y| x.0 .0.cmp(&y.0 .0).then(x.0 .1.total_cmp(&y.0 .1)));
+        archive.truncate(4 * o.seeds.max(1) * 16);
+        es.tell(&zs, &keys);
+        used += zs.len();
+        progress("population (CMA-ES)", used as f64 / o.cma_budget as f64);
+    }
+    stages.push(Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: t.elapsed().as_secs_f64() });
+
+    // Best distinct points (∞-distance above 1 % of a stroke) go on to SQP.
+    let mut seeds: Vec<Vec<f64>> = vec![];
+    for (_, z) in &archive {
+        if seeds.len() >= o.seeds {
+            break;
+        }
+        if seeds.iter().all(|s| s.iter().zip(z.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01) {
+            seeds.push(z.as_slice().to_vec());
+        }
+    }
+    if seeds.is_empty() {
+        seeds.push(vec![0.0; n]);
+    }
+    let t = Instant::now();
+    let before = p.evaluations.load(Ordering::Relaxed);
+    progress("refinement (SQP)", 0.0);
+    let refined = sqp(&p, &seeds, &o.sqp);
+    stages.push(Stage {
+        name: "sqp".into(),
+        iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0),
+        evaluations: p.evaluations.load(Ordering::Relaxed) - before,
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    // Winner: feasible first, then energy (the CMA-ES best competes too).
+    let mut cands: Vec<((bool, f64), Vec<f64>)> = refined.iter().map(|r| (rank_key(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
+    if let Some((k, z)) = archive.first() {
+        cands.push((*k, z.as_slice().to_vec()));
+    }
+    cands.sort_by(|x, y| x.0 .0.cmp(&y.0 .0).then(x.0 .1.total_cmp(&y.0 .1)));
+    let z = cands[0].1.clone();
+    let zv = DVector::from_column_slice(&z);
+    let batch = p.simulate(std::slice::from_ref(&zv)).pop().expect("one")?;
+    let law = p.law_at(&z)?;
+    let t = Instant::now();
+    let r = simulate(machine, &law, &SimOptions::default())?;
+    stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: 1, seconds: t.elapsed().as_secs_f64() });
+    let c = p.constraints_of(&r);
+    let worst = c.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, v)| (i, *v));
+    let feasible = worst.is_none_or(|(_, v)| v <= 1e-6) && lin_violation(&zv) <= 1e-9;
+    let violated = if feasible {
+        None
+    } else {
+        worst.map(|(i, v)| format!("{} (exceeded by {:.3} %)", p.constraint_name(i), 100.0 * v))
+    };
+    let prof = p.profile_at(&z);
+    let points = p
+        .moves
+        .iter()
+        .map(|mv| {
+            let basis = crate::law::SplineBasis::new(o.degree, o.intervals).expect("basis");
+            let stroke = (mv.to_deg - mv.from_deg).abs();
+            let free: Vec<f64> = mv.base_deg.iter().enumerate().map(|(j, q)| q + stroke * z[mv.offset + j]).collect();
+            basis.points(mv.from_deg, mv.to_deg, &free)
+        })
+        .collect();
+    if let Some(n) = p.notice() {
+        eprintln!("{n}");
+    }
+    Ok(OptResult {
+        spline: o.degree.name().into(),
+        intervals: o.intervals,
+        energy_j: r.energy_j,
+        energy_batch_j: batch.energy_j,
+        peak_torque_nm: r.peak_torque_nm,
+        max_tracking_error_rad: r.max_tracking_error_rad,
+        rms_current_a: r.rms_current_a,
+        feasible,
+        violated,
+        evaluations: p.evaluations.load(Ordering::Relaxed),
+        seconds: t0.elapsed().as_secs_f64(),
+        points,
+        stages,
+        profile: prof,
+    })
+}
+
+impl CamProblem {
+    /// Constraint values of a simulation result (≤ 0 where satisfied).
+    pub fn constraints_of(&self, r: &crate::sim::SimResult) -> Vec<f64> {
+        let mut c: Vec<f64> = r.intervals.iter().map(|i| i.peak_torque_nm / self.limits.torque_nm - 1.0).collect();
+        if let Some(t) = self.limits.tracking_rad {
+            c.extend(r.intervals.iter().map(|i| i.max_tracking_error_rad / t - 1.0));
+        }
+        if let Some(i) = self.limits.rms_current_a {
+            c.push(r.rms_current_a / i - 1.0);
+        }
+        c
+    }
+}
