@@ -54,3 +54,16 @@ fn doctor_json_reports_backends() {
     assert!(d < 1e-2, "cpu vs reference {d}");
     assert!(v["backends"]["reference"]["max_rel_diff_vs_reference"].is_null());
 }
+
+#[test]
+fn optimize_rejects_bad_flags() {
+    for (args, needle) in [
+        (vec!["optimize", "--intervals", "3"], "--intervals 3"),
+        (vec!["optimize", "--torque-limit-nm", "-1"], "--torque-limit-nm"),
+        (vec!["optimize", "--cam-step-deg", "0"], "--cam-step-deg"),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).args(&args).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains(needle), "{args:?}");
+    }
+}

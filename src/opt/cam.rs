@@ -45,6 +45,9 @@ pub struct CamProblem {
     n_intervals: usize,
     a: DMatrix<f64>,
     b: DVector<f64>,
+    /// The law at the 3-4-5 start and the spline map: `law_at` only swaps coefficients.
+    template: MotionLaw,
+    basis: SplineBasis,
     evaluator: Mutex<Evaluator>,
     pub evaluations: AtomicUsize,
 }
@@ -102,6 +105,8 @@ impl CamProblem {
             n_intervals,
             a,
             b,
+            template: law,
+            basis,
             evaluator: Mutex::new(evaluator),
             evaluations: AtomicUsize::new(0),
         })
@@ -121,7 +126,17 @@ impl CamProblem {
     }
 
     pub fn law_at(&self, z: &[f64]) -> Result<MotionLaw> {
-        self.profile_at(z).build()
+        let mut law = self.template.clone();
+        for mv in &self.moves {
+            let seg = &mut law.segments[mv.segment];
+            let stroke = (seg.theta1 - seg.theta0).abs();
+            let free: Vec<f64> = mv.base_deg.iter().enumerate().map(|(j, q)| q.to_radians() + stroke * z[mv.offset + j]).collect();
+            if free.iter().any(|v| !v.is_finite()) {
+                return Err(Error::input("non-finite via-point"));
+            }
+            seg.motion = crate::law::Motion::Poly(crate::law::PiecewisePoly { coeffs: self.basis.coeffs(seg.theta0, seg.theta1, &free) });
+        }
+        Ok(law)
     }
 
     /// Simulate many points (one batch call on the chosen backend).

@@ -29,6 +29,8 @@ pub struct OptOptions {
     pub seeds: usize,
     pub sqp: SqpOptions,
     pub limits: Option<Limits>,
+    /// Arithmetic of the CPU batch (default: canonical, or the GPU's).
+    pub arith: Option<crate::sim::batch::ArithMode>,
 }
 
 impl OptOptions {
@@ -42,10 +44,12 @@ impl OptOptions {
             population: 64,
             sigma0: 0.01,
             seeds: 3,
-            // FD step 1e-4 stroke: the f32 energy's noise (~3e-6 J here) over
-            // the step is ~1e-2 J/stroke against gradients of ~10-100 J/stroke.
-            sqp: SqpOptions { max_iter: 40, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6 },
+            // FD step 1e-4 stroke: the f32 energy's noise (2.7e-5 J measured on
+            // the reference case) over the step is 0.27 J/stroke, against
+            // gradients up to ~100 J/stroke (tests/optimize.rs measures both).
+            sqp: SqpOptions { max_iter: 40, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6, ftol: 1e-7 },
             limits: None,
+            arith: None,
         }
     }
 }
@@ -85,7 +89,11 @@ pub struct OptResult {
 pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: &mut dyn FnMut(&str, f64)) -> Result<OptResult> {
     let t0 = Instant::now();
     let limits = o.limits.unwrap_or(Limits { torque_nm: machine.motor.m_max, tracking_rad: None, rms_current_a: None });
-    let p = CamProblem::new(machine, profile, o.degree, o.intervals, limits, Evaluator::new(o.backend)?)?;
+    let mut ev = Evaluator::new(o.backend)?;
+    if let Some(a) = o.arith {
+        ev.cpu_mode = a;
+    }
+    let p = CamProblem::new(machine, profile, o.degree, o.intervals, limits, ev)?;
     let n = p.dim();
     let (a, b) = p.linear();
     let (lo, hi) = p.bounds();
@@ -151,7 +159,9 @@ pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: 
     let z = cands[0].1.clone();
     let zv = DVector::from_column_slice(&z);
     let batch = p.simulate(std::slice::from_ref(&zv)).pop().expect("one")?;
-    let law = p.law_at(&z)?;
+    // The f64 check runs the law as its profile file will give it back.
+    let prof = p.profile_at(&z);
+    let law = prof.build()?;
     let t = Instant::now();
     let r = simulate(machine, &law, &SimOptions::default())?;
     stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: 1, seconds: t.elapsed().as_secs_f64() });
@@ -163,7 +173,6 @@ pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: 
     } else {
         worst.map(|(i, v)| format!("{} (exceeded by {:.3} %)", p.constraint_name(i), 100.0 * v))
     };
-    let prof = p.profile_at(&z);
     let points = p
         .moves
         .iter()

@@ -19,11 +19,14 @@ pub struct SqpOptions {
     /// Stop when the step is below this (∞-norm) and the constraints hold to `ctol`.
     pub xtol: f64,
     pub ctol: f64,
+    /// Also stop (KKT) when the QP model predicts a decrease below `ftol (1 + |f|)`
+    /// with the constraints satisfied: first-order stationarity to that tolerance.
+    pub ftol: f64,
 }
 
 impl Default for SqpOptions {
     fn default() -> Self {
-        SqpOptions { max_iter: 100, fd_step: 1e-6, trust0: 0.5, xtol: 1e-9, ctol: 1e-9 }
+        SqpOptions { max_iter: 100, fd_step: 1e-6, trust0: 0.5, xtol: 1e-9, ctol: 1e-9, ftol: 0.0 }
     }
 }
 
@@ -191,6 +194,11 @@ pub fn sqp(p: &dyn Problem, x0s: &[Vec<f64>], opt: &SqpOptions) -> Vec<SqpResult
             let viol = violation(p, &s.ev.c);
             if s.d.amax() <= opt.xtol * (1.0 + s.x.amax()) && viol <= opt.ctol {
                 s.done = Some((true, "step below xtol with the constraints satisfied".into()));
+                continue;
+            }
+            let model = -(s.g.dot(&s.d) + 0.5 * s.d.dot(&(&s.b * &s.d)));
+            if opt.ftol > 0.0 && model <= opt.ftol * (1.0 + s.ev.f.abs()) && viol <= opt.ctol {
+                s.done = Some((true, "KKT: predicted decrease below ftol with the constraints satisfied".into()));
                 continue;
             }
             for a in alphas {

@@ -1,0 +1,155 @@
+//! The optimiser on the reference case: the paper's Table 2 analogue,
+//! determinism, gradients, infeasibility, outputs.
+
+use ecocam::law::{Profile, SplineDegree};
+use ecocam::machine::Machine;
+use ecocam::opt::cam::{CamProblem, Limits};
+use ecocam::opt::run::{optimize, OptOptions, OptResult};
+use ecocam::opt::Problem;
+use ecocam::sim::{Backend, Evaluator};
+use nalgebra::DVector;
+
+fn run(o: &OptOptions) -> OptResult {
+    optimize(&Machine::reference(), &Profile::reference(), o, &mut |_, _| {}).unwrap()
+}
+
+#[test]
+fn table2_cubic_saves_at_least_31_percent_and_beats_quintic() {
+    let base = 46.457;
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.backend = Backend::Cpu;
+    let cubic = run(&o);
+    o.degree = SplineDegree::Quintic;
+    let quintic = run(&o);
+    let saving = |r: &OptResult| 100.0 * (1.0 - r.energy_j / base);
+    eprintln!("cubic {:.3} J ({:.2} %), quintic {:.3} J ({:.2} %)", cubic.energy_j, saving(&cubic), quintic.energy_j, saving(&quintic));
+    assert!(saving(&cubic) >= 31.0, "cubic saves {:.2} %", saving(&cubic));
+    assert!(cubic.energy_j < quintic.energy_j, "smoother laws are less efficient (paper)");
+    for r in [&cubic, &quintic] {
+        assert!(r.feasible && r.violated.is_none());
+        assert!(r.peak_torque_nm <= 118.8);
+        assert_eq!(r.points.len(), 2);
+        assert_eq!(r.points[0].len(), 13);
+        assert!((r.energy_j - r.energy_batch_j).abs() < 1e-4 * r.energy_j, "f32 and f64 agree at the optimum");
+    }
+}
+
+#[test]
+fn same_seed_same_bits_on_any_thread_count() {
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.backend = Backend::Cpu;
+    o.cma_budget = 1280;
+    o.sqp.max_iter = 3;
+    let on = |t: usize, o: &OptOptions| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap().install(|| run(o));
+    let (a, b) = (on(1, &o), on(2, &o));
+    assert_eq!(a.energy_j.to_bits(), b.energy_j.to_bits());
+    assert_eq!(a.points, b.points);
+    o.seed = 2;
+    let c = on(2, &o);
+    assert_ne!(a.points, c.points, "another seed explores otherwise");
+}
+
+#[test]
+fn gpu_and_cpu_backends_give_the_same_optimum() {
+    let Ok(gpu) = ecocam::sim::gpu::Gpu::new() else {
+        assert!(std::env::var("ECOCAM_REQUIRE_GPU").map_or(true, |v| v != "1"), "ECOCAM_REQUIRE_GPU=1 but no GPU");
+        return;
+    };
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.cma_budget = 640;
+    o.sqp.max_iter = 2;
+    o.backend = Backend::Gpu;
+    let g = run(&o);
+    o.backend = Backend::Cpu;
+    o.arith = Some(gpu.arith);
+    let c = run(&o);
+    assert_eq!(g.energy_batch_j.to_bits(), c.energy_batch_j.to_bits());
+    assert_eq!(g.points, c.points);
+}
+
+#[test]
+fn finite_difference_gradient_is_consistent_across_steps() {
+    // f32 evaluations carry rounding noise: measure it, then pick steps where
+    // noise/h is small against the gradient.
+    let m = Machine::reference();
+    let lim = Limits { torque_nm: 118.8, tracking_rad: None, rms_current_a: None };
+    let p = CamProblem::new(&m, &Profile::reference(), SplineDegree::Cubic, 12, lim, Evaluator::new(Backend::Cpu).unwrap()).unwrap();
+    let n = p.dim();
+    let z0 = DVector::from_element(n, 0.0);
+    // Noise: second differences along one axis at a tiny spacing, where the
+    // smooth part is negligible.
+    let pts: Vec<DVector<f64>> = (0..40).map(|k| {
+        let mut z = z0.clone();
+        z[3] += k as f64 * 1e-7;
+        z
+    }).collect();
+    let f: Vec<f64> = p.eval(&pts).into_iter().map(|e| e.unwrap().f).collect();
+    let d2: Vec<f64> = f.windows(3).map(|w| (w[0] - 2.0 * w[1] + w[2]) / 2f64.sqrt() / 2f64.sqrt()).collect();
+    let noise = (d2.iter().map(|x| x * x).sum::<f64>() / d2.len() as f64).sqrt();
+    let grad = |h: f64| -> Vec<f64> {
+        let mut pts = vec![];
+        for j in 0..n {
+            for s in [1.0, -1.0] {
+                let mut z = z0.clone();
+                z[j] += s * h;
+                pts.push(z);
+            }
+        }
+        let e: Vec<f64> = p.eval(&pts).into_iter().map(|e| e.unwrap().f).collect();
+        (0..n).map(|j| (e[2 * j] - e[2 * j + 1]) / (2.0 * h)).collect()
+    };
+    let (g1, g2) = (grad(1e-4), grad(3e-4));
+    let gmax = g1.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    eprintln!("energy noise {noise:.2e} J; noise/h at h = 1e-4: {:.2e} J/stroke; largest gradient {gmax:.2} J/stroke", noise / 1e-4);
+    assert!(noise < 1e-4, "f32 energy noise {noise}");
+    assert!(noise / 1e-4 < 1e-2 * gmax, "the step 1e-4 resolves the gradient");
+    for j in 0..n {
+        assert!((g1[j] - g2[j]).abs() < 2e-2 * gmax, "component {j}: {} vs {}", g1[j], g2[j]);
+    }
+}
+
+#[test]
+fn an_impossible_torque_limit_is_reported_with_the_violated_constraint() {
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.backend = Backend::Cpu;
+    o.cma_budget = 640;
+    o.sqp.max_iter = 3;
+    o.limits = Some(Limits { torque_nm: 5.0, tracking_rad: None, rms_current_a: None });
+    let r = run(&o);
+    assert!(!r.feasible);
+    let v = r.violated.unwrap();
+    assert!(v.contains("peak torque of interval") && v.contains("5 N m"), "{v}");
+}
+
+#[test]
+fn out_files_reload_and_give_the_reported_energy() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam"))
+        .args(["optimize", "--spline", "cubic", "--budget", "640", "--backend", "cpu", "--json", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["baseline"]["energy_j"].as_f64().unwrap() > 46.0);
+    let r = &v["results"][0];
+    for k in ["spline", "energy_j", "saving_pct", "peak_torque_nm", "max_tracking_error_rad", "evaluations", "seconds", "points"] {
+        assert!(r.get(k).is_some(), "results[0].{k}");
+    }
+    let again = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam"))
+        .args(["simulate", "--json", "--profile"])
+        .arg(dir.path().join("optimal-cubic.toml"))
+        .output()
+        .unwrap();
+    let s: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
+    assert_eq!(s["energy_j"].as_f64().unwrap().to_bits(), r["energy_j"].as_f64().unwrap().to_bits());
+    let cam = std::fs::read_to_string(dir.path().join("cam-cubic.csv")).unwrap();
+    let rows: Vec<&str> = cam.lines().collect();
+    assert_eq!(rows.len(), 1 + 7501, "750° at 0.1°, both ends");
+    assert!(rows[0].starts_with("master_deg,slave_deg"));
+    let last: Vec<f64> = rows[7501].split(',').map(|x| x.parse().unwrap()).collect();
+    assert!((last[0] - 750.0).abs() < 1e-9 && last[1].abs() < 1e-6);
+    for f in ["laws.svg", "power.svg", "results.json"] {
+        assert!(dir.path().join(f).exists(), "{f}");
+    }
+}
