@@ -59,7 +59,7 @@ fn doctor_json_reports_backends() {
 fn optimize_rejects_bad_flags() {
     for (args, needle) in [
         (vec!["optimize", "--intervals", "3"], "--intervals 3"),
-        (vec!["optimize", "--torque-limit-nm", "-1"], "--torque-limit-nm"),
+        (vec!["optimize", "--torque-limit-nm=-1"], "--torque-limit-nm -1"),
         (vec!["optimize", "--cam-step-deg", "0"], "--cam-step-deg"),
     ] {
         let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).args(&args).output().unwrap();
