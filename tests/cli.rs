@@ -67,3 +67,16 @@ fn optimize_rejects_bad_flags() {
         assert!(String::from_utf8_lossy(&o.stderr).contains(needle), "{args:?}");
     }
 }
+
+#[test]
+fn gpu_backend_without_adapter_is_a_clear_error_and_auto_falls_back() {
+    let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_ADAPTER", "no-such-adapter").args(["simulate", "--backend", "gpu"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(4));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no GPU adapter"));
+    let (code, v, _) = {
+        let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_ADAPTER", "no-such-adapter").args(["simulate", "--backend", "auto", "--json"]).output().unwrap();
+        (o.status.code().unwrap(), serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap(), ())
+    };
+    assert_eq!(code, 0);
+    assert_eq!(v["backend"], "cpu");
+}
