@@ -5,8 +5,8 @@
 // Bit-for-bit rules (see src/sim/batch.rs):
 // - every multiply that feeds an add is an explicit fma(); the host probes
 //   whether this adapter fuses it and runs the CPU kernel in the same mode;
-// - no division, sqrt or transcendental: host-side constants, Newton
-//   reciprocals from integer seeds, a mechanism table;
+// - no division, sqrt or transcendental: host-side constants, a mechanism
+//   table (with 1/J), 1/|v| by Newton steps from an integer seed;
 // - reductions in tick order, one invocation per candidate;
 // - min/max only on non-NaN values; no float->int conversion (bit tricks).
 //
@@ -32,7 +32,7 @@ struct Params {
 
 struct Header {
     first_piece: u32, n_pieces: u32, n_ticks: u32, pad0: u32,
-    period: f32, inv_period: f32, advance: f32, pad1: f32,
+    period: f32, inv_period: f32, advance: f32, inv_2n: f32,
 }
 
 struct Piece {
@@ -73,16 +73,6 @@ const STATUS_NONFINITE: u32 = 1u;
 const STATUS_OVERCURRENT: u32 = 2u;
 
 // Newton steps written out: no loops, which llvmpipe's limiter would count.
-fn recip_step(x: f32, y: f32) -> f32 {
-    let e = fma(-x, y, 1.0);
-    return fma(y, e, y);
-}
-
-fn recip(x: f32) -> f32 {
-    let y = bitcast<f32>(0x7EF311C3u - bitcast<u32>(x));
-    return recip_step(x, recip_step(x, recip_step(x, y)));
-}
-
 fn rsqrt_step(x: f32, y: f32) -> f32 {
     let t = (x * y) * y;
     return y * fma(-0.5, t, 1.5);
@@ -97,15 +87,24 @@ fn table_index(fl: f32, mask: u32) -> u32 {
     return bitcast<u32>(fl + 12582912.0) & mask;
 }
 
-// [J, J', dW/dθ, W] at th, linearly interpolated.
+// [1/J, J', dW/dθ, J] at th, linearly interpolated (three vec4 per node).
 fn mech(th: f32) -> vec4<f32> {
     let x = th * P.tab_scale;
     let fl = floor(x);
     let u = x - fl;
     let i = table_index(fl, P.tab_n - 1u);
-    let val = tab[2u * i];
-    let del = tab[2u * i + 1u];
+    let val = tab[3u * i];
+    let del = tab[3u * i + 1u];
     return vec4<f32>(fma(u, del.x, val.x), fma(u, del.y, val.y), fma(u, del.z, val.z), fma(u, del.w, val.w));
+}
+
+// W at th.
+fn potential(th: f32) -> f32 {
+    let x = th * P.tab_scale;
+    let fl = floor(x);
+    let u = x - fl;
+    let w = tab[3u * table_index(fl, P.tab_n - 1u) + 2u];
+    return fma(u, w.y, w.x);
 }
 
 // Plant state: θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²), friction energy.
@@ -119,10 +118,9 @@ fn deriv(x: S, vd: f32, vq: f32) -> S {
     let id = x.id;
     let iq = x.iq;
     let m = mech(th);
-    let jm = m.x;
+    let inv_j = m.x;
     let dj = m.y;
     let dw = m.z;
-    let inv_j = recip(jm);
     let tm = fma(P.k_rel, id, P.k_lambda) * iq;
     let wc = min(max(w * P.fr_inv_weps, -1.0), 1.0);
     let mr = fma(P.fr_b, w, P.fr_mc * wc);
@@ -150,8 +148,8 @@ fn rk4_combine(x: f32, k1: f32, k2: f32, k3: f32, k4: f32) -> f32 {
 // Kinetic, potential, magnetic energy of a state.
 fn stored(x: S) -> vec3<f32> {
     let m = mech(x.th);
-    let jm = m.x;
-    let wp = m.w;
+    let jm = m.w;
+    let wp = potential(x.th);
     let ek = (0.5 * jm) * (x.w * x.w);
     let em = fma(P.m_ld * x.id, x.id, (P.m_lq * x.iq) * x.iq);
     return vec3<f32>(ek, wp, em);
@@ -350,9 +348,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     states[ci].k_next = total;
     states[ci].status = status;
     let st = stored(x);
-    let n = f32(hd.n_ticks);
-    let inv_2n = 0.5 * recip(n);
-    let ms = i2 * inv_2n;
+    let ms = i2 * hd.inv_2n;
     let rms = select(0.0, ms * rsqrt(select(1.0, ms, ms > 0.0)), ms > 0.0);
     if (status != STATUS_OK) {
         outs[ci] = Out(status, tick_out, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);

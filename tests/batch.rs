@@ -58,7 +58,7 @@ fn shared_struct_layouts_match_the_shader() {
         assert_eq!(4 * i, off, "Params.{name}");
     }
     let header = wgsl_fields(src, "Header");
-    assert_eq!(header, ["first_piece", "n_pieces", "n_ticks", "pad0", "period", "inv_period", "advance", "pad1"]);
+    assert_eq!(header, ["first_piece", "n_pieces", "n_ticks", "pad0", "period", "inv_period", "advance", "inv_2n"]);
     assert_eq!(offset_of!(Header, period), 16);
     assert_eq!(offset_of!(Header, advance), 24);
     assert_eq!(wgsl_fields(src, "Piece"), ["c", "t_start", "inv_h"]);

@@ -8,8 +8,8 @@
 //!   (fused, or multiply-round-add-round as on llvmpipe) is probed on the GPU
 //!   and reproduced by the CPU kernel's `Arith` mode;
 //! - no division, sqrt or transcendental: constants come precomputed from the
-//!   host (f64, rounded once), `1/J` and `1/|v|` are Newton iterations from an
-//!   integer seed, the mechanism is a table;
+//!   host (f64, rounded once), the mechanism (with `1/J`) is a table, `1/|v|` is
+//!   three Newton steps from an integer seed;
 //! - a fixed order of every reduction (ticks in time order, one lane per
 //!   candidate, no cross-lane sums);
 //! - denormals: the kernel does not rely on them; the probe reports whether the
@@ -89,7 +89,8 @@ pub struct Header {
     pub period: f32,
     pub inv_period: f32,
     pub advance: f32,
-    pub _pad1: f32,
+    /// `1/(2N)`, for the RMS current.
+    pub inv_2n: f32,
 }
 
 /// One polynomial piece (one interval of the law): `θ = Σ c_k u^k`,
@@ -146,11 +147,15 @@ impl BatchMachine {
         let nodes = nodes.next_power_of_two();
         let tab: MechTable = m.mechanism.tabulate(nodes);
         let wv: Vec<f64> = (0..nodes).map(|i| m.mechanism.eval(i as f64 * std::f64::consts::TAU / nodes as f64).w).collect();
-        let mut table = Vec::with_capacity(2 * nodes);
+        // Per node: [1/J, J', dW/dθ, J], the differences to the next node, and
+        // [W, ΔW, 0, 0]. 1/J is tabulated rather than computed (its linear
+        // interpolation differs from 1/J_interp by O(h²) ≈ 1e-7 relative).
+        let mut table = Vec::with_capacity(3 * nodes);
         for i in 0..nodes {
             let k = (i + 1) % nodes;
-            table.push([tab.j[i] as f32, tab.dj[i] as f32, tab.dw[i] as f32, wv[i] as f32]);
-            table.push([(tab.j[k] - tab.j[i]) as f32, (tab.dj[k] - tab.dj[i]) as f32, (tab.dw[k] - tab.dw[i]) as f32, (wv[k] - wv[i]) as f32]);
+            table.push([(1.0 / tab.j[i]) as f32, tab.dj[i] as f32, tab.dw[i] as f32, tab.j[i] as f32]);
+            table.push([(1.0 / tab.j[k] - 1.0 / tab.j[i]) as f32, (tab.dj[k] - tab.dj[i]) as f32, (tab.dw[k] - tab.dw[i]) as f32, (tab.j[k] - tab.j[i]) as f32]);
+            table.push([wv[i] as f32, (wv[k] - wv[i]) as f32, 0.0, 0.0]);
         }
         let mo = &m.motor;
         let d = &m.drive;
@@ -205,7 +210,7 @@ impl BatchMachine {
             slice: (24_576 / (d.n_sub + 2)).max(16),
             _pad: [0; 2],
         };
-        assert_eq!(table.len(), 2 * params.tab_n as usize);
+        assert_eq!(table.len(), 3 * params.tab_n as usize);
         BatchMachine { params, table, t_i: d.t_i }
     }
 }
@@ -272,7 +277,7 @@ impl Candidates {
             period: law.period as f32,
             inv_period: (1.0 / law.period) as f32,
             advance: law.advance as f32,
-            _pad1: 0.0,
+            inv_2n: (0.5 / n_ticks as f64) as f32,
         });
         self.intervals.push(law.intervals());
         Ok(())
@@ -484,7 +489,7 @@ fn mech_cached<A: Arith, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V, ca
     let fl = x.floor();
     let u = x - fl;
     let mask = p.tab_n - 1;
-    debug_assert_eq!(tab.len(), 2 * p.tab_n as usize);
+    debug_assert_eq!(tab.len(), 3 * p.tab_n as usize);
     let mut idx = [0u32; LANES];
     let mut changed = false;
     for l in 0..LANES {
@@ -498,8 +503,8 @@ fn mech_cached<A: Arith, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V, ca
         let i = idx[l] as usize;
         if cache.idx[l] != i as u32 {
             cache.idx[l] = i as u32;
-            // SAFETY: i ≤ mask = tab_n − 1 and tab.len() == 2 tab_n (BatchMachine::with_table).
-            let (val, del) = unsafe { (tab.get_unchecked(2 * i), tab.get_unchecked(2 * i + 1)) };
+            // SAFETY: i ≤ mask = tab_n − 1 and tab.len() == 3 tab_n (BatchMachine::with_table).
+            let (val, del) = unsafe { (tab.get_unchecked(3 * i), tab.get_unchecked(3 * i + 1)) };
             for q in 0..4 {
                 cache.val[q].0[l] = val[q];
                 cache.del[q].0[l] = del[q];
@@ -509,6 +514,20 @@ fn mech_cached<A: Arith, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V, ca
     std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]))
 }
 
+/// `W` per lane, from the third entry of each node.
+#[inline(always)]
+fn potential<A: Arith>(p: &Params, tab: &[[f32; 4]], th: V) -> V {
+    let x = th * V::splat(p.tab_scale);
+    let fl = x.floor();
+    let u = x - fl;
+    let mut r = V::splat(0.0);
+    for l in 0..LANES {
+        let w = tab[3 * table_index(fl.0[l], p.tab_n - 1) + 2];
+        r.0[l] = A::fma(u.0[l], w[1], w[0]);
+    }
+    r
+}
+
 /// Plant state: θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²), friction energy.
 type S = [V; 8];
 
@@ -516,8 +535,7 @@ type S = [V; 8];
 #[inline(always)]
 fn deriv<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S, vd: V, vq: V, cell: &mut Cell) -> S {
     let [th, w, id, iq, ..] = *x;
-    let [jm, dj, dw] = mech_cached::<A, 3>(p, tab, th, cell);
-    let inv_j = V::recip::<A>(jm);
+    let [inv_j, dj, dw] = mech_cached::<A, 3>(p, tab, th, cell);
     let tm = V::fma::<A>(V::splat(p.k_rel), id, V::splat(p.k_lambda)) * iq;
     let wc = (w * V::splat(p.fr_inv_weps)).max(V::splat(-1.0)).min(V::splat(1.0));
     let mr = V::fma::<A>(V::splat(p.fr_b), w, V::splat(p.fr_mc) * wc);
@@ -544,7 +562,8 @@ fn axpy<A: Arith>(x: &S, k: &S, h: V) -> S {
 /// Stored energies (kinetic, potential, magnetic) of a state.
 #[inline(always)]
 fn stored<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S) -> [V; 3] {
-    let [jm, _, _, wp] = mech::<A, 4>(p, tab, x[0]);
+    let [_, _, _, jm] = mech::<A, 4>(p, tab, x[0]);
+    let wp = potential::<A>(p, tab, x[0]);
     let ek = (V::splat(0.5) * jm) * (x[1] * x[1]);
     let em = V::fma::<A>(V::splat(p.m_ld) * x[2], x[2], (V::splat(p.m_lq) * x[3]) * x[3]);
     [ek, wp, em]
@@ -758,10 +777,8 @@ fn run_chunk<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o: &mut 
     }
     let st = stored::<A>(p, tab, &x);
     for l in 0..live {
-        let n = n_ticks[l] as f32;
-        // mean of i² over the cycle, halved (RMS phase current); 1/n from the host side of f32
-        let inv_2n = 0.5 * V::recip::<A>(V::splat(n)).0[0];
-        let ms = i2.0[l] * inv_2n;
+        // mean of i² over the cycle, halved: the RMS phase current
+        let ms = i2.0[l] * hd[l].inv_2n;
         let rms = if ms > 0.0 { ms * V::rsqrt::<A>(V::splat(ms)).0[0] } else { 0.0 };
         o[l] = if status[l] != STATUS_OK {
             Out { status: status[l], tick: tick_out[l], ..Out::zeroed() }

@@ -161,20 +161,6 @@ impl V {
         }
         V(r)
     }
-    /// `1/x` for positive normal `x`: integer seed and three Newton steps
-    /// (no division, so every backend gets the same bits).
-    #[inline(always)]
-    pub fn recip<A: Arith>(x: V) -> V {
-        let mut y = V([0.0; LANES]);
-        for l in 0..LANES {
-            y.0[l] = f32::from_bits(0x7EF3_11C3u32.wrapping_sub(x.0[l].to_bits()));
-        }
-        for _ in 0..3 {
-            let e = V::fma::<A>(-x, y, V::splat(1.0));
-            y = V::fma::<A>(y, e, y);
-        }
-        y
-    }
     /// `1/sqrt(x)` for positive normal `x`: integer seed and three Newton steps.
     #[inline(always)]
     pub fn rsqrt<A: Arith>(x: V) -> V {
