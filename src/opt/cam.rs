@@ -14,7 +14,7 @@ use crate::machine::Machine;
 use crate::sim::{Evaluator, SimResult};
 use nalgebra::{DMatrix, DVector};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 /// One movable segment and its slice of the variable vector.
 #[derive(Clone, Debug)]
@@ -48,14 +48,14 @@ pub struct CamProblem {
     /// The law at the 3-4-5 start and the spline map: `law_at` only swaps coefficients.
     template: MotionLaw,
     basis: SplineBasis,
-    evaluator: Mutex<Evaluator>,
+    evaluator: Arc<Mutex<Evaluator>>,
     pub evaluations: AtomicUsize,
 }
 
 impl CamProblem {
     /// Every move of `profile` becomes a spline of `degree` with `intervals`
     /// pieces, started from the 3-4-5 law's knot samples.
-    pub fn new(machine: &Machine, profile: &Profile, degree: SplineDegree, intervals: usize, limits: Limits, evaluator: Evaluator) -> Result<CamProblem> {
+    pub fn new(machine: &Machine, profile: &Profile, degree: SplineDegree, intervals: usize, limits: Limits, evaluator: Arc<Mutex<Evaluator>>) -> Result<CamProblem> {
         let basis = SplineBasis::new(degree, intervals)?;
         let mut profile = profile.clone();
         let mut moves = vec![];
@@ -107,7 +107,7 @@ impl CamProblem {
             b,
             template: law,
             basis,
-            evaluator: Mutex::new(evaluator),
+            evaluator,
             evaluations: AtomicUsize::new(0),
         })
     }

@@ -12,6 +12,7 @@ use crate::machine::Machine;
 use crate::sim::{simulate, Backend, Evaluator, SimOptions};
 use nalgebra::DVector;
 use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 #[derive(Clone, Debug)]
@@ -87,46 +88,120 @@ pub struct OptResult {
 
 /// Optimise every move of `profile` as a spline of the given degree.
 pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: &mut dyn FnMut(&str, f64)) -> Result<OptResult> {
-    let t0 = Instant::now();
-    let limits = o.limits.unwrap_or(Limits { torque_nm: machine.motor.m_max, tracking_rad: None, rms_current_a: None });
-    let mut ev = Evaluator::new(o.backend)?;
-    if let Some(a) = o.arith {
+    optimize_many(machine, &[(profile.clone(), o.clone())], progress)?.pop().expect("one job")
+}
+
+/// One design point of `optimize_many` while it runs.
+struct Job {
+    p: CamProblem,
+    o: OptOptions,
+    es: Cmaes,
+    archive: Vec<((bool, f64), DVector<f64>)>,
+    used: usize,
+    t0: Instant,
+    cma_seconds: f64,
+    active: bool,
+}
+
+fn lin_violation(p: &CamProblem, z: &DVector<f64>) -> f64 {
+    let (a, b) = p.linear();
+    (&a * z - &b).iter().map(|v| v.max(0.0)).sum::<f64>()
+}
+
+/// Optimise many design points of one machine. Their population stages run in
+/// lockstep: each generation of every point goes into ONE batch call, so a GPU
+/// is kept full; each point's result depends only on its own inputs and seed.
+/// All jobs use the first job's backend and arithmetic.
+pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+    let Some((_, o0)) = jobs.first() else { return Ok(vec![]) };
+    let mut ev = Evaluator::new(o0.backend)?;
+    if let Some(a) = o0.arith {
         ev.cpu_mode = a;
     }
-    let p = CamProblem::new(machine, profile, o.degree, o.intervals, limits, ev)?;
-    let n = p.dim();
-    let (a, b) = p.linear();
-    let (lo, hi) = p.bounds();
-    let lin_violation = |z: &DVector<f64>| (&a * z - &b).iter().map(|v| v.max(0.0)).sum::<f64>();
-    let mut stages = vec![];
-
-    // Population stage.
-    let t = Instant::now();
-    let mut es = Cmaes::new(&vec![0.0; n], o.sigma0, lo.clone(), hi.clone(), o.population, o.seed);
-    let mut archive: Vec<((bool, f64), DVector<f64>)> = vec![];
-    let mut used = 0;
-    while used + es.lambda <= o.cma_budget.max(es.lambda) && es.spread() > 1e-6 {
-        let zs = es.ask();
-        let evs = p.eval(&zs);
-        let keys: Vec<(bool, f64)> = zs
-            .iter()
-            .zip(&evs)
-            .map(|(z, e)| match e {
-                Ok(e) => rank_key(e.f, violation(&p, &e.c) + lin_violation(z)),
-                Err(_) => (true, f64::INFINITY),
-            })
-            .collect();
-        for (z, k) in zs.iter().zip(&keys) {
-            archive.push((*k, z.clone()));
+    let ev = Arc::new(Mutex::new(ev));
+    let mut out: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
+    let mut js: Vec<(usize, Job)> = vec![];
+    for (k, (profile, o)) in jobs.iter().enumerate() {
+        let limits = o.limits.unwrap_or(Limits { torque_nm: machine.motor.m_max, tracking_rad: None, rms_current_a: None });
+        match CamProblem::new(machine, profile, o.degree, o.intervals, limits, ev.clone()) {
+            Err(e) => out[k] = Some(Err(e)),
+            Ok(p) => {
+                let n = p.dim();
+                let (lo, hi) = p.bounds();
+                let es = Cmaes::new(&vec![0.0; n], o.sigma0, lo, hi, o.population, o.seed);
+                js.push((k, Job { p, o: o.clone(), es, archive: vec![], used: 0, t0: Instant::now(), cma_seconds: 0.0, active: true }));
+            }
         }
-        archive.sort_by(|x, y| x.0 .0.cmp(&y.0 .0).then(x.0 .1.total_cmp(&y.0 .1)));
-        archive.truncate(4 * o.seeds.max(1) * 16);
-        es.tell(&zs, &keys);
-        used += zs.len();
-        progress("population (CMA-ES)", used as f64 / o.cma_budget as f64);
     }
-    stages.push(Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: t.elapsed().as_secs_f64() });
+    // Population stages, all points per batch call.
+    let total_budget: usize = js.iter().map(|(_, j)| j.o.cma_budget.max(j.es.lambda)).sum::<usize>().max(1);
+    loop {
+        for (_, j) in js.iter_mut() {
+            j.active &= j.used + j.es.lambda <= j.o.cma_budget.max(j.es.lambda) && j.es.spread() > 1e-6;
+        }
+        let live: Vec<usize> = (0..js.len()).filter(|&i| js[i].1.active).collect();
+        if live.is_empty() {
+            break;
+        }
+        let t = Instant::now();
+        let asks: Vec<Vec<DVector<f64>>> = live.iter().map(|&i| js[i].1.es.ask()).collect();
+        let mut laws = vec![];
+        let mut owner = vec![];
+        for (li, &i) in live.iter().enumerate() {
+            for z in &asks[li] {
+                owner.push((li, js[i].1.p.law_at(z.as_slice())));
+            }
+        }
+        for (_, l) in &owner {
+            if let Ok(l) = l {
+                laws.push(l.clone());
+            }
+        }
+        let mut results = ev.lock().expect("evaluator").evaluate(machine, &laws).into_iter();
+        let mut per: Vec<Vec<std::result::Result<crate::sim::SimResult, crate::Error>>> = vec![vec![]; live.len()];
+        for (li, l) in owner {
+            per[li].push(match l {
+                Ok(_) => results.next().expect("one result per law"),
+                Err(e) => Err(e),
+            });
+        }
+        let dt = t.elapsed().as_secs_f64() / live.len() as f64;
+        for (li, &i) in live.iter().enumerate() {
+            let j = &mut js[i].1;
+            j.p.evaluations.fetch_add(asks[li].len(), Ordering::Relaxed);
+            let keys: Vec<(bool, f64)> = asks[li]
+                .iter()
+                .zip(&per[li])
+                .map(|(z, r)| match r {
+                    Ok(r) if r.energy_j.is_finite() => rank_key(r.energy_j, violation(&j.p, &j.p.constraints_of(r)) + lin_violation(&j.p, z)),
+                    _ => (true, f64::INFINITY),
+                })
+                .collect();
+            for (z, k) in asks[li].iter().zip(&keys) {
+                j.archive.push((*k, z.clone()));
+            }
+            j.archive.sort_by(|x, y| x.0 .0.cmp(&y.0 .0).then(x.0 .1.total_cmp(&y.0 .1)));
+            j.archive.truncate(64 * j.o.seeds.max(1));
+            j.es.tell(&asks[li], &keys);
+            j.used += asks[li].len();
+            j.cma_seconds += dt;
+        }
+        let done: usize = js.iter().map(|(_, j)| j.used).sum();
+        progress("population (CMA-ES)", done as f64 / total_budget as f64);
+    }
+    // Refinement and the f64 check, point by point.
+    let count = js.len();
+    for (done, (k, j)) in js.into_iter().enumerate() {
+        progress("refinement (SQP)", done as f64 / count as f64);
+        out[k] = Some(finish(machine, j));
+    }
+    Ok(out.into_iter().map(|r| r.expect("every job has a result")).collect())
+}
 
+fn finish(machine: &Machine, j: Job) -> Result<OptResult> {
+    let Job { p, o, es, archive, used, t0, cma_seconds, .. } = j;
+    let n = p.dim();
+    let mut stages = vec![Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: cma_seconds }];
     // Best distinct points (∞-distance above 1 % of a stroke) go on to SQP.
     let mut seeds: Vec<Vec<f64>> = vec![];
     for (_, z) in &archive {
@@ -142,7 +217,6 @@ pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: 
     }
     let t = Instant::now();
     let before = p.evaluations.load(Ordering::Relaxed);
-    progress("refinement (SQP)", 0.0);
     let refined = sqp(&p, &seeds, &o.sqp);
     stages.push(Stage {
         name: "sqp".into(),
@@ -167,17 +241,13 @@ pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: 
     stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: 1, seconds: t.elapsed().as_secs_f64() });
     let c = p.constraints_of(&r);
     let worst = c.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, v)| (i, *v));
-    let feasible = worst.is_none_or(|(_, v)| v <= 1e-6) && lin_violation(&zv) <= 1e-9;
-    let violated = if feasible {
-        None
-    } else {
-        worst.map(|(i, v)| format!("{} (exceeded by {:.3} %)", p.constraint_name(i), 100.0 * v))
-    };
+    let feasible = worst.is_none_or(|(_, v)| v <= 1e-6) && lin_violation(&p, &zv) <= 1e-9;
+    let violated = if feasible { None } else { worst.map(|(i, v)| format!("{} (exceeded by {:.3} %)", p.constraint_name(i), 100.0 * v)) };
+    let basis = crate::law::SplineBasis::new(o.degree, o.intervals)?;
     let points = p
         .moves
         .iter()
         .map(|mv| {
-            let basis = crate::law::SplineBasis::new(o.degree, o.intervals).expect("basis");
             let stroke = (mv.to_deg - mv.from_deg).abs();
             let free: Vec<f64> = mv.base_deg.iter().enumerate().map(|(j, q)| q + stroke * z[mv.offset + j]).collect();
             basis.points(mv.from_deg, mv.to_deg, &free)
