@@ -13,5 +13,6 @@ pub mod opt;
 pub mod report;
 pub mod rng;
 pub mod sim;
+pub mod sweep;
 
 pub use error::{Error, Result};

@@ -23,6 +23,47 @@ enum Cmd {
     Doctor(DoctorArgs),
     /// Find the motion law of least mains energy (CMA-ES, then SQP); default: the paper's Table 2.
     Optimize(OptimizeArgs),
+    /// Run a design-space sweep (resumable, shardable).
+    Sweep(SweepArgs),
+    /// Merge the results of sweep shards, checking for missing and duplicate points.
+    Merge(MergeArgs),
+}
+
+#[derive(clap::Args)]
+struct SweepArgs {
+    /// The sweep file (TOML).
+    file: PathBuf,
+    /// Output folder (default: out/<sweep name>).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Continue a run: skip the points already written.
+    #[arg(long)]
+    resume: bool,
+    /// Take only points with index % N == K − 1.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<String>,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+    /// Override the sweep file's backend.
+    #[arg(long, value_enum)]
+    backend: Option<Backend>,
+    /// Points whose population stages share batch calls (larger keeps a GPU fuller).
+    #[arg(long, default_value_t = 16)]
+    group: usize,
+}
+
+#[derive(clap::Args)]
+struct MergeArgs {
+    /// The sweep file the shards ran.
+    #[arg(long)]
+    sweep: PathBuf,
+    /// Output folders of the shards.
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    /// Where to write the merged results (default: the first folder).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -291,12 +332,64 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_sweep(a: &SweepArgs) -> Result<()> {
+    use ecocam::sweep::{self, RunOptions, Shard, Sweep};
+    let sw = Sweep::from_file(&a.file)?;
+    let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&sw.name));
+    let o = RunOptions { out: out.clone(), resume: a.resume, shard, quiet: a.quiet, backend: a.backend, group: a.group };
+    let bar = report::progress::Bar::new(&format!("sweep {}", sw.name), a.quiet);
+    let rows = sweep::run(&sw, &o, &mut |stage, done, total| bar.set(&format!("{stage} ({done}/{total} points)"), done as f64 / total.max(1) as f64))?;
+    bar.finish();
+    let files = sweep::write_results(&out, &sw, &rows)?;
+    if !a.quiet {
+        let infeasible = rows.iter().filter(|r| !r.feasible).count();
+        eprintln!("sweep {}: {} points ({infeasible} infeasible) in {}", sw.name, rows.len(), out.display());
+        for f in files {
+            eprintln!("wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
+
+fn run_merge(a: &MergeArgs) -> Result<()> {
+    use ecocam::sweep::{self, Sweep};
+    let sw = Sweep::from_file(&a.sweep)?;
+    let (rows, notes) = sweep::merge(&sw, &a.dirs)?;
+    for n in &notes {
+        eprintln!("ecocam merge: {n}");
+    }
+    let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
+    std::fs::create_dir_all(out.join("points")).map_err(|e| Error::io(&out, e))?;
+    for r in &rows {
+        let f = out.join("points").join(format!("{:06}.json", r.index));
+        if !f.exists() {
+            report::write_file(&f, &serde_json::to_string_pretty(r).expect("json"))?;
+        }
+        // The optimal laws travel with their points.
+        if let Some(l) = &r.law_file {
+            let dst = out.join(l);
+            if !dst.exists() {
+                if let Some(src) = a.dirs.iter().map(|d| d.join(l)).find(|p| p.exists()) {
+                    let text = std::fs::read_to_string(&src).map_err(|e| Error::io(&src, e))?;
+                    report::write_file(&dst, &text)?;
+                }
+            }
+        }
+    }
+    sweep::write_results(&out, &sw, &rows)?;
+    eprintln!("ecocam merge: {} points, none missing, into {}", rows.len(), out.display());
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let res = match &cli.cmd {
         Cmd::Simulate(a) => run_simulate(a),
         Cmd::Doctor(a) => run_doctor(a),
         Cmd::Optimize(a) => run_optimize(a),
+        Cmd::Sweep(a) => run_sweep(a),
+        Cmd::Merge(a) => run_merge(a),
     };
     if let Err(e) = res {
         eprintln!("ecocam: {e}");

@@ -14,7 +14,7 @@ use nalgebra::{DMatrix, DVector};
 /// Largest number of intervals per move.
 pub const MAX_INTERVALS: usize = 256;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SplineDegree {
     Cubic,

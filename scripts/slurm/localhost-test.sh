@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# Proves the Slurm path for real: a one-node Slurm on localhost (Debian's
+# slurm-wlm and munge, daemons started by hand, no systemd) runs a sweep as a
+# job array of shards; `ecocam merge` assembles them and the result must equal
+# the unsharded run, point for point (timings aside).
+# Usage: scripts/slurm/localhost-test.sh [path/to/ecocam]   (run as root)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+ECOCAM=$(readlink -f "${1:-target/release/ecocam}")
+SWEEP=sweeps/tiny.toml
+W=$(mktemp -d /tmp/ecocam-slurm.XXXXXX)
+if ! command -v slurmctld >/dev/null || ! command -v munged >/dev/null; then
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq && apt-get install -y -qq slurm-wlm munge >/dev/null
+fi
+cleanup() {
+  [ -f "$W/slurmd.pid" ] && kill "$(cat "$W/slurmd.pid")" 2>/dev/null || true
+  [ -f "$W/slurmctld.pid" ] && kill "$(cat "$W/slurmctld.pid")" 2>/dev/null || true
+  [ -n "${MUNGE_PID:-}" ] && kill "$MUNGE_PID" 2>/dev/null || true
+}
+trap cleanup EXIT
+# munge: a key of our own, its own socket.
+mkdir -p "$W/munge" && chmod 700 "$W/munge"
+dd if=/dev/urandom of="$W/munge/munge.key" bs=1024 count=1 status=none
+chmod 400 "$W/munge/munge.key"
+munged --force --key-file="$W/munge/munge.key" --socket="$W/munge/munge.socket" \
+  --pid-file="$W/munge/munged.pid" --log-file="$W/munge/munged.log" --seed-file="$W/munge/munge.seed"
+MUNGE_PID=$(cat "$W/munge/munged.pid")
+HOST=$(hostname -s)
+CPUS=$(nproc)
+mkdir -p "$W/state" "$W/spool"
+cat >"$W/slurm.conf" <<CONF
+ClusterName=ecocam
+SlurmctldHost=$HOST(127.0.0.1)
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+AuthInfo=socket=$W/munge/munge.socket
+CredType=cred/munge
+StateSaveLocation=$W/state
+SlurmdSpoolDir=$W/spool
+SlurmctldPidFile=$W/slurmctld.pid
+SlurmdPidFile=$W/slurmd.pid
+SlurmctldLogFile=$W/slurmctld.log
+SlurmdLogFile=$W/slurmd.log
+SlurmctldPort=16817
+SlurmdPort=16818
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+ReturnToService=2
+SchedulerType=sched/backfill
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/none
+MpiDefault=none
+NodeName=$HOST NodeAddr=127.0.0.1 CPUs=$CPUS State=UNKNOWN
+PartitionName=debug Nodes=$HOST Default=YES MaxTime=INFINITE State=UP OverSubscribe=YES
+CONF
+export SLURM_CONF=$W/slurm.conf
+slurmctld -f "$SLURM_CONF"
+slurmd -f "$SLURM_CONF"
+for _ in $(seq 60); do
+  sinfo -h -o %T 2>/dev/null | grep -qE '^(idle|mixed|allocated)' && break
+  sleep 1
+done
+sinfo
+OUT=$W/sharded
+mkdir -p "$OUT"
+SWEEP=$(readlink -f "$SWEEP") OUT=$OUT ECOCAM=$ECOCAM \
+  sbatch --wait --array=1-2 --cpus-per-task=1 --chdir="$W" --export=ALL scripts/slurm/sweep-array.sbatch
+"$ECOCAM" merge --sweep "$SWEEP" "$OUT"
+"$ECOCAM" sweep "$SWEEP" --out "$W/whole" --quiet
+python3 - "$OUT/results.jsonl" "$W/whole/results.jsonl" <<'PY'
+import json, sys
+rows = [[json.loads(l) for l in open(f)] for f in sys.argv[1:3]]
+for r in rows[0] + rows[1]:
+    r["seconds"] = 0
+assert len(rows[0]) == 4 and rows[0] == rows[1], "Slurm shards merged differ from the unsharded sweep"
+print("slurm: 2 array tasks merged equal the unsharded run (4 points)")
+PY
+rm -rf "$W"

@@ -1,0 +1,358 @@
+//! Design-space sweeps: a base machine and profile, axes (master speed,
+//! stroke, dwell, spline degree, intervals), and at each point the 3-4-5
+//! baseline and, optionally, the optimal law. Points run in groups whose
+//! population stages share batch calls; each finished point is written
+//! atomically as its own file, so a killed run loses only the points in flight
+//! and `--resume` continues; `--shard K/N` takes every N-th point, `merge`
+//! assembles shards and checks them.
+
+pub mod file;
+pub mod plot;
+
+use crate::error::{Error, Result};
+use crate::law::{Profile, SegmentSpec, SplineDegree};
+use crate::opt::cam::Limits;
+use crate::opt::run::{optimize_many, OptOptions};
+use crate::report::write_file;
+use crate::sim::{simulate, Backend, SimOptions};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+pub use file::{Action, Sweep};
+
+/// One design point.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Point {
+    pub index: usize,
+    pub rpm: f64,
+    pub stroke_deg: Option<f64>,
+    pub dwell_deg: Option<f64>,
+    pub spline: SplineDegree,
+    pub intervals: usize,
+}
+
+impl Point {
+    /// A stable text key: what a result file must match to be resumed.
+    pub fn key(&self) -> String {
+        let o = |v: Option<f64>| v.map_or("profile".to_string(), |x| format!("{x:?}"));
+        format!("rpm={:?};stroke_deg={};dwell_deg={};spline={};intervals={}", self.rpm, o(self.stroke_deg), o(self.dwell_deg), self.spline.name(), self.intervals)
+    }
+}
+
+/// The result row of one point (JSON Lines and CSV).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    pub index: usize,
+    pub key: String,
+    pub rpm: f64,
+    pub stroke_deg: Option<f64>,
+    pub dwell_deg: Option<f64>,
+    pub spline: String,
+    pub intervals: usize,
+    pub baseline_energy_j: Option<f64>,
+    pub baseline_peak_torque_nm: Option<f64>,
+    pub baseline_feasible: Option<bool>,
+    pub energy_j: Option<f64>,
+    pub saving_pct: Option<f64>,
+    pub peak_torque_nm: Option<f64>,
+    pub max_tracking_error_rad: Option<f64>,
+    pub feasible: bool,
+    /// Why a point is infeasible or failed.
+    pub reason: Option<String>,
+    pub evaluations: usize,
+    /// The optimal law as a profile file, relative to the output folder.
+    pub law_file: Option<String>,
+    /// Wall time of the point (not part of the result: excluded from comparisons).
+    pub seconds: f64,
+}
+
+impl Row {
+    /// The row without its timing, for bit-for-bit comparisons.
+    pub fn untimed(&self) -> Row {
+        Row { seconds: 0.0, ..self.clone() }
+    }
+}
+
+/// `--shard K/N`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Shard {
+    pub k: usize,
+    pub n: usize,
+}
+
+impl Shard {
+    pub fn parse(s: &str) -> Result<Shard> {
+        let bad = || Error::input(format!("--shard {s}: expected K/N with 1 <= K <= N"));
+        let (k, n) = s.split_once('/').ok_or_else(bad)?;
+        let (k, n): (usize, usize) = (k.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+        if k == 0 || n == 0 || k > n {
+            return Err(bad());
+        }
+        Ok(Shard { k, n })
+    }
+    pub fn owns(&self, index: usize) -> bool {
+        index % self.n == self.k - 1
+    }
+}
+
+pub struct RunOptions {
+    pub out: PathBuf,
+    pub resume: bool,
+    pub shard: Option<Shard>,
+    pub quiet: bool,
+    pub backend: Option<Backend>,
+    /// Points whose population stages share batch calls.
+    pub group: usize,
+}
+
+fn point_file(out: &Path, index: usize) -> PathBuf {
+    out.join("points").join(format!("{index:06}.json"))
+}
+
+/// Read a finished point's row, if there is one for exactly this point.
+fn finished(out: &Path, p: &Point) -> Result<Option<Row>> {
+    let f = point_file(out, p.index);
+    if !f.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&f).map_err(|e| Error::io(&f, e))?;
+    let row: Row = serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: not a point result ({e})", f.display())))?;
+    if row.key != p.key() {
+        return Err(Error::input(format!("{}: holds point `{}`, but this sweep's point {} is `{}`: another sweep wrote this folder", f.display(), row.key, p.index, p.key())));
+    }
+    Ok(Some(row))
+}
+
+/// The profile of a point: base profile at its speed, stroke and dwell.
+pub fn point_profile(base: &Profile, p: &Point) -> Result<Profile> {
+    let mut prof = base.clone().with_rpm(p.rpm)?;
+    if let Some(s) = p.stroke_deg {
+        prof = prof.with_stroke(s)?;
+    }
+    if let Some(d) = p.dwell_deg {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(Error::input(format!("dwell_deg {d}: must be > 0")));
+        }
+        for seg in &mut prof.segments {
+            if let SegmentSpec::Dwell = seg.spec {
+                seg.master_deg = d;
+            }
+        }
+    }
+    Ok(prof)
+}
+
+/// Run a sweep; returns the rows of this run's points (finished earlier or now).
+pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usize)) -> Result<Vec<Row>> {
+    let points: Vec<Point> = sw.points().into_iter().filter(|p| o.shard.is_none_or(|s| s.owns(p.index))).collect();
+    std::fs::create_dir_all(o.out.join("points")).map_err(|e| Error::io(&o.out, e))?;
+    write_file(&o.out.join("sweep.toml"), &sw.text)?;
+    let mut rows = vec![];
+    let mut todo = vec![];
+    for p in &points {
+        match finished(&o.out, p)? {
+            Some(r) if o.resume => rows.push(r),
+            Some(_) => {
+                return Err(Error::input(format!(
+                    "{}: already holds results of this sweep; pass --resume to continue it, or another --out",
+                    o.out.display()
+                )))
+            }
+            None => todo.push(p.clone()),
+        }
+    }
+    let total = points.len();
+    let backend = o.backend.unwrap_or(sw.backend);
+    for group in todo.chunks(o.group.max(1)) {
+        progress("baseline", rows.len(), total);
+        let new = run_group(sw, group, backend, &o.out, &mut |stage| progress(stage, rows.len(), total))?;
+        for r in new {
+            // One file per point, written atomically: the point is done when it exists.
+            write_file(&point_file(&o.out, r.index), &serde_json::to_string_pretty(&r).expect("json"))?;
+            rows.push(r);
+        }
+    }
+    progress("done", rows.len(), total);
+    rows.sort_by_key(|r| r.index);
+    Ok(rows)
+}
+
+fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &mut dyn FnMut(&str)) -> Result<Vec<Row>> {
+    use rayon::prelude::*;
+    let t0 = std::time::Instant::now();
+    let m = &sw.machine;
+    let limit = sw.limits.unwrap_or(Limits { torque_nm: m.motor.m_max, tracking_rad: None, rms_current_a: None });
+    let profiles: Vec<Result<Profile>> = group.iter().map(|p| point_profile(&sw.profile, p)).collect();
+    // Baselines (the base profile's laws) on the f64 reference.
+    let base: Vec<Result<crate::sim::SimResult>> = profiles.par_iter().map(|p| p.as_ref().map_err(|e| e.clone()).and_then(|p| simulate(m, &p.build()?, &SimOptions::default()))).collect();
+    let mut rows: Vec<Row> = group
+        .iter()
+        .zip(&base)
+        .map(|(p, b)| {
+            let (be, bp, bf, reason) = match b {
+                Ok(b) => (Some(b.energy_j), Some(b.peak_torque_nm), Some(b.intervals.iter().all(|i| i.peak_torque_nm <= limit.torque_nm)), None),
+                Err(e) => (None, None, None, Some(format!("baseline: {e}"))),
+            };
+            Row {
+                index: p.index,
+                key: p.key(),
+                rpm: p.rpm,
+                stroke_deg: p.stroke_deg,
+                dwell_deg: p.dwell_deg,
+                spline: p.spline.name().into(),
+                intervals: p.intervals,
+                baseline_energy_j: be,
+                baseline_peak_torque_nm: bp,
+                baseline_feasible: bf,
+                energy_j: None,
+                saving_pct: None,
+                peak_torque_nm: None,
+                max_tracking_error_rad: None,
+                feasible: bf.unwrap_or(false),
+                reason: reason.or_else(|| (bf == Some(false)).then(|| format!("3-4-5 law exceeds the torque limit {} N m", limit.torque_nm))),
+                evaluations: 1,
+                law_file: None,
+                seconds: 0.0,
+            }
+        })
+        .collect();
+    if sw.action == Action::Optimize {
+        stage("optimize");
+        let mut jobs = vec![];
+        let mut which = vec![];
+        for (k, (p, prof)) in group.iter().zip(&profiles).enumerate() {
+            if let Ok(prof) = prof {
+                let mut oo = OptOptions::new(p.spline);
+                oo.intervals = p.intervals;
+                oo.backend = backend;
+                oo.cma_budget = sw.budget;
+                // Each point its own stream: results do not depend on grouping or shards.
+                oo.seed = sw.seed.wrapping_mul(1_000_003).wrapping_add(p.index as u64);
+                oo.limits = Some(limit);
+                jobs.push((prof.clone(), oo));
+                which.push(k);
+            }
+        }
+        let res = optimize_many(m, &jobs, &mut |s, _| stage(s))?;
+        for (k, r) in which.into_iter().zip(res) {
+            let row = &mut rows[k];
+            row.evaluations = 0;
+            match r {
+                Err(e) => {
+                    row.feasible = false;
+                    row.reason = Some(format!("optimisation failed: {e}"));
+                }
+                Ok(r) => {
+                    let name = format!("laws/{:06}-{}.toml", row.index, r.spline);
+                    write_file(&out.join(&name), &crate::report::profile_toml(&r.profile, &format!("sweep point {}: {}", row.index, row.key)))?;
+                    row.energy_j = Some(r.energy_j);
+                    row.saving_pct = row.baseline_energy_j.map(|b| 100.0 * (1.0 - r.energy_j / b));
+                    row.peak_torque_nm = Some(r.peak_torque_nm);
+                    row.max_tracking_error_rad = Some(r.max_tracking_error_rad);
+                    row.feasible = r.feasible;
+                    row.reason = r.violated.clone();
+                    row.evaluations = r.evaluations;
+                    row.law_file = Some(name);
+                }
+            }
+        }
+    }
+    let dt = t0.elapsed().as_secs_f64() / group.len().max(1) as f64;
+    rows.iter_mut().for_each(|r| r.seconds = dt);
+    Ok(rows)
+}
+
+pub const CSV_HEADER: &str = "index,rpm,stroke_deg,dwell_deg,spline,intervals,baseline_energy_j,baseline_peak_torque_nm,baseline_feasible,energy_j,saving_pct,peak_torque_nm,max_tracking_error_rad,feasible,reason,evaluations,seconds,law_file";
+
+fn opt<T: std::fmt::Display>(v: &Option<T>) -> String {
+    v.as_ref().map_or(String::new(), |x| x.to_string())
+}
+
+pub fn csv(rows: &[Row]) -> String {
+    let mut s = format!("{CSV_HEADER}\n");
+    for r in rows {
+        s += &format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\",{},{:.3},{}\n",
+            r.index,
+            r.rpm,
+            opt(&r.stroke_deg),
+            opt(&r.dwell_deg),
+            r.spline,
+            r.intervals,
+            opt(&r.baseline_energy_j),
+            opt(&r.baseline_peak_torque_nm),
+            opt(&r.baseline_feasible),
+            opt(&r.energy_j),
+            opt(&r.saving_pct),
+            opt(&r.peak_torque_nm),
+            opt(&r.max_tracking_error_rad),
+            r.feasible,
+            r.reason.as_deref().unwrap_or("").replace('"', "'"),
+            r.evaluations,
+            r.seconds,
+            r.law_file.as_deref().unwrap_or("")
+        );
+    }
+    s
+}
+
+/// Write `results.jsonl`, `results.csv` and the plots for the rows at hand.
+pub fn write_results(out: &Path, sw: &Sweep, rows: &[Row]) -> Result<Vec<PathBuf>> {
+    let jsonl: String = rows.iter().map(|r| serde_json::to_string(r).expect("json") + "\n").collect();
+    let mut files = vec![];
+    for (name, text) in [
+        ("results.jsonl".to_string(), jsonl),
+        ("results.csv".to_string(), csv(rows)),
+        ("saving_map.svg".to_string(), plot::saving_map(&sw.name, rows)),
+        ("energy_vs_speed.svg".to_string(), plot::energy_vs_speed(&sw.name, rows)),
+    ] {
+        let p = out.join(name);
+        write_file(&p, &text)?;
+        files.push(p);
+    }
+    Ok(files)
+}
+
+/// Gather the point files of several output folders (shards): duplicates must
+/// agree, and every point of the sweep must be present.
+pub fn merge(sw: &Sweep, dirs: &[PathBuf]) -> Result<(Vec<Row>, Vec<String>)> {
+    let points = sw.points();
+    let mut rows: Vec<Option<(Row, PathBuf)>> = vec![None; points.len()];
+    let mut notes = vec![];
+    for d in dirs {
+        let pd = d.join("points");
+        let rd = std::fs::read_dir(&pd).map_err(|e| Error::io(&pd, e))?;
+        let mut names: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
+        names.sort();
+        for f in names {
+            let text = std::fs::read_to_string(&f).map_err(|e| Error::io(&f, e))?;
+            let row: Row = serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: not a point result ({e})", f.display())))?;
+            let Some(p) = points.get(row.index) else {
+                return Err(Error::input(format!("{}: point {} is not in this sweep ({} points)", f.display(), row.index, points.len())));
+            };
+            if row.key != p.key() {
+                return Err(Error::input(format!("{}: holds `{}`, the sweep's point {} is `{}`", f.display(), row.key, row.index, p.key())));
+            }
+            let idx = row.index;
+            match &rows[idx] {
+                Some((old, of)) if old.untimed() != row.untimed() => {
+                    return Err(Error::input(format!("point {} is in {} and {} with different results", row.index, of.display(), f.display())))
+                }
+                Some((_, of)) => notes.push(format!("point {} is in both {} and {} (identical)", row.index, of.display(), f.display())),
+                None => rows[idx] = Some((row, f.clone())),
+            }
+        }
+    }
+    let missing: Vec<usize> = rows.iter().enumerate().filter(|(_, r)| r.is_none()).map(|(i, _)| i).collect();
+    if !missing.is_empty() {
+        let list: Vec<String> = missing.iter().take(20).map(|i| format!("{i} ({})", points[*i].key())).collect();
+        return Err(Error::input(format!(
+            "{} of {} points missing: {}{}",
+            missing.len(),
+            points.len(),
+            list.join(", "),
+            if missing.len() > 20 { ", …" } else { "" }
+        )));
+    }
+    Ok((rows.into_iter().map(|r| r.expect("checked").0).collect(), notes))
+}

@@ -1,0 +1,143 @@
+//! Sweeps: crash and resume, shards and merge, infeasible points, bad files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+fn ecocam() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ecocam"));
+    c.env("ECOCAM_ADAPTER", "none-wanted-here");
+    c
+}
+
+fn rows(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("results.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["seconds"] = serde_json::json!(0);
+            v
+        })
+        .collect()
+}
+
+/// A 4-point sweep file in `dir` (cheap: a short population stage).
+fn tiny(dir: &Path, extra: &str) -> PathBuf {
+    let f = dir.join("tiny.toml");
+    std::fs::write(&f, format!("name = \"t\"\naction = \"optimize\"\nseed = 3\nbackend = \"cpu\"\nbudget = 256\n{extra}\n[axes]\nrpm = [300.0, 600.0]\nstroke_deg = [60.0, 100.0]\n")).unwrap();
+    f
+}
+
+fn sweep(file: &Path, out: &Path, args: &[&str]) -> std::process::Output {
+    ecocam().arg("sweep").arg(file).arg("--out").arg(out).arg("--quiet").args(args).output().unwrap()
+}
+
+#[test]
+fn killed_run_resumes_to_the_same_bits() {
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "");
+    let whole = d.path().join("whole");
+    assert!(sweep(&f, &whole, &["--group", "1"]).status.success());
+    // Kill -9 once the first point is on disk, then resume.
+    let cut = d.path().join("cut");
+    let mut child = ecocam().arg("sweep").arg(&f).arg("--out").arg(&cut).args(["--quiet", "--group", "1"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while !cut.join("points/000000.json").exists() && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let done = std::fs::read_dir(cut.join("points")).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "json")).count();
+    assert!((1..4).contains(&done), "killed in the middle: {done} points done");
+    // Without --resume the folder is refused, not overwritten.
+    let again = sweep(&f, &cut, &["--group", "1"]);
+    assert_eq!(again.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+    assert!(sweep(&f, &cut, &["--group", "1", "--resume"]).status.success());
+    assert_eq!(rows(&cut), rows(&whole));
+}
+
+#[test]
+fn shards_merged_equal_the_whole_run_and_merge_checks() {
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "");
+    let whole = d.path().join("whole");
+    assert!(sweep(&f, &whole, &[]).status.success());
+    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    assert!(sweep(&f, &a, &["--shard", "1/2"]).status.success());
+    assert!(sweep(&f, &b, &["--shard", "2/2"]).status.success());
+    // One shard alone: the missing points are named.
+    let m = ecocam().args(["merge", "--sweep"]).arg(&f).arg(&a).output().unwrap();
+    assert_eq!(m.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&m.stderr);
+    assert!(e.contains("2 of 4 points missing") && e.contains("rpm=300.0;stroke_deg=100.0"), "{e}");
+    let merged = d.path().join("merged");
+    let m = ecocam().args(["merge", "--sweep"]).arg(&f).arg(&a).arg(&b).arg("--out").arg(&merged).output().unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    assert_eq!(rows(&merged), rows(&whole));
+    assert!(merged.join("laws/000003-cubic.toml").exists());
+    // A duplicate that disagrees is an error.
+    let p = b.join("points/000001.json");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    v["energy_j"] = serde_json::json!(1.0);
+    std::fs::write(a.join("points/000001.json"), v.to_string()).unwrap();
+    let m = ecocam().args(["merge", "--sweep"]).arg(&f).arg(&a).arg(&b).output().unwrap();
+    assert_eq!(m.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&m.stderr).contains("different results"));
+}
+
+#[test]
+fn infeasible_points_are_kept_with_the_reason() {
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "[limits]\ntorque_nm = 30.0\n");
+    let out = d.path().join("o");
+    assert!(sweep(&f, &out, &[]).status.success());
+    let r = rows(&out);
+    assert_eq!(r.len(), 4);
+    let bad: Vec<_> = r.iter().filter(|x| x["feasible"] == false).collect();
+    assert!(!bad.is_empty(), "600 rpm, 100° needs more than 30 N m");
+    for x in bad {
+        assert!(x["reason"].as_str().unwrap().contains("peak torque"), "{x}");
+    }
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5);
+    assert!(out.join("saving_map.svg").exists() && out.join("energy_vs_speed.svg").exists());
+}
+
+#[test]
+fn bad_sweep_files_are_clear_errors() {
+    let d = tempfile::tempdir().unwrap();
+    let cases = [
+        ("name = \"x\"\naction = \"optimize\"\n[axes]\nrpm = [100.0]\nspeed = [1.0]\n", "unknown field `speed`"),
+        ("name = \"x\"\naction = \"tune\"\n[axes]\n", "tune"),
+        ("name = \"x\"\naction = \"simulate\"\n[axes]\nrpm = [0.0]\n", "axes.rpm: value 0 must be a finite number > 0"),
+        ("name = \"x\"\naction = \"simulate\"\n[axes]\nrpm = []\n", "at least one value"),
+        ("name = \"x\"\naction = \"simulate\"\n[axes]\nspline = [\"septic\"]\n", "unknown spline `septic`"),
+        ("name = \"x\"\naction = \"simulate\"\n[axes]\nintervals = [3]\n", "axes.intervals: value 3"),
+        ("action = \"simulate\"\n[axes]\n", "missing field `name`"),
+        ("name = \"x\"\naction = \"simulate\"\nmachine = \"nope.toml\"\n[axes]\n", "nope.toml"),
+    ];
+    for (i, (text, needle)) in cases.iter().enumerate() {
+        let f = d.path().join(format!("s{i}.toml"));
+        std::fs::write(&f, text).unwrap();
+        let o = sweep(&f, &d.path().join(format!("o{i}")), &[]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.code() == Some(2) || o.status.code() == Some(1), "{text}: {e}");
+        assert!(e.contains(needle), "{text}: `{needle}` not in {e}");
+        assert!(!e.contains("panicked"));
+    }
+    let o = sweep(&tiny(d.path(), ""), &d.path().join("z"), &["--shard", "3/2"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn shipped_sweep_files_load() {
+    use ecocam::sweep::Sweep;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps");
+    let n = |f: &str| Sweep::from_file(&root.join(f)).unwrap().points().len();
+    assert_eq!(n("reference.toml"), 2);
+    assert_eq!(n("speeds.toml"), 10);
+    assert_eq!(n("strokes.toml"), 8);
+    assert_eq!(n("map.toml"), 100);
+    assert_eq!(n("tiny.toml"), 4);
+}
