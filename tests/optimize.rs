@@ -73,7 +73,7 @@ fn finite_difference_gradient_is_consistent_across_steps() {
     // noise/h is small against the gradient.
     let m = Machine::reference();
     let lim = Limits { torque_nm: 118.8, tracking_rad: None, rms_current_a: None };
-    let p = CamProblem::new(&m, &Profile::reference(), SplineDegree::Cubic, 12, lim, Evaluator::new(Backend::Cpu).unwrap()).unwrap();
+    let p = CamProblem::new(&m, &Profile::reference(), SplineDegree::Cubic, 12, lim, std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
     let n = p.dim();
     let z0 = DVector::from_element(n, 0.0);
     // Noise: second differences along one axis at a tiny spacing, where the

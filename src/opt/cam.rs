@@ -112,6 +112,23 @@ impl CamProblem {
         })
     }
 
+    /// A CMA-ES step (in strokes) whose typical torque change is a fraction of
+    /// the torque limit: a via-point moved by σ·stroke over knots h apart changes
+    /// the acceleration by about 2σ·stroke/h², the torque by J times that.
+    pub fn suggested_sigma(&self) -> f64 {
+        let tab = self.machine.mechanism.tabulate(64);
+        let j = tab.j.iter().sum::<f64>() / tab.j.len() as f64;
+        self.moves
+            .iter()
+            .map(|mv| {
+                let seg = &self.template.segments[mv.segment];
+                let h = seg.dt / self.intervals as f64;
+                let stroke = (seg.theta1 - seg.theta0).abs();
+                0.15 * self.limits.torque_nm * h * h / (2.0 * j * stroke)
+            })
+            .fold(0.02, f64::min)
+    }
+
     /// The profile whose free points are `z`.
     pub fn profile_at(&self, z: &[f64]) -> Profile {
         let mut p = self.profile.clone();

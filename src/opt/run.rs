@@ -24,7 +24,7 @@ pub struct OptOptions {
     /// Evaluations of the population stage.
     pub cma_budget: usize,
     pub population: usize,
-    /// Initial step of CMA-ES, in strokes.
+    /// Initial step of CMA-ES, in strokes; 0: from the torque limit (`CamProblem::suggested_sigma`).
     pub sigma0: f64,
     /// Distinct seeds handed to SQP.
     pub seeds: usize,
@@ -43,7 +43,7 @@ impl OptOptions {
             backend: Backend::Auto,
             cma_budget: 20_000,
             population: 64,
-            sigma0: 0.01,
+            sigma0: 0.0,
             seeds: 3,
             // FD step 1e-4 stroke: the f32 energy's noise (2.7e-5 J measured on
             // the reference case) over the step is 0.27 J/stroke, against
@@ -128,7 +128,8 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
             Ok(p) => {
                 let n = p.dim();
                 let (lo, hi) = p.bounds();
-                let es = Cmaes::new(&vec![0.0; n], o.sigma0, lo, hi, o.population, o.seed);
+                let sigma = if o.sigma0 > 0.0 { o.sigma0 } else { p.suggested_sigma() };
+                let es = Cmaes::new(&vec![0.0; n], sigma, lo, hi, o.population, o.seed);
                 js.push((k, Job { p, o: o.clone(), es, archive: vec![], used: 0, t0: Instant::now(), cma_seconds: 0.0, active: true }));
             }
         }
@@ -144,7 +145,19 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
             break;
         }
         let t = Instant::now();
-        let asks: Vec<Vec<DVector<f64>>> = live.iter().map(|&i| js[i].1.es.ask()).collect();
+        // The first generation also evaluates the start (the 3-4-5 samples): it
+        // joins the archive, so no point ends worse than a feasible start.
+        let asks: Vec<Vec<DVector<f64>>> = live
+            .iter()
+            .map(|&i| {
+                let j = &mut js[i].1;
+                let mut a = j.es.ask();
+                if j.es.generation == 0 {
+                    a.push(DVector::zeros(j.p.dim()));
+                }
+                a
+            })
+            .collect();
         let mut laws = vec![];
         let mut owner = vec![];
         for (li, &i) in live.iter().enumerate() {
@@ -182,7 +195,8 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
             }
             j.archive.sort_by(|x, y| x.0 .0.cmp(&y.0 .0).then(x.0 .1.total_cmp(&y.0 .1)));
             j.archive.truncate(64 * j.o.seeds.max(1));
-            j.es.tell(&asks[li], &keys);
+            let lam = j.es.lambda;
+            j.es.tell(&asks[li][..lam], &keys[..lam]);
             j.used += asks[li].len();
             j.cma_seconds += dt;
         }
@@ -212,7 +226,8 @@ fn finish(machine: &Machine, j: Job) -> Result<OptResult> {
             seeds.push(z.as_slice().to_vec());
         }
     }
-    if seeds.is_empty() {
+    // The start is refined too: a local optimum from the 3-4-5 law, side by side.
+    if seeds.iter().all(|s| s.iter().map(|v| v.abs()).fold(0.0, f64::max) > 0.01) {
         seeds.push(vec![0.0; n]);
     }
     let t = Instant::now();

@@ -35,7 +35,9 @@ pub fn saving_map(name: &str, rows: &[Row]) -> String {
                 Some(r) if r.feasible => {
                     let v = r.saving_pct.unwrap_or(0.0);
                     let g = (v / 50.0).clamp(0.0, 1.0);
-                    (format!("rgb({},{},{})", (255.0 - 200.0 * g) as u8, (255.0 - 80.0 * g) as u8, (255.0 - 200.0 * g) as u8), r.saving_pct.map_or("-".into(), |v| format!("{v:.1}")))
+                    // * : the 3-4-5 law itself breaks the limits, so the optimum may cost more.
+                    let star = if r.baseline_feasible == Some(false) { "*" } else { "" };
+                    (format!("rgb({},{},{})", (255.0 - 200.0 * g) as u8, (255.0 - 80.0 * g) as u8, (255.0 - 200.0 * g) as u8), r.saving_pct.map_or("-".into(), |v| format!("{v:.1}{star}")))
                 }
                 Some(_) => ("#f4b6b6".to_string(), "infeasible".to_string()),
                 None => ("#eeeeee".to_string(), "".to_string()),
@@ -47,7 +49,8 @@ pub fn saving_map(name: &str, rows: &[Row]) -> String {
     for (i, x) in xs.iter().enumerate() {
         let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{x:.0}</text>"#, left + cw * (i as f64 + 0.5), top + ch * ys.len() as f64 + 16.0);
     }
-    let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">master speed [rpm]; rows: stroke</text>"#, left + cw * xs.len() as f64 / 2.0, h - 14.0);
+    let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">master speed [rpm]; rows: stroke</text>"#, left + cw * xs.len() as f64 / 2.0, h - 24.0);
+    let _ = writeln!(s, r#"<text x="10" y="{:.1}">* the 3-4-5 law breaks the torque limit there: the feasible optimum may cost more</text>"#, h - 6.0);
     s.push_str("</svg>\n");
     s
 }
