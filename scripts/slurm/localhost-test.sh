@@ -78,5 +78,6 @@ for r in rows[0] + rows[1]:
     r["seconds"] = 0
 assert len(rows[0]) == 4 and rows[0] == rows[1], "Slurm shards merged differ from the unsharded sweep"
 print("slurm: 2 array tasks merged equal the unsharded run (4 points)")
+print("slurm: 1 passed, 0 failed")
 PY
 rm -rf "$W"
