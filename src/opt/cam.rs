@@ -48,6 +48,8 @@ pub struct CamProblem {
     /// The law at the 3-4-5 start and the spline map: `law_at` only swaps coefficients.
     template: MotionLaw,
     basis: SplineBasis,
+    /// The machine prepared once for the batch kernels.
+    bm: crate::sim::batch::BatchMachine,
     evaluator: Arc<Mutex<Evaluator>>,
     pub evaluations: AtomicUsize,
 }
@@ -107,6 +109,7 @@ impl CamProblem {
             b,
             template: law,
             basis,
+            bm: crate::sim::batch::BatchMachine::new(machine),
             evaluator,
             evaluations: AtomicUsize::new(0),
         })
@@ -161,8 +164,18 @@ impl CamProblem {
         self.evaluations.fetch_add(zs.len(), Ordering::Relaxed);
         let laws: Vec<Result<MotionLaw>> = zs.iter().map(|z| self.law_at(z.as_slice())).collect();
         let ok: Vec<MotionLaw> = laws.iter().filter_map(|l| l.as_ref().ok().cloned()).collect();
-        let mut res = self.evaluator.lock().expect("evaluator").evaluate(&self.machine, &ok).into_iter();
+        // Without a GPU, problems evaluate concurrently; a GPU takes turns.
+        let cpu = self.evaluator.lock().expect("evaluator").cpu_only();
+        let res = match cpu {
+            Some(cpu) => cpu.evaluate(&self.machine, &self.bm, &ok),
+            None => self.evaluator.lock().expect("evaluator").evaluate_prepared(&self.machine, Some(&self.bm), &ok),
+        };
+        let mut res = res.into_iter();
         laws.into_iter().map(|l| l.and_then(|_| res.next().expect("one result per law"))).collect()
+    }
+
+    pub fn batch_machine(&self) -> &crate::sim::batch::BatchMachine {
+        &self.bm
     }
 
     pub fn notice(&self) -> Option<String> {

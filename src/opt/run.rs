@@ -170,7 +170,8 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
                 laws.push(l.clone());
             }
         }
-        let mut results = ev.lock().expect("evaluator").evaluate(machine, &laws).into_iter();
+        let bm = js[live[0]].1.p.batch_machine();
+        let mut results = ev.lock().expect("evaluator").evaluate_prepared(machine, Some(bm), &laws).into_iter();
         let mut per: Vec<Vec<std::result::Result<crate::sim::SimResult, crate::Error>>> = vec![vec![]; live.len()];
         for (li, l) in owner {
             per[li].push(match l {
@@ -203,11 +204,15 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
         let done: usize = js.iter().map(|(_, j)| j.used).sum();
         progress("population (CMA-ES)", done as f64 / total_budget as f64);
     }
-    // Refinement and the f64 check, point by point.
-    let count = js.len();
-    for (done, (k, j)) in js.into_iter().enumerate() {
-        progress("refinement (SQP)", done as f64 / count as f64);
-        out[k] = Some(finish(machine, j));
+    // Refinement and the f64 check: points side by side on rayon (on a GPU
+    // their batch calls take turns). Each result depends on its point only.
+    progress("refinement (SQP)", 0.0);
+    let done: Vec<(usize, Result<OptResult>)> = {
+        use rayon::prelude::*;
+        js.into_par_iter().map(|(k, j)| (k, finish(machine, j))).collect()
+    };
+    for (k, r) in done {
+        out[k] = Some(r);
     }
     Ok(out.into_iter().map(|r| r.expect("every job has a result")).collect())
 }

@@ -86,31 +86,72 @@ impl Evaluator {
 
     /// Evaluate laws; each result is its own (a diverged law does not stop the rest).
     pub fn evaluate(&mut self, m: &Machine, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
-        if self.backend == Backend::Reference {
+        let bm = (self.backend != Backend::Reference).then(|| BatchMachine::new(m));
+        self.evaluate_prepared(m, bm.as_ref(), laws)
+    }
+
+    /// The same with the machine already prepared for the batch kernels
+    /// (`None` only for the reference backend).
+    pub fn evaluate_prepared(&mut self, m: &Machine, bm: Option<&BatchMachine>, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
+        match bm {
+            Some(bm) if self.backend != Backend::Reference => {
+                let (c, bad) = candidates(m, laws);
+                let out = self.run_batch(bm, &c);
+                collect(&out, &c, bad)
+            }
+            _ => laws.par_iter().map(|l| simulate(m, l, &SimOptions::default())).collect(),
+        }
+    }
+
+    /// Without a GPU the evaluator holds no state: callers may then evaluate
+    /// concurrently through `CpuEvaluator` instead of taking turns.
+    pub fn cpu_only(&self) -> Option<CpuEvaluator> {
+        self.gpu.is_none().then_some(CpuEvaluator { reference: self.backend == Backend::Reference, mode: self.cpu_mode })
+    }
+}
+
+/// A stateless CPU evaluator (batch kernel, or the f64 reference).
+#[derive(Clone, Copy, Debug)]
+pub struct CpuEvaluator {
+    pub reference: bool,
+    pub mode: ArithMode,
+}
+
+impl CpuEvaluator {
+    pub fn evaluate(&self, m: &Machine, bm: &BatchMachine, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
+        if self.reference {
             return laws.par_iter().map(|l| simulate(m, l, &SimOptions::default())).collect();
         }
-        let bm = BatchMachine::new(m);
-        let mut c = Candidates::default();
-        let mut bad: Vec<Option<Error>> = vec![];
-        for l in laws {
-            match c.push(l, m.drive.t_i) {
-                Ok(()) => bad.push(None),
-                Err(e) => bad.push(Some(e)),
-            }
-        }
-        let out = self.run_batch(&bm, &c);
-        let mut k = 0;
-        bad.into_iter()
-            .map(|b| match b {
-                Some(e) => Err(e),
-                None => {
-                    let r = out.result(k, &c);
-                    k += 1;
-                    r
-                }
-            })
-            .collect()
+        let (c, bad) = candidates(m, laws);
+        collect(&run_cpu(bm, &c, self.mode), &c, bad)
     }
+}
+
+fn candidates(m: &Machine, laws: &[MotionLaw]) -> (Candidates, Vec<Option<Error>>) {
+    let mut c = Candidates::default();
+    let mut bad: Vec<Option<Error>> = vec![];
+    for l in laws {
+        match c.push(l, m.drive.t_i) {
+            Ok(()) => bad.push(None),
+            Err(e) => bad.push(Some(e)),
+        }
+    }
+    (c, bad)
+}
+
+/// Results in the order of the laws, the refused ones as their errors.
+fn collect(out: &BatchOut, c: &Candidates, bad: Vec<Option<Error>>) -> Vec<Result<SimResult>> {
+    let mut k = 0;
+    bad.into_iter()
+        .map(|b| match b {
+            Some(e) => Err(e),
+            None => {
+                let r = out.result(k, c);
+                k += 1;
+                r
+            }
+        })
+        .collect()
 }
 
 /// Random candidates for checks and benchmarks: the reference cycle at a
