@@ -14,9 +14,13 @@ if ! command -v slurmctld >/dev/null || ! command -v munged >/dev/null; then
   apt-get update -qq && apt-get install -y -qq slurm-wlm munge >/dev/null
 fi
 cleanup() {
-  [ -f "$W/slurmd.pid" ] && kill "$(cat "$W/slurmd.pid")" 2>/dev/null || true
-  [ -f "$W/slurmctld.pid" ] && kill "$(cat "$W/slurmctld.pid")" 2>/dev/null || true
+  # The daemons of this run only (they name our config); then the folder,
+  # kept on failure for its logs.
+  pkill -f "$W/slurm.conf" 2>/dev/null || true
+  for _ in $(seq 20); do pgrep -f "$W/slurm.conf" >/dev/null || break; sleep 0.5; done
+  pkill -9 -f "$W/slurm.conf" 2>/dev/null || true
   [ -n "${MUNGE_PID:-}" ] && kill "$MUNGE_PID" 2>/dev/null || true
+  if [ "${OK:-0}" = 1 ]; then rm -rf "$W"; else echo "slurm test failed: logs in $W" >&2; fi
 }
 trap cleanup EXIT
 # munge: a key of our own, its own socket.
@@ -67,8 +71,12 @@ done
 sinfo
 OUT=$W/sharded
 mkdir -p "$OUT"
+if ! sinfo -h -o %T 2>/dev/null | grep -qE '^(idle|mixed|allocated)'; then
+  echo "slurm: the node did not come up" >&2
+  exit 1
+fi
 SWEEP=$(readlink -f "$SWEEP") OUT=$OUT ECOCAM=$ECOCAM \
-  sbatch --wait --array=1-2 --cpus-per-task=1 --chdir="$W" --export=ALL scripts/slurm/sweep-array.sbatch
+  timeout 600 sbatch --wait --array=1-2 --cpus-per-task=1 --chdir="$W" --export=ALL scripts/slurm/sweep-array.sbatch
 "$ECOCAM" merge --sweep "$SWEEP" "$OUT"
 "$ECOCAM" sweep "$SWEEP" --out "$W/whole" --quiet
 python3 - "$OUT/results.jsonl" "$W/whole/results.jsonl" <<'PY'
@@ -80,4 +88,4 @@ assert len(rows[0]) == 4 and rows[0] == rows[1], "Slurm shards merged differ fro
 print("slurm: 2 array tasks merged equal the unsharded run (4 points)")
 print("slurm: 1 passed, 0 failed")
 PY
-rm -rf "$W"
+OK=1
