@@ -174,6 +174,11 @@ impl CamProblem {
         laws.into_iter().map(|l| l.and_then(|_| res.next().expect("one result per law"))).collect()
     }
 
+    /// Violation of the linear (kinematic) constraints at `z`.
+    pub fn lin_violation(&self, z: &DVector<f64>) -> f64 {
+        (&self.a * z - &self.b).iter().map(|v| v.max(0.0)).sum()
+    }
+
     pub fn batch_machine(&self) -> &crate::sim::batch::BatchMachine {
         &self.bm
     }

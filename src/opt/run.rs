@@ -103,11 +103,6 @@ struct Job {
     active: bool,
 }
 
-fn lin_violation(p: &CamProblem, z: &DVector<f64>) -> f64 {
-    let (a, b) = p.linear();
-    (&a * z - &b).iter().map(|v| v.max(0.0)).sum::<f64>()
-}
-
 /// Optimise many design points of one machine. Their population stages run in
 /// lockstep: each generation of every point goes into ONE batch call, so a GPU
 /// is kept full; each point's result depends only on its own inputs and seed.
@@ -187,7 +182,7 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
                 .iter()
                 .zip(&per[li])
                 .map(|(z, r)| match r {
-                    Ok(r) if r.energy_j.is_finite() => rank_key(r.energy_j, violation(&j.p, &j.p.constraints_of(r)) + lin_violation(&j.p, z)),
+                    Ok(r) if r.energy_j.is_finite() => rank_key(r.energy_j, violation(&j.p, &j.p.constraints_of(r)) + j.p.lin_violation(z)),
                     _ => (true, f64::INFINITY),
                 })
                 .collect();
@@ -261,7 +256,7 @@ fn finish(machine: &Machine, j: Job) -> Result<OptResult> {
     stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: 1, seconds: t.elapsed().as_secs_f64() });
     let c = p.constraints_of(&r);
     let worst = c.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, v)| (i, *v));
-    let feasible = worst.is_none_or(|(_, v)| v <= 1e-6) && lin_violation(&p, &zv) <= 1e-9;
+    let feasible = worst.is_none_or(|(_, v)| v <= 1e-6) && p.lin_violation(&zv) <= 1e-9;
     let violated = if feasible { None } else { worst.map(|(i, v)| format!("{} (exceeded by {:.3} %)", p.constraint_name(i), 100.0 * v)) };
     let basis = crate::law::SplineBasis::new(o.degree, o.intervals)?;
     let points = p

@@ -99,7 +99,7 @@ impl Evaluator {
                 let out = self.run_batch(bm, &c);
                 collect(&out, &c, bad)
             }
-            _ => laws.par_iter().map(|l| simulate(m, l, &SimOptions::default())).collect(),
+            _ => reference_all(m, laws),
         }
     }
 
@@ -120,11 +120,16 @@ pub struct CpuEvaluator {
 impl CpuEvaluator {
     pub fn evaluate(&self, m: &Machine, bm: &BatchMachine, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
         if self.reference {
-            return laws.par_iter().map(|l| simulate(m, l, &SimOptions::default())).collect();
+            return reference_all(m, laws);
         }
         let (c, bad) = candidates(m, laws);
         collect(&run_cpu(bm, &c, self.mode), &c, bad)
     }
+}
+
+/// The f64 reference on every law, one rayon task each.
+fn reference_all(m: &Machine, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
+    laws.par_iter().map(|l| simulate(m, l, &SimOptions::default())).collect()
 }
 
 fn candidates(m: &Machine, laws: &[MotionLaw]) -> (Candidates, Vec<Option<Error>>) {
