@@ -12,8 +12,8 @@ fn bench(c: &mut Criterion) {
     let m = Machine::reference();
     let p = Profile::reference();
     let mut o = OptOptions::new(SplineDegree::Cubic);
-    o.backend = Backend::Cpu;
-    o.cma_budget = 2560;
+    o.exec.backend = Backend::Cpu;
+    o.settings.cmaes.budget = 2560;
     let mut g = c.benchmark_group("optimize");
     g.sample_size(10).measurement_time(Duration::from_secs(20)).warm_up_time(Duration::from_secs(1));
     g.bench_function("cubic_cma2560_sqp_cpu", |b| b.iter(|| optimize(&m, &p, &o, &mut |_, _| {}).unwrap().energy_j));

@@ -1,8 +1,10 @@
 // One machine cycle per invocation: the f32 batch kernel of ecocam.
-// Mirror of `run_chunk` in src/sim/batch.rs, statement for statement (the Rust
-// kernel runs LANES candidates at once; here one invocation is one lane).
+// Mirror of src/sim/batch/kernel.rs, function for function in the same order
+// and with the same names (the Rust kernel runs LANES candidates at once; here
+// one invocation is one lane). Structs: src/sim/batch/layout.rs. Spec tags
+// (`spec §N`) name the section of virtual-prototype.md each step implements.
 //
-// Bit-for-bit rules (see src/sim/batch.rs):
+// Bit-for-bit rules (see src/sim/batch/mod.rs):
 // - every multiply that feeds an add is an explicit fma(); the host probes
 //   whether this adapter fuses it and runs the CPU kernel in the same mode;
 // - no division, sqrt or transcendental: host-side constants, a mechanism
@@ -62,8 +64,8 @@ struct Loop {
     i_v: f32, i_d_int: f32, i_q_int: f32, w_ref: f32,
     iq_ref: f32, e_cap: f32, e_grid: f32, copper: f32,
     friction: f32, brake: f32, peak: f32, track: f32,
-    i2: f32, st_k: f32, st_p: f32, st_m: f32,
-    st_c: f32, pad0: f32, pad1: f32, pad2: f32,
+    i2: f32, start_kin: f32, start_pot: f32, start_mag: f32,
+    start_cap: f32, pad0: f32, pad1: f32, pad2: f32,
     k_next: u32, cur: u32, status: u32, tick_out: u32,
     pad3: u32, pad4: u32, pad5: u32, pad6: u32,
 }
@@ -87,7 +89,8 @@ fn table_index(fl: f32, mask: u32) -> u32 {
     return bitcast<u32>(fl + 12582912.0) & mask;
 }
 
-// [1/J, J', dW/dθ, J] at th, linearly interpolated (three vec4 per node).
+// spec §1 (tabulated): [1/J, J', dW/dθ, J] at th, linearly interpolated
+// (three vec4 per node).
 fn mech(th: f32) -> vec4<f32> {
     let x = th * P.tab_scale;
     let fl = floor(x);
@@ -98,7 +101,7 @@ fn mech(th: f32) -> vec4<f32> {
     return vec4<f32>(fma(u, del.x, val.x), fma(u, del.y, val.y), fma(u, del.z, val.z), fma(u, del.w, val.w));
 }
 
-// W at th.
+// spec §1: W at th.
 fn potential(th: f32) -> f32 {
     let x = th * P.tab_scale;
     let fl = floor(x);
@@ -107,11 +110,13 @@ fn potential(th: f32) -> f32 {
     return fma(u, w.y, w.x);
 }
 
-// Plant state: θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²), friction energy.
+// Plant state (spec §4): θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²), friction energy.
 struct S {
     th: f32, w: f32, id: f32, iq: f32, qd: f32, qq: f32, cu: f32, fr: f32,
 }
 
+// Right-hand side: spec §1 eq. 1 (mechanism with friction), spec §2 (d-q
+// currents), plus the integrands of spec §4.
 fn deriv(x: S, vd: f32, vq: f32) -> S {
     let th = x.th;
     let w = x.w;
@@ -140,23 +145,28 @@ fn axpy(x: S, k: S, h: f32) -> S {
              fma(k.qd, h, x.qd), fma(k.qq, h, x.qq), fma(k.cu, h, x.cu), fma(k.fr, h, x.fr));
 }
 
+// spec §4: the RK4 update x + h/6 (k1 + 2 k2 + 2 k3 + k4).
 fn rk4_combine(x: f32, k1: f32, k2: f32, k3: f32, k4: f32) -> f32 {
     let s = fma(2.0, k2 + k3, k1 + k4);
     return fma(P.h_sixth, s, x);
 }
 
-// Kinetic, potential, magnetic energy of a state.
-fn stored(x: S) -> vec3<f32> {
+// Stored energies of a state (spec §6): kinetic, potential, magnetic.
+struct Stored { kin: f32, pot: f32, mag: f32 }
+
+fn stored(x: S) -> Stored {
     let m = mech(x.th);
     let jm = m.w;
     let wp = potential(x.th);
     let ek = (0.5 * jm) * (x.w * x.w);
     let em = fma(P.m_ld * x.id, x.id, (P.m_lq * x.iq) * x.iq);
-    return vec3<f32>(ek, wp, em);
+    return Stored(ek, wp, em);
 }
 
 struct LawOut { th: f32, om: f32, idx: u32, cur: u32 }
 
+// The law at t (spec §7: evaluated at t mod T): θ*, ω*, the piece index and
+// the moved piece cursor.
 fn law(hd: Header, t: f32, cur_in: u32) -> LawOut {
     let cyc = floor(t * hd.inv_period);
     var tm = fma(-cyc, hd.period, t);
@@ -188,8 +198,10 @@ fn is_finite(v: f32) -> bool {
     return (bitcast<u32>(v) & 0x7F800000u) != 0x7F800000u;
 }
 
+// One machine cycle (warm-up and measured, spec §6) of candidate ci, one
+// slice of ticks per dispatch.
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let ci = gid.x + gid.y * nwg.x * 64u;
     if (ci >= P.n_candidates) {
         return;
@@ -201,7 +213,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let first_measured = hd.n_ticks * P.warmup;
     var L = states[ci];
     if (L.k_next == 0u) {
-        // First slice: static equilibrium at θ*(0).
+        // First slice. spec §6: start at rest in static equilibrium at θ*(0).
         for (var q = 0u; q < mi; q++) {
             ivs[ivb + q] = vec2<f32>(0.0, 0.0);
         }
@@ -228,7 +240,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var peak = L.peak;
     var track = L.track;
     var i2 = L.i2;
-    var start = vec4<f32>(L.st_k, L.st_p, L.st_m, L.st_c);
+    var start = Stored(L.start_kin, L.start_pot, L.start_mag);
+    var start_cap = L.start_cap;
     var status = L.status;
     var tick_out = L.tick_out;
     var cur = L.cur;
@@ -246,10 +259,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         let om_ref = lw.om;
         let idx = lw.idx;
         if (k == first_measured) {
-            let st = stored(x);
-            start = vec4<f32>(st.x, st.y, st.z, e_cap);
+            start = stored(x);
+            start_cap = e_cap;
         }
-        // 1. position loop
+        // spec §3 step 1: position loop
         if (k % P.pos_every == 0u) {
             let err = th_ref - x.th;
             w_ref = fma(P.kp_pos, err, P.kff_pos * om_ref);
@@ -261,7 +274,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
                 ivs[ivb + idx] = s;
             }
         }
-        // 2. velocity loop
+        // spec §3 step 2: velocity loop, conditional integration
         if (k % P.vel_every == 0u) {
             let e = w_ref - x.w;
             let u = fma(P.kp_vel, e, i_v);
@@ -270,7 +283,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             iq_ref = select(u, lim, sat);
             i_v = select(fma(P.ki_vel_tv, e, i_v), i_v, sat);
         }
-        // 3. current loops and the voltage circle
+        // spec §3 step 3: current loops and the voltage circle
         let ed = -x.id;
         let eq = iq_ref - x.iq;
         var vd = fma(P.kp_cur, ed, i_d_int);
@@ -282,7 +295,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         vq = select(vq, vq * sc, over);
         i_d_int = select(fma(P.ki_cur_ti, ed, i_d_int), i_d_int, over);
         i_q_int = select(fma(P.ki_cur_ti, eq, i_q_int), i_q_int, over);
-        // 4. plant: RK4, n_sub steps
+        // spec §3 step 4 and §4: the plant by RK4, n_sub steps, voltages held
         x.qd = 0.0;
         x.qq = 0.0;
         x.cu = 0.0;
@@ -301,8 +314,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
                   rk4_combine(x.cu, k1.cu, k2.cu, k3.cu, k4.cu),
                   rk4_combine(x.fr, k1.fr, k2.fr, k3.fr, k4.fr));
         }
+        // spec §4: energy into the inverter over the tick
         let e_in = 1.5 * fma(vd, x.qd, vq * x.qq);
-        // 5. DC bus in energy form
+        // spec §5: DC bus in energy form
         let pos_in = e_in > 0.0;
         let take = min(e_cap, e_in);
         let e_cap_a = e_cap - take;
@@ -311,6 +325,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         let br_on = e_cap_n > P.e_max;
         let br = select(0.0, e_cap_n - P.e_max, br_on);
         e_cap_n = select(e_cap_n, P.e_max, br_on);
+        // Divergence: a non-finite state or |i|² beyond (10 i_max)².
         let i_sq = fma(x.id, x.id, x.iq * x.iq);
         let finite = is_finite(x.th) && is_finite(x.w) && is_finite(x.id) && is_finite(x.iq) && is_finite(x.qd)
             && is_finite(x.qq) && is_finite(x.cu) && is_finite(x.fr) && is_finite(e_cap_n);
@@ -324,6 +339,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             break;
         }
         e_cap = e_cap_n;
+        // spec §6-7: sums and maxima over the measured cycle
         let tq = abs(fma(P.k_rel, x.id, P.k_lambda) * x.iq);
         if (meas) {
             e_grid = e_grid + grid;
@@ -340,7 +356,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if (status == STATUS_OK && k < total) {
         // Slice done, cycle not: keep the state for the next dispatch.
         states[ci] = Loop(x.th, x.w, x.id, x.iq, i_v, i_d_int, i_q_int, w_ref, iq_ref, e_cap, e_grid, copper,
-                          friction, brake, peak, track, i2, start.x, start.y, start.z, start.w, 0.0, 0.0, 0.0,
+                          friction, brake, peak, track, i2, start.kin, start.pot, start.mag, start_cap, 0.0, 0.0, 0.0,
                           k, cur, status, tick_out, 0u, 0u, 0u, 0u);
         return;
     }
@@ -348,6 +364,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     states[ci].k_next = total;
     states[ci].status = status;
     let st = stored(x);
+    // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
     let ms = i2 * hd.inv_2n;
     let rms = select(0.0, ms * rsqrt(select(1.0, ms, ms > 0.0)), ms > 0.0);
     if (status != STATUS_OK) {
@@ -355,5 +372,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     outs[ci] = Out(status, tick_out, e_grid, peak, track, rms, copper, friction, brake,
-                   st.x - start.x, st.y - start.y, st.z - start.z, e_cap - start.w, 0.0, 0.0, 0.0);
+                   st.kin - start.kin, st.pot - start.pot, st.mag - start.mag, e_cap - start_cap, 0.0, 0.0, 0.0);
 }

@@ -9,20 +9,26 @@ use toml::Spanned;
 
 /// A numeric field as read from a file, with its position.
 pub type Num = Option<Spanned<f64>>;
+/// Optional integer value of a file, with its place in the file.
 pub type Int = Option<Spanned<i64>>;
 
 /// The text of one input file and its name for messages.
 #[derive(Clone, Copy)]
 pub struct Source<'a> {
+    /// File name for messages.
     pub file: &'a str,
+    /// Its text.
     pub text: &'a str,
 }
 
 /// What a value must satisfy.
 #[derive(Clone, Copy, Debug)]
 pub enum Rule {
+    /// Finite (not NaN or infinite).
     Finite,
+    /// Finite and > 0.
     Positive,
+    /// Finite and ≥ 0.
     NonNegative,
     /// Closed interval.
     Range(f64, f64),

@@ -2,7 +2,8 @@
 //! the same bits, how far f32 is from the f64 reference, and how fast each is.
 
 use crate::machine::Machine;
-use crate::sim::backend::random_laws;
+use crate::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
+use crate::rng::Rng;
 use crate::sim::batch::{run_cpu, ArithMode, BatchMachine, BatchOut, Candidates};
 use crate::sim::gpu::{adapters, AdapterSummary, Gpu};
 use crate::sim::{simulate, SimOptions, SimResult};
@@ -10,42 +11,61 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
 
+/// Largest relative differences against the f64 reference.
 #[derive(Debug, Serialize, Default, Clone, Copy)]
 pub struct RelDiff {
+    /// Mains energy.
     pub energy: f64,
+    /// Peak torque.
     pub peak_torque: f64,
+    /// Max tracking error.
     pub tracking_error: f64,
 }
 
+/// One backend's speed and accuracy.
 #[derive(Debug, Serialize)]
 pub struct BackendReport {
+    /// Throughput [candidates/s].
     pub candidates_per_s: f64,
+    /// Wall time [s].
     pub seconds: f64,
     /// Largest of the three relative differences below (null for the reference).
     pub max_rel_diff_vs_reference: Option<f64>,
+    /// Largest differences over all candidates.
     pub rel_diff_vs_reference: Option<RelDiff>,
     /// The same, over candidates that stay inside the torque limit.
     pub rel_diff_inside_torque_limit: Option<RelDiff>,
+    /// Arithmetic mode of a batch backend.
     pub arith: Option<ArithMode>,
 }
 
+/// The GPU that ran.
 #[derive(Debug, Serialize)]
 pub struct GpuReport {
+    /// Its adapter.
     pub adapter: AdapterSummary,
+    /// Its probed arithmetic.
     pub arith: ArithMode,
     /// Kernel loaded as SPIR-V with every float operation NoContraction.
     pub exact_spirv: bool,
 }
 
+/// What `ecocam doctor` found.
 #[derive(Debug, Serialize)]
 pub struct Report {
+    /// Candidates run.
     pub candidates: usize,
+    /// Adapters found, best first.
     pub adapters: Vec<AdapterSummary>,
+    /// The GPU that ran, if any.
     pub gpu: Option<GpuReport>,
+    /// Why no GPU ran.
     pub gpu_error: Option<String>,
     /// CPU (in the GPU's arithmetic) against GPU, over all fields and candidates.
     pub bit_mismatches: Option<usize>,
+    /// The first differing candidate and field.
     pub first_mismatch: Option<String>,
+    /// Per backend (`reference`, `cpu`, `gpu`).
     pub backends: std::collections::BTreeMap<String, BackendReport>,
 }
 
@@ -133,6 +153,7 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
 }
 
 impl Report {
+    /// The report as text.
     pub fn text(&self) -> String {
         let mut s = String::new();
         s += &format!("adapters ({}):\n", self.adapters.len());
@@ -170,4 +191,33 @@ impl Report {
         }
         s
     }
+}
+
+/// The doctor's random candidates (the batch tests draw theirs here too): the
+/// reference cycle at a master speed in [100, 1000] rpm, a stroke in
+/// [20, 160]°, cubic or quintic splines with 6 to 16 intervals, via-points
+/// perturbed from the 3-4-5 start. The same `seed` gives the same laws on
+/// every machine.
+pub fn random_laws(n: usize, seed: u64) -> Vec<MotionLaw> {
+    let mut rng = Rng::new(seed);
+    (0..n)
+        .map(|_| {
+            let rpm = rng.range(100.0, 1000.0);
+            let stroke = rng.range(20.0, 160.0);
+            let degree = if rng.uniform() < 0.5 { SplineDegree::Cubic } else { SplineDegree::Quintic };
+            let intervals = 6 + rng.below(11);
+            let basis = SplineBasis::new(degree, intervals).unwrap();
+            let mut p = Profile::reference().with_rpm(rpm).unwrap().with_stroke(stroke).unwrap();
+            let mut at = p.start_deg;
+            for seg in &mut p.segments {
+                if let SegmentSpec::Move { to_deg, law } = &mut seg.spec {
+                    // Via-points perturbed by up to 3 % of the stroke.
+                    let free = basis.from_345(at, *to_deg).iter().map(|q| q + 0.03 * stroke * (2.0 * rng.uniform() - 1.0)).collect();
+                    *law = LawSpec::Spline { degree, intervals, free_deg: Some(free) };
+                    at = *to_deg;
+                }
+            }
+            p.build().unwrap()
+        })
+        .collect()
 }

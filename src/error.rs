@@ -3,6 +3,7 @@
 
 use std::fmt;
 
+/// What went wrong; each kind has its own exit code (`exit_code`).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Error {
     /// Bad input: a file, field or value that breaks a rule.
@@ -16,9 +17,11 @@ pub enum Error {
 }
 
 impl Error {
+    /// A bad-input error with this message.
     pub fn input(msg: impl Into<String>) -> Self {
         Error::Input(msg.into())
     }
+    /// An I/O error on `path`.
     pub fn io(path: &std::path::Path, e: std::io::Error) -> Self {
         Error::Io(format!("{}: {e}", path.display()))
     }
@@ -46,4 +49,5 @@ impl fmt::Display for Error {
 
 impl std::error::Error for Error {}
 
+/// Result with the crate's error.
 pub type Result<T> = std::result::Result<T, Error>;

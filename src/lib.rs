@@ -1,8 +1,15 @@
+#![warn(missing_docs)]
+// Units are written in brackets (`[N m]`, `[rad/s]`): not intra-doc links.
+#![allow(rustdoc::broken_intra_doc_links)]
 //! ecocam: energy-optimal motion laws for servo-driven mechanisms.
 //!
-//! Modules follow the domain: `machine` (mechanism, motor, drive, bus, files),
-//! `law` (cam laws, profiles), `sim` (the virtual prototype), `report` (tables,
-//! CSV, SVG). All quantities are SI inside; degrees and rpm only at the edges.
+//! Modules follow the domain and the data flow, each using only those before
+//! it: `machine` (mechanism, motor, drive, bus, files) → `law` (cam laws,
+//! splines, profiles, limits) → `sim` (the virtual prototype: f64 reference,
+//! f32 batch on CPU and GPU) → `opt` (the cam problem, CMA-ES, SQP) → `sweep`
+//! (design points, resume, shards) → `report` (tables, JSON, CSV, SVG, cam
+//! tables); `doctor` checks the backends. All quantities are SI inside; degrees
+//! and rpm only at the edges.
 
 pub mod config;
 pub mod doctor;

@@ -27,6 +27,25 @@ enum Cmd {
     Sweep(SweepArgs),
     /// Merge the results of sweep shards, checking for missing and duplicate points.
     Merge(MergeArgs),
+    /// The least energy any law could reach on the ideal-tracking model, beside the 3-4-5 law and a given law.
+    Bound(BoundArgs),
+}
+
+#[derive(clap::Args)]
+struct BoundArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// Peak torque limit [N m] (default: the motor's M_max).
+    #[arg(long = "torque-limit-nm")]
+    torque_limit: Option<f64>,
+    /// A profile (e.g. optimal-cubic.toml from optimize --out) to evaluate on the same ideal model.
+    #[arg(long, value_name = "F")]
+    law: Option<PathBuf>,
+    /// Intervals per move of the discretisation, coarse to fine (refined until converged).
+    #[arg(long, value_delimiter = ',', default_values_t = ecocam::opt::bound::BoundSettings::default().levels)]
+    discretisation: Vec<usize>,
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -80,9 +99,21 @@ struct OptimizeArgs {
     /// Spline degree of the optimised moves.
     #[arg(long, value_enum, default_value_t = SplineArg::Both)]
     spline: SplineArg,
-    /// Equal intervals per move (n); n − 3 free via-points each.
-    #[arg(long, default_value_t = 12)]
-    intervals: usize,
+    /// Equal intervals per move (n; n − 3 free via-points each): N, a list of
+    /// levels N1,N2,… (each a multiple of the one before), or auto. Each level
+    /// starts from the previous optimum; a single N above 12 runs the halved
+    /// levels first (24: 12, 24).
+    #[arg(long, default_value = "12", value_name = "N|LIST|auto")]
+    intervals: String,
+    /// Population-stage evaluations at every level after the first.
+    #[arg(long = "refine-budget", default_value_t = ecocam::opt::run::REFINE_BUDGET)]
+    refine_budget: usize,
+    /// SQP iterations per seed at the first level.
+    #[arg(long = "sqp-iterations", default_value_t = ecocam::opt::sqp::SqpSettings::default().max_iter)]
+    sqp_iterations: usize,
+    /// SQP iterations per seed at every level after the first.
+    #[arg(long = "refine-iterations", default_value_t = ecocam::opt::run::REFINE_ITERATIONS)]
+    refine_iterations: usize,
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     backend: Backend,
     /// Seed of the population stage: same seed, same bits.
@@ -212,19 +243,8 @@ fn run_simulate(a: &SimulateArgs) -> Result<()> {
         }
         (r, ev.active(), ev.gpu_name().map(str::to_string))
     };
-    let mut v = serde_json::to_value(&r).expect("result serialises");
-    v["backend"] = serde_json::json!(backend);
-    v["adapter"] = serde_json::json!(adapter);
-    v["case"] = serde_json::json!({
-        "label": case.label,
-        "master_rpm": case.profile.master_rpm,
-        "cycle_master_deg": law.cycle_deg,
-        "laws": case.profile.segments.iter().filter_map(|s| match &s.spec {
-            ecocam::law::SegmentSpec::Move { law, .. } => Some(law.name()),
-            _ => None,
-        }).collect::<Vec<_>>(),
-    });
-    let json = serde_json::to_string_pretty(&v).expect("json");
+    let rep = report::json::SimulateReport { result: &r, backend, adapter, case: report::json::CaseInfo::new(&case.label, &case.profile, &law) };
+    let json = serde_json::to_string_pretty(&rep).expect("json");
     if a.json {
         println!("{json}");
     } else {
@@ -272,19 +292,21 @@ fn positive(flag: &str, v: Option<f64>) -> Result<Option<f64>> {
 fn run_optimize(a: &OptimizeArgs) -> Result<()> {
     use ecocam::opt::run::{optimize, OptOptions};
     let case = load_case(&a.case)?;
-    if a.intervals <= 3 || a.intervals > ecocam::law::spline::MAX_INTERVALS {
-        return Err(Error::input(format!("--intervals {}: needs 3 < n <= {}", a.intervals, ecocam::law::spline::MAX_INTERVALS)));
-    }
+    let (intervals, levels) = ecocam::opt::run::Levels::parse(&a.intervals)?;
     if !(a.cam_step.is_finite() && a.cam_step > 0.0) {
         return Err(Error::input(format!("--cam-step-deg {}: must be > 0", a.cam_step)));
     }
-    let limits = ecocam::opt::cam::Limits {
-        torque_nm: positive("--torque-limit-nm", a.torque_limit)?.unwrap_or(case.machine.motor.m_max),
-        tracking_rad: positive("--tracking-limit-rad", a.tracking_limit)?,
-        rms_current_a: positive("--rms-limit-a", a.rms_limit)?,
-    };
+    let mut limits = ecocam::opt::cam::Limits::of_motor(&case.machine.motor);
+    if let Some(t) = positive("--torque-limit-nm", a.torque_limit)? {
+        limits.torque_nm = t;
+    }
+    limits.tracking_rad = positive("--tracking-limit-rad", a.tracking_limit)?;
+    limits.rms_current_a = positive("--rms-limit-a", a.rms_limit)?;
     let baseline_law = case.profile.build()?;
     let baseline = simulate(&case.machine, &baseline_law, &SimOptions { trace: a.out.is_some() })?;
+    // The limit beside the result: the least ideal-tracking energy of any law.
+    let bound = ecocam::opt::bound::ideal_bound(&case.machine, &case.profile, limits.torque_nm, &ecocam::opt::bound::BoundSettings::default())?;
+    let ideal_base = ecocam::sim::ideal::ideal_energy(&case.machine, &baseline_law);
     let degrees = match a.spline {
         SplineArg::Cubic => vec![ecocam::law::SplineDegree::Cubic],
         SplineArg::Quintic => vec![ecocam::law::SplineDegree::Quintic],
@@ -293,33 +315,28 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
     let mut results = vec![];
     for d in degrees {
         let mut o = OptOptions::new(d);
-        o.intervals = a.intervals;
-        o.seed = a.seed;
-        o.backend = a.backend;
-        o.cma_budget = a.budget;
-        o.limits = Some(limits);
+        o.problem.intervals = intervals;
+        o.levels = levels.clone();
+        o.settings.refine_budget = a.refine_budget;
+        o.settings.sqp.max_iter = a.sqp_iterations;
+        o.settings.refine_iterations = a.refine_iterations;
+        o.problem.limits = Some(limits);
+        o.settings.seed = a.seed;
+        o.settings.cmaes.budget = a.budget;
+        o.exec.backend = a.backend;
         let bar = ecocam::report::progress::Bar::new(&format!("{} spline", d.name()), a.json);
         let r = optimize(&case.machine, &case.profile, &o, &mut |stage, frac| bar.set(stage, frac))?;
         bar.finish();
         results.push(r);
     }
-    let saving = |e: f64| 100.0 * (1.0 - e / baseline.energy_j);
-    let v = serde_json::json!({
-        "case": case.label,
-        "baseline": { "law": "345", "energy_j": baseline.energy_j, "peak_torque_nm": baseline.peak_torque_nm, "max_tracking_error_rad": baseline.max_tracking_error_rad },
-        "results": results.iter().map(|r| {
-            let mut x = serde_json::to_value(r).expect("json");
-            x["saving_pct"] = serde_json::json!(saving(r.energy_j));
-            x
-        }).collect::<Vec<_>>(),
-        "limits": limits,
-        "backend": format!("{:?}", a.backend).to_lowercase(),
-        "seed": a.seed,
-    });
+    let ideal = report::json::IdealSummary::new(&bound, &ideal_base, &results, &case.machine)?;
     if a.json {
+        let mut v = report::json::OptimizeReport::new(&case.label, &baseline, &results, limits, a.backend, a.seed);
+        v.ideal = Some(&ideal);
         println!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
         print!("{}", report::optimize_table(&case.label, a.case.machine.is_none() && a.case.profile.is_none(), &baseline, &results));
+        print!("{}", ideal.text());
     }
     if let Some(dir) = &a.out {
         let files = report::write_optimization(dir, &case.machine, &baseline_law, &baseline, &results, a.cam_step)?;
@@ -328,6 +345,26 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
                 println!("wrote {}", f.display());
             }
         }
+    }
+    Ok(())
+}
+
+fn run_bound(a: &BoundArgs) -> Result<()> {
+    use ecocam::opt::bound::{ideal_bound, BoundSettings};
+    let case = load_case(&a.case)?;
+    let limit = positive("--torque-limit-nm", a.torque_limit)?.unwrap_or(case.machine.motor.m_max);
+    let settings = BoundSettings { levels: a.discretisation.clone(), ..BoundSettings::default() };
+    let b = ideal_bound(&case.machine, &case.profile, limit, &settings)?;
+    let base = ecocam::sim::ideal::ideal_energy(&case.machine, &case.profile.build()?);
+    let law = match &a.law {
+        Some(f) => Some(ecocam::sim::ideal::ideal_energy(&case.machine, &Profile::from_file(f)?.build()?)),
+        None => None,
+    };
+    let rep = report::json::BoundReport::new(&case.label, &b, &base, law.as_ref(), limit);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rep).expect("json"));
+    } else {
+        print!("{}", rep.text());
     }
     Ok(())
 }
@@ -355,29 +392,11 @@ fn run_sweep(a: &SweepArgs) -> Result<()> {
 fn run_merge(a: &MergeArgs) -> Result<()> {
     use ecocam::sweep::{self, Sweep};
     let sw = Sweep::from_file(&a.sweep)?;
-    let (rows, notes) = sweep::merge(&sw, &a.dirs)?;
+    let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
+    let (rows, notes) = sweep::merge_into(&sw, &a.dirs, &out)?;
     for n in &notes {
         eprintln!("ecocam merge: {n}");
     }
-    let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
-    std::fs::create_dir_all(out.join("points")).map_err(|e| Error::io(&out, e))?;
-    for r in &rows {
-        let f = out.join("points").join(format!("{:06}.json", r.index));
-        if !f.exists() {
-            report::write_file(&f, &serde_json::to_string_pretty(r).expect("json"))?;
-        }
-        // The optimal laws travel with their points.
-        if let Some(l) = &r.law_file {
-            let dst = out.join(l);
-            if !dst.exists() {
-                if let Some(src) = a.dirs.iter().map(|d| d.join(l)).find(|p| p.exists()) {
-                    let text = std::fs::read_to_string(&src).map_err(|e| Error::io(&src, e))?;
-                    report::write_file(&dst, &text)?;
-                }
-            }
-        }
-    }
-    sweep::write_results(&out, &sw, &rows)?;
     eprintln!("ecocam merge: {} points, none missing, into {}", rows.len(), out.display());
     Ok(())
 }
@@ -390,6 +409,7 @@ fn main() {
         Cmd::Optimize(a) => run_optimize(a),
         Cmd::Sweep(a) => run_sweep(a),
         Cmd::Merge(a) => run_merge(a),
+        Cmd::Bound(a) => run_bound(a),
     };
     if let Err(e) = res {
         eprintln!("ecocam: {e}");

@@ -3,7 +3,7 @@
 
 use ecocam::law::{LawSpec, Profile};
 use ecocam::machine::Machine;
-use ecocam::sim::backend::random_laws;
+use ecocam::doctor::random_laws;
 use ecocam::sim::batch::*;
 use ecocam::sim::{simulate, SimOptions};
 use std::mem::{offset_of, size_of};
@@ -67,6 +67,45 @@ fn shared_struct_layouts_match_the_shader() {
     assert_eq!(&out[..13], ["status", "tick", "energy", "peak_torque", "max_track", "rms_current", "copper", "friction", "brake", "kinetic", "potential", "magnetic", "capacitor"]);
     assert_eq!(offset_of!(Out, energy), 8);
     assert_eq!(offset_of!(Out, capacitor), 48);
+    // The dispatch-to-dispatch state: the host sizes its buffer from the Rust twin.
+    assert_eq!(size_of::<Loop>(), 128);
+    let lp = wgsl_fields(src, "Loop");
+    assert_eq!(lp.len(), 32);
+    for (name, off) in [("th", offset_of!(Loop, th)), ("i2", offset_of!(Loop, i2)), ("start_kin", offset_of!(Loop, start_kin)), ("start_cap", offset_of!(Loop, start_cap)), ("k_next", offset_of!(Loop, k_next)), ("tick_out", offset_of!(Loop, tick_out))] {
+        let i = lp.iter().position(|f| f == name).unwrap_or_else(|| panic!("WGSL Loop lacks {name}"));
+        assert_eq!(4 * i, off, "Loop.{name}");
+    }
+}
+
+/// Function names of a source, in order (`fn name(` or `fn name<`).
+fn fn_names(src: &str) -> Vec<String> {
+    src.lines()
+        .filter_map(|l| {
+            let t = l.trim_start();
+            let t = t.strip_prefix("pub(super) ").unwrap_or(t);
+            let t = t.strip_prefix("fn ")?;
+            Some(t.split(|c: char| c == '(' || c == '<').next()?.to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn cpu_kernel_mirrors_the_shader_function_for_function() {
+    let wgsl = fn_names(include_str!("../shaders/cycle.wgsl"));
+    // `default` is the CPU-only table-cell cache's constructor.
+    let rust: Vec<String> = fn_names(include_str!("../src/sim/batch/kernel.rs")).into_iter().filter(|n| n != "default").collect();
+    assert_eq!(rust, wgsl, "src/sim/batch/kernel.rs and shaders/cycle.wgsl must have the same functions in the same order");
+    assert_eq!(wgsl.last().map(String::as_str), Some("cycle"));
+}
+
+#[test]
+fn cpu_batch_reference_energy_is_the_documented_bits() {
+    let m = Machine::reference();
+    let law = Profile::reference().build().unwrap();
+    let (bm, c) = batch(&m, std::slice::from_ref(&law));
+    let o = run_cpu(&bm, &c, ArithMode::default());
+    // `ecocam simulate --backend cpu` on the reference case (f32, canonical fused mode).
+    assert_eq!(o.out[0].energy.to_bits(), 46.457279205322266f32.to_bits(), "{}", o.out[0].energy);
 }
 
 /// f32 batch against the f64 reference. Tolerances: candidates inside the

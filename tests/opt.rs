@@ -1,6 +1,6 @@
 //! The solvers on problems with known optima.
 
-use ecocam::opt::sqp::{sqp, SqpOptions};
+use ecocam::opt::sqp::{sqp, SqpSettings};
 use ecocam::opt::{Eval, Problem};
 use nalgebra::{DMatrix, DVector};
 
@@ -36,9 +36,16 @@ impl Problem for Hs {
     }
 }
 
+/// Settings for smooth f64 problems (the defaults are those of the noisy f32
+/// cam problem): a small difference step, a wide first trust region, tight
+/// tolerances, no KKT stop.
+fn smooth() -> SqpSettings {
+    SqpSettings { max_iter: 100, fd_step: 1e-6, trust0: 0.5, xtol: 1e-9, ctol: 1e-9, ftol: 0.0 }
+}
+
 fn check(p: &Hs, x0: &[f64], xs: &[f64], fs: f64) {
-    let r = &sqp(p, &[x0.to_vec()], &SqpOptions { fd_step: 1e-6, ..SqpOptions::default() })[0];
-    assert!(r.converged, "{r:?}");
+    let r = &sqp(p, &[x0.to_vec()], &smooth())[0];
+    assert!(r.converged(), "{r:?}");
     for (a, b) in r.x.iter().zip(xs) {
         assert!((a - b).abs() < 1e-6, "x {:?} vs {xs:?}", r.x);
     }
@@ -102,22 +109,22 @@ fn hs76() {
 fn infeasible_problem_names_the_violated_constraint() {
     // x ≥ 2 (nonlinear form) inside the box [0, 1]: cannot hold.
     let p = Hs { n: 1, ne: 0, ni: 1, lo: vec![0.0], hi: vec![1.0], a: DMatrix::zeros(0, 1), b: DVector::zeros(0), f: |x| Eval { f: x[0] * x[0], c: vec![2.0 - x[0]] } };
-    let r = &sqp(&p, &[vec![0.5]], &SqpOptions::default())[0];
-    assert!(!r.converged || r.violation > 0.5, "{r:?}");
+    let r = &sqp(&p, &[vec![0.5]], &smooth())[0];
+    assert!(!r.converged() || r.violation > 0.5, "{r:?}");
     assert!((r.violation - 1.0).abs() < 1e-6, "closest point x = 1 violates by 1: {r:?}");
 }
 
 #[test]
 fn cmaes_solves_rosenbrock_10d() {
-    use ecocam::opt::cmaes::{rank_key, Cmaes};
+    use ecocam::opt::cmaes::{Cmaes, CmaesSettings, RankKey};
     let f = |x: &DVector<f64>| (0..9).map(|i| 100.0 * (x[i + 1] - x[i] * x[i]).powi(2) + (1.0 - x[i]).powi(2)).sum::<f64>();
-    let mut es = Cmaes::new(&[0.0; 10], 0.5, vec![-5.0; 10], vec![5.0; 10], 64, 1);
+    let mut es = Cmaes::new(&[0.0; 10], 0.5, (vec![-5.0; 10], vec![5.0; 10]), &CmaesSettings { population: 64, ..CmaesSettings::default() }, 1);
     let mut best = f64::INFINITY;
     let mut evals = 0;
     while evals < 200_000 && best > 1e-10 {
         let xs = es.ask();
-        let keys: Vec<_> = xs.iter().map(|x| rank_key(f(x), 0.0)).collect();
-        best = best.min(keys.iter().map(|k| k.1).fold(f64::INFINITY, f64::min));
+        let keys: Vec<_> = xs.iter().map(|x| RankKey::new(f(x), 0.0)).collect();
+        best = best.min(keys.iter().map(|k| k.value).fold(f64::INFINITY, f64::min));
         evals += xs.len();
         es.tell(&xs, &keys);
     }
@@ -128,9 +135,9 @@ fn cmaes_solves_rosenbrock_10d() {
 
 #[test]
 fn cmaes_is_deterministic_and_respects_bounds() {
-    use ecocam::opt::cmaes::Cmaes;
-    let mut a = Cmaes::new(&[0.0; 3], 1.0, vec![-0.1; 3], vec![0.2; 3], 16, 9);
-    let mut b = Cmaes::new(&[0.0; 3], 1.0, vec![-0.1; 3], vec![0.2; 3], 16, 9);
+    use ecocam::opt::cmaes::{Cmaes, CmaesSettings};
+    let mut a = Cmaes::new(&[0.0; 3], 1.0, (vec![-0.1; 3], vec![0.2; 3]), &CmaesSettings { population: 16, ..CmaesSettings::default() }, 9);
+    let mut b = Cmaes::new(&[0.0; 3], 1.0, (vec![-0.1; 3], vec![0.2; 3]), &CmaesSettings { population: 16, ..CmaesSettings::default() }, 9);
     let (xa, xb) = (a.ask(), b.ask());
     assert_eq!(xa, xb);
     assert!(xa.iter().all(|x| x.iter().all(|v| (-0.1..=0.2).contains(v))));

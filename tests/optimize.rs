@@ -3,7 +3,7 @@
 
 use ecocam::law::{Profile, SplineDegree};
 use ecocam::machine::Machine;
-use ecocam::opt::cam::{CamProblem, Limits};
+use ecocam::opt::cam::{CamProblem, CamSpec, Limits};
 use ecocam::opt::run::{optimize, OptOptions, OptResult};
 use ecocam::opt::Problem;
 use ecocam::sim::{Backend, Evaluator};
@@ -17,9 +17,9 @@ fn run(o: &OptOptions) -> OptResult {
 fn table2_cubic_saves_at_least_31_percent_and_beats_quintic() {
     let base = 46.457;
     let mut o = OptOptions::new(SplineDegree::Cubic);
-    o.backend = Backend::Cpu;
+    o.exec.backend = Backend::Cpu;
     let cubic = run(&o);
-    o.degree = SplineDegree::Quintic;
+    o.problem.degree = SplineDegree::Quintic;
     let quintic = run(&o);
     let saving = |r: &OptResult| 100.0 * (1.0 - r.energy_j / base);
     eprintln!("cubic {:.3} J ({:.2} %), quintic {:.3} J ({:.2} %)", cubic.energy_j, saving(&cubic), quintic.energy_j, saving(&quintic));
@@ -32,19 +32,25 @@ fn table2_cubic_saves_at_least_31_percent_and_beats_quintic() {
         assert_eq!(r.points[0].len(), 13);
         assert!((r.energy_j - r.energy_batch_j).abs() < 1e-4 * r.energy_j, "f32 and f64 agree at the optimum");
     }
+    // The README's Table 2, to the bit (default seed and budget, canonical CPU
+    // arithmetic): a refactoring that changes any operation's order shows here.
+    assert_eq!(cubic.energy_j.to_bits(), 31.36780630655119f64.to_bits(), "cubic {}", cubic.energy_j);
+    assert_eq!(quintic.energy_j.to_bits(), 33.502964582690126f64.to_bits(), "quintic {}", quintic.energy_j);
+    assert_eq!(cubic.energy_batch_j.to_bits(), 31.367340087890625f64.to_bits(), "cubic f32 {}", cubic.energy_batch_j);
+    assert_eq!(quintic.energy_batch_j.to_bits(), 33.50246810913086f64.to_bits(), "quintic f32 {}", quintic.energy_batch_j);
 }
 
 #[test]
 fn same_seed_same_bits_on_any_thread_count() {
     let mut o = OptOptions::new(SplineDegree::Cubic);
-    o.backend = Backend::Cpu;
-    o.cma_budget = 1280;
-    o.sqp.max_iter = 3;
+    o.exec.backend = Backend::Cpu;
+    o.settings.cmaes.budget = 1280;
+    o.settings.sqp.max_iter = 3;
     let on = |t: usize, o: &OptOptions| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap().install(|| run(o));
     let (a, b) = (on(1, &o), on(2, &o));
     assert_eq!(a.energy_j.to_bits(), b.energy_j.to_bits());
     assert_eq!(a.points, b.points);
-    o.seed = 2;
+    o.settings.seed = 2;
     let c = on(2, &o);
     assert_ne!(a.points, c.points, "another seed explores otherwise");
 }
@@ -56,12 +62,12 @@ fn gpu_and_cpu_backends_give_the_same_optimum() {
         return;
     };
     let mut o = OptOptions::new(SplineDegree::Cubic);
-    o.cma_budget = 640;
-    o.sqp.max_iter = 2;
-    o.backend = Backend::Gpu;
+    o.settings.cmaes.budget = 640;
+    o.settings.sqp.max_iter = 2;
+    o.exec.backend = Backend::Gpu;
     let g = run(&o);
-    o.backend = Backend::Cpu;
-    o.arith = Some(gpu.arith);
+    o.exec.backend = Backend::Cpu;
+    o.exec.arith = Some(gpu.arith);
     let c = run(&o);
     assert_eq!(g.energy_batch_j.to_bits(), c.energy_batch_j.to_bits());
     assert_eq!(g.points, c.points);
@@ -73,7 +79,7 @@ fn finite_difference_gradient_is_consistent_across_steps() {
     // noise/h is small against the gradient.
     let m = Machine::reference();
     let lim = Limits { torque_nm: 118.8, tracking_rad: None, rms_current_a: None };
-    let p = CamProblem::new(&m, &Profile::reference(), SplineDegree::Cubic, 12, lim, std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
+    let p = CamProblem::new(&m, &Profile::reference(), &CamSpec { limits: Some(lim), ..CamSpec::new(SplineDegree::Cubic) }, std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
     let n = p.dim();
     let z0 = DVector::from_element(n, 0.0);
     // Noise: second differences along one axis at a tiny spacing, where the
@@ -111,10 +117,10 @@ fn finite_difference_gradient_is_consistent_across_steps() {
 #[test]
 fn an_impossible_torque_limit_is_reported_with_the_violated_constraint() {
     let mut o = OptOptions::new(SplineDegree::Cubic);
-    o.backend = Backend::Cpu;
-    o.cma_budget = 640;
-    o.sqp.max_iter = 3;
-    o.limits = Some(Limits { torque_nm: 5.0, tracking_rad: None, rms_current_a: None });
+    o.exec.backend = Backend::Cpu;
+    o.settings.cmaes.budget = 640;
+    o.settings.sqp.max_iter = 3;
+    o.problem.limits = Some(Limits { torque_nm: 5.0, tracking_rad: None, rms_current_a: None });
     let r = run(&o);
     assert!(!r.feasible);
     let v = r.violated.unwrap();

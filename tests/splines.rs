@@ -306,3 +306,38 @@ fn spline_profile_file_loads_with_limits() {
     same.limits = p.limits;
     assert_eq!(p, same);
 }
+
+#[test]
+fn prolongation_to_finer_knots_is_exact_for_both_degrees() {
+    let mut rng = Rng(77);
+    for deg in DEGREES {
+        for (n, fine_n) in [(12, 24), (12, 48), (8, 24)] {
+            let (b, q0, qn, x) = random_spline(deg, n, &mut rng);
+            let fine = SplineBasis::new(deg, fine_n).unwrap();
+            let xf = b.prolong(q0, qn, &x, &fine).unwrap();
+            assert_eq!(xf.len(), fine_n - 3);
+            let coarse = PiecewisePoly { coeffs: b.coeffs(q0, qn, &x) };
+            let finer = PiecewisePoly { coeffs: fine.coeffs(q0, qn, &xf) };
+            // Dense samples of position and its first three derivatives (per unit of the move's duration).
+            let k = (fine_n / n) as f64;
+            let mut worst = [0.0f64; 4];
+            for s in 0..=4000 {
+                let t = s as f64 / 4000.0;
+                let a = coarse.eval_u(t * n as f64);
+                let f = finer.eval_u(t * fine_n as f64);
+                for d in 0..4 {
+                    // d/du of the fine spline is (1/k)^d of the coarse one.
+                    let fd = f[d] * k.powi(d as i32);
+                    worst[d] = worst[d].max((fd - a[d]).abs() / (1.0 + a[d].abs()));
+                }
+            }
+            // Position and velocity to 1e-12; acceleration and jerk carry the
+            // rounding of the spline solves times k² and k³ (measured 3e-13, 2e-12 at k = 4).
+            assert!(worst[0] < 1e-12 && worst[1] < 1e-12 && worst[2] < 1e-10 && worst[3] < 1e-10, "{} {n} -> {fine_n}: {worst:?}", deg.name());
+        }
+        // Only to multiples: 12 -> 18 is refused with the rule.
+        let (b, q0, qn, x) = random_spline(deg, 12, &mut rng);
+        let e = b.prolong(q0, qn, &x, &SplineBasis::new(deg, 18).unwrap()).unwrap_err().to_string();
+        assert!(e.contains("multiple"), "{e}");
+    }
+}

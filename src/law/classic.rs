@@ -8,14 +8,19 @@ use std::f64::consts::{FRAC_PI_2, PI, TAU};
 pub enum ClassicLaw {
     /// `10τ³ − 15τ⁴ + 6τ⁵`.
     Poly345,
+    /// Cycloidal law (sine acceleration).
     Cycloidal,
+    /// Modified trapezoid acceleration.
     ModifiedTrapezoid,
+    /// Modified sine acceleration.
     ModifiedSine,
 }
 
 impl ClassicLaw {
+    /// The names `parse` takes.
     pub const NAMES: &'static str = "345, cycloidal, modified-trapezoid, modified-sine";
 
+    /// The law of a name (`345`, `cycloidal`, …).
     pub fn parse(s: &str) -> Option<ClassicLaw> {
         Some(match s {
             "345" | "3-4-5" | "poly345" => ClassicLaw::Poly345,
@@ -26,6 +31,7 @@ impl ClassicLaw {
         })
     }
 
+    /// The law's name as `parse` takes it.
     pub fn name(self) -> &'static str {
         match self {
             ClassicLaw::Poly345 => "345",
@@ -61,7 +67,9 @@ impl ClassicLaw {
 /// A normalised rise shape.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Shape {
+    /// The 3-4-5 polynomial.
     Poly345,
+    /// Piecewise harmonic acceleration, integrated in closed form.
     Harmonic(Harmonic),
 }
 

@@ -15,14 +15,20 @@ use nalgebra::{DMatrix, DVector};
 /// Optional limits of one move, SI (rad, rad/s, rad/s², rad/s³).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct KinLimits {
+    /// `|ω| ≤ ω_max` [rad/s].
     pub vel_max: Option<f64>,
+    /// `|α| ≤ α_max` [rad/s²].
     pub acc_max: Option<f64>,
+    /// `|jerk| ≤ j_max` [rad/s³].
     pub jerk_max: Option<f64>,
+    /// Lowest motor angle [rad].
     pub pos_min: Option<f64>,
+    /// Highest motor angle [rad].
     pub pos_max: Option<f64>,
 }
 
 impl KinLimits {
+    /// No limit set.
     pub fn is_empty(&self) -> bool {
         self.vel_max.is_none() && self.acc_max.is_none() && self.jerk_max.is_none() && self.pos_min.is_none() && self.pos_max.is_none()
     }
@@ -31,15 +37,20 @@ impl KinLimits {
 /// `A x ≤ b`, one label per row (`"ω at t = …"`) for reporting violations.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinearIneq {
+    /// Row coefficients.
     pub a: DMatrix<f64>,
+    /// Right-hand sides.
     pub b: DVector<f64>,
+    /// What each row limits, for messages.
     pub labels: Vec<String>,
 }
 
 impl LinearIneq {
+    /// No rows, `cols` variables.
     pub fn empty(cols: usize) -> LinearIneq {
         LinearIneq { a: DMatrix::zeros(0, cols), b: DVector::zeros(0), labels: vec![] }
     }
+    /// Number of rows.
     pub fn rows(&self) -> usize {
         self.b.len()
     }

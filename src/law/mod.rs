@@ -14,15 +14,20 @@ pub use spline::{PiecewisePoly, SplineBasis, SplineDegree};
 /// Position and its first three time derivatives.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Kin {
+    /// Position [rad].
     pub pos: f64,
+    /// Velocity [rad/s].
     pub vel: f64,
+    /// Acceleration [rad/s²].
     pub acc: f64,
+    /// Jerk [rad/s³].
     pub jerk: f64,
 }
 
 /// How a segment moves between its end angles.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Motion {
+    /// Hold the angle.
     Dwell,
     /// A classic normalised shape scaled to the stroke and duration.
     Classic(Shape),
@@ -33,16 +38,22 @@ pub enum Motion {
 /// One segment of the cycle, in time and motor angle.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Segment {
+    /// Start time within the period [s].
     pub t0: f64,
+    /// Duration [s].
     pub dt: f64,
+    /// Angle at the start [rad].
     pub theta0: f64,
+    /// Angle at the end [rad].
     pub theta1: f64,
+    /// How it moves.
     pub motion: Motion,
     /// Equal intervals the segment is split into for per-interval maxima.
     pub intervals: usize,
 }
 
 impl Segment {
+    /// Position and derivatives at `t` [s] within the segment's period.
     pub fn eval(&self, t: f64) -> Kin {
         let h = self.theta1 - self.theta0;
         match &self.motion {
@@ -62,6 +73,7 @@ impl Segment {
         }
     }
 
+    /// A move, not a dwell.
     pub fn is_move(&self) -> bool {
         !matches!(self.motion, Motion::Dwell)
     }
@@ -70,9 +82,13 @@ impl Segment {
 /// One interval of the law, for per-interval maxima (spec §7).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Interval {
+    /// Segment index.
     pub segment: usize,
+    /// Interval within the segment.
     pub index: usize,
+    /// Start within the period [s].
     pub t_start: f64,
+    /// End within the period [s].
     pub t_end: f64,
 }
 
@@ -85,6 +101,7 @@ pub struct MotionLaw {
     pub cycle_deg: f64,
     /// Net motor displacement per cycle [rad]: 0, or whole turns for a rotating crank.
     pub advance: f64,
+    /// The segments in time order.
     pub segments: Vec<Segment>,
 }
 

@@ -11,16 +11,25 @@ use std::path::Path;
 /// The law of one move.
 #[derive(Clone, Debug, PartialEq)]
 pub enum LawSpec {
+    /// A classic law.
     Classic(ClassicLaw),
     /// A spline through `intervals + 1` knots; `free_deg` are `q_2 … q_{n−2}`
     /// (absolute motor angles, degrees), or `None` for the 3-4-5 law's samples.
-    Spline { degree: SplineDegree, intervals: usize, free_deg: Option<Vec<f64>> },
+    Spline {
+        /// Cubic or quintic.
+        degree: SplineDegree,
+        /// Equal intervals `n`.
+        intervals: usize,
+        /// The free via-points [deg], or `None`.
+        free_deg: Option<Vec<f64>>,
+    },
 }
 
 /// Intervals of a spline when none are given (the paper's n = 12).
 pub const DEFAULT_INTERVALS: usize = 12;
 
 impl LawSpec {
+    /// The names `parse` takes.
     pub const NAMES: &'static str = "345, cycloidal, modified-trapezoid, modified-sine, cubic-spline, quintic-spline";
 
     /// A law by name; splines get `DEFAULT_INTERVALS` and the 3-4-5 start.
@@ -36,6 +45,7 @@ impl LawSpec {
         }
     }
 
+    /// The law's name, as a profile file writes it.
     pub fn name(&self) -> String {
         match self {
             LawSpec::Classic(c) => c.name().to_string(),
@@ -44,25 +54,37 @@ impl LawSpec {
     }
 }
 
+/// One segment of a profile.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SegmentSpec {
+    /// Hold the angle reached.
     Dwell,
     /// A move to an absolute motor angle [deg].
-    Move { to_deg: f64, law: LawSpec },
+    Move {
+        /// End angle [deg].
+        to_deg: f64,
+        /// The law of the move.
+        law: LawSpec,
+    },
 }
 
+/// A segment and its length.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ProfileSegment {
     /// Length of the segment in master degrees.
     pub master_deg: f64,
+    /// Dwell or move.
     pub spec: SegmentSpec,
 }
 
 /// A duty cycle as the user writes it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Profile {
+    /// Master speed [rpm].
     pub master_rpm: f64,
+    /// Motor angle at master 0° [deg].
     pub start_deg: f64,
+    /// The segments.
     pub segments: Vec<ProfileSegment>,
     /// Kinematic limits of every move (for the optimiser), SI.
     pub limits: KinLimits,
@@ -126,12 +148,14 @@ impl Profile {
         }
     }
 
+    /// Load a profile file.
     pub fn from_file(path: &Path) -> Result<Profile> {
         let text = read(path)?;
         let name = path.display().to_string();
         Profile::from_toml(Source { file: &name, text: &text })
     }
 
+    /// Parse a profile from TOML.
     pub fn from_toml(src: Source) -> Result<Profile> {
         let f: ProfileFile = src.parse()?;
         let law_of = |s: &toml::Spanned<String>, field: &str| -> Result<LawSpec> {

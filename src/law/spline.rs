@@ -14,14 +14,18 @@ use nalgebra::{DMatrix, DVector};
 /// Largest number of intervals per move.
 pub const MAX_INTERVALS: usize = 256;
 
+/// Degree of a spline through via-points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SplineDegree {
+    /// Degree 3: C2, zero velocity and acceleration at the ends.
     Cubic,
+    /// Degree 5: C4, zero velocity, acceleration and jerk at the ends.
     Quintic,
 }
 
 impl SplineDegree {
+    /// The polynomial degree (3 or 5).
     pub fn degree(self) -> usize {
         match self {
             SplineDegree::Cubic => 3,
@@ -36,12 +40,14 @@ impl SplineDegree {
     pub fn end_derivatives(self) -> usize {
         (self.degree() + 1) / 2
     }
+    /// `cubic` or `quintic`.
     pub fn name(self) -> &'static str {
         match self {
             SplineDegree::Cubic => "cubic",
             SplineDegree::Quintic => "quintic",
         }
     }
+    /// The degree of a name (`cubic`, `quintic`).
     pub fn parse(s: &str) -> Option<SplineDegree> {
         match s {
             "cubic" | "cubic-spline" => Some(SplineDegree::Cubic),
@@ -63,13 +69,16 @@ fn falling(k: usize, d: usize) -> f64 {
 /// The linear map from `z` to piece coefficients, for one (degree, n).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SplineBasis {
+    /// Degree of the spline.
     pub degree: SplineDegree,
+    /// Intervals `n` of the move.
     pub n: usize,
     /// Rows: `n·(p+1)` coefficients (piece-major), then `q_1`, `q_{n−1}`; columns: `z`.
     map: DMatrix<f64>,
 }
 
 impl SplineBasis {
+    /// The map for `n` equal intervals (3 < n ≤ `MAX_INTERVALS`).
     pub fn new(degree: SplineDegree, n: usize) -> Result<SplineBasis> {
         if n <= 3 || n > MAX_INTERVALS {
             return Err(Error::input(format!(
@@ -194,6 +203,29 @@ impl SplineBasis {
         w
     }
 
+    /// The free points of the spline on `fine` (same degree, `fine.n` a
+    /// multiple of `n`) that is this spline at `free`, as a function: its
+    /// samples at the finer knots. Exact: this spline is piecewise of the same
+    /// degree on the finer knots, as smooth at them, with the same end
+    /// conditions, and the spline through given points with those conditions is
+    /// unique.
+    pub fn prolong(&self, q0: f64, qn: f64, free: &[f64], fine: &SplineBasis) -> Result<Vec<f64>> {
+        if fine.degree != self.degree || fine.n % self.n != 0 {
+            return Err(Error::input(format!(
+                "intervals {} -> {}: a {} spline is prolonged exactly only to a multiple of its intervals",
+                self.n,
+                fine.n,
+                self.degree.name()
+            )));
+        }
+        let pp = PiecewisePoly { coeffs: self.coeffs(q0, qn, free) };
+        let pts = self.points(q0, qn, free);
+        let k = fine.n / self.n;
+        // Knot j of the fine spline is x = j/k in coarse interval units; whole
+        // x are coarse knots, given exactly.
+        Ok((2..=fine.n - 2).map(|j| if j % k == 0 { pts[j / k] } else { pp.eval_u(j as f64 / k as f64)[0] }).collect())
+    }
+
     /// The 3-4-5 law sampled at the free knots: the initial guess.
     pub fn from_345(&self, q0: f64, qn: f64) -> Vec<f64> {
         (2..=self.n - 2)
@@ -209,6 +241,7 @@ impl SplineBasis {
 /// normalised local variable: what splines (and 3-4-5) become for evaluation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PiecewisePoly {
+    /// Coefficients per interval in the local variable `u ∈ [0, 1]` [rad].
     pub coeffs: Vec<[f64; 6]>,
 }
 

@@ -230,6 +230,7 @@ pub fn load_table(path: &Path) -> Result<MechTable> {
     parse_table(&path.display().to_string(), &text)
 }
 
+/// Parse a mechanism table CSV (`theta_deg,j_kgm2,dj_kgm2_per_rad,dw_nm`); `file` names it in messages.
 pub fn parse_table(file: &str, text: &str) -> Result<MechTable> {
     const HEADER: [&str; 4] = ["theta_deg", "j_kgm2", "dj_kgm2_per_rad", "dw_nm"];
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));

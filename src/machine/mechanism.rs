@@ -32,16 +32,25 @@ pub enum SliderAxis {
 /// Slider-crank ("manovellismo di spinta"), `θ = 0` at the outer dead centre.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SliderCrank {
+    /// Crank radius `r` [m].
     pub r: f64,
+    /// Connecting rod length `l` [m].
     pub l: f64,
+    /// Offset `e` of the slider line from the crank axis [m].
     pub e: f64,
+    /// Slider mass `m_s` [kg].
     pub m_s: f64,
+    /// Rod mass `m_b` [kg].
     pub m_b: f64,
     /// Rod centre of mass at this fraction of the rod from the crank pin.
     pub a: f64,
+    /// Rod inertia about its centre of mass `J_b` [kg m²].
     pub j_b: f64,
+    /// Crank-side inertia `J_c` (rotor, coupling, crank, flywheel) [kg m²].
     pub j_c: f64,
+    /// Direction of gravity relative to the slider axis.
     pub axis: SliderAxis,
+    /// Gravity [m/s²].
     pub g: f64,
 }
 
@@ -56,6 +65,7 @@ impl SliderCrank {
         }
     }
 
+    /// `J`, `J'`, `W`, `dW/dθ` at `theta` [rad], closed form.
     pub fn eval(&self, theta: f64) -> MechPoint {
         let (r, l, e, a) = (self.r, self.l, self.e, self.a);
         let (sn, cs) = theta.sin_cos();
@@ -90,8 +100,11 @@ impl SliderCrank {
 /// ledger closes for a table as for the closed form.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MechTable {
+    /// `J` per node [kg m²].
     pub j: Vec<f64>,
+    /// `J'` per node [kg m²/rad].
     pub dj: Vec<f64>,
+    /// `dW/dθ` per node [N m].
     pub dw: Vec<f64>,
     /// `W` at the nodes (integral of the linear `dW/dθ`), derived.
     w: Vec<f64>,
@@ -114,6 +127,7 @@ impl MechTable {
         self.w[self.j.len()]
     }
 
+    /// `J`, `J'`, `W`, `dW/dθ` at `theta` [rad]: cubic Hermite `J`, linear `dW/dθ`, its exact integral `W`.
     pub fn eval(&self, theta: f64) -> MechPoint {
         let n = self.j.len();
         let h = TAU / n as f64;
@@ -135,13 +149,17 @@ impl MechTable {
     }
 }
 
+/// A 1-DOF mechanism by its reduced inertia (spec §1).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Mechanism {
+    /// Slider-crank, closed-form kinematics.
     SliderCrank(SliderCrank),
+    /// Any mechanism, as a table over one turn.
     Table(MechTable),
 }
 
 impl Mechanism {
+    /// `J`, `J'`, `W`, `dW/dθ` at `theta` [rad].
     #[inline]
     pub fn eval(&self, theta: f64) -> MechPoint {
         match self {

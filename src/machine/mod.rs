@@ -18,6 +18,7 @@ pub struct Friction {
 }
 
 impl Friction {
+    /// `M_r(ω) = b ω + M_c clamp(ω/ω_ε, −1, 1)` [N m] at `w` [rad/s] (spec §1).
     #[inline]
     pub fn torque(&self, w: f64) -> f64 {
         self.b * w + self.mc * (w / self.w_eps).clamp(-1.0, 1.0)
@@ -27,9 +28,13 @@ impl Friction {
 /// Permanent-magnet synchronous motor in the d-q frame (spec §2).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Motor {
+    /// Pole pairs `p`.
     pub pole_pairs: u32,
+    /// Stator resistance `R_s` [Ω].
     pub rs: f64,
+    /// d-axis inductance `L_d` [H].
     pub ld: f64,
+    /// q-axis inductance `L_q` [H].
     pub lq: f64,
     /// Torque constant `K_t` [N m/A], per RMS ampere.
     pub kt: f64,
@@ -38,6 +43,7 @@ pub struct Motor {
 }
 
 impl Motor {
+    /// Pole pairs as a number.
     pub fn p(&self) -> f64 {
         self.pole_pairs as f64
     }
@@ -53,6 +59,7 @@ impl Motor {
     pub fn i_max(&self) -> f64 {
         self.m_max / self.torque_per_iq()
     }
+    /// `M_m = 3/2 p (λ_m i_q + (L_d − L_q) i_d i_q)` [N m] (spec §2).
     #[inline]
     pub fn torque(&self, id: f64, iq: f64) -> f64 {
         1.5 * self.p() * (self.lambda() * iq + (self.ld - self.lq) * id * iq)
@@ -62,11 +69,17 @@ impl Motor {
 /// Sampled P / PI / PI cascade (spec §3).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Drive {
+    /// Position gain `K_P^p` [1/s].
     pub kp_pos: f64,
+    /// Velocity feed-forward `K_FF^p` [1].
     pub kff_pos: f64,
+    /// Velocity gain `K_P^v` [A s/rad].
     pub kp_vel: f64,
+    /// Velocity integral gain `K_I^v` [A/rad].
     pub ki_vel: f64,
+    /// Current gain `K_P^dq` [V/A].
     pub kp_cur: f64,
+    /// Current integral gain `K_I^dq` [V/(A s)].
     pub ki_cur: f64,
     /// Current period `T_i` [s]; position and velocity periods are multiples.
     pub t_i: f64,
@@ -79,9 +92,11 @@ pub struct Drive {
 }
 
 impl Drive {
+    /// Position period `T_p` [s].
     pub fn t_p(&self) -> f64 {
         self.t_i * self.pos_every as f64
     }
+    /// Velocity period `T_v` [s].
     pub fn t_v(&self) -> f64 {
         self.t_i * self.vel_every as f64
     }
@@ -90,6 +105,7 @@ impl Drive {
 /// Rectifier + DC-bus capacitor + brake chopper (spec §5).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Bus {
+    /// Capacitance `C` [F].
     pub c: f64,
     /// Rectified mains level `v̄_dc` [V].
     pub vdc: f64,
@@ -98,26 +114,33 @@ pub struct Bus {
 }
 
 impl Bus {
-    /// Inverter voltage limit `v̄_dc / √3`.
+    /// Inverter voltage limit `v̄_dc / √3` [V].
     pub fn v_lim(&self) -> f64 {
         self.vdc / 3f64.sqrt()
     }
-    /// Capacitor energy above the rectifier level at which the brake clamps.
+    /// Capacitor energy above the rectifier level at which the brake clamps,
+    /// `e_max = ½ C (v_brake² − v̄_dc²)` [J].
     pub fn e_max(&self) -> f64 {
         0.5 * self.c * (self.vbrake * self.vbrake - self.vdc * self.vdc)
     }
-    /// Bus voltage for a capacitor energy `e` above the rectifier level.
+    /// Bus voltage [V] for a capacitor energy `e` [J] above the rectifier level.
     pub fn voltage(&self, e: f64) -> f64 {
         (self.vdc * self.vdc + 2.0 * e / self.c).sqrt()
     }
 }
 
+/// The whole machine of one virtual prototype.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Machine {
+    /// The mechanism (spec §1).
     pub mechanism: Mechanism,
+    /// Friction at the motor shaft (spec §1).
     pub friction: Friction,
+    /// The PMSM (spec §2).
     pub motor: Motor,
+    /// The sampled cascade (spec §3).
     pub drive: Drive,
+    /// Rectifier, capacitor and brake (spec §5).
     pub bus: Bus,
     /// Warm-up cycles before the measured one.
     pub warmup_cycles: u32,

@@ -10,7 +10,9 @@ use super::{Eval, Problem};
 use crate::error::{Error, Result};
 use crate::law::limits::spline_limits;
 use crate::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
-use crate::machine::Machine;
+use crate::machine::{Machine, Motor};
+use crate::sim::backend::in_order;
+use crate::sim::batch::BatchMachine;
 use crate::sim::{Evaluator, SimResult};
 use nalgebra::{DMatrix, DVector};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -19,28 +21,81 @@ use std::sync::{Arc, Mutex};
 /// One movable segment and its slice of the variable vector.
 #[derive(Clone, Debug)]
 pub struct MoveVar {
+    /// Index of the segment in the profile.
     pub segment: usize,
+    /// Start angle of the move [deg].
     pub from_deg: f64,
+    /// End angle of the move [deg].
     pub to_deg: f64,
+    /// The free via-points of the 3-4-5 start, `z = 0` [deg].
     pub base_deg: Vec<f64>,
+    /// Index of the move's first variable in `z`.
     pub offset: usize,
 }
 
+impl MoveVar {
+    /// Stroke of the move [deg] (positive).
+    pub fn stroke_deg(&self) -> f64 {
+        (self.to_deg - self.from_deg).abs()
+    }
+    /// The free via-points at `z`, `q_345 + stroke·z` [deg]: what the profile
+    /// file and the reported knots hold.
+    pub fn free_deg(&self, z: &[f64]) -> Vec<f64> {
+        let stroke = self.stroke_deg();
+        self.base_deg.iter().enumerate().map(|(j, q)| q + stroke * z[self.offset + j]).collect()
+    }
+}
+
 /// Limits of the optimisation beyond the kinematic ones of the profile.
-#[derive(Clone, Copy, Debug, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Limits {
     /// Per-interval peak |M_m| [N m] (default: the motor's M_max).
     pub torque_nm: f64,
+    /// Per-interval max tracking error [rad] (default: none).
     pub tracking_rad: Option<f64>,
+    /// RMS phase current [A] (default: none).
     pub rms_current_a: Option<f64>,
 }
 
-pub struct CamProblem {
-    pub machine: Machine,
-    pub profile: Profile,
+impl Limits {
+    /// The default limits of a motor: its torque limit `M_max`, nothing else.
+    pub fn of_motor(motor: &Motor) -> Limits {
+        Limits { torque_nm: motor.m_max, tracking_rad: None, rms_current_a: None }
+    }
+}
+
+/// What a cam problem is made of beyond the machine and the profile.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CamSpec {
+    /// Spline degree of every move.
     pub degree: SplineDegree,
+    /// Equal intervals per move (n; n − 3 free via-points each). Default 12, the paper's.
     pub intervals: usize,
+    /// Limits of the nonlinear constraints. Default `None`: `Limits::of_motor`.
+    pub limits: Option<Limits>,
+}
+
+impl CamSpec {
+    /// The defaults for moves of the given spline degree.
+    pub fn new(degree: SplineDegree) -> CamSpec {
+        CamSpec { degree, intervals: 12, limits: None }
+    }
+}
+
+/// The cam problem of one machine and profile: variables, linear constraints
+/// and the evaluator that simulates its points.
+pub struct CamProblem {
+    /// The machine.
+    pub machine: Machine,
+    /// The profile, every move a spline of `degree` started at the 3-4-5 samples.
+    pub profile: Profile,
+    /// Spline degree of the moves.
+    pub degree: SplineDegree,
+    /// Equal intervals per move.
+    pub intervals: usize,
+    /// The moves and their variable slices.
     pub moves: Vec<MoveVar>,
+    /// Limits of the nonlinear constraints.
     pub limits: Limits,
     n_intervals: usize,
     a: DMatrix<f64>,
@@ -49,15 +104,18 @@ pub struct CamProblem {
     template: MotionLaw,
     basis: SplineBasis,
     /// The machine prepared once for the batch kernels.
-    bm: crate::sim::batch::BatchMachine,
+    bm: BatchMachine,
     evaluator: Arc<Mutex<Evaluator>>,
+    /// Points simulated so far.
     pub evaluations: AtomicUsize,
 }
 
 impl CamProblem {
     /// Every move of `profile` becomes a spline of `degree` with `intervals`
     /// pieces, started from the 3-4-5 law's knot samples.
-    pub fn new(machine: &Machine, profile: &Profile, degree: SplineDegree, intervals: usize, limits: Limits, evaluator: Arc<Mutex<Evaluator>>) -> Result<CamProblem> {
+    pub fn new(machine: &Machine, profile: &Profile, spec: &CamSpec, evaluator: Arc<Mutex<Evaluator>>) -> Result<CamProblem> {
+        let (degree, intervals) = (spec.degree, spec.intervals);
+        let limits = spec.limits.unwrap_or_else(|| Limits::of_motor(&machine.motor));
         let basis = SplineBasis::new(degree, intervals)?;
         let mut profile = profile.clone();
         let mut moves = vec![];
@@ -109,7 +167,7 @@ impl CamProblem {
             b,
             template: law,
             basis,
-            bm: crate::sim::batch::BatchMachine::new(machine),
+            bm: BatchMachine::new(machine),
             evaluator,
             evaluations: AtomicUsize::new(0),
         })
@@ -136,8 +194,7 @@ impl CamProblem {
     pub fn profile_at(&self, z: &[f64]) -> Profile {
         let mut p = self.profile.clone();
         for mv in &self.moves {
-            let stroke = (mv.to_deg - mv.from_deg).abs();
-            let pts: Vec<f64> = mv.base_deg.iter().enumerate().map(|(j, q)| q + stroke * z[mv.offset + j]).collect();
+            let pts = mv.free_deg(z);
             if let SegmentSpec::Move { law: LawSpec::Spline { free_deg, .. }, .. } = &mut p.segments[mv.segment].spec {
                 *free_deg = Some(pts);
             }
@@ -145,6 +202,10 @@ impl CamProblem {
         p
     }
 
+    /// The law whose free points are `z`, for the batch kernels. The map runs in
+    /// radians (`q_345` in rad + stroke in rad · z), not through `free_deg`: the
+    /// rounding differs in the last bits, and the optimiser's trajectories (and
+    /// the README's figures) are those of this map.
     pub fn law_at(&self, z: &[f64]) -> Result<MotionLaw> {
         let mut law = self.template.clone();
         for mv in &self.moves {
@@ -163,15 +224,53 @@ impl CamProblem {
     pub fn simulate(&self, zs: &[DVector<f64>]) -> Vec<Result<SimResult>> {
         self.evaluations.fetch_add(zs.len(), Ordering::Relaxed);
         let laws: Vec<Result<MotionLaw>> = zs.iter().map(|z| self.law_at(z.as_slice())).collect();
-        let ok: Vec<MotionLaw> = laws.iter().filter_map(|l| l.as_ref().ok().cloned()).collect();
         // Without a GPU, problems evaluate concurrently; a GPU takes turns.
         let cpu = self.evaluator.lock().expect("evaluator").cpu_only();
-        let res = match cpu {
-            Some(cpu) => cpu.evaluate(&self.machine, &self.bm, &ok),
-            None => self.evaluator.lock().expect("evaluator").evaluate_prepared(&self.machine, Some(&self.bm), &ok),
-        };
-        let mut res = res.into_iter();
-        laws.into_iter().map(|l| l.and_then(|_| res.next().expect("one result per law"))).collect()
+        in_order(laws, |ok| match cpu {
+            Some(cpu) => cpu.evaluate(&self.machine, &self.bm, ok),
+            None => self.evaluator.lock().expect("evaluator").evaluate_prepared(&self.machine, Some(&self.bm), ok),
+        })
+    }
+
+    /// The variables whose law is `coarse`'s, exactly: every spline move of
+    /// `coarse` (same degree, intervals dividing this problem's) prolonged to
+    /// this problem's knots.
+    pub fn z_prolonged(&self, coarse: &Profile) -> Result<Vec<f64>> {
+        let mut z = vec![0.0; self.a.ncols()];
+        let fine = SplineBasis::new(self.degree, self.intervals)?;
+        for mv in &self.moves {
+            let Some(SegmentSpec::Move { law: LawSpec::Spline { degree, intervals, free_deg }, .. }) = coarse.segments.get(mv.segment).map(|s| &s.spec) else {
+                return Err(Error::input(format!("segment {}: the coarser law is not a spline move", mv.segment + 1)));
+            };
+            let cb = SplineBasis::new(*degree, *intervals)?;
+            let free = free_deg.clone().unwrap_or_else(|| cb.from_345(mv.from_deg, mv.to_deg));
+            let fine_free = cb.prolong(mv.from_deg, mv.to_deg, &free, &fine)?;
+            let stroke = mv.stroke_deg();
+            for (j, (q, b)) in fine_free.iter().zip(&mv.base_deg).enumerate() {
+                z[mv.offset + j] = (q - b) / stroke;
+            }
+        }
+        Ok(z)
+    }
+
+    /// The knots `q_0 … q_n` of every move at `z` [deg].
+    pub fn points_deg(&self, z: &[f64]) -> Result<Vec<Vec<f64>>> {
+        let basis = SplineBasis::new(self.degree, self.intervals)?;
+        Ok(self.moves.iter().map(|mv| basis.points(mv.from_deg, mv.to_deg, &mv.free_deg(z))).collect())
+    }
+
+    /// Constraint values of a simulation result (≤ 0 where satisfied): peak
+    /// torque per interval, then tracking error per interval and the RMS
+    /// current where limited, each relative to its limit.
+    pub fn constraints_of(&self, r: &SimResult) -> Vec<f64> {
+        let mut c: Vec<f64> = r.intervals.iter().map(|i| i.peak_torque_nm / self.limits.torque_nm - 1.0).collect();
+        if let Some(t) = self.limits.tracking_rad {
+            c.extend(r.intervals.iter().map(|i| i.max_tracking_error_rad / t - 1.0));
+        }
+        if let Some(i) = self.limits.rms_current_a {
+            c.push(r.rms_current_a / i - 1.0);
+        }
+        c
     }
 
     /// Violation of the linear (kinematic) constraints at `z`.
@@ -179,10 +278,12 @@ impl CamProblem {
         (&self.a * z - &self.b).iter().map(|v| v.max(0.0)).sum()
     }
 
-    pub fn batch_machine(&self) -> &crate::sim::batch::BatchMachine {
+    /// The machine as prepared for the batch kernels.
+    pub fn batch_machine(&self) -> &BatchMachine {
         &self.bm
     }
 
+    /// The evaluator's notice, if the GPU failed and the CPU took over.
     pub fn notice(&self) -> Option<String> {
         self.evaluator.lock().ok().and_then(|e| e.notice.clone())
     }

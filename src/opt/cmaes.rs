@@ -5,9 +5,62 @@
 
 use crate::rng::Rng;
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use std::cmp::Ordering;
 
+/// Settings of the population stage. Every default is written here once.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CmaesSettings {
+    /// Points per generation λ. Default 64: one generation is one batch call,
+    /// 8 chunks of the CPU kernel's 8 lanes (Hansen's default for 18
+    /// variables would be 12; larger populations search more globally).
+    pub population: usize,
+    /// Evaluations of the stage. Default 20 000: the budget of the README's
+    /// Table 2 (`ecocam optimize --budget`), about 4 s per spline on 2 cores.
+    pub budget: usize,
+    /// Initial step σ₀ in variable units. Default `None`: the problem's own
+    /// suggestion (`CamProblem::suggested_sigma`, from the torque limit);
+    /// measured, a fixed σ₀ ended sweep points on laws costing up to 2× the
+    /// 3-4-5 law.
+    pub sigma0: Option<f64>,
+}
+
+impl Default for CmaesSettings {
+    fn default() -> Self {
+        CmaesSettings { population: 64, budget: 20_000, sigma0: None }
+    }
+}
+
+/// Feasibility-first ranking key (Deb's rule): every feasible point before
+/// every infeasible one; feasible points by cost, infeasible ones by violation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RankKey {
+    /// The point breaks a constraint (or did not evaluate).
+    pub infeasible: bool,
+    /// Cost when feasible, violation when not.
+    pub value: f64,
+}
+
+impl RankKey {
+    /// The key of a point of cost `f` and constraint violation `violation` (≥ 0).
+    pub fn new(f: f64, violation: f64) -> RankKey {
+        if violation > 0.0 || !f.is_finite() {
+            RankKey { infeasible: true, value: if violation.is_finite() { violation } else { f64::INFINITY } }
+        } else {
+            RankKey { infeasible: false, value: f }
+        }
+    }
+    /// A point that could not be evaluated: last of all.
+    pub const FAILED: RankKey = RankKey { infeasible: true, value: f64::INFINITY };
+    /// The total order of the ranking (`total_cmp` on the value).
+    pub fn cmp(&self, o: &RankKey) -> Ordering {
+        self.infeasible.cmp(&o.infeasible).then(self.value.total_cmp(&o.value))
+    }
+}
+
+/// CMA-ES state.
 pub struct Cmaes {
     n: usize,
+    /// Points per generation λ.
     pub lambda: usize,
     mu: usize,
     w: Vec<f64>,
@@ -18,7 +71,9 @@ pub struct Cmaes {
     c1: f64,
     cmu: f64,
     chi_n: f64,
+    /// Mean of the distribution.
     pub mean: DVector<f64>,
+    /// Global step size σ.
     pub sigma: f64,
     c: DMatrix<f64>,
     b: DMatrix<f64>,
@@ -28,23 +83,20 @@ pub struct Cmaes {
     lo: Vec<f64>,
     hi: Vec<f64>,
     rng: Rng,
+    /// Generations told so far.
     pub generation: usize,
     eigen_age: usize,
 }
 
-/// Feasibility-first ranking key: feasible points by cost, then infeasible by violation.
-pub fn rank_key(f: f64, violation: f64) -> (bool, f64) {
-    if violation > 0.0 || !f.is_finite() {
-        (true, if violation.is_finite() { violation } else { f64::INFINITY })
-    } else {
-        (false, f)
-    }
-}
-
 impl Cmaes {
-    pub fn new(x0: &[f64], sigma: f64, lo: Vec<f64>, hi: Vec<f64>, lambda: usize, seed: u64) -> Cmaes {
+    /// A distribution centred on `x0` with step `sigma0`, inside the box
+    /// `bounds` (lower, upper), `settings.population` points per generation
+    /// (at least 4), drawing from the stream `seed`.
+    pub fn new(x0: &[f64], sigma0: f64, bounds: (Vec<f64>, Vec<f64>), settings: &CmaesSettings, seed: u64) -> Cmaes {
+        let (lo, hi) = bounds;
+        let sigma = sigma0;
         let n = x0.len();
-        let lambda = lambda.max(4);
+        let lambda = settings.population.max(4);
         let mu = lambda / 2;
         let mut w: Vec<f64> = (0..mu).map(|i| ((mu as f64) + 0.5).ln() - ((i + 1) as f64).ln()).collect();
         let sw: f64 = w.iter().sum();
@@ -95,11 +147,11 @@ impl Cmaes {
             .collect()
     }
 
-    /// Update from the evaluated generation: `keys` as from `rank_key`.
-    pub fn tell(&mut self, xs: &[DVector<f64>], keys: &[(bool, f64)]) {
+    /// Update from the evaluated generation and its ranking keys.
+    pub fn tell(&mut self, xs: &[DVector<f64>], keys: &[RankKey]) {
         let n = self.n as f64;
         let mut order: Vec<usize> = (0..xs.len()).collect();
-        order.sort_by(|&a, &b| keys[a].0.cmp(&keys[b].0).then(keys[a].1.total_cmp(&keys[b].1)).then(a.cmp(&b)));
+        order.sort_by(|&a, &b| keys[a].cmp(&keys[b]).then(a.cmp(&b)));
         let old = self.mean.clone();
         let ys: Vec<DVector<f64>> = order[..self.mu].iter().map(|&k| (&xs[k] - &old) / self.sigma).collect();
         let mut yw = DVector::zeros(self.n);

@@ -1,6 +1,7 @@
 //! Optimisation: the problem of the paper (eqs. 15-20) and its solvers —
 //! CMA-ES on the batched evaluator, then a quasi-Newton SQP.
 
+pub mod bound;
 pub mod cam;
 pub mod cmaes;
 pub mod qp;
@@ -12,16 +13,21 @@ use nalgebra::{DMatrix, DVector};
 /// Cost and nonlinear constraints at one point: `c[..n_eq] = 0`, `c[n_eq..] ≤ 0`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Eval {
+    /// Cost.
     pub f: f64,
+    /// Nonlinear constraint values.
     pub c: Vec<f64>,
 }
 
 /// A smooth constrained problem whose evaluations come in batches.
 pub trait Problem: Sync {
+    /// Number of variables.
     fn dim(&self) -> usize;
+    /// Number of equality constraints (first in `Eval::c`).
     fn n_eq(&self) -> usize {
         0
     }
+    /// Number of inequality constraints (after the equalities).
     fn n_ineq(&self) -> usize {
         0
     }

@@ -5,16 +5,22 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DVector};
 
+/// Solution of a QP.
 pub struct QpSolution {
+    /// The minimiser.
     pub x: DVector<f64>,
     /// Multipliers of the equalities and of the inequalities (≥ 0).
     pub y_eq: DVector<f64>,
+    /// Multipliers of the inequalities (≥ 0).
     pub y_in: DVector<f64>,
 }
 
+/// Why a QP has no solution.
 #[derive(Debug, Clone, PartialEq)]
 pub enum QpError {
+    /// The constraints admit no point.
     Infeasible,
+    /// The solver stopped otherwise (its status).
     Failed(String),
 }
 
@@ -37,6 +43,7 @@ fn csc(m: &DMatrix<f64>, upper_only: bool) -> CscMatrix<f64> {
     CscMatrix::new(rows, cols, colptr, rowval, nzval)
 }
 
+/// Minimise `½ xᵀ P x + qᵀ x` subject to `A_eq x = b_eq` and `A_in x ≤ b_in`.
 pub fn solve(p: &DMatrix<f64>, q: &DVector<f64>, a_eq: &DMatrix<f64>, b_eq: &DVector<f64>, a_in: &DMatrix<f64>, b_in: &DVector<f64>) -> Result<QpSolution, QpError> {
     let n = q.len();
     let (me, mi) = (b_eq.len(), b_in.len());

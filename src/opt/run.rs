@@ -2,88 +2,255 @@
 //! distinct points refined side by side by SQP, the winner checked on the f64
 //! reference.
 
-use super::cam::{CamProblem, Limits};
-use super::cmaes::{rank_key, Cmaes};
-use super::sqp::{sqp, violation, SqpOptions};
+use super::cam::{CamProblem, CamSpec};
+use super::cmaes::{Cmaes, CmaesSettings, RankKey};
+use super::sqp::{sqp, violation, SqpSettings};
 use super::Problem;
 use crate::error::Result;
-use crate::law::{Profile, SplineDegree};
+use crate::law::{MotionLaw, Profile, SplineDegree};
 use crate::machine::Machine;
-use crate::sim::{simulate, Backend, Evaluator, SimOptions};
+use crate::sim::backend::in_order;
+use crate::sim::batch::ArithMode;
+use crate::sim::{simulate, Backend, Evaluator, SimOptions, SimResult};
 use nalgebra::DVector;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-#[derive(Clone, Debug)]
-pub struct OptOptions {
-    pub degree: SplineDegree,
-    pub intervals: usize,
-    pub seed: u64,
-    pub backend: Backend,
-    /// Evaluations of the population stage.
-    pub cma_budget: usize,
-    pub population: usize,
-    /// Initial step of CMA-ES, in strokes; 0: from the torque limit (`CamProblem::suggested_sigma`).
-    pub sigma0: f64,
-    /// Distinct seeds handed to SQP.
+/// Settings of the pipeline's solvers. Every default is written once, in
+/// `CmaesSettings`, `SqpSettings` and here.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct OptSettings {
+    /// The population stage.
+    pub cmaes: CmaesSettings,
+    /// The refinement.
+    pub sqp: SqpSettings,
+    /// Distinct points of the population stage handed to SQP (beside the
+    /// start). Default 3: on the reference case the winner came from the best
+    /// or second-best point; more seeds cost one batch share each.
     pub seeds: usize,
-    pub sqp: SqpOptions,
-    pub limits: Option<Limits>,
-    /// Arithmetic of the CPU batch (default: canonical, or the GPU's).
-    pub arith: Option<crate::sim::batch::ArithMode>,
+    /// Seed of the population stage's random stream: same seed, same bits. Default 1.
+    pub seed: u64,
+    /// Population-stage evaluations at every level after the first, around the
+    /// prolonged coarser optimum. Default `REFINE_BUDGET`.
+    pub refine_budget: usize,
+    /// SQP iterations per seed at every level after the first. Default
+    /// `REFINE_ITERATIONS`.
+    pub refine_iterations: usize,
 }
 
-impl OptOptions {
-    pub fn new(degree: SplineDegree) -> OptOptions {
-        OptOptions {
-            degree,
-            intervals: 12,
-            seed: 1,
-            backend: Backend::Auto,
-            cma_budget: 20_000,
-            population: 64,
-            sigma0: 0.0,
-            seeds: 3,
-            // FD step 1e-4 stroke: the f32 energy's noise (2.7e-5 J measured on
-            // the reference case) over the step is 0.27 J/stroke, against
-            // gradients up to ~100 J/stroke (tests/optimize.rs measures both).
-            sqp: SqpOptions { max_iter: 40, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6, ftol: 1e-7 },
-            limits: None,
-            arith: None,
-        }
+/// Default `refine_budget`: 0, the SQP alone from the prolonged optimum (one
+/// generation still evaluates the start). Measured on the reference case,
+/// cubic 12, 24, 48: see the README's resolution table.
+pub const REFINE_BUDGET: usize = 0;
+
+/// Default `refine_iterations`: 200. Measured on the reference case, cubic
+/// 12, 24, 48: 40 iterations (the first level's) stopped at 27.99 J at n = 48,
+/// 1.2 % above the 27.66 J that 200 reach; the SQP then stops by itself (153).
+pub const REFINE_ITERATIONS: usize = 200;
+
+impl Default for OptSettings {
+    fn default() -> Self {
+        OptSettings { cmaes: CmaesSettings::default(), sqp: SqpSettings::default(), seeds: 3, seed: 1, refine_budget: REFINE_BUDGET, refine_iterations: REFINE_ITERATIONS }
     }
 }
 
+/// Where the evaluations run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Execution {
+    /// Backend of the batch evaluations. Default `auto`.
+    pub backend: Backend,
+    /// Arithmetic of the CPU batch. Default `None`: canonical (fused), or the
+    /// GPU's when one runs.
+    pub arith: Option<ArithMode>,
+}
+
+impl Default for Execution {
+    fn default() -> Self {
+        Execution { backend: Backend::Auto, arith: None }
+    }
+}
+
+/// One optimisation: the problem, the solver settings, the execution.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OptOptions {
+    /// What is optimised (`problem.intervals`: the finest level, or the first for `Levels::Auto`).
+    pub problem: CamSpec,
+    /// The resolution schedule.
+    pub levels: Levels,
+    /// How.
+    pub settings: OptSettings,
+    /// Where.
+    pub exec: Execution,
+}
+
+impl OptOptions {
+    /// The defaults for moves of the given spline degree.
+    pub fn new(degree: SplineDegree) -> OptOptions {
+        OptOptions { problem: CamSpec::new(degree), levels: Levels::Halving, settings: OptSettings::default(), exec: Execution::default() }
+    }
+}
+
+/// Iterations, evaluations and time of one stage.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Stage {
+    /// `cma-es`, `sqp` or `f64 check`.
     pub name: String,
+    /// Generations or iterations.
     pub iterations: usize,
+    /// Points evaluated.
     pub evaluations: usize,
+    /// Wall time [s].
     pub seconds: f64,
 }
 
+/// The optimal law of one spline degree and what it measured.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct OptResult {
+    /// `cubic` or `quintic`.
     pub spline: String,
+    /// Intervals per move.
     pub intervals: usize,
     /// Mains energy of the optimum on the f64 reference [J].
     pub energy_j: f64,
     /// The same on the backend that optimised (f32).
     pub energy_batch_j: f64,
+    /// Peak |M_m| on the f64 reference [N m].
     pub peak_torque_nm: f64,
+    /// Max tracking error on the f64 reference [rad].
     pub max_tracking_error_rad: f64,
+    /// RMS phase current on the f64 reference [A].
     pub rms_current_a: f64,
+    /// Every limit holds on the f64 reference.
     pub feasible: bool,
     /// The most violated constraint, when infeasible.
     pub violated: Option<String>,
+    /// Points evaluated in all.
     pub evaluations: usize,
+    /// Wall time [s].
     pub seconds: f64,
     /// Knots q_0 … q_n of each move [deg].
     pub points: Vec<Vec<f64>>,
+    /// The stages in order.
     pub stages: Vec<Stage>,
+    /// The optimal law as a profile.
     #[serde(skip)]
     pub profile: Profile,
+    /// Every resolution level, coarse to fine (the last is this result).
+    pub levels: Vec<Level>,
+}
+
+/// One resolution level of a nested optimisation.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Level {
+    /// Intervals per move.
+    pub intervals: usize,
+    /// Mains energy of the level's optimum on the f64 reference [J].
+    pub energy_j: f64,
+    /// Saving against the profile's own law [%] (absent if it does not simulate).
+    pub saving_pct: Option<f64>,
+    /// Every limit holds.
+    pub feasible: bool,
+    /// Points evaluated at this level.
+    pub evaluations: usize,
+    /// Wall time of this level [s].
+    pub seconds: f64,
+}
+
+impl Level {
+    fn of(r: &OptResult, baseline_j: Option<f64>) -> Level {
+        Level {
+            intervals: r.intervals,
+            energy_j: r.energy_j,
+            saving_pct: baseline_j.map(|b| 100.0 * (1.0 - r.energy_j / b)),
+            feasible: r.feasible,
+            evaluations: r.evaluations,
+            seconds: r.seconds,
+        }
+    }
+}
+
+/// The resolution schedule: which intervals per move, coarse to fine. Each
+/// level starts from the previous optimum prolonged exactly, so it can only
+/// improve on it; a level must therefore be a multiple of the one before.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Levels {
+    /// Halve `problem.intervals` while it stays even and at least 12, then run
+    /// up from there (24 → 12, 24; 48 → 12, 24, 48; 12 → 12; 20 → 20). The default:
+    /// a law finer than the paper's is never optimised from scratch.
+    Halving,
+    /// Exactly these, coarse to fine.
+    List(Vec<usize>),
+    /// From `problem.intervals`, doubling while a level improves the saving by
+    /// at least `min_gain_pct` points, up to `cap` intervals.
+    Auto {
+        /// Most intervals per move.
+        cap: usize,
+        /// Least improvement of the saving that earns another doubling [% points].
+        min_gain_pct: f64,
+    },
+}
+
+impl Levels {
+    /// `auto`'s defaults: a 0.1-point improvement buys a doubling, up to 96 intervals.
+    pub const AUTO: Levels = Levels::Auto { cap: 96, min_gain_pct: 0.1 };
+
+    /// Parse `--intervals`: `N`, `N1,N2,…` or `auto`.
+    pub fn parse(s: &str) -> Result<(usize, Levels)> {
+        let max = crate::law::spline::MAX_INTERVALS;
+        let bad = |why: &str| crate::Error::input(format!("--intervals {s}: {why}"));
+        if s.trim() == "auto" {
+            return Ok((12, Levels::AUTO));
+        }
+        let list: Vec<usize> = s.split(',').map(|x| x.trim().parse::<usize>()).collect::<std::result::Result<_, _>>().map_err(|_| bad("expected N, a list N1,N2,… or auto"))?;
+        for (i, &n) in list.iter().enumerate() {
+            if n <= 3 || n > max {
+                return Err(bad(&format!("{n} intervals: needs 3 < n <= {max}")));
+            }
+            if i > 0 && (n <= list[i - 1] || n % list[i - 1] != 0) {
+                return Err(bad(&format!("{n} follows {}: each level must be a larger multiple of the one before (the coarser optimum is prolonged exactly)", list[i - 1])));
+            }
+        }
+        match list.as_slice() {
+            [] => Err(bad("no intervals")),
+            [n] => Ok((*n, Levels::Halving)),
+            _ => Ok((*list.last().expect("nonempty"), Levels::List(list))),
+        }
+    }
+
+    /// The intervals of level `level` (0 first), or `None` when the schedule
+    /// is done; `done` holds the levels run so far, `saving` maps an energy to
+    /// its saving [%].
+    pub fn intervals(&self, level: usize, n: usize, done: Option<&[Level]>, saving: &dyn Fn(f64) -> Option<f64>) -> Option<usize> {
+        match self {
+            Levels::Halving => {
+                let mut chain = vec![n];
+                while chain[0] % 2 == 0 && chain[0] / 2 >= 12 {
+                    chain.insert(0, chain[0] / 2);
+                }
+                chain.get(level).copied()
+            }
+            Levels::List(l) => l.get(level).copied(),
+            Levels::Auto { cap, min_gain_pct } => {
+                if level == 0 {
+                    return Some(n);
+                }
+                let d = done?;
+                let last = d.last()?;
+                if 2 * last.intervals > *cap {
+                    return None;
+                }
+                if d.len() >= 2 {
+                    let prev = &d[d.len() - 2];
+                    let gain = saving(last.energy_j)? - saving(prev.energy_j)?;
+                    if gain < *min_gain_pct {
+                        return None;
+                    }
+                }
+                Some(2 * last.intervals)
+            }
+        }
+    }
 }
 
 /// Optimise every move of `profile` as a spline of the given degree.
@@ -93,10 +260,12 @@ pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: 
 
 /// One design point of `optimize_many` while it runs.
 struct Job {
+    /// Where the search starts: the 3-4-5 samples (`z = 0`) or a coarser optimum prolonged.
+    start: Option<DVector<f64>>,
     p: CamProblem,
     o: OptOptions,
     es: Cmaes,
-    archive: Vec<((bool, f64), DVector<f64>)>,
+    archive: Vec<(RankKey, DVector<f64>)>,
     used: usize,
     t0: Instant,
     cma_seconds: f64,
@@ -108,89 +277,134 @@ struct Job {
 /// is kept full; each point's result depends only on its own inputs and seed.
 /// All jobs use the first job's backend and arithmetic.
 pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
-    let Some((_, o0)) = jobs.first() else { return Ok(vec![]) };
-    let mut ev = Evaluator::new(o0.backend)?;
-    if let Some(a) = o0.arith {
+    let baselines: Vec<Option<f64>> = jobs.iter().map(|(p, _)| p.build().and_then(|l| simulate(machine, &l, &SimOptions::default())).ok().map(|r| r.energy_j)).collect();
+    let mut best: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
+    for level in 0.. {
+        // The jobs with a level `level`, at their intervals, started from their last optimum.
+        let mut run: Vec<(usize, Profile, OptOptions, Option<Profile>)> = vec![];
+        for (k, (profile, o)) in jobs.iter().enumerate() {
+            let prev = match &best[k] {
+                None => None,
+                Some(Ok(r)) => Some(r),
+                Some(Err(_)) => continue,
+            };
+            let saving = |e: f64| baselines[k].map(|b| 100.0 * (1.0 - e / b));
+            if let Some(n) = o.levels.intervals(level, o.problem.intervals, prev.map(|r| &r.levels[..]), &saving) {
+                let mut oo = o.clone();
+                oo.problem.intervals = n;
+                if level > 0 {
+                    oo.settings.cmaes.budget = o.settings.refine_budget;
+                    oo.settings.sqp.max_iter = o.settings.refine_iterations;
+                }
+                run.push((k, profile.clone(), oo, prev.map(|r| r.profile.clone())));
+            }
+        }
+        if run.is_empty() {
+            break;
+        }
+        let res = optimize_level(machine, &run, progress)?;
+        for ((k, ..), r) in run.iter().zip(res) {
+            let k = *k;
+            best[k] = Some(match (best[k].take(), r) {
+                (_, Err(e)) => Err(e),
+                (None, Ok(mut r)) => {
+                    r.levels = vec![Level::of(&r, baselines[k])];
+                    Ok(r)
+                }
+                (Some(prev), Ok(mut r)) => {
+                    let prev = prev.expect("only jobs without errors go on");
+                    let mut levels = prev.levels.clone();
+                    levels.push(Level::of(&r, baselines[k]));
+                    r.evaluations += prev.evaluations;
+                    r.seconds += prev.seconds;
+                    let mut stages = prev.stages.clone();
+                    stages.append(&mut r.stages);
+                    r.stages = stages;
+                    r.levels = levels;
+                    Ok(r)
+                }
+            });
+        }
+    }
+    Ok(best.into_iter().map(|r| r.expect("every job has a result")).collect())
+}
+
+/// One resolution level of many design points: each job at its intervals,
+/// started from the 3-4-5 samples or from a coarser optimum (a profile whose
+/// spline moves are prolonged exactly to the job's intervals).
+fn optimize_level(machine: &Machine, jobs: &[(usize, Profile, OptOptions, Option<Profile>)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+    let Some((_, _, o0, _)) = jobs.first() else { return Ok(vec![]) };
+    let mut ev = Evaluator::new(o0.exec.backend)?;
+    if let Some(a) = o0.exec.arith {
         ev.cpu_mode = a;
     }
     let ev = Arc::new(Mutex::new(ev));
     let mut out: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
     let mut js: Vec<(usize, Job)> = vec![];
-    for (k, (profile, o)) in jobs.iter().enumerate() {
-        let limits = o.limits.unwrap_or(Limits { torque_nm: machine.motor.m_max, tracking_rad: None, rms_current_a: None });
-        match CamProblem::new(machine, profile, o.degree, o.intervals, limits, ev.clone()) {
+    for (k, (_, profile, o, coarse)) in jobs.iter().enumerate() {
+        let made = CamProblem::new(machine, profile, &o.problem, ev.clone()).and_then(|p| {
+            let start = coarse.as_ref().map(|c| p.z_prolonged(c)).transpose()?.map(DVector::from_vec);
+            Ok((p, start))
+        });
+        match made {
             Err(e) => out[k] = Some(Err(e)),
-            Ok(p) => {
+            Ok((p, start)) => {
                 let n = p.dim();
-                let (lo, hi) = p.bounds();
-                let sigma = if o.sigma0 > 0.0 { o.sigma0 } else { p.suggested_sigma() };
-                let es = Cmaes::new(&vec![0.0; n], sigma, lo, hi, o.population, o.seed);
-                js.push((k, Job { p, o: o.clone(), es, archive: vec![], used: 0, t0: Instant::now(), cma_seconds: 0.0, active: true }));
+                let cs = &o.settings.cmaes;
+                let sigma = cs.sigma0.filter(|s| *s > 0.0).unwrap_or_else(|| p.suggested_sigma());
+                let x0 = start.clone().unwrap_or_else(|| DVector::zeros(n));
+                let es = Cmaes::new(x0.as_slice(), sigma, p.bounds(), cs, o.settings.seed);
+                js.push((k, Job { start, p, o: o.clone(), es, archive: vec![], used: 0, t0: Instant::now(), cma_seconds: 0.0, active: true }));
             }
         }
     }
     // Population stages, all points per batch call.
-    let total_budget: usize = js.iter().map(|(_, j)| j.o.cma_budget.max(j.es.lambda)).sum::<usize>().max(1);
+    let budget = |j: &Job| j.o.settings.cmaes.budget.max(j.es.lambda);
+    let total_budget: usize = js.iter().map(|(_, j)| budget(j)).sum::<usize>().max(1);
     loop {
         for (_, j) in js.iter_mut() {
-            j.active &= j.used + j.es.lambda <= j.o.cma_budget.max(j.es.lambda) && j.es.spread() > 1e-6;
+            j.active &= j.used + j.es.lambda <= budget(j) && j.es.spread() > 1e-6;
         }
         let live: Vec<usize> = (0..js.len()).filter(|&i| js[i].1.active).collect();
         if live.is_empty() {
             break;
         }
         let t = Instant::now();
-        // The first generation also evaluates the start (the 3-4-5 samples): it
-        // joins the archive, so no point ends worse than a feasible start.
+        // The first generation also evaluates the start (the 3-4-5 samples or
+        // the coarser optimum): it joins the archive, so no point ends worse
+        // than a feasible start.
         let asks: Vec<Vec<DVector<f64>>> = live
             .iter()
             .map(|&i| {
                 let j = &mut js[i].1;
                 let mut a = j.es.ask();
                 if j.es.generation == 0 {
-                    a.push(DVector::zeros(j.p.dim()));
+                    a.push(j.start.clone().unwrap_or_else(|| DVector::zeros(j.p.dim())));
                 }
                 a
             })
             .collect();
-        let mut laws = vec![];
-        let mut owner = vec![];
-        for (li, &i) in live.iter().enumerate() {
-            for z in &asks[li] {
-                owner.push((li, js[i].1.p.law_at(z.as_slice())));
-            }
-        }
-        for (_, l) in &owner {
-            if let Ok(l) = l {
-                laws.push(l.clone());
-            }
-        }
+        let laws: Vec<Result<MotionLaw>> = live.iter().zip(&asks).flat_map(|(&i, a)| a.iter().map(move |z| (i, z))).map(|(i, z)| js[i].1.p.law_at(z.as_slice())).collect();
         let bm = js[live[0]].1.p.batch_machine();
-        let mut results = ev.lock().expect("evaluator").evaluate_prepared(machine, Some(bm), &laws).into_iter();
-        let mut per: Vec<Vec<std::result::Result<crate::sim::SimResult, crate::Error>>> = vec![vec![]; live.len()];
-        for (li, l) in owner {
-            per[li].push(match l {
-                Ok(_) => results.next().expect("one result per law"),
-                Err(e) => Err(e),
-            });
-        }
+        let mut results = in_order(laws, |ok| ev.lock().expect("evaluator").evaluate_prepared(machine, Some(bm), ok)).into_iter();
+        let per: Vec<Vec<Result<SimResult>>> = asks.iter().map(|a| a.iter().map(|_| results.next().expect("one result per point")).collect()).collect();
         let dt = t.elapsed().as_secs_f64() / live.len() as f64;
         for (li, &i) in live.iter().enumerate() {
             let j = &mut js[i].1;
             j.p.evaluations.fetch_add(asks[li].len(), Ordering::Relaxed);
-            let keys: Vec<(bool, f64)> = asks[li]
+            let keys: Vec<RankKey> = asks[li]
                 .iter()
                 .zip(&per[li])
                 .map(|(z, r)| match r {
-                    Ok(r) if r.energy_j.is_finite() => rank_key(r.energy_j, violation(&j.p, &j.p.constraints_of(r)) + j.p.lin_violation(z)),
-                    _ => (true, f64::INFINITY),
+                    Ok(r) if r.energy_j.is_finite() => RankKey::new(r.energy_j, violation(&j.p, &j.p.constraints_of(r)) + j.p.lin_violation(z)),
+                    _ => RankKey::FAILED,
                 })
                 .collect();
             for (z, k) in asks[li].iter().zip(&keys) {
                 j.archive.push((*k, z.clone()));
             }
-            j.archive.sort_by(|x, y| x.0 .0.cmp(&y.0 .0).then(x.0 .1.total_cmp(&y.0 .1)));
-            j.archive.truncate(64 * j.o.seeds.max(1));
+            j.archive.sort_by(|x, y| x.0.cmp(&y.0));
+            j.archive.truncate(64 * j.o.settings.seeds.max(1));
             let lam = j.es.lambda;
             j.es.tell(&asks[li][..lam], &keys[..lam]);
             j.used += asks[li].len();
@@ -213,26 +427,28 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
 }
 
 fn finish(machine: &Machine, j: Job) -> Result<OptResult> {
-    let Job { p, o, es, archive, used, t0, cma_seconds, .. } = j;
+    let Job { start, p, o, es, archive, used, t0, cma_seconds, .. } = j;
     let n = p.dim();
+    let z0: Vec<f64> = start.as_ref().map_or_else(|| vec![0.0; n], |s| s.as_slice().to_vec());
     let mut stages = vec![Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: cma_seconds }];
     // Best distinct points (∞-distance above 1 % of a stroke) go on to SQP.
     let mut seeds: Vec<Vec<f64>> = vec![];
     for (_, z) in &archive {
-        if seeds.len() >= o.seeds {
+        if seeds.len() >= o.settings.seeds {
             break;
         }
         if seeds.iter().all(|s| s.iter().zip(z.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01) {
             seeds.push(z.as_slice().to_vec());
         }
     }
-    // The start is refined too: a local optimum from the 3-4-5 law, side by side.
-    if seeds.iter().all(|s| s.iter().map(|v| v.abs()).fold(0.0, f64::max) > 0.01) {
-        seeds.push(vec![0.0; n]);
+    // The start is refined too: a local optimum from the 3-4-5 law (or the
+    // coarser optimum), side by side.
+    if seeds.iter().all(|s| s.iter().zip(&z0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01) {
+        seeds.push(z0.clone());
     }
     let t = Instant::now();
     let before = p.evaluations.load(Ordering::Relaxed);
-    let refined = sqp(&p, &seeds, &o.sqp);
+    let refined = sqp(&p, &seeds, &o.settings.sqp);
     stages.push(Stage {
         name: "sqp".into(),
         iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0),
@@ -240,40 +456,31 @@ fn finish(machine: &Machine, j: Job) -> Result<OptResult> {
         seconds: t.elapsed().as_secs_f64(),
     });
     // Winner: feasible first, then energy (the CMA-ES best competes too).
-    let mut cands: Vec<((bool, f64), Vec<f64>)> = refined.iter().map(|r| (rank_key(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
+    let mut cands: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
     if let Some((k, z)) = archive.first() {
         cands.push((*k, z.as_slice().to_vec()));
     }
-    cands.sort_by(|x, y| x.0 .0.cmp(&y.0 .0).then(x.0 .1.total_cmp(&y.0 .1)));
-    let z = cands[0].1.clone();
+    cands.sort_by(|x, y| x.0.cmp(&y.0));
+    // The f64 check runs the law as its profile file will give it back. A
+    // coarser optimum, prolonged exactly, is checked too: the finer level then
+    // never ends worse on the f64 reference (f32 ranking can err by ~1e-5).
+    let t = Instant::now();
+    let mut checked = vec![f64_check(machine, &p, &cands[0].1)?];
+    if start.is_some() && cands[0].1 != z0 {
+        checked.push(f64_check(machine, &p, &z0)?);
+    }
+    stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: checked.len(), seconds: t.elapsed().as_secs_f64() });
+    checked.sort_by(|a, b| RankKey::new(a.r.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.r.energy_j, (!b.feasible) as u8 as f64)));
+    let F64Check { z, prof, r, feasible, violated } = checked.swap_remove(0);
     let zv = DVector::from_column_slice(&z);
     let batch = p.simulate(std::slice::from_ref(&zv)).pop().expect("one")?;
-    // The f64 check runs the law as its profile file will give it back.
-    let prof = p.profile_at(&z);
-    let law = prof.build()?;
-    let t = Instant::now();
-    let r = simulate(machine, &law, &SimOptions::default())?;
-    stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: 1, seconds: t.elapsed().as_secs_f64() });
-    let c = p.constraints_of(&r);
-    let worst = c.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, v)| (i, *v));
-    let feasible = worst.is_none_or(|(_, v)| v <= 1e-6) && p.lin_violation(&zv) <= 1e-9;
-    let violated = if feasible { None } else { worst.map(|(i, v)| format!("{} (exceeded by {:.3} %)", p.constraint_name(i), 100.0 * v)) };
-    let basis = crate::law::SplineBasis::new(o.degree, o.intervals)?;
-    let points = p
-        .moves
-        .iter()
-        .map(|mv| {
-            let stroke = (mv.to_deg - mv.from_deg).abs();
-            let free: Vec<f64> = mv.base_deg.iter().enumerate().map(|(j, q)| q + stroke * z[mv.offset + j]).collect();
-            basis.points(mv.from_deg, mv.to_deg, &free)
-        })
-        .collect();
+    let points = p.points_deg(&z)?;
     if let Some(n) = p.notice() {
         eprintln!("{n}");
     }
     Ok(OptResult {
-        spline: o.degree.name().into(),
-        intervals: o.intervals,
+        spline: o.problem.degree.name().into(),
+        intervals: o.problem.intervals,
         energy_j: r.energy_j,
         energy_batch_j: batch.energy_j,
         peak_torque_nm: r.peak_torque_nm,
@@ -286,19 +493,25 @@ fn finish(machine: &Machine, j: Job) -> Result<OptResult> {
         points,
         stages,
         profile: prof,
+        levels: vec![],
     })
 }
 
-impl CamProblem {
-    /// Constraint values of a simulation result (≤ 0 where satisfied).
-    pub fn constraints_of(&self, r: &crate::sim::SimResult) -> Vec<f64> {
-        let mut c: Vec<f64> = r.intervals.iter().map(|i| i.peak_torque_nm / self.limits.torque_nm - 1.0).collect();
-        if let Some(t) = self.limits.tracking_rad {
-            c.extend(r.intervals.iter().map(|i| i.max_tracking_error_rad / t - 1.0));
-        }
-        if let Some(i) = self.limits.rms_current_a {
-            c.push(r.rms_current_a / i - 1.0);
-        }
-        c
-    }
+/// A point simulated on the f64 reference as its profile file gives it back.
+struct F64Check {
+    z: Vec<f64>,
+    prof: Profile,
+    r: SimResult,
+    feasible: bool,
+    violated: Option<String>,
+}
+
+fn f64_check(machine: &Machine, p: &CamProblem, z: &[f64]) -> Result<F64Check> {
+    let prof = p.profile_at(z);
+    let r = simulate(machine, &prof.build()?, &SimOptions::default())?;
+    let c = p.constraints_of(&r);
+    let worst = c.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, v)| (i, *v));
+    let feasible = worst.is_none_or(|(_, v)| v <= 1e-6) && p.lin_violation(&DVector::from_column_slice(z)) <= 1e-9;
+    let violated = if feasible { None } else { worst.map(|(i, v)| format!("{} (exceeded by {:.3} %)", p.constraint_name(i), 100.0 * v)) };
+    Ok(F64Check { z: z.to_vec(), prof, r, feasible, violated })
 }

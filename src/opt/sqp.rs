@@ -4,43 +4,120 @@
 //! point of every seed in ONE batch call; the line-search trials of all seeds
 //! are a second batch call. QP sub-problems (elastic, with a trust region) go to
 //! Clarabel. Several seeds run side by side in the same batches.
+//!
+//! One iteration of every live seed: `gradients` (one batch), `bfgs_update`,
+//! `qp_step` and the stopping tests (`step`), `line_search` (one or two
+//! batches: the trials and the second-order corrections).
 
 use super::qp::{self, QpError};
 use super::{Eval, Problem};
 use nalgebra::{DMatrix, DVector};
+use std::collections::BTreeMap;
 
-#[derive(Clone, Debug)]
-pub struct SqpOptions {
+/// Settings of the SQP refinement. The defaults are those of the cam problem
+/// on the f32 batch evaluator; every default is written here once.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SqpSettings {
+    /// Iterations per seed. Default 40: the reference case converges in 12-25.
     pub max_iter: usize,
-    /// Central-difference step per variable.
+    /// Central-difference step per variable. Default 1e-4 (a stroke, on the cam
+    /// problem): the f32 energy's noise (2.7e-5 J measured on the reference
+    /// case) over the step is 0.27 J/stroke, against gradients up to ~100
+    /// J/stroke (`tests/optimize.rs` measures both). Smooth f64 problems want ~1e-6.
     pub fd_step: f64,
-    /// Initial trust radius (∞-norm) of the step: the first quasi-Newton steps are bounded.
+    /// Initial trust radius (∞-norm) of the step. Default 0.05 (a stroke): a
+    /// plain SLSQP from the 3-4-5 law diverges on its first step.
     pub trust0: f64,
-    /// Stop when the step is below this (∞-norm) and the constraints hold to `ctol`.
+    /// Stop when the step is below `xtol (1 + |x|∞)` and the constraints hold to
+    /// `ctol`. Default 1e-6, below the f32 noise seen through `fd_step`.
     pub xtol: f64,
+    /// Constraint tolerance of the stopping tests. Default 1e-6 (relative: the
+    /// cam constraints are scaled to their limits).
     pub ctol: f64,
-    /// Also stop (KKT) when the QP model predicts a decrease below `ftol (1 + |f|)`
-    /// with the constraints satisfied: first-order stationarity to that tolerance.
+    /// Also stop (KKT) when the QP model predicts a decrease below
+    /// `ftol (1 + |f|)` with the constraints satisfied: first-order
+    /// stationarity to that tolerance. Default 1e-7 (≈ 5 µJ on 46 J); 0 turns it off.
     pub ftol: f64,
 }
 
-impl Default for SqpOptions {
+impl Default for SqpSettings {
     fn default() -> Self {
-        SqpOptions { max_iter: 100, fd_step: 1e-6, trust0: 0.5, xtol: 1e-9, ctol: 1e-9, ftol: 0.0 }
+        SqpSettings { max_iter: 40, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6, ftol: 1e-7 }
     }
 }
 
+/// Why a seed's SQP stopped.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SqpStatus {
+    /// The step fell below `xtol` with the constraints satisfied.
+    SmallStep,
+    /// KKT: the predicted decrease fell below `ftol` with the constraints satisfied.
+    Stationary,
+    /// No trial step decreased the merit function until the trust region
+    /// collapsed; `feasible` says whether the point meets the constraints.
+    TrustRegionCollapsed {
+        /// The constraints hold to `max(ctol, 1e-6)` at the point reached.
+        feasible: bool,
+    },
+    /// `max_iter` iterations without a stopping test met.
+    IterationLimit,
+    /// The starting point did not evaluate.
+    StartNotEvaluable,
+    /// A finite-difference neighbour did not evaluate.
+    NeighbourNotEvaluable,
+    /// The linear constraints and bounds admit no point near the iterate.
+    QpInfeasible,
+    /// The QP solver failed otherwise.
+    QpFailed(String),
+}
+
+impl SqpStatus {
+    /// Stopped at a (locally) optimal, feasible point.
+    pub fn converged(&self) -> bool {
+        matches!(self, SqpStatus::SmallStep | SqpStatus::Stationary | SqpStatus::TrustRegionCollapsed { feasible: true })
+    }
+}
+
+impl std::fmt::Display for SqpStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SqpStatus::SmallStep => write!(f, "step below xtol with the constraints satisfied"),
+            SqpStatus::Stationary => write!(f, "KKT: predicted decrease below ftol with the constraints satisfied"),
+            SqpStatus::TrustRegionCollapsed { .. } => write!(f, "no descent: trust region collapsed"),
+            SqpStatus::IterationLimit => write!(f, "iteration limit"),
+            SqpStatus::StartNotEvaluable => write!(f, "the starting point does not evaluate"),
+            SqpStatus::NeighbourNotEvaluable => write!(f, "a finite-difference neighbour did not evaluate"),
+            SqpStatus::QpInfeasible => write!(f, "the linear constraints and bounds admit no point near the iterate (infeasible)"),
+            SqpStatus::QpFailed(m) => write!(f, "QP solver failed: {m}"),
+        }
+    }
+}
+
+/// The point one seed reached.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct SqpResult {
+    /// The point.
     pub x: Vec<f64>,
+    /// Its cost.
     pub f: f64,
+    /// Its nonlinear constraint values.
     pub c: Vec<f64>,
+    /// Their violation (`violation`).
     pub violation: f64,
+    /// Iterations taken.
     pub iterations: usize,
+    /// Evaluations spent on this seed.
     pub evaluations: usize,
-    pub converged: bool,
-    /// Why it stopped, in words.
-    pub status: String,
+    /// Why it stopped.
+    pub status: SqpStatus,
+}
+
+impl SqpResult {
+    /// Stopped at a (locally) optimal, feasible point.
+    pub fn converged(&self) -> bool {
+        self.status.converged()
+    }
 }
 
 struct Seed {
@@ -52,10 +129,10 @@ struct Seed {
     /// Lagrangian gradient at x with the last multipliers (for BFGS).
     grad_l: Option<(DVector<f64>, DVector<f64>)>,
     lam: DVector<f64>,
-    done: Option<(bool, String)>,
+    done: Option<SqpStatus>,
     iterations: usize,
     evaluations: usize,
-    // The step of this iteration and the QP's model decrease.
+    // The step of this iteration, the gradient and the Jacobian at x.
     d: DVector<f64>,
     g: DVector<f64>,
     jac: DMatrix<f64>,
@@ -71,48 +148,89 @@ fn eval_or_inf(e: Result<Eval, String>, m: usize) -> Eval {
     e.unwrap_or(Eval { f: f64::INFINITY, c: vec![f64::INFINITY; m] })
 }
 
+/// The problem's fixed data, gathered once.
+struct Sqp<'a> {
+    p: &'a dyn Problem,
+    s: &'a SqpSettings,
+    n: usize,
+    m: usize,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    a_lin: DMatrix<f64>,
+    b_lin: DVector<f64>,
+}
+
 /// Refine several starting points side by side.
-pub fn sqp(p: &dyn Problem, x0s: &[Vec<f64>], opt: &SqpOptions) -> Vec<SqpResult> {
-    let n = p.dim();
-    let m = p.n_eq() + p.n_ineq();
+pub fn sqp(p: &dyn Problem, x0s: &[Vec<f64>], settings: &SqpSettings) -> Vec<SqpResult> {
     let (lo, hi) = p.bounds();
     let (a_lin, b_lin) = p.linear();
-    let clamp = |x: &DVector<f64>| DVector::from_iterator(n, (0..n).map(|i| x[i].clamp(lo[i], hi[i])));
-    let starts: Vec<DVector<f64>> = x0s.iter().map(|x| clamp(&DVector::from_column_slice(x))).collect();
-    let first = p.eval(&starts);
-    let mut seeds: Vec<Seed> = starts
-        .into_iter()
-        .zip(first)
-        .map(|(x, e)| Seed {
-            x,
-            ev: eval_or_inf(e, m),
-            b: DMatrix::identity(n, n),
-            trust: opt.trust0,
-            mu: 1.0,
-            grad_l: None,
-            lam: DVector::zeros(m),
-            done: None,
-            iterations: 0,
-            evaluations: 1,
-            d: DVector::zeros(n),
-            g: DVector::zeros(n),
-            jac: DMatrix::zeros(m, n),
-        })
-        .collect();
-    for s in &mut seeds {
-        if !s.ev.f.is_finite() {
-            s.done = Some((false, "the starting point does not evaluate".into()));
-        }
-    }
-    let h = opt.fd_step;
-    for _ in 0..opt.max_iter {
+    let q = Sqp { p, s: settings, n: p.dim(), m: p.n_eq() + p.n_ineq(), lo, hi, a_lin, b_lin };
+    let mut seeds = q.start(x0s);
+    for _ in 0..settings.max_iter {
         let active: Vec<usize> = (0..seeds.len()).filter(|&i| seeds[i].done.is_none()).collect();
         if active.is_empty() {
             break;
         }
-        // 1. Central differences of every active seed in one batch.
+        q.gradients(&mut seeds, &active);
+        let stepping: Vec<usize> = active.into_iter().filter(|&i| seeds[i].done.is_none() && q.step(&mut seeds[i])).collect();
+        if !stepping.is_empty() {
+            q.line_search(&mut seeds, &stepping);
+        }
+    }
+    seeds
+        .into_iter()
+        .map(|s| {
+            let viol = violation(p, &s.ev.c);
+            SqpResult {
+                x: s.x.as_slice().to_vec(),
+                f: s.ev.f,
+                c: s.ev.c,
+                violation: viol,
+                iterations: s.iterations,
+                evaluations: s.evaluations,
+                status: s.done.unwrap_or(SqpStatus::IterationLimit),
+            }
+        })
+        .collect()
+}
+
+impl Sqp<'_> {
+    /// The seeds clamped into the bounds and evaluated (one batch).
+    fn start(&self, x0s: &[Vec<f64>]) -> Vec<Seed> {
+        let (n, m) = (self.n, self.m);
+        let starts: Vec<DVector<f64>> = x0s.iter().map(|x| DVector::from_iterator(n, (0..n).map(|i| x[i].clamp(self.lo[i], self.hi[i])))).collect();
+        let first = self.p.eval(&starts);
+        starts
+            .into_iter()
+            .zip(first)
+            .map(|(x, e)| {
+                let ev = eval_or_inf(e, m);
+                let done = (!ev.f.is_finite()).then_some(SqpStatus::StartNotEvaluable);
+                Seed {
+                    x,
+                    ev,
+                    b: DMatrix::identity(n, n),
+                    trust: self.s.trust0,
+                    mu: 1.0,
+                    grad_l: None,
+                    lam: DVector::zeros(m),
+                    done,
+                    iterations: 0,
+                    evaluations: 1,
+                    d: DVector::zeros(n),
+                    g: DVector::zeros(n),
+                    jac: DMatrix::zeros(m, n),
+                }
+            })
+            .collect()
+    }
+
+    /// Central differences of every active seed in one batch, then each seed's
+    /// BFGS update.
+    fn gradients(&self, seeds: &mut [Seed], active: &[usize]) {
+        let (n, m, h) = (self.n, self.m, self.s.fd_step);
         let mut pts = Vec::with_capacity(active.len() * 2 * n);
-        for &si in &active {
+        for &si in active {
             for j in 0..n {
                 for sgn in [1.0, -1.0] {
                     let mut y = seeds[si].x.clone();
@@ -121,9 +239,8 @@ pub fn sqp(p: &dyn Problem, x0s: &[Vec<f64>], opt: &SqpOptions) -> Vec<SqpResult
                 }
             }
         }
-        let evs = p.eval(&pts);
-        let mut it = evs.into_iter();
-        for &si in &active {
+        let mut it = self.p.eval(&pts).into_iter();
+        for &si in active {
             let s = &mut seeds[si];
             let mut g = DVector::zeros(n);
             let mut jac = DMatrix::zeros(m, n);
@@ -139,83 +256,65 @@ pub fn sqp(p: &dyn Problem, x0s: &[Vec<f64>], opt: &SqpOptions) -> Vec<SqpResult
             }
             s.evaluations += 2 * n;
             if bad {
-                s.done = Some((false, "a finite-difference neighbour did not evaluate".into()));
+                s.done = Some(SqpStatus::NeighbourNotEvaluable);
                 continue;
             }
-            // Damped BFGS update with the step just taken.
-            if let Some((x_old, gl_old)) = s.grad_l.take() {
-                let gl = &g + jac.transpose() * &s.lam;
-                let sv = &s.x - x_old;
-                let mut y = gl - gl_old;
-                let bs = &s.b * &sv;
-                let sbs = sv.dot(&bs);
-                let sy = sv.dot(&y);
-                if sbs > 1e-300 {
-                    if sy < 0.2 * sbs {
-                        let th = 0.8 * sbs / (sbs - sy);
-                        y = th * y + (1.0 - th) * &bs;
-                    }
-                    let sy = sv.dot(&y);
-                    if sy > 1e-300 {
-                        s.b += &y * y.transpose() / sy - &bs * bs.transpose() / sbs;
-                    }
-                }
-            } else {
-                // First iteration: scale B so the unconstrained step has the trust radius.
-                let gn = g.amax().max(1e-12);
-                s.b = DMatrix::identity(n, n) * (gn / s.trust);
-            }
+            bfgs_update(s, &g, &jac);
             s.g = g;
             s.jac = jac;
         }
-        // 2. QP sub-problem per seed; line-search trials batched.
+    }
+
+    /// The QP step of one seed and the stopping tests; true when the seed goes
+    /// on to the line search.
+    fn step(&self, s: &mut Seed) -> bool {
+        match qp_step(self.p, s, &self.a_lin, &self.b_lin, &self.lo, &self.hi) {
+            Err(e) => {
+                s.done = Some(e);
+                return false;
+            }
+            Ok((d, lam)) => {
+                s.lam = lam;
+                // No memory: multipliers of early elastic steps can be as large as the
+                // elastic penalty, and a penalty kept that high rejects good steps later.
+                s.mu = 1.5 * s.lam.amax() + 1e-3;
+                s.d = d;
+            }
+        }
+        s.iterations += 1;
+        let viol = violation(self.p, &s.ev.c);
+        if s.d.amax() <= self.s.xtol * (1.0 + s.x.amax()) && viol <= self.s.ctol {
+            s.done = Some(SqpStatus::SmallStep);
+            return false;
+        }
+        let model = -(s.g.dot(&s.d) + 0.5 * s.d.dot(&(&s.b * &s.d)));
+        if self.s.ftol > 0.0 && model <= self.s.ftol * (1.0 + s.ev.f.abs()) && viol <= self.s.ctol {
+            s.done = Some(SqpStatus::Stationary);
+            return false;
+        }
+        true
+    }
+
+    /// Backtracking on the L1 merit function: the trials of every seed in one
+    /// batch, second-order corrections (against the Maratos effect) for the
+    /// seeds whose full step failed in a second; then the trust-region update.
+    fn line_search(&self, seeds: &mut [Seed], stepping: &[usize]) {
+        let p = self.p;
+        let m = self.m;
         let alphas = [1.0, 0.5, 0.25, 0.1];
         let mut trial_owner = vec![];
         let mut trials = vec![];
-        for &si in &active {
-            let s = &mut seeds[si];
-            if s.done.is_some() {
-                continue;
-            }
-            match qp_step(p, s, &a_lin, &b_lin, &lo, &hi) {
-                Err(msg) => {
-                    s.done = Some((false, msg));
-                    continue;
-                }
-                Ok((d, lam)) => {
-                    s.lam = lam;
-                    // No memory: multipliers of early elastic steps can be as large as the
-                    // elastic penalty, and a penalty kept that high rejects good steps later.
-                    s.mu = 1.5 * s.lam.amax() + 1e-3;
-                    s.d = d;
-                }
-            }
-            s.iterations += 1;
-            let viol = violation(p, &s.ev.c);
-            if s.d.amax() <= opt.xtol * (1.0 + s.x.amax()) && viol <= opt.ctol {
-                s.done = Some((true, "step below xtol with the constraints satisfied".into()));
-                continue;
-            }
-            let model = -(s.g.dot(&s.d) + 0.5 * s.d.dot(&(&s.b * &s.d)));
-            if opt.ftol > 0.0 && model <= opt.ftol * (1.0 + s.ev.f.abs()) && viol <= opt.ctol {
-                s.done = Some((true, "KKT: predicted decrease below ftol with the constraints satisfied".into()));
-                continue;
-            }
+        for &si in stepping {
             for a in alphas {
                 trial_owner.push((si, a));
-                trials.push(&s.x + a * &s.d);
+                trials.push(&seeds[si].x + a * &seeds[si].d);
             }
         }
-        if trials.is_empty() {
-            continue;
-        }
         let tev = p.eval(&trials);
-        let mut by_seed: std::collections::BTreeMap<usize, Vec<(f64, DVector<f64>, Eval)>> = Default::default();
+        let mut by_seed: BTreeMap<usize, Vec<(f64, DVector<f64>, Eval)>> = Default::default();
         for (((si, a), x), e) in trial_owner.into_iter().zip(trials).zip(tev) {
             by_seed.entry(si).or_default().push((a, x, eval_or_inf(e, m)));
         }
-        // Second-order corrections for seeds whose full step failed (the
-        // Maratos effect): one more batch.
         let mut soc_pts = vec![];
         let mut soc_owner = vec![];
         for (si, tr) in &by_seed {
@@ -224,13 +323,13 @@ pub fn sqp(p: &dyn Problem, x0s: &[Vec<f64>], opt: &SqpOptions) -> Vec<SqpResult
             let (_, _, e1) = &tr[0];
             let m1 = e1.f + s.mu * violation(p, &e1.c);
             if m > 0 && !(m1 <= m0) && e1.f.is_finite() {
-                if let Some(x) = soc_point(p, s, e1, &a_lin, &b_lin, &lo, &hi) {
+                if let Some(x) = soc_point(p, s, e1, &self.a_lin, &self.b_lin, &self.lo, &self.hi) {
                     soc_owner.push(*si);
                     soc_pts.push(x);
                 }
             }
         }
-        let mut soc: std::collections::BTreeMap<usize, (DVector<f64>, Eval)> = Default::default();
+        let mut soc: BTreeMap<usize, (DVector<f64>, Eval)> = Default::default();
         if !soc_pts.is_empty() {
             for ((si, x), e) in soc_owner.into_iter().zip(soc_pts.clone()).zip(p.eval(&soc_pts)) {
                 seeds[si].evaluations += 1;
@@ -270,22 +369,42 @@ pub fn sqp(p: &dyn Problem, x0s: &[Vec<f64>], opt: &SqpOptions) -> Vec<SqpResult
                 None => {
                     s.trust *= 0.25;
                     // Keep the Lagrangian-gradient memory: no step, no BFGS update.
-                    if s.trust < opt.xtol {
+                    if s.trust < self.s.xtol {
                         let viol = violation(p, &s.ev.c);
-                        s.done = Some((viol <= opt.ctol.max(1e-6), "no descent: trust region collapsed".into()));
+                        s.done = Some(SqpStatus::TrustRegionCollapsed { feasible: viol <= self.s.ctol.max(1e-6) });
                     }
                 }
             }
         }
     }
-    seeds
-        .into_iter()
-        .map(|s| {
-            let viol = violation(p, &s.ev.c);
-            let (converged, status) = s.done.unwrap_or((false, format!("iteration limit {}", opt.max_iter)));
-            SqpResult { x: s.x.as_slice().to_vec(), f: s.ev.f, c: s.ev.c, violation: viol, iterations: s.iterations, evaluations: s.evaluations, converged, status }
-        })
-        .collect()
+}
+
+/// Damped BFGS update (Powell) of the seed's Hessian model with the step just
+/// taken; at the first iteration B is scaled so that the unconstrained step
+/// has the trust radius.
+fn bfgs_update(s: &mut Seed, g: &DVector<f64>, jac: &DMatrix<f64>) {
+    let n = g.len();
+    if let Some((x_old, gl_old)) = s.grad_l.take() {
+        let gl = g + jac.transpose() * &s.lam;
+        let sv = &s.x - x_old;
+        let mut y = gl - gl_old;
+        let bs = &s.b * &sv;
+        let sbs = sv.dot(&bs);
+        let sy = sv.dot(&y);
+        if sbs > 1e-300 {
+            if sy < 0.2 * sbs {
+                let th = 0.8 * sbs / (sbs - sy);
+                y = th * y + (1.0 - th) * &bs;
+            }
+            let sy = sv.dot(&y);
+            if sy > 1e-300 {
+                s.b += &y * y.transpose() / sy - &bs * bs.transpose() / sbs;
+            }
+        }
+    } else {
+        let gn = g.amax().max(1e-12);
+        s.b = DMatrix::identity(n, n) * (gn / s.trust);
+    }
 }
 
 /// `x + d + d_soc` with `d_soc = −Jᵀ(J Jᵀ)⁻¹ r`, `r` the constraints' curvature
@@ -310,7 +429,7 @@ fn soc_point(p: &dyn Problem, s: &Seed, e1: &Eval, a_lin: &DMatrix<f64>, b_lin: 
 
 /// The elastic QP: min ½dᵀBd + gᵀd + ρΣt s.t. |c_e + J_e d| ≤ t_e,
 /// c_i + J_i d ≤ t_i, t ≥ 0, A(x + d) ≤ b, bounds and trust region on d.
-fn qp_step(p: &dyn Problem, s: &Seed, a_lin: &DMatrix<f64>, b_lin: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<(DVector<f64>, DVector<f64>), String> {
+fn qp_step(p: &dyn Problem, s: &Seed, a_lin: &DMatrix<f64>, b_lin: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<(DVector<f64>, DVector<f64>), SqpStatus> {
     let n = p.dim();
     let ne = p.n_eq();
     let m = ne + p.n_ineq();
@@ -369,8 +488,8 @@ fn qp_step(p: &dyn Problem, s: &Seed, a_lin: &DMatrix<f64>, b_lin: &DVector<f64>
     let a = a.rows(0, r).into_owned();
     let b = b.rows(0, r).into_owned();
     let sol = qp::solve(&pm, &q, &DMatrix::zeros(0, nv), &DVector::zeros(0), &a, &b).map_err(|e| match e {
-        QpError::Infeasible => "the linear constraints and bounds admit no point near the iterate (infeasible)".to_string(),
-        QpError::Failed(m) => format!("QP solver failed: {m}"),
+        QpError::Infeasible => SqpStatus::QpInfeasible,
+        QpError::Failed(m) => SqpStatus::QpFailed(m),
     })?;
     let d = sol.x.rows(0, n).into_owned();
     let mut lam = DVector::zeros(m);

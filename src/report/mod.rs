@@ -1,5 +1,6 @@
 //! Output: readable summaries, CSV traces, SVG plots of laws and power.
 
+pub mod json;
 pub mod svg;
 
 use crate::error::{Error, Result};
@@ -181,6 +182,19 @@ pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, resul
         );
         if let Some(v) = &r.violated {
             s += &format!("  infeasible: {v}\n");
+        }
+        if r.levels.len() > 1 {
+            for l in &r.levels {
+                s += &format!(
+                    "  level n={:<3} {:>8.3} J  {:>7} %   {:>5}  {:>6} evaluations {:>6.2} s\n",
+                    l.intervals,
+                    l.energy_j,
+                    l.saving_pct.map_or("-".into(), |v| format!("{v:.2}")),
+                    if l.feasible { "yes" } else { "NO" },
+                    l.evaluations,
+                    l.seconds
+                );
+            }
         }
         for st in &r.stages {
             s += &format!("  {:<10} {:>4} iterations {:>6} evaluations {:>6.2} s\n", st.name, st.iterations, st.evaluations, st.seconds);

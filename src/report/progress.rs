@@ -5,6 +5,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 use std::sync::Mutex;
 
+/// A progress bar on a terminal, one line per stage otherwise, nothing when quiet.
 pub struct Bar {
     bar: Option<ProgressBar>,
     plain: bool,
@@ -13,6 +14,7 @@ pub struct Bar {
 }
 
 impl Bar {
+    /// A bar named `name`.
     pub fn new(name: &str, quiet: bool) -> Bar {
         let tty = std::io::stderr().is_terminal();
         let bar = (!quiet && tty).then(|| {
@@ -24,6 +26,7 @@ impl Bar {
         Bar { bar, plain: !quiet && !tty, name: name.to_string(), last_stage: Mutex::new(String::new()) }
     }
 
+    /// Show the stage and the fraction done (0 to 1).
     pub fn set(&self, stage: &str, fraction: f64) {
         if let Some(b) = &self.bar {
             b.set_message(stage.to_string());
@@ -37,6 +40,7 @@ impl Bar {
         }
     }
 
+    /// Close the bar.
     pub fn finish(&self) {
         if let Some(b) = &self.bar {
             b.finish_and_clear();

@@ -3,23 +3,35 @@
 
 use std::fmt::Write;
 
+/// One curve.
 pub struct Series {
+    /// Legend text.
     pub name: String,
+    /// (x, y) points.
     pub points: Vec<(f64, f64)>,
+    /// Stroke colour.
     pub color: &'static str,
 }
 
+/// One panel of stacked axes.
 pub struct Panel {
+    /// Y-axis label.
     pub y_label: String,
+    /// The curves.
     pub series: Vec<Series>,
 }
 
+/// A figure of panels sharing the x axis.
 pub struct Figure {
+    /// Title.
     pub title: String,
+    /// X-axis label.
     pub x_label: String,
+    /// The panels, top to bottom.
     pub panels: Vec<Panel>,
 }
 
+/// Series colours, in order.
 pub const COLORS: [&str; 6] = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"];
 
 /// Round tick steps (1, 2, 5 × 10^k) covering [lo, hi].
@@ -66,6 +78,7 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 impl Figure {
+    /// The figure as an SVG document.
     pub fn render(&self) -> String {
         let (w, ph, left, right, top, gap) = (900.0, 200.0, 80.0, 170.0, 40.0, 30.0);
         let h = top + self.panels.len() as f64 * (ph + gap) + 30.0;

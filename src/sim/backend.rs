@@ -6,22 +6,56 @@ use super::batch::{run_cpu, ArithMode, BatchMachine, BatchOut, Candidates};
 use super::gpu::Gpu;
 use super::{simulate, SimOptions, SimResult};
 use crate::error::{Error, Result};
-use crate::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
+use crate::law::MotionLaw;
 use crate::machine::Machine;
-use crate::rng::Rng;
 use rayon::prelude::*;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+/// Which simulator evaluates the laws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
+    /// A hardware GPU if there is one, else the CPU batch.
     Auto,
+    /// The WGSL kernel on a GPU (llvmpipe included).
     Gpu,
+    /// The f32 batch kernel on the CPU (rayon).
     Cpu,
+    /// The f64 reference simulator, one law per rayon task.
     Reference,
+}
+
+/// Evaluate the items that were built and put each failure back in its place:
+/// `eval` gets the `Ok` items in order and returns one result for each.
+pub fn in_order<T, U>(items: Vec<Result<T>>, eval: impl FnOnce(&[T]) -> Vec<Result<U>>) -> Vec<Result<U>> {
+    let mut ok = Vec::with_capacity(items.len());
+    let errs: Vec<Option<Error>> = items
+        .into_iter()
+        .map(|it| match it {
+            Ok(t) => {
+                ok.push(t);
+                None
+            }
+            Err(e) => Some(e),
+        })
+        .collect();
+    let mut res = eval(&ok).into_iter();
+    errs.into_iter().map(|e| e.map_or_else(|| res.next().expect("one result per built item"), Err)).collect()
+}
+
+/// The laws as batch candidates, run by `run`, decoded in the laws' order;
+/// a law the batch kernels cannot take comes back as its error.
+fn batch_in_order(m: &Machine, laws: &[MotionLaw], run: impl FnOnce(&Candidates) -> BatchOut) -> Vec<Result<SimResult>> {
+    let mut c = Candidates::default();
+    let built: Vec<Result<()>> = laws.iter().map(|l| c.push(l, m.drive.t_i)).collect();
+    in_order(built, |ok| {
+        let out = run(&c);
+        (0..ok.len()).map(|k| out.result(k, &c)).collect()
+    })
 }
 
 /// Evaluates many laws on one machine with the chosen backend.
 pub struct Evaluator {
+    /// The backend asked for.
     pub backend: Backend,
     gpu: Option<Gpu>,
     /// Arithmetic of the CPU batch kernel: the canonical mode, or the GPU's
@@ -32,6 +66,7 @@ pub struct Evaluator {
 }
 
 impl Evaluator {
+    /// Open the backend (`gpu` fails without an adapter; `auto` falls back silently).
     pub fn new(backend: Backend) -> Result<Evaluator> {
         let mut e = Evaluator { backend, gpu: None, cpu_mode: ArithMode::default(), notice: None };
         match backend {
@@ -63,6 +98,7 @@ impl Evaluator {
         }
     }
 
+    /// The GPU adapter's name, when one runs.
     pub fn gpu_name(&self) -> Option<&str> {
         self.gpu.as_ref().map(|g| g.info.name.as_str())
     }
@@ -94,11 +130,7 @@ impl Evaluator {
     /// (`None` only for the reference backend).
     pub fn evaluate_prepared(&mut self, m: &Machine, bm: Option<&BatchMachine>, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
         match bm {
-            Some(bm) if self.backend != Backend::Reference => {
-                let (c, bad) = candidates(m, laws);
-                let out = self.run_batch(bm, &c);
-                collect(&out, &c, bad)
-            }
+            Some(bm) if self.backend != Backend::Reference => batch_in_order(m, laws, |c| self.run_batch(bm, c)),
             _ => reference_all(m, laws),
         }
     }
@@ -113,75 +145,23 @@ impl Evaluator {
 /// A stateless CPU evaluator (batch kernel, or the f64 reference).
 #[derive(Clone, Copy, Debug)]
 pub struct CpuEvaluator {
+    /// Run the f64 reference instead of the batch kernel.
     pub reference: bool,
+    /// Arithmetic of the batch kernel.
     pub mode: ArithMode,
 }
 
 impl CpuEvaluator {
+    /// Evaluate laws; each result is its own.
     pub fn evaluate(&self, m: &Machine, bm: &BatchMachine, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
         if self.reference {
             return reference_all(m, laws);
         }
-        let (c, bad) = candidates(m, laws);
-        collect(&run_cpu(bm, &c, self.mode), &c, bad)
+        batch_in_order(m, laws, |c| run_cpu(bm, c, self.mode))
     }
 }
 
 /// The f64 reference on every law, one rayon task each.
 fn reference_all(m: &Machine, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
     laws.par_iter().map(|l| simulate(m, l, &SimOptions::default())).collect()
-}
-
-fn candidates(m: &Machine, laws: &[MotionLaw]) -> (Candidates, Vec<Option<Error>>) {
-    let mut c = Candidates::default();
-    let mut bad: Vec<Option<Error>> = vec![];
-    for l in laws {
-        match c.push(l, m.drive.t_i) {
-            Ok(()) => bad.push(None),
-            Err(e) => bad.push(Some(e)),
-        }
-    }
-    (c, bad)
-}
-
-/// Results in the order of the laws, the refused ones as their errors.
-fn collect(out: &BatchOut, c: &Candidates, bad: Vec<Option<Error>>) -> Vec<Result<SimResult>> {
-    let mut k = 0;
-    bad.into_iter()
-        .map(|b| match b {
-            Some(e) => Err(e),
-            None => {
-                let r = out.result(k, c);
-                k += 1;
-                r
-            }
-        })
-        .collect()
-}
-
-/// Random candidates for checks and benchmarks: the reference cycle at a
-/// master speed in [100, 1000] rpm, a stroke in [20, 160]°, cubic or quintic
-/// splines with 6 to 16 intervals, via-points perturbed from the 3-4-5 start.
-pub fn random_laws(n: usize, seed: u64) -> Vec<MotionLaw> {
-    let mut rng = Rng::new(seed);
-    (0..n)
-        .map(|_| {
-            let rpm = rng.range(100.0, 1000.0);
-            let stroke = rng.range(20.0, 160.0);
-            let degree = if rng.uniform() < 0.5 { SplineDegree::Cubic } else { SplineDegree::Quintic };
-            let intervals = 6 + rng.below(11);
-            let basis = SplineBasis::new(degree, intervals).unwrap();
-            let mut p = Profile::reference().with_rpm(rpm).unwrap().with_stroke(stroke).unwrap();
-            let mut at = p.start_deg;
-            for seg in &mut p.segments {
-                if let SegmentSpec::Move { to_deg, law } = &mut seg.spec {
-                    // Via-points perturbed by up to 3 % of the stroke.
-                    let free = basis.from_345(at, *to_deg).iter().map(|q| q + 0.03 * stroke * (2.0 * rng.uniform() - 1.0)).collect();
-                    *law = LawSpec::Spline { degree, intervals, free_deg: Some(free) };
-                    at = *to_deg;
-                }
-            }
-            p.build().unwrap()
-        })
-        .collect()
 }

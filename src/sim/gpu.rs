@@ -3,7 +3,8 @@
 //! device's limits, and errors turned into `Error::Device` for the caller's
 //! fallback.
 
-use super::batch::{ArithMode, BatchMachine, BatchOut, Candidates, Header, Out, Params};
+use super::batch::layout::{binding, bytes};
+use super::batch::{ArithMode, BatchMachine, BatchOut, Candidates, Header, Out};
 use crate::error::{Error, Result};
 use bytemuck::Zeroable;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,16 +13,22 @@ use wgpu::util::DeviceExt;
 
 const KERNEL: &str = include_str!("../../shaders/cycle.wgsl");
 const PROBE: &str = include_str!("../../shaders/probe.wgsl");
+/// `@workgroup_size` of the kernel's entry point.
 const WORKGROUP: u32 = 64;
-/// Size of the WGSL `Loop` struct: the per-candidate state kept between dispatches.
-const STATE_BYTES: u64 = 128;
+/// Entry points of the two shaders.
+const KERNEL_ENTRY: &str = "cycle";
+const PROBE_ENTRY: &str = "main";
 
 /// What `ecocam doctor` lists of an adapter.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AdapterSummary {
+    /// Adapter name.
     pub name: String,
+    /// Graphics API (Vulkan, Metal, DX12).
     pub backend: String,
+    /// Discrete, integrated, virtual or CPU (software).
     pub device_type: String,
+    /// Driver and its version.
     pub driver: String,
 }
 
@@ -78,6 +85,7 @@ pub struct Gpu {
     device: wgpu::Device,
     queue: wgpu::Queue,
     pipeline: wgpu::ComputePipeline,
+    /// The adapter.
     pub info: AdapterSummary,
     /// What this adapter's `fma` and denormals do (probed at start).
     pub arith: ArithMode,
@@ -88,13 +96,12 @@ pub struct Gpu {
     pub exact: bool,
 }
 
-/// Storage bindings of the kernel: (binding, read-only); binding 0 is the uniform.
-const KERNEL_BINDINGS: [(u32, bool); 6] = [(1, true), (2, true), (3, true), (4, false), (5, false), (6, false)];
+/// Storage bindings of the probe: (binding, read-only).
 const PROBE_BINDINGS: [(u32, bool); 2] = [(0, true), (1, false)];
 
 /// A compute pipeline with an explicit layout (passthrough modules carry no
 /// reflection), from decorated SPIR-V when `exact`, else from WGSL.
-fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, storage: &[(u32, bool)], exact: bool) -> Result<wgpu::ComputePipeline> {
+fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, entry: &'static str, storage: &[(u32, bool)], exact: bool) -> Result<wgpu::ComputePipeline> {
     let mut entries: Vec<wgpu::BindGroupLayoutEntry> = storage
         .iter()
         .map(|&(binding, read_only)| wgpu::BindGroupLayoutEntry {
@@ -104,11 +111,11 @@ fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, storage: &[(u32, bool
             count: None,
         })
         .collect();
-    if !storage.iter().any(|s| s.0 == 0) {
+    if !storage.iter().any(|s| s.0 == binding::PARAMS) {
         entries.insert(
             0,
             wgpu::BindGroupLayoutEntry {
-                binding: 0,
+                binding: binding::PARAMS,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
                 count: None,
@@ -122,7 +129,7 @@ fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, storage: &[(u32, bool
         let desc = wgpu::ShaderModuleDescriptorPassthrough {
             label: Some(name),
             spirv: Some(std::borrow::Cow::Owned(words)),
-            entry_points: std::borrow::Cow::Owned(vec![wgpu::PassthroughShaderEntryPoint { name: std::borrow::Cow::Borrowed("main"), workgroup_size: (0, 0, 0) }]),
+            entry_points: std::borrow::Cow::Owned(vec![wgpu::PassthroughShaderEntryPoint { name: std::borrow::Cow::Borrowed(entry), workgroup_size: (0, 0, 0) }]),
             ..Default::default()
         };
         // SAFETY: the SPIR-V comes from naga's validated module with bounds
@@ -135,7 +142,7 @@ fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, storage: &[(u32, bool
         label: Some(name),
         layout: Some(&layout),
         module: &module,
-        entry_point: Some("main"),
+        entry_point: Some(entry),
         compilation_options: Default::default(),
         cache: None,
     }))
@@ -177,7 +184,7 @@ impl Gpu {
         device.set_device_lost_callback(move |_, _| l2.store(true, Ordering::SeqCst));
         device.on_uncaptured_error(Arc::new(|e| eprintln!("ecocam: GPU error: {e}")));
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let pipeline = make_pipeline(&device, KERNEL, "cycle.wgsl", &KERNEL_BINDINGS, exact)?;
+        let pipeline = make_pipeline(&device, KERNEL, "cycle.wgsl", KERNEL_ENTRY, &binding::STORAGE, exact)?;
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(device_err("shader", e));
         }
@@ -193,7 +200,7 @@ impl Gpu {
         let a = 1.0f32 + 2f32.powi(-12);
         // fma(a, a, -1) keeps 2^-24 only when fused; 2^-70 squared is denormal.
         let inp: [f32; 4] = [a, -1.0, 2f32.powi(-70), 0.0];
-        let p = make_pipeline(d, PROBE, "probe.wgsl", &PROBE_BINDINGS, self.exact)?;
+        let p = make_pipeline(d, PROBE, "probe.wgsl", PROBE_ENTRY, &PROBE_BINDINGS, self.exact)?;
         let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: bytemuck::cast_slice(&inp), usage: wgpu::BufferUsages::STORAGE });
         let ob = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false });
         let rb = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
@@ -233,22 +240,22 @@ impl Gpu {
             let cd = wgpu::BufferUsages::COPY_DST;
             let cs = wgpu::BufferUsages::COPY_SRC;
             let read = |label, size| d.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage: wgpu::BufferUsages::MAP_READ | cd, mapped_at_creation: false });
-            let out_sz = cap.0 * std::mem::size_of::<Out>() as u64;
-            let iv_sz = cap.2 * 8;
+            let out_sz = cap.0 * bytes::OUT;
+            let iv_sz = cap.2 * bytes::INTERVAL;
             self.bufs = Some(Buffers {
                 params: d.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("params"),
-                    size: std::mem::size_of::<Params>() as u64,
+                    size: bytes::PARAMS,
                     usage: wgpu::BufferUsages::UNIFORM | cd,
                     mapped_at_creation: false,
                 }),
-                table: storage("table", (m.table.len() * 16) as u64, cd),
+                table: storage("table", m.table.len() as u64 * bytes::TABLE_ENTRY, cd),
                 table_data: vec![],
-                headers: storage("headers", cap.0 * std::mem::size_of::<Header>() as u64, cd),
-                pieces: storage("pieces", cap.1 * 32, cd),
+                headers: storage("headers", cap.0 * bytes::HEADER, cd),
+                pieces: storage("pieces", cap.1 * bytes::PIECE, cd),
                 outs: storage("outs", out_sz, cs),
                 ivs: storage("ivs", iv_sz, cs),
-                states: storage("states", cap.0 * STATE_BYTES, cd),
+                states: storage("states", cap.0 * bytes::LOOP, cd),
                 read_outs: read("read_outs", out_sz),
                 read_ivs: read("read_ivs", iv_sz),
                 cap,
@@ -256,8 +263,8 @@ impl Gpu {
         }
         let b = self.bufs.as_mut().unwrap();
         if b.table_data != m.table {
-            if b.table.size() < (m.table.len() * 16) as u64 {
-                b.table = storage_buffer(d, "table", (m.table.len() * 16) as u64);
+            if b.table.size() < m.table.len() as u64 * bytes::TABLE_ENTRY {
+                b.table = storage_buffer(d, "table", m.table.len() as u64 * bytes::TABLE_ENTRY);
             }
             self.queue.write_buffer(&b.table, 0, bytemuck::cast_slice(&m.table));
             b.table_data = m.table.clone();
@@ -272,7 +279,7 @@ impl Gpu {
         while end < c.len() {
             let np = c.headers[end].n_pieces as u64;
             let n = (end - start + 1) as u64;
-            if (pieces + np) * 32 > lim || n * STATE_BYTES > lim || n * mi * 8 > lim || n > 4_000_000 {
+            if (pieces + np) * bytes::PIECE > lim || n * bytes::LOOP > lim || n * mi * bytes::INTERVAL > lim || n > 4_000_000 {
                 break;
             }
             pieces += np;
@@ -321,13 +328,13 @@ impl Gpu {
             label: None,
             layout: &self.pipeline.get_bind_group_layout(0),
             entries: &[
-                wgpu::BindGroupEntry { binding: 0, resource: b.params.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 1, resource: b.table.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 2, resource: b.headers.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 3, resource: b.pieces.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 4, resource: b.outs.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 5, resource: b.ivs.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 6, resource: b.states.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: binding::PARAMS, resource: b.params.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: binding::TABLE, resource: b.table.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: binding::HEADERS, resource: b.headers.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: binding::PIECES, resource: b.pieces.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: binding::OUTS, resource: b.outs.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: binding::IVS, resource: b.ivs.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: binding::STATES, resource: b.states.as_entire_binding() },
             ],
         });
         let groups = (n as u32).div_ceil(WORKGROUP);
@@ -336,7 +343,7 @@ impl Gpu {
         let max_total = headers.iter().map(|h| h.n_ticks as u64 * (params.warmup as u64 + 1)).max().unwrap_or(0);
         let dispatches = max_total.div_ceil(params.slice as u64).max(1);
         let mut enc = self.device.create_command_encoder(&Default::default());
-        enc.clear_buffer(&b.states, 0, Some(n as u64 * STATE_BYTES));
+        enc.clear_buffer(&b.states, 0, Some(n as u64 * bytes::LOOP));
         {
             // Each dispatch advances every candidate by one slice of ticks;
             // WebGPU orders the dispatches' storage accesses.
@@ -347,8 +354,8 @@ impl Gpu {
                 cp.dispatch_workgroups(gx, gy, 1);
             }
         }
-        let out_bytes = (n * std::mem::size_of::<Out>()) as u64;
-        let iv_bytes = (n * mi * 8) as u64;
+        let out_bytes = n as u64 * bytes::OUT;
+        let iv_bytes = (n * mi) as u64 * bytes::INTERVAL;
         enc.copy_buffer_to_buffer(&b.outs, 0, &b.read_outs, 0, out_bytes);
         enc.copy_buffer_to_buffer(&b.ivs, 0, &b.read_ivs, 0, iv_bytes);
         q.submit([enc.finish()]);

@@ -5,15 +5,19 @@
 
 use std::ops::{Add, Mul, Neg, Sub};
 
+/// Candidates per lane vector.
 pub const LANES: usize = 8;
 
+/// One f32 per candidate of a chunk.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(32))]
 pub struct V(pub [f32; LANES]);
 
 /// Meaning of `fma(a, b, c)`.
 pub trait Arith: Copy + Send + Sync + 'static {
+    /// `fma` rounds once.
     const FUSED: bool;
+    /// `a·b + c` in this mode.
     fn fma(a: f32, b: f32, c: f32) -> f32;
 }
 
@@ -72,10 +76,12 @@ impl Neg for V {
 pub struct M(pub [bool; LANES]);
 
 impl M {
+    /// Some lane is set.
     #[inline(always)]
     pub fn any(self) -> bool {
         self.0.iter().any(|b| *b)
     }
+    /// Lane-wise and.
     #[inline(always)]
     pub fn and(self, o: M) -> M {
         let mut r = [false; LANES];
@@ -87,10 +93,12 @@ impl M {
 }
 
 impl V {
+    /// `x` in every lane.
     #[inline(always)]
     pub fn splat(x: f32) -> V {
         V([x; LANES])
     }
+    /// `f` on every lane.
     #[inline(always)]
     pub fn map(self, f: impl Fn(f32) -> f32) -> V {
         let mut r = [0.0; LANES];
@@ -99,6 +107,7 @@ impl V {
         }
         V(r)
     }
+    /// `f` on every pair of lanes.
     #[inline(always)]
     pub fn zip(self, o: V, f: impl Fn(f32, f32) -> f32) -> V {
         let mut r = [0.0; LANES];
@@ -107,6 +116,7 @@ impl V {
         }
         V(r)
     }
+    /// `a·b + c` per lane in mode `A`.
     #[inline(always)]
     pub fn fma<A: Arith>(a: V, b: V, c: V) -> V {
         let mut r = [0.0; LANES];
@@ -120,18 +130,22 @@ impl V {
     pub fn min(self, o: V) -> V {
         self.zip(o, |a, b| if b < a { b } else { a })
     }
+    /// WGSL `max` on non-NaN inputs.
     #[inline(always)]
     pub fn max(self, o: V) -> V {
         self.zip(o, |a, b| if b > a { b } else { a })
     }
+    /// `|x|` per lane.
     #[inline(always)]
     pub fn abs(self) -> V {
         self.map(f32::abs)
     }
+    /// `floor(x)` per lane.
     #[inline(always)]
     pub fn floor(self) -> V {
         self.map(f32::floor)
     }
+    /// `self > o` per lane.
     #[inline(always)]
     pub fn gt(self, o: V) -> M {
         let mut r = [false; LANES];
@@ -140,6 +154,7 @@ impl V {
         }
         M(r)
     }
+    /// `self ≥ o` per lane.
     #[inline(always)]
     pub fn ge(self, o: V) -> M {
         let mut r = [false; LANES];
@@ -148,6 +163,7 @@ impl V {
         }
         M(r)
     }
+    /// `self < o` per lane.
     #[inline(always)]
     pub fn lt(self, o: V) -> M {
         o.gt(self)
@@ -160,18 +176,5 @@ impl V {
             r[l] = if m.0[l] { t.0[l] } else { f.0[l] };
         }
         V(r)
-    }
-    /// `1/sqrt(x)` for positive normal `x`: integer seed and three Newton steps.
-    #[inline(always)]
-    pub fn rsqrt<A: Arith>(x: V) -> V {
-        let mut y = V([0.0; LANES]);
-        for l in 0..LANES {
-            y.0[l] = f32::from_bits(0x5F37_59DFu32.wrapping_sub(x.0[l].to_bits() >> 1));
-        }
-        for _ in 0..3 {
-            let t = (x * y) * y;
-            y = y * V::fma::<A>(V::splat(-0.5), t, V::splat(1.5));
-        }
-        y
     }
 }

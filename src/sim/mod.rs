@@ -4,9 +4,10 @@
 pub mod backend;
 pub mod batch;
 pub mod gpu;
+pub mod ideal;
 pub mod lanes;
 pub mod reference;
-pub mod spirv;
+mod spirv;
 
 pub use backend::{Backend, Evaluator};
 pub use reference::simulate;
@@ -16,17 +17,24 @@ use serde::Serialize;
 /// Where the energy drawn from the mains went over the measured cycle [J].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Ledger {
+    /// Copper losses `∫ 3/2 R_s (i_d² + i_q²) dt`.
     pub copper_j: f64,
+    /// Friction losses `∫ M_r ω dt`.
     pub friction_j: f64,
+    /// Energy burnt by the brake chopper.
     pub brake_j: f64,
-    /// Changes over the cycle (end − start).
+    /// Change of kinetic energy `½ J ω²` over the cycle (end − start).
     pub kinetic_j: f64,
+    /// Change of potential energy `W`.
     pub potential_j: f64,
+    /// Change of magnetic energy `¾ (L_d i_d² + L_q i_q²)`.
     pub magnetic_j: f64,
+    /// Change of capacitor energy `e`.
     pub capacitor_j: f64,
 }
 
 impl Ledger {
+    /// The sum of the entries: equals the mains energy when the ledger closes.
     pub fn total(&self) -> f64 {
         self.copper_j + self.friction_j + self.brake_j + self.kinetic_j + self.potential_j + self.magnetic_j + self.capacitor_j
     }
@@ -35,40 +43,61 @@ impl Ledger {
 /// Maxima over one interval of the law (spec §7).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct IntervalMax {
+    /// Segment of the law.
     pub segment: usize,
+    /// Interval within the segment.
     pub index: usize,
+    /// Start of the interval within the period [s].
     pub t_start_s: f64,
+    /// End of the interval [s].
     pub t_end_s: f64,
+    /// Peak |M_m| over the interval [N m].
     pub peak_torque_nm: f64,
-    /// 0 where no position tick falls in the interval (`tracking_samples` = 0).
+    /// Max tracking error over the interval [rad]; 0 where no position tick
+    /// falls in it (`tracking_samples` = 0).
     pub max_tracking_error_rad: f64,
+    /// Position ticks in the interval (0 from the batch backends).
     pub tracking_samples: usize,
 }
 
 /// One current tick of the measured cycle, for plots and CSV.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct TraceRow {
+    /// Time within the cycle [s].
     pub t_s: f64,
+    /// Master angle [deg].
     pub master_deg: f64,
+    /// θ* [rad].
     pub theta_ref_rad: f64,
+    /// ω* [rad/s].
     pub omega_ref_rad_s: f64,
+    /// θ [rad].
     pub theta_rad: f64,
+    /// ω [rad/s].
     pub omega_rad_s: f64,
+    /// i_d [A].
     pub id_a: f64,
+    /// i_q [A].
     pub iq_a: f64,
+    /// v_d [V].
     pub vd_v: f64,
+    /// v_q [V].
     pub vq_v: f64,
+    /// M_m [N m].
     pub torque_nm: f64,
     /// Mean power into the inverter over the tick.
     pub p_inverter_w: f64,
     /// Mean power drawn from the mains over the tick.
     pub p_mains_w: f64,
+    /// DC bus voltage [V].
     pub v_bus_v: f64,
 }
 
 impl TraceRow {
+    /// The CSV header of `csv`.
     pub const HEADER: &'static str =
         "t_s,master_deg,theta_ref_rad,omega_ref_rad_s,theta_rad,omega_rad_s,id_a,iq_a,vd_v,vq_v,torque_nm,p_inverter_w,p_mains_w,v_bus_v";
+    /// The row as CSV (9 significant digits).
     pub fn csv(&self) -> String {
         let v = [
             self.t_s,
@@ -95,16 +124,23 @@ impl TraceRow {
 pub struct SimResult {
     /// Mains energy of the measured cycle `E_grid` [J]: the cost.
     pub energy_j: f64,
+    /// Peak |M_m| over the measured cycle [N m].
     pub peak_torque_nm: f64,
+    /// Max |θ* − θ| at the position ticks of the measured cycle [rad].
     pub max_tracking_error_rad: f64,
     /// RMS phase current [A]: `sqrt(mean(i_d² + i_q²) / 2)` (amplitude-invariant d-q).
     pub rms_current_a: f64,
+    /// Where the energy went.
     pub ledger: Ledger,
     /// `E_grid − Σ ledger` [J]: closes to rounding for a correct run.
     pub ledger_residual_j: f64,
+    /// Current ticks per cycle `N`.
     pub ticks_per_cycle: usize,
+    /// Period of the law `T` [s].
     pub period_s: f64,
+    /// Maxima per interval of the law.
     pub intervals: Vec<IntervalMax>,
+    /// One row per tick of the measured cycle, when asked for.
     #[serde(skip)]
     pub trace: Option<Vec<TraceRow>>,
 }

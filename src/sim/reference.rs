@@ -16,6 +16,8 @@ struct Plant<'a> {
 }
 
 impl Plant<'_> {
+    /// Right-hand side: spec §1 eq. 1 (mechanism with friction), spec §2
+    /// (d-q currents), and the integrands of spec §4.
     #[inline]
     fn deriv(&self, x: &State, vd: f64, vq: f64) -> State {
         let mo = &self.m.motor;
@@ -29,7 +31,7 @@ impl Plant<'_> {
         [w, dw, did, diq, id, iq, 1.5 * mo.rs * (id * id + iq * iq), mr * w]
     }
 
-    /// Classical RK4 over one current period in `n_sub` steps, voltages held.
+    /// spec §4: classical RK4 over one current period in `n_sub` steps, voltages held.
     fn step(&self, x: &mut State, vd: f64, vq: f64) {
         let n = self.m.drive.n_sub;
         let h = self.m.drive.t_i / n as f64;
@@ -44,7 +46,7 @@ impl Plant<'_> {
         }
     }
 
-    /// Stored energies: kinetic, potential, magnetic.
+    /// Stored energies (spec §6): kinetic, potential, magnetic.
     fn stored(&self, x: &State) -> (f64, f64, f64) {
         let mp = self.m.mechanism.eval(x[0]);
         let mo = &self.m.motor;
@@ -61,7 +63,7 @@ fn add(x: &State, k: &State, h: f64) -> State {
     y
 }
 
-/// Ticks per cycle, `N = round(T / T_i)`.
+/// Ticks per cycle, `N = round(T / T_i)` (spec §7).
 pub fn ticks_per_cycle(m: &Machine, law: &MotionLaw) -> usize {
     (law.period / m.drive.t_i).round().max(1.0) as usize
 }
@@ -79,7 +81,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
     let e_max = m.bus.e_max();
     let (t_i, t_v) = (d.t_i, d.t_v());
 
-    // Static equilibrium at θ*(0).
+    // spec §6: start at rest in static equilibrium at θ*(0).
     let th0 = law.eval_periodic(0.0).pos;
     let iq0 = m.mechanism.eval(th0).dw / mo.torque_per_iq();
     let mut x: State = [th0, 0.0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0];
@@ -107,6 +109,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
 
     for k in 0..total {
         let t = k as f64 * t_i;
+        // spec §7: the law at t mod T.
         let (cyc, tm) = law.wrap(t);
         let kin = law.eval(tm);
         let th_ref = kin.pos + cyc * law.advance;
@@ -116,7 +119,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
             start = (ek, ep, em, e_cap);
         }
         let iv = if measured { law.interval_of(tm) } else { 0 };
-        // 1. position loop
+        // spec §3 step 1: position loop
         if k % d.pos_every as usize == 0 {
             let err = th_ref - x[0];
             w_ref = d.kp_pos * err + d.kff_pos * kin.vel;
@@ -127,7 +130,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
                 s.tracking_samples += 1;
             }
         }
-        // 2. velocity loop with anti-windup by conditional integration
+        // spec §3 step 2: velocity loop, conditional integration
         if k % d.vel_every as usize == 0 {
             let e = w_ref - x[1];
             let u = d.kp_vel * e + i_v;
@@ -138,7 +141,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
                 i_v += d.ki_vel * e * t_v;
             }
         }
-        // 3. current loops with the voltage circle
+        // spec §3 step 3: current loops and the voltage circle
         let (ed, eq) = (0.0 - x[2], iq_ref - x[3]);
         let (mut vd, mut vq) = (d.kp_cur * ed + i_d_int, d.kp_cur * eq + i_q_int);
         let vn = (vd * vd + vq * vq).sqrt();
@@ -149,11 +152,12 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
             i_d_int += d.ki_cur * ed * t_i;
             i_q_int += d.ki_cur * eq * t_i;
         }
-        // 4. plant over one current period
+        // spec §3 step 4 and §4: the plant over one current period, voltages held
         x[4..8].fill(0.0);
         plant.step(&mut x, vd, vq);
+        // spec §4: energy into the inverter over the tick
         let e_in = 1.5 * (vd * x[4] + vq * x[5]);
-        // 5. bus in energy form
+        // spec §5: DC bus in energy form
         let mut grid = 0.0;
         if e_in > 0.0 {
             let take = e_cap.min(e_in);
@@ -168,6 +172,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
             e_cap = e_max;
         }
         check(&x, k, t + t_i, law, i_max)?;
+        // spec §6-7: sums and maxima over the measured cycle
         if measured {
             e_grid += grid;
             led.copper_j += x[6];

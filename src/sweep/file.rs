@@ -10,6 +10,7 @@ use crate::sim::Backend;
 use serde::Deserialize;
 use std::path::Path;
 
+/// What a sweep does at each point.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Action {
@@ -63,30 +64,45 @@ struct SweepFile {
 /// A loaded sweep.
 #[derive(Clone, Debug)]
 pub struct Sweep {
+    /// Name: the default output folder `out/<name>`.
     pub name: String,
+    /// The base machine.
     pub machine: Machine,
+    /// The base profile.
     pub profile: Profile,
+    /// Baseline only, or baseline and optimum.
     pub action: Action,
+    /// Seed; each point draws its own stream from (seed, index).
     pub seed: u64,
+    /// Backend (the command line's `--backend` overrides).
     pub backend: Backend,
+    /// CMA-ES evaluations per point.
     pub budget: usize,
+    /// Master speeds [rpm].
     pub rpm: Vec<f64>,
+    /// Largest strokes [deg] (`None`: the profile's).
     pub stroke_deg: Vec<Option<f64>>,
+    /// Dwell lengths [master deg] (`None`: the profile's).
     pub dwell_deg: Vec<Option<f64>>,
+    /// Spline degrees.
     pub spline: Vec<SplineDegree>,
+    /// Intervals per move.
     pub intervals: Vec<usize>,
+    /// Limits (default: the motor's torque limit).
     pub limits: Option<Limits>,
     /// The file's text (kept with the results).
     pub text: String,
 }
 
 impl Sweep {
+    /// Load a sweep file; its machine and profile paths are relative to it.
     pub fn from_file(path: &Path) -> Result<Sweep> {
         let text = read(path)?;
         let name = path.display().to_string();
         Sweep::from_toml(Source { file: &name, text: &text }, path.parent())
     }
 
+    /// Parse a sweep from TOML; relative paths from `dir`.
     pub fn from_toml(src: Source, dir: Option<&Path>) -> Result<Sweep> {
         let f: SweepFile = src.parse()?;
         let rel = |p: &str| dir.map_or_else(|| Path::new(p).to_path_buf(), |d| d.join(p));

@@ -23,11 +23,17 @@ pub use file::{Action, Sweep};
 /// One design point.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Point {
+    /// Position in the sweep's fixed order.
     pub index: usize,
+    /// Master speed [rpm].
     pub rpm: f64,
+    /// Largest stroke [deg] (`None`: the profile's).
     pub stroke_deg: Option<f64>,
+    /// Dwell length [master deg] (`None`: the profile's).
     pub dwell_deg: Option<f64>,
+    /// Spline degree.
     pub spline: SplineDegree,
+    /// Intervals per move.
     pub intervals: usize,
 }
 
@@ -42,23 +48,39 @@ impl Point {
 /// The result row of one point (JSON Lines and CSV).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Row {
+    /// Point index.
     pub index: usize,
+    /// The point's key (`Point::key`).
     pub key: String,
+    /// Master speed [rpm].
     pub rpm: f64,
+    /// Largest stroke [deg].
     pub stroke_deg: Option<f64>,
+    /// Dwell length [master deg].
     pub dwell_deg: Option<f64>,
+    /// Spline degree.
     pub spline: String,
+    /// Intervals per move.
     pub intervals: usize,
+    /// Mains energy of the 3-4-5 law [J].
     pub baseline_energy_j: Option<f64>,
+    /// Peak torque of the 3-4-5 law [N m].
     pub baseline_peak_torque_nm: Option<f64>,
+    /// The 3-4-5 law meets the torque limit.
     pub baseline_feasible: Option<bool>,
+    /// Mains energy of the optimal law [J] (f64 reference).
     pub energy_j: Option<f64>,
+    /// Saving against the 3-4-5 law [%].
     pub saving_pct: Option<f64>,
+    /// Peak torque of the optimal law [N m].
     pub peak_torque_nm: Option<f64>,
+    /// Max tracking error of the optimal law [rad].
     pub max_tracking_error_rad: Option<f64>,
+    /// The point's result meets every limit.
     pub feasible: bool,
     /// Why a point is infeasible or failed.
     pub reason: Option<String>,
+    /// Evaluations spent.
     pub evaluations: usize,
     /// The optimal law as a profile file, relative to the output folder.
     pub law_file: Option<String>,
@@ -76,11 +98,14 @@ impl Row {
 /// `--shard K/N`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Shard {
+    /// This shard, 1 ≤ K ≤ N.
     pub k: usize,
+    /// Number of shards.
     pub n: usize,
 }
 
 impl Shard {
+    /// Parse `K/N`.
     pub fn parse(s: &str) -> Result<Shard> {
         let bad = || Error::input(format!("--shard {s}: expected K/N with 1 <= K <= N"));
         let (k, n) = s.split_once('/').ok_or_else(bad)?;
@@ -90,16 +115,23 @@ impl Shard {
         }
         Ok(Shard { k, n })
     }
+    /// The shard runs point `index`.
     pub fn owns(&self, index: usize) -> bool {
         index % self.n == self.k - 1
     }
 }
 
+/// How a sweep runs.
 pub struct RunOptions {
+    /// Output folder.
     pub out: PathBuf,
+    /// Continue a run: skip the points already written.
     pub resume: bool,
+    /// Run only this shard's points.
     pub shard: Option<Shard>,
+    /// No progress output.
     pub quiet: bool,
+    /// Override the sweep file's backend.
     pub backend: Option<Backend>,
     /// Points whose population stages share batch calls.
     pub group: usize,
@@ -181,7 +213,7 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
     let m = &sw.machine;
-    let limit = sw.limits.unwrap_or(Limits { torque_nm: m.motor.m_max, tracking_rad: None, rms_current_a: None });
+    let limit = sw.limits.unwrap_or_else(|| Limits::of_motor(&m.motor));
     let profiles: Vec<Result<Profile>> = group.iter().map(|p| point_profile(&sw.profile, p)).collect();
     // Baselines (the base profile's laws) on the f64 reference.
     let base: Vec<Result<crate::sim::SimResult>> = profiles.par_iter().map(|p| p.as_ref().map_err(|e| e.clone()).and_then(|p| simulate(m, &p.build()?, &SimOptions::default()))).collect();
@@ -223,12 +255,12 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
         for (k, (p, prof)) in group.iter().zip(&profiles).enumerate() {
             if let Ok(prof) = prof {
                 let mut oo = OptOptions::new(p.spline);
-                oo.intervals = p.intervals;
-                oo.backend = backend;
-                oo.cma_budget = sw.budget;
+                oo.problem.intervals = p.intervals;
+                oo.problem.limits = Some(limit);
+                oo.exec.backend = backend;
+                oo.settings.cmaes.budget = sw.budget;
                 // Each point its own stream: results do not depend on grouping or shards.
-                oo.seed = sw.seed.wrapping_mul(1_000_003).wrapping_add(p.index as u64);
-                oo.limits = Some(limit);
+                oo.settings.seed = sw.seed.wrapping_mul(1_000_003).wrapping_add(p.index as u64);
                 jobs.push((prof.clone(), oo));
                 which.push(k);
             }
@@ -262,12 +294,14 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
     Ok(rows)
 }
 
+/// Header of `results.csv`.
 pub const CSV_HEADER: &str = "index,rpm,stroke_deg,dwell_deg,spline,intervals,baseline_energy_j,baseline_peak_torque_nm,baseline_feasible,energy_j,saving_pct,peak_torque_nm,max_tracking_error_rad,feasible,reason,evaluations,seconds,law_file";
 
 fn opt<T: std::fmt::Display>(v: &Option<T>) -> String {
     v.as_ref().map_or(String::new(), |x| x.to_string())
 }
 
+/// The rows as `results.csv`.
 pub fn csv(rows: &[Row]) -> String {
     let mut s = format!("{CSV_HEADER}\n");
     for r in rows {
@@ -355,4 +389,30 @@ pub fn merge(sw: &Sweep, dirs: &[PathBuf]) -> Result<(Vec<Row>, Vec<String>)> {
         )));
     }
     Ok((rows.into_iter().map(|r| r.expect("checked").0).collect(), notes))
+}
+
+/// `merge` into the folder `out`: the point files that are not there yet, the
+/// optimal law files they name (found in any of `dirs`), and the assembled
+/// results and plots. Returns the rows and the merge's notes.
+pub fn merge_into(sw: &Sweep, dirs: &[PathBuf], out: &Path) -> Result<(Vec<Row>, Vec<String>)> {
+    let (rows, notes) = merge(sw, dirs)?;
+    std::fs::create_dir_all(out.join("points")).map_err(|e| Error::io(out, e))?;
+    for r in &rows {
+        let f = point_file(out, r.index);
+        if !f.exists() {
+            write_file(&f, &serde_json::to_string_pretty(r).expect("json"))?;
+        }
+        // The optimal laws travel with their points.
+        if let Some(l) = &r.law_file {
+            let dst = out.join(l);
+            if !dst.exists() {
+                if let Some(src) = dirs.iter().map(|d| d.join(l)).find(|p| p.exists()) {
+                    let text = std::fs::read_to_string(&src).map_err(|e| Error::io(&src, e))?;
+                    write_file(&dst, &text)?;
+                }
+            }
+        }
+    }
+    write_results(out, sw, &rows)?;
+    Ok((rows, notes))
 }

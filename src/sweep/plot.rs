@@ -11,6 +11,7 @@ fn first_slice(rows: &[Row]) -> Vec<&Row> {
     rows.iter().filter(|r| r.spline == r0.spline && r.intervals == r0.intervals && r.dwell_deg == r0.dwell_deg).collect()
 }
 
+/// The saving over speed × stroke as an SVG map (infeasible cells marked, starred where the 3-4-5 law breaks the torque limit).
 pub fn saving_map(name: &str, rows: &[Row]) -> String {
     let sel = first_slice(rows);
     let mut xs: Vec<f64> = sel.iter().map(|r| r.rpm).collect();
@@ -55,6 +56,7 @@ pub fn saving_map(name: &str, rows: &[Row]) -> String {
     s
 }
 
+/// Baseline and optimal energy against speed, as SVG.
 pub fn energy_vs_speed(name: &str, rows: &[Row]) -> String {
     let Some(r0) = rows.first() else { return Figure { title: name.into(), x_label: "master speed [rpm]".into(), panels: vec![] }.render() };
     let same = |r: &&Row| r.stroke_deg == r0.stroke_deg && r.dwell_deg == r0.dwell_deg;

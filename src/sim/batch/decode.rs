@@ -1,0 +1,95 @@
+//! Decoding what the kernels wrote: `BatchOut` per candidate back to SI f64
+//! `SimResult`s (or a divergence error), and bit-for-bit comparison of two runs.
+
+use super::layout::{Out, STATUS_NONFINITE, STATUS_OK};
+use super::prepare::Candidates;
+use crate::error::{Error, Result};
+use crate::sim::{IntervalMax, Ledger, SimResult};
+
+
+/// Output of a batch: one `Out` per candidate and `max_intervals` pairs
+/// (peak torque, max tracking error) per candidate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BatchOut {
+    /// One result per candidate.
+    pub out: Vec<Out>,
+    /// (peak torque [N m], max tracking error [rad]) per interval, `max_intervals` per candidate.
+    pub intervals: Vec<[f32; 2]>,
+    /// Interval slots per candidate.
+    pub max_intervals: usize,
+}
+
+impl BatchOut {
+    /// Every output bit of candidates, for equality checks: (index, field) of the
+    /// first difference and the count of differing candidates.
+    pub fn mismatches(&self, o: &BatchOut) -> (usize, Option<(usize, &'static str)>) {
+        const F: [&str; 13] = [
+            "status", "tick", "energy", "peak_torque", "max_track", "rms_current", "copper", "friction", "brake", "kinetic", "potential", "magnetic",
+            "capacitor",
+        ];
+        let mut count = 0;
+        let mut first = None;
+        for i in 0..self.out.len().min(o.out.len()) {
+            let a: &[u32] = bytemuck::cast_slice(std::slice::from_ref(&self.out[i]));
+            let b: &[u32] = bytemuck::cast_slice(std::slice::from_ref(&o.out[i]));
+            let mut diff = a[..13].iter().zip(&b[..13]).position(|(x, y)| x != y).map(|f| F[f]);
+            if diff.is_none() {
+                let (ia, ib) = (&self.intervals[i * self.max_intervals..(i + 1) * self.max_intervals], &o.intervals[i * o.max_intervals..(i + 1) * o.max_intervals]);
+                if ia.iter().zip(ib).any(|(x, y)| x[0].to_bits() != y[0].to_bits() || x[1].to_bits() != y[1].to_bits()) {
+                    diff = Some("intervals");
+                }
+            }
+            if let Some(f) = diff {
+                count += 1;
+                first.get_or_insert((i, f));
+            }
+        }
+        count += self.out.len().abs_diff(o.out.len());
+        (count, first)
+    }
+
+    /// One candidate's result in SI f64, or its divergence as an error.
+    pub fn result(&self, i: usize, cands: &Candidates) -> Result<SimResult> {
+        let o = &self.out[i];
+        let h = &cands.headers[i];
+        if o.status != STATUS_OK {
+            let what = if o.status == STATUS_NONFINITE { "a state became non-finite" } else { "current beyond 10x the limit" };
+            return Err(Error::Diverged(format!("candidate {i}: {what} at tick {} (t = {:.6} s)", o.tick, o.tick as f64 * h.period as f64 / h.n_ticks as f64)));
+        }
+        let ledger = Ledger {
+            copper_j: o.copper as f64,
+            friction_j: o.friction as f64,
+            brake_j: o.brake as f64,
+            kinetic_j: o.kinetic as f64,
+            potential_j: o.potential as f64,
+            magnetic_j: o.magnetic as f64,
+            capacitor_j: o.capacitor as f64,
+        };
+        let iv = &self.intervals[i * self.max_intervals..];
+        let intervals = cands.intervals[i]
+            .iter()
+            .enumerate()
+            .map(|(k, it)| IntervalMax {
+                segment: it.segment,
+                index: it.index,
+                t_start_s: it.t_start,
+                t_end_s: it.t_end,
+                peak_torque_nm: iv[k][0] as f64,
+                max_tracking_error_rad: iv[k][1] as f64,
+                tracking_samples: 0,
+            })
+            .collect();
+        Ok(SimResult {
+            energy_j: o.energy as f64,
+            peak_torque_nm: o.peak_torque as f64,
+            max_tracking_error_rad: o.max_track as f64,
+            rms_current_a: o.rms_current as f64,
+            ledger_residual_j: o.energy as f64 - ledger.total(),
+            ledger,
+            ticks_per_cycle: h.n_ticks as usize,
+            period_s: h.period as f64,
+            intervals,
+            trace: None,
+        })
+    }
+}

@@ -1,0 +1,432 @@
+//! The CPU batch kernel: `shaders/cycle.wgsl` written for lane vectors.
+//!
+//! This file holds only the functions mirrored in the WGSL, in the same order
+//! and with the same names: `rsqrt_step`, `rsqrt`, `table_index`, `mech`,
+//! `potential`, `S`, `deriv`, `axpy`, `rk4_combine`, `stored`, `law`,
+//! `is_finite`, and the entry point `cycle`. A WGSL invocation is one lane
+//! here; where WGSL writes `if (c) { … }` for its one candidate, this kernel
+//! writes a per-lane `select` or a loop over lanes. Differences that change no
+//! value: the table cell cache of `mech` (consecutive RK4 stages reuse their
+//! cell's loads) and one long tick loop instead of dispatch slices.
+//!
+//! Spec tags (`spec §N`) name the section of `../shared/spec/virtual-prototype.md`
+//! that each step implements.
+
+use super::layout::{Header, Out, Params, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
+use super::prepare::{BatchMachine, Candidates};
+use crate::sim::lanes::{Arith, LANES, M, V};
+use bytemuck::Zeroable;
+
+/// One Newton step of `1/sqrt(x)` from `y`.
+#[inline(always)]
+fn rsqrt_step<A: Arith>(x: V, y: V) -> V {
+    let t = (x * y) * y;
+    y * V::fma::<A>(V::splat(-0.5), t, V::splat(1.5))
+}
+
+/// `1/sqrt(x)` for positive normal `x`: integer seed and three Newton steps.
+#[inline(always)]
+fn rsqrt<A: Arith>(x: V) -> V {
+    let mut y = V([0.0; LANES]);
+    for l in 0..LANES {
+        y.0[l] = f32::from_bits(0x5F37_59DFu32.wrapping_sub(x.0[l].to_bits() >> 1));
+    }
+    rsqrt_step::<A>(x, rsqrt_step::<A>(x, rsqrt_step::<A>(x, y)))
+}
+
+/// Table index of `fl = floor(x)` modulo the node count (a power of two):
+/// `fl + 1.5·2^23` lies in [2^23, 2^24) for |fl| < 2^22, where the mantissa
+/// bits hold `fl + 2^22` exactly, and 2^22 is a multiple of the node count. No
+/// float→int conversion, so no saturation rules to mirror.
+#[inline(always)]
+fn table_index(fl: f32, mask: u32) -> usize {
+    ((fl + 12_582_912.0).to_bits() & mask) as usize
+}
+
+/// The table cell each lane used last, as lane vectors: consecutive RK4
+/// stages nearly always fall in the same cell, and reusing its values skips
+/// the per-lane loads (the values, hence the bits, are the same). CPU only.
+#[derive(Clone, Copy)]
+struct Cell {
+    idx: [u32; LANES],
+    val: [V; 4],
+    del: [V; 4],
+}
+
+impl Default for Cell {
+    fn default() -> Self {
+        Cell { idx: [u32::MAX; LANES], val: [V::splat(0.0); 4], del: [V::splat(0.0); 4] }
+    }
+}
+
+/// spec §1 (tabulated): the first `Q` of `[1/J, J', dW/dθ, J]` at `th`,
+/// linearly interpolated (three table entries per node).
+#[inline(always)]
+fn mech<A: Arith, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V, cache: &mut Cell) -> [V; Q] {
+    let x = th * V::splat(p.tab_scale);
+    let fl = x.floor();
+    let u = x - fl;
+    let mask = p.tab_n - 1;
+    debug_assert_eq!(tab.len(), 3 * p.tab_n as usize);
+    let mut idx = [0u32; LANES];
+    let mut changed = false;
+    for l in 0..LANES {
+        idx[l] = table_index(fl.0[l], mask) as u32;
+        changed |= idx[l] != cache.idx[l];
+    }
+    if !changed {
+        return std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]));
+    }
+    for l in 0..LANES {
+        let i = idx[l] as usize;
+        if cache.idx[l] != i as u32 {
+            cache.idx[l] = i as u32;
+            // SAFETY: i ≤ mask = tab_n − 1 and tab.len() == 3 tab_n (BatchMachine::with_table).
+            let (val, del) = unsafe { (tab.get_unchecked(3 * i), tab.get_unchecked(3 * i + 1)) };
+            for q in 0..4 {
+                cache.val[q].0[l] = val[q];
+                cache.del[q].0[l] = del[q];
+            }
+        }
+    }
+    std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]))
+}
+
+/// spec §1: `W` at `th`, from the third table entry of each node.
+#[inline(always)]
+fn potential<A: Arith>(p: &Params, tab: &[[f32; 4]], th: V) -> V {
+    let x = th * V::splat(p.tab_scale);
+    let fl = x.floor();
+    let u = x - fl;
+    let mut r = V::splat(0.0);
+    for l in 0..LANES {
+        let w = tab[3 * table_index(fl.0[l], p.tab_n - 1) + 2];
+        r.0[l] = A::fma(u.0[l], w[1], w[0]);
+    }
+    r
+}
+
+/// Plant state (spec §4): θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²),
+/// friction energy. WGSL `struct S` has the fields `th, w, id, iq, qd, qq, cu,
+/// fr`; here they are lanes vectors at these indices (`x[QD]` is WGSL's `x.qd`).
+/// An array, not a struct: with named struct fields LLVM's SLP vectoriser split
+/// the RK4 updates into 128-bit pieces and spilled, and the kernel ran at 45 %
+/// of this speed (measured, `cargo bench --bench batch`).
+type S = [V; 8];
+const TH: usize = 0;
+const W: usize = 1;
+const ID: usize = 2;
+const IQ: usize = 3;
+const QD: usize = 4;
+const QQ: usize = 5;
+const CU: usize = 6;
+const FR: usize = 7;
+
+/// Right-hand side of the plant: spec §1 eq. 1 (mechanism with friction) and
+/// spec §2 (d-q currents), plus the integrands of spec §4.
+#[inline(always)]
+fn deriv<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S, vd: V, vq: V, cell: &mut Cell) -> S {
+    let th = x[TH];
+    let w = x[W];
+    let id = x[ID];
+    let iq = x[IQ];
+    let [inv_j, dj, dw] = mech::<A, 3>(p, tab, th, cell);
+    let tm = V::fma::<A>(V::splat(p.k_rel), id, V::splat(p.k_lambda)) * iq;
+    let wc = (w * V::splat(p.fr_inv_weps)).max(V::splat(-1.0)).min(V::splat(1.0));
+    let mr = V::fma::<A>(V::splat(p.fr_b), w, V::splat(p.fr_mc) * wc);
+    let mut f = (tm - mr) - dw;
+    f = V::fma::<A>(V::splat(-0.5) * dj, w * w, f);
+    let dwdt = f * inv_j;
+    let did = V::fma::<A>(V::splat(p.plq_ld) * w, iq, V::fma::<A>(-V::splat(p.r_ld), id, vd * V::splat(p.inv_ld)));
+    let diq = V::fma::<A>(-V::splat(p.p_lq) * w, V::fma::<A>(V::splat(p.ld), id, V::splat(p.lambda)), V::fma::<A>(-V::splat(p.r_lq), iq, vq * V::splat(p.inv_lq)));
+    // ∫(i_d² + i_q²): the 3/2 R_s factor is applied per tick, since a factor
+    // common to all RK4 stages invites a GPU compiler to factor it out (NIR does).
+    let isq = V::fma::<A>(id, id, iq * iq);
+    // [TH, W, ID, IQ, QD, QQ, CU, FR]
+    [w, dwdt, did, diq, id, iq, isq, mr * w]
+}
+
+/// `x + h k`, field for field.
+#[inline(always)]
+fn axpy<A: Arith>(x: &S, k: &S, h: V) -> S {
+    let mut y = *x;
+    for i in 0..8 {
+        y[i] = V::fma::<A>(k[i], h, x[i]);
+    }
+    y
+}
+
+/// spec §4: the RK4 update `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
+#[inline(always)]
+fn rk4_combine<A: Arith>(p: &Params, x: V, k1: V, k2: V, k3: V, k4: V) -> V {
+    let s = V::fma::<A>(V::splat(2.0), k2 + k3, k1 + k4);
+    V::fma::<A>(V::splat(p.h_sixth), s, x)
+}
+
+/// Stored energies of a state (spec §6): kinetic `½Jω²`, potential `W`,
+/// magnetic `¾(L_d i_d² + L_q i_q²)`. WGSL `struct Stored`.
+#[derive(Clone, Copy)]
+struct Stored {
+    kin: V,
+    pot: V,
+    mag: V,
+}
+
+#[inline(always)]
+fn stored<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S) -> Stored {
+    let [_, _, _, jm] = mech::<A, 4>(p, tab, x[TH], &mut Cell::default());
+    let wp = potential::<A>(p, tab, x[TH]);
+    let ek = (V::splat(0.5) * jm) * (x[W] * x[W]);
+    let em = V::fma::<A>(V::splat(p.m_ld) * x[ID], x[ID], (V::splat(p.m_lq) * x[IQ]) * x[IQ]);
+    Stored { kin: ek, pot: wp, mag: em }
+}
+
+/// The law at `t` (spec §7: evaluated at `t mod T`): θ*, ω* and the piece
+/// (interval) index per lane; `cur` is each lane's piece cursor, moved forward
+/// (ticks come in time order) or back to the first piece at a new cycle.
+#[inline(always)]
+fn law<A: Arith>(c: &Candidates, hd: &[Header], period: V, inv_period: V, advance: V, t: V, cur: &mut [u32; LANES]) -> (V, V, [u32; LANES]) {
+    let cyc = (t * inv_period).floor();
+    let mut tm = V::fma::<A>(-cyc, period, t);
+    let mut cy = cyc;
+    let neg = tm.lt(V::splat(0.0));
+    tm = V::select(tm, tm + period, neg);
+    cy = V::select(cy, cy - V::splat(1.0), neg);
+    let ge = tm.ge(period);
+    tm = V::select(tm, tm - period, ge);
+    cy = V::select(cy, cy + V::splat(1.0), ge);
+    let mut th = V::splat(0.0);
+    let mut om = V::splat(0.0);
+    let mut idx = [0u32; LANES];
+    for l in 0..LANES {
+        let h = &hd[l];
+        let end = h.first_piece + h.n_pieces;
+        let mut k = cur[l];
+        if tm.0[l] < c.pieces[k as usize].t_start {
+            k = h.first_piece;
+        }
+        while k + 1 < end && tm.0[l] >= c.pieces[k as usize + 1].t_start {
+            k += 1;
+        }
+        cur[l] = k;
+        let pc = &c.pieces[k as usize];
+        let u = (tm.0[l] - pc.t_start) * pc.inv_h;
+        let cf = &pc.c;
+        let pos = A::fma(A::fma(A::fma(A::fma(A::fma(cf[5], u, cf[4]), u, cf[3]), u, cf[2]), u, cf[1]), u, cf[0]);
+        let dpos = A::fma(A::fma(A::fma(A::fma(5.0 * cf[5], u, 4.0 * cf[4]), u, 3.0 * cf[3]), u, 2.0 * cf[2]), u, cf[1]);
+        th.0[l] = A::fma(cy.0[l], advance.0[l], pos);
+        om.0[l] = dpos * pc.inv_h;
+        idx[l] = k - h.first_piece;
+    }
+    (th, om, idx)
+}
+
+/// Exponent bits all ones: inf or NaN.
+#[inline(always)]
+fn is_finite(v: f32) -> bool {
+    const EXP: u32 = 0x7F80_0000;
+    v.to_bits() & EXP != EXP
+}
+
+/// One machine cycle (warm-up and measured, spec §6) for the `LANES`
+/// candidates from `first` (WGSL `main`, one invocation per lane).
+#[inline(always)]
+pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+    let p = &bm.params;
+    let tab = &bm.table[..];
+    let live = o.len();
+    // Per-lane candidate data; unused lanes repeat the last candidate.
+    let hd: Vec<Header> = (0..LANES).map(|l| c.headers[first + l.min(live - 1)]).collect();
+    let n_ticks: Vec<u32> = hd.iter().map(|h| h.n_ticks).collect();
+    let total: Vec<u32> = n_ticks.iter().map(|n| n * (p.warmup + 1)).collect();
+    let first_measured: Vec<u32> = n_ticks.iter().map(|n| n * p.warmup).collect();
+    let max_total = *total.iter().max().unwrap();
+    let period = V(std::array::from_fn(|l| hd[l].period));
+    let inv_period = V(std::array::from_fn(|l| hd[l].inv_period));
+    let advance = V(std::array::from_fn(|l| hd[l].advance));
+    let mut cur: [u32; LANES] = std::array::from_fn(|l| hd[l].first_piece);
+
+    // spec §6: start at rest in static equilibrium at θ*(0).
+    let (th0, _, _) = law::<A>(c, &hd, period, inv_period, advance, V::splat(0.0), &mut cur);
+    let [_, _, dw0] = mech::<A, 3>(p, tab, th0, &mut Cell::default());
+    let iq0 = dw0 * V::splat(p.inv_k_lambda);
+    let z = V::splat(0.0);
+    let mut x: S = [z; 8];
+    x[TH] = th0;
+    x[IQ] = iq0;
+    let mut i_v = iq0;
+    let mut i_d_int = z;
+    let mut i_q_int = V::splat(p.rs) * iq0;
+    let mut w_ref = z;
+    let mut iq_ref = iq0;
+    let mut e_cap = z;
+    let mut e_grid = z;
+    let mut copper = z;
+    let mut friction = z;
+    let mut brake = z;
+    let mut peak = z;
+    let mut track = z;
+    let mut i2 = z;
+    let mut start = Stored { kin: z, pot: z, mag: z };
+    let mut start_cap = z;
+    let mut status = [STATUS_OK; LANES];
+    let mut tick_out = [0u32; LANES];
+    let mut ivl = vec![[0f32; 2]; LANES * mi];
+    let mut cell = Cell::default();
+    let h = V::splat(p.h);
+    let hh = V::splat(p.h_half);
+
+    for k in 0..max_total {
+        // Lanes still running: inside their own tick count and not diverged.
+        let run = M(std::array::from_fn(|l| k < total[l] && status[l] == STATUS_OK));
+        if !run.any() {
+            break;
+        }
+        let meas = M(std::array::from_fn(|l| run.0[l] && k >= first_measured[l]));
+        let t = V::splat(k as f32) * V::splat(p.t_i);
+        let (th_ref, om_ref, idx) = law::<A>(c, &hd, period, inv_period, advance, t, &mut cur);
+        if (0..LANES).any(|l| k == first_measured[l]) {
+            let st = stored::<A>(p, tab, &x);
+            for l in 0..LANES {
+                if k == first_measured[l] {
+                    start.kin.0[l] = st.kin.0[l];
+                    start.pot.0[l] = st.pot.0[l];
+                    start.mag.0[l] = st.mag.0[l];
+                    start_cap.0[l] = e_cap.0[l];
+                }
+            }
+        }
+        // spec §3 step 1: position loop
+        if k % p.pos_every == 0 {
+            let err = th_ref - x[TH];
+            w_ref = V::fma::<A>(V::splat(p.kp_pos), err, V::splat(p.kff_pos) * om_ref);
+            let ae = err.abs();
+            track = V::select(track, track.max(ae), meas);
+            for l in 0..LANES {
+                if meas.0[l] {
+                    let s = &mut ivl[l * mi + idx[l] as usize];
+                    s[1] = if ae.0[l] > s[1] { ae.0[l] } else { s[1] };
+                }
+            }
+        }
+        // spec §3 step 2: velocity loop, conditional integration
+        if k % p.vel_every == 0 {
+            let e = w_ref - x[W];
+            let u = V::fma::<A>(V::splat(p.kp_vel), e, i_v);
+            let sat = u.abs().gt(V::splat(p.i_max));
+            let lim = V::select(V::splat(-p.i_max), V::splat(p.i_max), u.gt(V::splat(0.0)));
+            iq_ref = V::select(u, lim, sat);
+            i_v = V::select(V::fma::<A>(V::splat(p.ki_vel_tv), e, i_v), i_v, sat);
+        }
+        // spec §3 step 3: current loops and the voltage circle
+        let ed = -x[ID];
+        let eq = iq_ref - x[IQ];
+        let mut vd = V::fma::<A>(V::splat(p.kp_cur), ed, i_d_int);
+        let mut vq = V::fma::<A>(V::splat(p.kp_cur), eq, i_q_int);
+        let v2 = V::fma::<A>(vd, vd, vq * vq);
+        let over = v2.gt(V::splat(p.v_lim2));
+        let sc = V::splat(p.v_lim) * rsqrt::<A>(V::select(V::splat(1.0), v2, over));
+        vd = V::select(vd, vd * sc, over);
+        vq = V::select(vq, vq * sc, over);
+        i_d_int = V::select(V::fma::<A>(V::splat(p.ki_cur_ti), ed, i_d_int), i_d_int, over);
+        i_q_int = V::select(V::fma::<A>(V::splat(p.ki_cur_ti), eq, i_q_int), i_q_int, over);
+        // spec §3 step 4 and §4: the plant by RK4, n_sub steps, voltages held
+        let x_old = x;
+        x[QD] = z;
+        x[QQ] = z;
+        x[CU] = z;
+        x[FR] = z;
+        for _ in 0..p.n_sub {
+            let k1 = deriv::<A>(p, tab, &x, vd, vq, &mut cell);
+            let k2 = deriv::<A>(p, tab, &axpy::<A>(&x, &k1, hh), vd, vq, &mut cell);
+            let k3 = deriv::<A>(p, tab, &axpy::<A>(&x, &k2, hh), vd, vq, &mut cell);
+            let k4 = deriv::<A>(p, tab, &axpy::<A>(&x, &k3, h), vd, vq, &mut cell);
+            for q in 0..8 {
+                x[q] = rk4_combine::<A>(p, x[q], k1[q], k2[q], k3[q], k4[q]);
+            }
+        }
+        // spec §4: energy into the inverter over the tick
+        let e_in = V::splat(1.5) * V::fma::<A>(vd, x[QD], vq * x[QQ]);
+        // spec §5: DC bus in energy form
+        let pos_in = e_in.gt(z);
+        let take = e_cap.min(e_in);
+        let e_cap_a = e_cap - take;
+        let grid = V::select(z, e_in - take, pos_in);
+        let mut e_cap_n = V::select(e_cap - e_in, e_cap_a, pos_in);
+        let br_on = e_cap_n.gt(V::splat(p.e_max));
+        let br = V::select(z, e_cap_n - V::splat(p.e_max), br_on);
+        e_cap_n = V::select(e_cap_n, V::splat(p.e_max), br_on);
+        // Divergence: a non-finite state or |i|² beyond (10 i_max)².
+        let i_sq = V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]);
+        let xs = &x;
+        let mut bad = false;
+        for l in 0..LANES {
+            let nonfinite = xs.iter().chain(std::iter::once(&e_cap_n)).any(|v| !is_finite(v.0[l]));
+            bad |= nonfinite | (i_sq.0[l] > p.i_lim2);
+        }
+        if bad {
+            for l in 0..LANES {
+                if !run.0[l] {
+                    continue;
+                }
+                let finite = xs.iter().all(|v| is_finite(v.0[l])) && is_finite(e_cap_n.0[l]);
+                if !finite {
+                    status[l] = STATUS_NONFINITE;
+                    tick_out[l] = k;
+                } else if i_sq.0[l] > p.i_lim2 {
+                    status[l] = STATUS_OVERCURRENT;
+                    tick_out[l] = k;
+                }
+            }
+        }
+        // A lane that diverged at this tick stops here, before its sums (the
+        // WGSL invocation breaks out of its loop at the same point).
+        let ok = M(std::array::from_fn(|l| run.0[l] && status[l] == STATUS_OK));
+        let meas = meas.and(ok);
+        for q in 0..8 {
+            x[q] = V::select(x_old[q], x[q], run);
+        }
+        e_cap = V::select(e_cap, e_cap_n, ok);
+        // spec §6-7: sums and maxima over the measured cycle
+        let tq = (V::fma::<A>(V::splat(p.k_rel), x[ID], V::splat(p.k_lambda)) * x[IQ]).abs();
+        e_grid = V::select(e_grid, e_grid + grid, meas);
+        copper = V::select(copper, V::fma::<A>(V::splat(p.k15r), x[CU], copper), meas);
+        friction = V::select(friction, friction + x[FR], meas);
+        brake = V::select(brake, brake + br, meas);
+        peak = V::select(peak, peak.max(tq), meas);
+        i2 = V::select(i2, i2 + i_sq, meas);
+        for l in 0..LANES {
+            if meas.0[l] {
+                let s = &mut ivl[l * mi + idx[l] as usize];
+                s[0] = if tq.0[l] > s[0] { tq.0[l] } else { s[0] };
+            }
+        }
+    }
+    let st = stored::<A>(p, tab, &x);
+    for l in 0..live {
+        // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
+        let ms = i2.0[l] * hd[l].inv_2n;
+        let rms = if ms > 0.0 { ms * rsqrt::<A>(V::splat(ms)).0[0] } else { 0.0 };
+        o[l] = if status[l] != STATUS_OK {
+            Out { status: status[l], tick: tick_out[l], ..Out::zeroed() }
+        } else {
+            Out {
+                status: status[l],
+                tick: tick_out[l],
+                energy: e_grid.0[l],
+                peak_torque: peak.0[l],
+                max_track: track.0[l],
+                rms_current: rms,
+                copper: copper.0[l],
+                friction: friction.0[l],
+                brake: brake.0[l],
+                kinetic: st.kin.0[l] - start.kin.0[l],
+                potential: st.pot.0[l] - start.pot.0[l],
+                magnetic: st.mag.0[l] - start.mag.0[l],
+                capacitor: e_cap.0[l] - start_cap.0[l],
+                _pad: [0.0; 3],
+            }
+        };
+        iv[l * mi..(l + 1) * mi].copy_from_slice(&ivl[l * mi..(l + 1) * mi]);
+    }
+}

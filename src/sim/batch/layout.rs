@@ -1,0 +1,289 @@
+//! The layout shared by the host, the CPU kernel and `shaders/cycle.wgsl`:
+//! `#[repr(C)]` + bytemuck structs whose WGSL twins have the same field names
+//! in the same order (`tests/batch.rs` checks sizes and offsets against the
+//! shader's text), the status codes, and the bindings of the GPU kernel.
+
+use bytemuck::{Pod, Zeroable};
+
+/// Machine constants of the kernel, all derived on the host in f64 and rounded
+/// once (`BatchMachine::with_table`). WGSL `struct Params`. Symbols as in the
+/// spec: `p` pole pairs, `λ_m` flux linkage, `h = T_i / n_sub` the RK4 step.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct Params {
+    /// Nodes of the mechanism table over one turn (a power of two).
+    pub tab_n: u32,
+    /// RK4 sub-steps per current period `n_sub` (spec §4).
+    pub n_sub: u32,
+    /// `T_p / T_i`: a position tick every this many current ticks (spec §3).
+    pub pos_every: u32,
+    /// `T_v / T_i`: a velocity tick every this many current ticks (spec §3).
+    pub vel_every: u32,
+    /// `tab_n / 2π` [1/rad]: table nodes per radian.
+    pub tab_scale: f32,
+    /// Viscous friction `b` [N m s/rad] (spec §1).
+    pub fr_b: f32,
+    /// Coulomb friction `M_c` [N m] (spec §1).
+    pub fr_mc: f32,
+    /// `1/ω_ε` [s/rad]: inverse regularisation speed of the Coulomb term (spec §1).
+    pub fr_inv_weps: f32,
+    /// `3/2·p·λ_m` [N m/A]: torque per q-axis ampere (spec §2).
+    pub k_lambda: f32,
+    /// `3/2·p·(L_d − L_q)` [N m/A²]: reluctance torque factor (spec §2).
+    pub k_rel: f32,
+    /// `1/(3/2·p·λ_m)` [A/(N m)], for the static equilibrium (spec §6).
+    pub inv_k_lambda: f32,
+    /// `1/L_d` [1/H].
+    pub inv_ld: f32,
+    /// `R_s/L_d` [1/s].
+    pub r_ld: f32,
+    /// `p·L_q/L_d` [1].
+    pub plq_ld: f32,
+    /// `1/L_q` [1/H].
+    pub inv_lq: f32,
+    /// `R_s/L_q` [1/s].
+    pub r_lq: f32,
+    /// `p/L_q` [1/H].
+    pub p_lq: f32,
+    /// `L_d` [H].
+    pub ld: f32,
+    /// `λ_m = √2 K_t/(3p)` [Wb] (spec §2).
+    pub lambda: f32,
+    /// `3/2·R_s` [Ω]: copper power per `i_d² + i_q²` (spec §6).
+    pub k15r: f32,
+    /// `3/4·L_d` [H]: magnetic energy per `i_d²` (spec §6).
+    pub m_ld: f32,
+    /// `3/4·L_q` [H]: magnetic energy per `i_q²` (spec §6).
+    pub m_lq: f32,
+    /// `R_s` [Ω], for `I_q = R_s i_q` at the static equilibrium (spec §6).
+    pub rs: f32,
+    /// `i_max = M_max/(3/2·p·λ_m)` [A]: the q-current limit (spec §3 step 2).
+    pub i_max: f32,
+    /// `(10·i_max)²` [A²]: beyond it a candidate has diverged.
+    pub i_lim2: f32,
+    /// `K_P^p` [1/s]: position gain (spec §3 step 1).
+    pub kp_pos: f32,
+    /// `K_FF^p` [1]: velocity feed-forward (spec §3 step 1).
+    pub kff_pos: f32,
+    /// `K_P^v` [A s/rad]: velocity gain (spec §3 step 2).
+    pub kp_vel: f32,
+    /// `K_I^v·T_v` [A s/rad]: velocity integrator increment per rad/s of error.
+    pub ki_vel_tv: f32,
+    /// `K_P^dq` [V/A]: current gain (spec §3 step 3).
+    pub kp_cur: f32,
+    /// `K_I^dq·T_i` [V/A]: current integrator increment per ampere of error.
+    pub ki_cur_ti: f32,
+    /// `T_i` [s]: current period, one tick.
+    pub t_i: f32,
+    /// `h = T_i/n_sub` [s]: RK4 step (spec §4).
+    pub h: f32,
+    /// `h/2` [s].
+    pub h_half: f32,
+    /// `h/6` [s].
+    pub h_sixth: f32,
+    /// `v_lim = v̄_dc/√3` [V]: the voltage circle (spec §3 step 3).
+    pub v_lim: f32,
+    /// `v_lim²` [V²].
+    pub v_lim2: f32,
+    /// `e_max = ½C(v_brake² − v̄_dc²)` [J]: where the brake clamps (spec §5).
+    pub e_max: f32,
+    /// Warm-up cycles before the measured one (spec §6).
+    pub warmup: u32,
+    /// Candidates of this dispatch (set per GPU chunk).
+    pub n_candidates: u32,
+    /// Interval slots per candidate in the `ivs` buffer.
+    pub max_intervals: u32,
+    /// Ticks per GPU dispatch (see cycle.wgsl); the CPU kernel ignores it.
+    pub slice: u32,
+    /// Pads the uniform to 16-byte units.
+    pub _pad: [u32; 2],
+}
+
+/// One candidate's cycle. WGSL `struct Header`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct Header {
+    /// Index of the candidate's first `Piece`.
+    pub first_piece: u32,
+    /// Pieces (intervals) of the law over one period.
+    pub n_pieces: u32,
+    /// Ticks per cycle `N = round(T/T_i)` (spec §7).
+    pub n_ticks: u32,
+    /// Padding.
+    pub _pad0: u32,
+    /// Period `T` of the law [s].
+    pub period: f32,
+    /// `1/T` [1/s].
+    pub inv_period: f32,
+    /// Slave advance per cycle [rad] (0, or whole turns).
+    pub advance: f32,
+    /// `1/(2N)`, for the RMS current.
+    pub inv_2n: f32,
+}
+
+/// One polynomial piece (one interval of the law): `θ = Σ c_k u^k` [rad],
+/// `u = (t − t_start)·inv_h`. WGSL `struct Piece`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct Piece {
+    /// Coefficients in the normalised variable `u ∈ [0, 1)` [rad].
+    pub c: [f32; 6],
+    /// Start of the piece within the period [s].
+    pub t_start: f32,
+    /// `1/duration` [1/s].
+    pub inv_h: f32,
+}
+
+/// A candidate that ran its cycle to the end.
+pub const STATUS_OK: u32 = 0;
+/// A state became inf or NaN.
+pub const STATUS_NONFINITE: u32 = 1;
+/// `|i|` beyond 10 `i_max`.
+pub const STATUS_OVERCURRENT: u32 = 2;
+
+/// What the kernel writes per candidate (f32, SI). WGSL `struct Out`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct Out {
+    /// `STATUS_*`.
+    pub status: u32,
+    /// Tick of the divergence (0 when ok).
+    pub tick: u32,
+    /// Mains energy `E_grid` of the measured cycle [J] (spec §6).
+    pub energy: f32,
+    /// Peak `|M_m|` [N m].
+    pub peak_torque: f32,
+    /// Max `|θ* − θ|` at position ticks [rad].
+    pub max_track: f32,
+    /// RMS phase current [A].
+    pub rms_current: f32,
+    /// Copper energy [J].
+    pub copper: f32,
+    /// Friction energy [J].
+    pub friction: f32,
+    /// Brake energy [J].
+    pub brake: f32,
+    /// Change of kinetic energy over the cycle [J].
+    pub kinetic: f32,
+    /// Change of potential energy [J].
+    pub potential: f32,
+    /// Change of magnetic energy [J].
+    pub magnetic: f32,
+    /// Change of capacitor energy [J].
+    pub capacitor: f32,
+    /// Padding to 64 bytes.
+    pub _pad: [f32; 3],
+}
+
+/// Everything the tick loop carries from one GPU dispatch to the next
+/// (WGSL `struct Loop`): the host sizes the `states` buffer from this twin.
+/// The CPU kernel runs one long loop and keeps these in registers.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct Loop {
+    /// θ [rad].
+    pub th: f32,
+    /// ω [rad/s].
+    pub w: f32,
+    /// i_d [A].
+    pub id: f32,
+    /// i_q [A].
+    pub iq: f32,
+    /// Velocity integrator `I_v` [A].
+    pub i_v: f32,
+    /// d-current integrator `I_d` [V].
+    pub i_d_int: f32,
+    /// q-current integrator `I_q` [V].
+    pub i_q_int: f32,
+    /// Held velocity reference [rad/s].
+    pub w_ref: f32,
+    /// Held q-current reference [A].
+    pub iq_ref: f32,
+    /// Capacitor energy above the rectifier level `e` [J].
+    pub e_cap: f32,
+    /// Mains energy so far [J].
+    pub e_grid: f32,
+    /// Copper energy so far [J].
+    pub copper: f32,
+    /// Friction energy so far [J].
+    pub friction: f32,
+    /// Brake energy so far [J].
+    pub brake: f32,
+    /// Peak torque so far [N m].
+    pub peak: f32,
+    /// Max tracking error so far [rad].
+    pub track: f32,
+    /// Σ(i_d² + i_q²) so far [A²].
+    pub i2: f32,
+    /// Kinetic energy at the start of the measured cycle [J].
+    pub start_kin: f32,
+    /// Potential energy at the start of the measured cycle [J].
+    pub start_pot: f32,
+    /// Magnetic energy at the start of the measured cycle [J].
+    pub start_mag: f32,
+    /// Capacitor energy at the start of the measured cycle [J].
+    pub start_cap: f32,
+    /// Padding.
+    pub pad0: f32,
+    /// Padding.
+    pub pad1: f32,
+    /// Padding.
+    pub pad2: f32,
+    /// Next tick to run (0: not started).
+    pub k_next: u32,
+    /// Piece cursor of the law.
+    pub cur: u32,
+    /// `STATUS_*`.
+    pub status: u32,
+    /// Tick of the divergence.
+    pub tick_out: u32,
+    /// Padding.
+    pub pad3: u32,
+    /// Padding.
+    pub pad4: u32,
+    /// Padding.
+    pub pad5: u32,
+    /// Padding.
+    pub pad6: u32,
+}
+
+/// The bindings of `shaders/cycle.wgsl` (`@group(0) @binding(N)`), their one home
+/// on the host side.
+pub mod binding {
+    /// `var<uniform> P: Params`.
+    pub const PARAMS: u32 = 0;
+    /// `tab: array<vec4<f32>>`, the mechanism table (read).
+    pub const TABLE: u32 = 1;
+    /// `headers: array<Header>` (read).
+    pub const HEADERS: u32 = 2;
+    /// `pieces: array<Piece>` (read).
+    pub const PIECES: u32 = 3;
+    /// `outs: array<Out>` (read_write).
+    pub const OUTS: u32 = 4;
+    /// `ivs: array<vec2<f32>>`, per-interval (peak torque, tracking) (read_write).
+    pub const IVS: u32 = 5;
+    /// `states: array<Loop>` (read_write).
+    pub const STATES: u32 = 6;
+    /// The storage bindings and whether each is read-only.
+    pub const STORAGE: [(u32, bool); 6] = [(TABLE, true), (HEADERS, true), (PIECES, true), (OUTS, false), (IVS, false), (STATES, false)];
+}
+
+/// Bytes of each buffer element, from the Rust twins (never a literal).
+pub mod bytes {
+    use super::*;
+    use std::mem::size_of;
+    /// One table entry (`vec4<f32>`).
+    pub const TABLE_ENTRY: u64 = size_of::<[f32; 4]>() as u64;
+    /// One `Header`.
+    pub const HEADER: u64 = size_of::<Header>() as u64;
+    /// One `Piece`.
+    pub const PIECE: u64 = size_of::<Piece>() as u64;
+    /// One `Out`.
+    pub const OUT: u64 = size_of::<Out>() as u64;
+    /// One per-interval pair (`vec2<f32>`).
+    pub const INTERVAL: u64 = size_of::<[f32; 2]>() as u64;
+    /// One `Loop` state.
+    pub const LOOP: u64 = size_of::<Loop>() as u64;
+    /// The `Params` uniform.
+    pub const PARAMS: u64 = size_of::<Params>() as u64;
+}

@@ -1,0 +1,179 @@
+//! Host preparation for the batch kernels: the machine as `Params` and a
+//! mechanism table (`BatchMachine`), the laws as headers and polynomial pieces
+//! (`Candidates`). All f64 on the host, rounded to f32 once.
+
+use super::layout::{Header, Params, Piece};
+use crate::error::{Error, Result};
+use crate::law::{Motion, MotionLaw, Shape};
+use crate::machine::{Machine, MechTable};
+
+/// Nodes of the mechanism table over one turn: doubling it changes the
+/// reference-case energy by ~1e-7 relative (tested), well inside the spec's 1e-5.
+pub const TABLE_NODES: usize = 4096;
+
+
+/// The machine prepared for the kernels: constants and the mechanism table
+/// (per node: `[J, J', dW/dθ, W]` and the differences to the next node).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BatchMachine {
+    /// The kernel constants.
+    pub params: Params,
+    /// The mechanism table, three entries per node.
+    pub table: Vec<[f32; 4]>,
+    /// Current period `T_i` [s], for tick counts.
+    pub t_i: f64,
+}
+
+impl BatchMachine {
+    /// The machine with `TABLE_NODES` table nodes.
+    pub fn new(m: &Machine) -> BatchMachine {
+        Self::with_table(m, TABLE_NODES)
+    }
+
+    /// `nodes` is rounded up to a power of two.
+    pub fn with_table(m: &Machine, nodes: usize) -> BatchMachine {
+        let nodes = nodes.next_power_of_two();
+        let tab: MechTable = m.mechanism.tabulate(nodes);
+        let wv: Vec<f64> = (0..nodes).map(|i| m.mechanism.eval(i as f64 * std::f64::consts::TAU / nodes as f64).w).collect();
+        // Per node: [1/J, J', dW/dθ, J], the differences to the next node, and
+        // [W, ΔW, 0, 0]. 1/J is tabulated rather than computed (its linear
+        // interpolation differs from 1/J_interp by O(h²) ≈ 1e-7 relative).
+        let mut table = Vec::with_capacity(3 * nodes);
+        for i in 0..nodes {
+            let k = (i + 1) % nodes;
+            table.push([(1.0 / tab.j[i]) as f32, tab.dj[i] as f32, tab.dw[i] as f32, tab.j[i] as f32]);
+            table.push([(1.0 / tab.j[k] - 1.0 / tab.j[i]) as f32, (tab.dj[k] - tab.dj[i]) as f32, (tab.dw[k] - tab.dw[i]) as f32, (tab.j[k] - tab.j[i]) as f32]);
+            table.push([wv[i] as f32, (wv[k] - wv[i]) as f32, 0.0, 0.0]);
+        }
+        let mo = &m.motor;
+        let d = &m.drive;
+        let p = mo.p();
+        let lam = mo.lambda();
+        let kl = mo.torque_per_iq();
+        let h = d.t_i / d.n_sub as f64;
+        let params = Params {
+            tab_n: nodes as u32,
+            n_sub: d.n_sub,
+            pos_every: d.pos_every,
+            vel_every: d.vel_every,
+            tab_scale: (nodes as f64 / std::f64::consts::TAU) as f32,
+            fr_b: m.friction.b as f32,
+            fr_mc: m.friction.mc as f32,
+            fr_inv_weps: (1.0 / m.friction.w_eps) as f32,
+            k_lambda: kl as f32,
+            k_rel: (1.5 * p * (mo.ld - mo.lq)) as f32,
+            inv_k_lambda: (1.0 / kl) as f32,
+            inv_ld: (1.0 / mo.ld) as f32,
+            r_ld: (mo.rs / mo.ld) as f32,
+            plq_ld: (p * mo.lq / mo.ld) as f32,
+            inv_lq: (1.0 / mo.lq) as f32,
+            r_lq: (mo.rs / mo.lq) as f32,
+            p_lq: (p / mo.lq) as f32,
+            ld: mo.ld as f32,
+            lambda: lam as f32,
+            k15r: (1.5 * mo.rs) as f32,
+            m_ld: (0.75 * mo.ld) as f32,
+            m_lq: (0.75 * mo.lq) as f32,
+            rs: mo.rs as f32,
+            i_max: mo.i_max() as f32,
+            i_lim2: (100.0 * mo.i_max() * mo.i_max()) as f32,
+            kp_pos: d.kp_pos as f32,
+            kff_pos: d.kff_pos as f32,
+            kp_vel: d.kp_vel as f32,
+            ki_vel_tv: (d.ki_vel * d.t_v()) as f32,
+            kp_cur: d.kp_cur as f32,
+            ki_cur_ti: (d.ki_cur * d.t_i) as f32,
+            t_i: d.t_i as f32,
+            h: h as f32,
+            h_half: (0.5 * h) as f32,
+            h_sixth: (h / 6.0) as f32,
+            v_lim: m.bus.v_lim() as f32,
+            v_lim2: (m.bus.v_lim() * m.bus.v_lim()) as f32,
+            e_max: m.bus.e_max() as f32,
+            warmup: m.warmup_cycles,
+            n_candidates: 0,
+            max_intervals: 0,
+            // llvmpipe stops an invocation after 65535 loop iterations: a tick
+            // costs 1 + n_sub of them, plus piece steps of the law.
+            slice: (24_576 / (d.n_sub + 2)).max(16),
+            _pad: [0; 2],
+        };
+        assert_eq!(table.len(), 3 * params.tab_n as usize);
+        BatchMachine { params, table, t_i: d.t_i }
+    }
+}
+
+/// A batch of candidates, flattened for the kernels.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Candidates {
+    /// One header per candidate.
+    pub headers: Vec<Header>,
+    /// The pieces of all candidates, each candidate's in order.
+    pub pieces: Vec<Piece>,
+    /// Interval layout of each candidate (for per-interval results).
+    pub intervals: Vec<Vec<crate::law::Interval>>,
+}
+
+impl Candidates {
+    /// Number of candidates.
+    pub fn len(&self) -> usize {
+        self.headers.len()
+    }
+    /// No candidates.
+    pub fn is_empty(&self) -> bool {
+        self.headers.is_empty()
+    }
+    /// Most intervals of any candidate.
+    pub fn max_intervals(&self) -> usize {
+        self.headers.iter().map(|h| h.n_pieces as usize).max().unwrap_or(0)
+    }
+
+    /// Add a law; its moves must be polynomial (3-4-5 or splines) or dwells.
+    pub fn push(&mut self, law: &MotionLaw, t_i: f64) -> Result<()> {
+        let first = self.pieces.len() as u32;
+        for (si, s) in law.segments.iter().enumerate() {
+            let mut add = |c: [f64; 6], t0: f64, h: f64| {
+                let mut cf = [0f32; 6];
+                for k in 0..6 {
+                    cf[k] = c[k] as f32;
+                }
+                self.pieces.push(Piece { c: cf, t_start: t0 as f32, inv_h: (1.0 / h) as f32 });
+            };
+            match &s.motion {
+                Motion::Dwell => add([s.theta0, 0.0, 0.0, 0.0, 0.0, 0.0], s.t0, s.dt),
+                Motion::Classic(Shape::Poly345) => {
+                    let hgt = s.theta1 - s.theta0;
+                    add([s.theta0, 0.0, 0.0, 10.0 * hgt, -15.0 * hgt, 6.0 * hgt], s.t0, s.dt)
+                }
+                Motion::Classic(_) => {
+                    self.pieces.truncate(first as usize);
+                    return Err(Error::input(format!(
+                        "segment {}: the batch backends take piecewise polynomials (345 or splines); use --backend reference for the other classic laws",
+                        si + 1
+                    )));
+                }
+                Motion::Poly(pp) => {
+                    let h = s.dt / pp.coeffs.len() as f64;
+                    for (i, c) in pp.coeffs.iter().enumerate() {
+                        add(*c, s.t0 + i as f64 * h, h);
+                    }
+                }
+            }
+        }
+        let n_pieces = self.pieces.len() as u32 - first;
+        let n_ticks = (law.period / t_i).round().max(1.0) as u32;
+        self.headers.push(Header {
+            first_piece: first,
+            n_pieces,
+            n_ticks,
+            _pad0: 0,
+            period: law.period as f32,
+            inv_period: (1.0 / law.period) as f32,
+            advance: law.advance as f32,
+            inv_2n: (0.5 / n_ticks as f64) as f32,
+        });
+        self.intervals.push(law.intervals());
+        Ok(())
+    }
+}
+

@@ -1,0 +1,65 @@
+//! Coarse-to-fine resolution: the schedule, and nested levels that never
+//! end worse than the coarser optimum they start from.
+
+use ecocam::law::{Profile, SplineDegree};
+use ecocam::machine::Machine;
+use ecocam::opt::run::{optimize, Levels, OptOptions};
+use ecocam::sim::Backend;
+
+#[test]
+fn intervals_flag_parses_a_level_a_list_or_auto() {
+    assert_eq!(Levels::parse("12").unwrap(), (12, Levels::Halving));
+    assert_eq!(Levels::parse("12,24,48").unwrap(), (48, Levels::List(vec![12, 24, 48])));
+    assert_eq!(Levels::parse("auto").unwrap(), (12, Levels::AUTO));
+    let e = Levels::parse("12,18").unwrap_err().to_string();
+    assert!(e.contains("--intervals 12,18") && e.contains("multiple"), "{e}");
+    assert!(Levels::parse("3").unwrap_err().to_string().contains("3 < n"));
+    assert!(Levels::parse("twelve").is_err());
+    assert!(Levels::parse("24,12").is_err());
+}
+
+#[test]
+fn a_single_level_above_12_runs_its_halvings_first() {
+    let chain = |n: usize| (0..).map_while(|k| Levels::Halving.intervals(k, n, None, &|_| None)).collect::<Vec<_>>();
+    assert_eq!(chain(12), vec![12]);
+    assert_eq!(chain(24), vec![12, 24]);
+    assert_eq!(chain(48), vec![12, 24, 48]);
+    assert_eq!(chain(20), vec![20]);
+    assert_eq!(chain(36), vec![18, 36]);
+}
+
+fn nested(rpm: Option<f64>, stroke: Option<f64>) {
+    let mut p = Profile::reference();
+    if let Some(r) = rpm {
+        p = p.with_rpm(r).unwrap();
+    }
+    if let Some(s) = stroke {
+        p = p.with_stroke(s).unwrap();
+    }
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.exec.backend = Backend::Cpu;
+    o.settings.cmaes.budget = 1280;
+    o.settings.refine_iterations = 30;
+    o.problem.intervals = 24;
+    o.levels = Levels::List(vec![12, 24]);
+    let r = optimize(&Machine::reference(), &p, &o, &mut |_, _| {}).unwrap();
+    assert_eq!(r.levels.len(), 2);
+    assert_eq!(r.intervals, 24);
+    let (a, b) = (r.levels[0].energy_j, r.levels[1].energy_j);
+    eprintln!("{rpm:?} rpm {stroke:?} deg: n=12 {a} J, n=24 {b} J");
+    assert!(b <= a * (1.0 + 1e-12), "the finer level ended worse: {a} -> {b}");
+    assert!(r.levels.iter().all(|l| l.feasible) && r.feasible);
+    assert_eq!(r.energy_j, b);
+    assert_eq!(r.points[0].len(), 25);
+}
+
+#[test]
+fn nested_levels_never_increase_the_energy_on_the_reference_case() {
+    nested(None, None);
+}
+
+#[test]
+fn nested_levels_never_increase_the_energy_at_other_sweep_points() {
+    nested(Some(300.0), Some(60.0));
+    nested(Some(800.0), Some(113.0));
+}
