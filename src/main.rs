@@ -331,8 +331,7 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
     }
     let ideal = report::json::IdealSummary::new(&bound, &ideal_base, &results, &case.machine)?;
     if a.json {
-        let mut v = report::json::OptimizeReport::new(&case.label, &baseline, &results, limits, a.backend, a.seed);
-        v.ideal = Some(&ideal);
+        let v = report::json::OptimizeReport::new(&case.label, &baseline, &results, limits, a.backend, a.seed).with_ideal(&ideal);
         println!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
         print!("{}", report::optimize_table(&case.label, a.case.machine.is_none() && a.case.profile.is_none(), &baseline, &results));

@@ -78,6 +78,12 @@ pub struct OptimumReport<'a> {
     pub result: &'a OptResult,
     /// Saving against the baseline [%].
     pub saving_pct: f64,
+    /// The optimum on the ideal-tracking model [J] (with `OptimizeReport::with_ideal`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ideal_law_j: Option<f64>,
+    /// Its share of the saving any law could reach on that model [%].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub share_of_reachable_saving_pct: Option<f64>,
 }
 
 /// `ecocam optimize --json`.
@@ -106,12 +112,22 @@ impl<'a> OptimizeReport<'a> {
         OptimizeReport {
             case,
             baseline: Baseline { law: "345", energy_j: base.energy_j, peak_torque_nm: base.peak_torque_nm, max_tracking_error_rad: base.max_tracking_error_rad },
-            results: results.iter().map(|r| OptimumReport { result: r, saving_pct: 100.0 * (1.0 - r.energy_j / base.energy_j) }).collect(),
+            results: results.iter().map(|r| OptimumReport { result: r, saving_pct: 100.0 * (1.0 - r.energy_j / base.energy_j), ideal_law_j: None, share_of_reachable_saving_pct: None }).collect(),
             limits,
             backend,
             seed,
             ideal: None,
         }
+    }
+
+    /// The same with the ideal-tracking comparison, also per optimum.
+    pub fn with_ideal(mut self, ideal: &'a IdealSummary) -> OptimizeReport<'a> {
+        for (i, r) in self.results.iter_mut().enumerate() {
+            r.ideal_law_j = ideal.ideal_law_j.get(i).copied();
+            r.share_of_reachable_saving_pct = ideal.share_of_reachable_saving_pct.get(i).copied();
+        }
+        self.ideal = Some(ideal);
+        self
     }
 }
 
