@@ -14,7 +14,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("tiny_4_points_cpu", |b| {
         b.iter(|| {
             let d = tempfile::tempdir().unwrap();
-            let o = RunOptions { out: d.path().to_path_buf(), resume: false, shard: None, quiet: true, backend: Some(Backend::Cpu), group: 16 };
+            let o = RunOptions { out: d.path().to_path_buf(), resume: false, shard: None, quiet: true, backend: Some(Backend::Cpu), group: 16, recompute: false };
             run(&sw, &o, &mut |_, _, _| {}).unwrap().len()
         })
     });

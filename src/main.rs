@@ -70,6 +70,9 @@ struct SweepArgs {
     /// Points whose population stages share batch calls (larger keeps a GPU fuller).
     #[arg(long, default_value_t = 16)]
     group: usize,
+    /// With --resume: recompute points whose files belong to another run or were altered, instead of refusing.
+    #[arg(long, requires = "resume")]
+    recompute: bool,
 }
 
 #[derive(clap::Args)]
@@ -373,11 +376,11 @@ fn run_sweep(a: &SweepArgs) -> Result<()> {
     let sw = Sweep::from_file(&a.file)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&sw.name));
-    let o = RunOptions { out: out.clone(), resume: a.resume, shard, quiet: a.quiet, backend: a.backend, group: a.group };
+    let o = RunOptions { out: out.clone(), resume: a.resume, shard, quiet: a.quiet, backend: a.backend, group: a.group, recompute: a.recompute };
     let bar = report::progress::Bar::new(&format!("sweep {}", sw.name), a.quiet);
     let rows = sweep::run(&sw, &o, &mut |stage, done, total| bar.set(&format!("{stage} ({done}/{total} points)"), done as f64 / total.max(1) as f64))?;
     bar.finish();
-    let files = sweep::write_results(&out, &sw, &rows)?;
+    let files = sweep::RESULT_FILES.iter().map(|f| out.join(f));
     if !a.quiet {
         let infeasible = rows.iter().filter(|r| !r.feasible).count();
         eprintln!("sweep {}: {} points ({infeasible} infeasible) in {}", sw.name, rows.len(), out.display());

@@ -76,14 +76,150 @@ fn shards_merged_equal_the_whole_run_and_merge_checks() {
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
     assert_eq!(rows(&merged), rows(&whole));
     assert!(merged.join("laws/000003-cubic.toml").exists());
-    // A duplicate that disagrees is an error.
+    // An edited point file is caught by its checksum.
     let p = b.join("points/000001.json");
-    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
-    v["energy_j"] = serde_json::json!(1.0);
-    std::fs::write(a.join("points/000001.json"), v.to_string()).unwrap();
+    let mut row: ecocam::sweep::Row = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    row.energy_j = Some(1.0);
+    std::fs::write(a.join("points/000001.json"), serde_json::to_string(&row).unwrap()).unwrap();
+    let m = ecocam().args(["merge", "--sweep"]).arg(&f).arg(&a).arg(&b).output().unwrap();
+    assert_eq!(m.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&m.stderr);
+    assert!(e.contains("000001.json") && e.contains("checksum"), "{e}");
+    // A duplicate that disagrees (with a valid checksum) is an error too.
+    row.checksum = Some(ecocam::sweep::integrity::row_checksum(&row));
+    std::fs::write(a.join("points/000001.json"), serde_json::to_string(&row).unwrap()).unwrap();
+    std::fs::copy(b.join("laws/000001-cubic.toml"), a.join("laws/000001-cubic.toml")).unwrap();
     let m = ecocam().args(["merge", "--sweep"]).arg(&f).arg(&a).arg(&b).output().unwrap();
     assert_eq!(m.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&m.stderr).contains("different results"));
+}
+
+/// The sweep `tiny` with one changed line.
+fn tiny_with(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
+    let f = tiny(dir, "");
+    let text = std::fs::read_to_string(&f).unwrap().replace(from, to);
+    let g = dir.join(name);
+    std::fs::write(&g, text).unwrap();
+    g
+}
+
+#[test]
+fn resume_refuses_a_folder_of_another_run_naming_what_differs() {
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "");
+    let out = d.path().join("o");
+    assert!(sweep(&f, &out, &[]).status.success());
+    let cases = [
+        ("seed.toml", "seed = 3", "seed = 4", "the seed"),
+        ("budget.toml", "budget = 256", "budget = 320", "the budget"),
+        ("action.toml", "action = \"optimize\"", "action = \"simulate\"", "the action"),
+        ("machine.toml", "name = \"t\"", "name = \"t\"\nmachine = \"m.toml\"", "the machine"),
+        ("limits.toml", "[axes]", "[limits]\ntorque_nm = 100.0\n[axes]", "the limits"),
+    ];
+    let mut m = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/reference/machine.toml")).unwrap();
+    m = m.replace("slider_mass_kg = 2.0", "slider_mass_kg = 2.5");
+    assert!(m.contains("2.5"));
+    std::fs::write(d.path().join("m.toml"), m).unwrap();
+    for (name, from, to, why) in cases {
+        let g = tiny_with(d.path(), name, from, to);
+        let o = sweep(&g, &out, &["--resume"]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name}: {e}");
+        assert!(e.contains(why) && e.contains("differs") && e.contains("--recompute"), "{name}: {e}");
+    }
+    // --recompute redoes them, and says so.
+    let g = tiny_with(d.path(), "seed2.toml", "seed = 3", "seed = 4");
+    let o = sweep(&g, &out, &["--resume", "--recompute"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("recomputing point 0"));
+    let fresh = d.path().join("fresh");
+    assert!(sweep(&g, &fresh, &[]).status.success());
+    assert_eq!(rows(&out), rows(&fresh));
+}
+
+#[test]
+fn altered_point_or_law_files_are_refused_on_resume() {
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "");
+    let out = d.path().join("o");
+    assert!(sweep(&f, &out, &[]).status.success());
+    // A deleted law file.
+    let law = out.join("laws/000002-cubic.toml");
+    let text = std::fs::read_to_string(&law).unwrap();
+    std::fs::remove_file(&law).unwrap();
+    let e = String::from_utf8_lossy(&sweep(&f, &out, &["--resume"]).stderr).to_string();
+    assert!(e.contains("000002.json") && e.contains("missing"), "{e}");
+    // An edited law file.
+    std::fs::write(&law, text.replace("free_points_deg", "# edited\nfree_points_deg")).unwrap();
+    let e = String::from_utf8_lossy(&sweep(&f, &out, &["--resume"]).stderr).to_string();
+    assert!(e.contains("000002-cubic.toml") && e.contains("edited"), "{e}");
+    std::fs::write(&law, &text).unwrap();
+    // An edited point file.
+    let p = out.join("points/000003.json");
+    let t = std::fs::read_to_string(&p).unwrap();
+    let energy = t.lines().find(|l| l.contains("\"energy_j\"")).unwrap().to_string();
+    std::fs::write(&p, t.replace(&energy, "  \"energy_j\": 1.0,")).unwrap();
+    let o = sweep(&f, &out, &["--resume"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(e.contains("000003.json") && e.contains("checksum"), "{e}");
+    std::fs::write(&p, &t).unwrap();
+    assert!(sweep(&f, &out, &["--resume"]).status.success());
+}
+
+#[test]
+fn a_second_writer_fails_naming_the_holder_and_a_stale_lock_is_taken_over() {
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "");
+    let out = d.path().join("o");
+    std::fs::create_dir_all(&out).unwrap();
+    // A live ecocam holds the lock: a child ecocam process that waits on stdin.
+    let mut holder = ecocam().arg("sweep").arg(&f).arg("--out").arg(&out).args(["--quiet"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let lock = out.join(".lock-all");
+    let t0 = std::time::Instant::now();
+    while !lock.exists() && t0.elapsed().as_secs() < 30 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let o = sweep(&f, &out, &["--resume"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains(&format!("pid {}", holder.id())) && e.contains("another ecocam"), "{e}");
+    holder.kill().unwrap();
+    holder.wait().unwrap();
+    // kill -9 left the lock behind: the next run takes it over and says so.
+    assert!(lock.exists());
+    let o = sweep(&f, &out, &["--resume"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{e}");
+    assert!(e.contains("stale lock"), "{e}");
+    assert!(!lock.exists(), "released at the end");
+}
+
+#[test]
+fn a_sweep_name_cannot_leave_the_output_folder() {
+    let d = tempfile::tempdir().unwrap();
+    for name in ["../x", "/tmp/x", "a/b", "..", ""] {
+        let f = d.path().join("n.toml");
+        std::fs::write(&f, format!("name = {name:?}\naction = \"simulate\"\n[axes]\nrpm = [300.0]\n")).unwrap();
+        let o = ecocam().arg("sweep").arg(&f).current_dir(d.path()).output().unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name}: {e}");
+        assert!(e.contains("name") && e.contains("out/<name>"), "{name}: {e}");
+    }
+}
+
+#[test]
+fn merge_refuses_shards_of_different_runs() {
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "");
+    let g = tiny_with(d.path(), "seed.toml", "seed = 3", "seed = 4");
+    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    assert!(sweep(&f, &a, &["--shard", "1/2"]).status.success());
+    assert!(sweep(&g, &b, &["--shard", "2/2"]).status.success());
+    let m = ecocam().args(["merge", "--sweep"]).arg(&f).arg(&a).arg(&b).output().unwrap();
+    let e = String::from_utf8_lossy(&m.stderr);
+    assert_eq!(m.status.code(), Some(2), "{e}");
+    assert!(e.contains("the seed") && e.contains("does not belong"), "{e}");
 }
 
 #[test]

@@ -105,6 +105,7 @@ impl Sweep {
     /// Parse a sweep from TOML; relative paths from `dir`.
     pub fn from_toml(src: Source, dir: Option<&Path>) -> Result<Sweep> {
         let f: SweepFile = src.parse()?;
+        super::integrity::check_name(src.file, &f.name)?;
         let rel = |p: &str| dir.map_or_else(|| Path::new(p).to_path_buf(), |d| d.join(p));
         let machine = match &f.machine {
             Some(p) => Machine::from_file(&rel(p))?,

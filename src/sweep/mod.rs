@@ -7,6 +7,7 @@
 //! assembles shards and checks them.
 
 pub mod file;
+pub mod integrity;
 pub mod plot;
 
 use crate::error::{Error, Result};
@@ -19,6 +20,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 pub use file::{Action, Sweep};
+pub use integrity::Fingerprint;
 
 /// One design point.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -86,6 +88,15 @@ pub struct Row {
     pub law_file: Option<String>,
     /// Wall time of the point (not part of the result: excluded from comparisons).
     pub seconds: f64,
+    /// What determined this result beyond the axis values (`integrity::Fingerprint`).
+    #[serde(default)]
+    pub fingerprint: Option<Fingerprint>,
+    /// SHA-256 of the law file `law_file`.
+    #[serde(default)]
+    pub law_checksum: Option<String>,
+    /// SHA-256 of this row's content (timing and this field aside).
+    #[serde(default)]
+    pub checksum: Option<String>,
 }
 
 impl Row {
@@ -135,24 +146,59 @@ pub struct RunOptions {
     pub backend: Option<Backend>,
     /// Points whose population stages share batch calls.
     pub group: usize,
+    /// On `--resume`, recompute the points whose files belong to another run
+    /// (fingerprint) or were altered (checksum) instead of refusing.
+    pub recompute: bool,
 }
 
 fn point_file(out: &Path, index: usize) -> PathBuf {
     out.join("points").join(format!("{index:06}.json"))
 }
 
-/// Read a finished point's row, if there is one for exactly this point.
-fn finished(out: &Path, p: &Point) -> Result<Option<Row>> {
-    let f = point_file(out, p.index);
-    if !f.exists() {
-        return Ok(None);
-    }
-    let text = std::fs::read_to_string(&f).map_err(|e| Error::io(&f, e))?;
+/// Read a point file: its row, checked against the point it must hold, its
+/// own checksum and its law file's.
+fn read_point(f: &Path, dir: &Path, p: &Point) -> Result<Row> {
+    let text = std::fs::read_to_string(f).map_err(|e| Error::io(f, e))?;
     let row: Row = serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: not a point result ({e})", f.display())))?;
     if row.key != p.key() {
         return Err(Error::input(format!("{}: holds point `{}`, but this sweep's point {} is `{}`: another sweep wrote this folder", f.display(), row.key, p.index, p.key())));
     }
-    Ok(Some(row))
+    integrity::verify_row(&row, dir, f)?;
+    Ok(row)
+}
+
+/// Read a finished point's row, if there is one for exactly this point and
+/// this run (`want`); with `recompute`, a point of another run or an altered
+/// file counts as not finished (said in `notes`).
+fn finished(out: &Path, p: &Point, want: &Fingerprint, recompute: bool, notes: &mut Vec<String>) -> Result<Option<Row>> {
+    let f = point_file(out, p.index);
+    if !f.exists() {
+        return Ok(None);
+    }
+    let checked = read_point(&f, out, p).and_then(|row| match row.fingerprint.as_ref().map(|fp| fp.differs(want)) {
+        Some(None) => Ok(row),
+        Some(Some(why)) => Err(Error::input(format!("{}: belongs to another run: {why}", f.display()))),
+        None => Err(Error::input(format!("{}: has no fingerprint (written by an older ecocam)", f.display()))),
+    });
+    match checked {
+        Ok(row) => Ok(Some(row)),
+        Err(e) if recompute && matches!(e, Error::Input(_)) => {
+            notes.push(format!("{e}; recomputing point {}", p.index));
+            Ok(None)
+        }
+        Err(Error::Input(m)) => Err(Error::Input(format!("{m}; pass --recompute to recompute such points, or use another --out"))),
+        Err(e) => Err(e),
+    }
+}
+
+/// The arithmetic the sweep's evaluations will run in, for the fingerprint.
+pub fn arith_of(sw: &Sweep, backend: Backend) -> Result<String> {
+    if sw.action == Action::Simulate || backend == Backend::Reference {
+        return Ok("f64 reference".into());
+    }
+    let ev = crate::sim::Evaluator::new(backend)?;
+    let m = ev.cpu_mode;
+    Ok(format!("f32 {}{}", if m.fused_fma { "fused" } else { "unfused" }, if m.flush_denormals { "+ftz" } else { "" }))
 }
 
 /// The profile of a point: base profile at its speed, stroke and dwell.
@@ -174,15 +220,26 @@ pub fn point_profile(base: &Profile, p: &Point) -> Result<Profile> {
     Ok(prof)
 }
 
-/// Run a sweep; returns the rows of this run's points (finished earlier or now).
+/// Run a sweep under the output folder's lock, write its point files and
+/// assembled results; returns the rows of this run's points (finished earlier or now).
 pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usize)) -> Result<Vec<Row>> {
     let points: Vec<Point> = sw.points().into_iter().filter(|p| o.shard.is_none_or(|s| s.owns(p.index))).collect();
     std::fs::create_dir_all(o.out.join("points")).map_err(|e| Error::io(&o.out, e))?;
-    write_file(&o.out.join("sweep.toml"), &sw.text)?;
+    let lock = integrity::Lock::take(&o.out, &o.shard.map_or("all".to_string(), |s| format!("shard-{}-of-{}", s.k, s.n)))?;
+    if let Some(n) = &lock.notice {
+        eprintln!("ecocam: {n}");
+    }
+    let backend = o.backend.unwrap_or(sw.backend);
+    let want = Fingerprint::of(sw, &arith_of(sw, backend)?);
     let mut rows = vec![];
     let mut todo = vec![];
+    let mut notes = vec![];
     for p in &points {
-        match finished(&o.out, p)? {
+        let done = finished(&o.out, p, &want, o.recompute && o.resume, &mut notes)?;
+        for n in notes.drain(..) {
+            eprintln!("ecocam: {n}");
+        }
+        match done {
             Some(r) if o.resume => rows.push(r),
             Some(_) => {
                 return Err(Error::input(format!(
@@ -193,12 +250,14 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
             None => todo.push(p.clone()),
         }
     }
+    write_file(&o.out.join("sweep.toml"), &sw.text)?;
     let total = points.len();
-    let backend = o.backend.unwrap_or(sw.backend);
     for group in todo.chunks(o.group.max(1)) {
         progress("baseline", rows.len(), total);
         let new = run_group(sw, group, backend, &o.out, &mut |stage| progress(stage, rows.len(), total))?;
-        for r in new {
+        for mut r in new {
+            r.fingerprint = Some(want.clone());
+            r.checksum = Some(integrity::row_checksum(&r));
             // One file per point, written atomically: the point is done when it exists.
             write_file(&point_file(&o.out, r.index), &serde_json::to_string_pretty(&r).expect("json"))?;
             rows.push(r);
@@ -206,6 +265,9 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
     }
     progress("done", rows.len(), total);
     rows.sort_by_key(|r| r.index);
+    // The assembled results are written under the lock too.
+    write_results(&o.out, sw, &rows)?;
+    drop(lock);
     Ok(rows)
 }
 
@@ -245,6 +307,9 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
                 evaluations: 1,
                 law_file: None,
                 seconds: 0.0,
+                fingerprint: None,
+                law_checksum: None,
+                checksum: None,
             }
         })
         .collect();
@@ -276,7 +341,9 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
                 }
                 Ok(r) => {
                     let name = format!("laws/{:06}-{}.toml", row.index, r.spline);
-                    write_file(&out.join(&name), &crate::report::profile_toml(&r.profile, &format!("sweep point {}: {}", row.index, row.key)))?;
+                    let law_text = crate::report::profile_toml(&r.profile, &format!("sweep point {}: {}", row.index, row.key));
+                    write_file(&out.join(&name), &law_text)?;
+                    row.law_checksum = Some(integrity::sha256(&law_text));
                     row.energy_j = Some(r.energy_j);
                     row.saving_pct = row.baseline_energy_j.map(|b| 100.0 * (1.0 - r.energy_j / b));
                     row.peak_torque_nm = Some(r.peak_torque_nm);
@@ -330,6 +397,9 @@ pub fn csv(rows: &[Row]) -> String {
     s
 }
 
+/// The files `write_results` writes.
+pub const RESULT_FILES: [&str; 4] = ["results.jsonl", "results.csv", "saving_map.svg", "energy_vs_speed.svg"];
+
 /// Write `results.jsonl`, `results.csv` and the plots for the rows at hand.
 pub fn write_results(out: &Path, sw: &Sweep, rows: &[Row]) -> Result<Vec<PathBuf>> {
     let jsonl: String = rows.iter().map(|r| serde_json::to_string(r).expect("json") + "\n").collect();
@@ -347,12 +417,16 @@ pub fn write_results(out: &Path, sw: &Sweep, rows: &[Row]) -> Result<Vec<PathBuf
     Ok(files)
 }
 
-/// Gather the point files of several output folders (shards): duplicates must
-/// agree, and every point of the sweep must be present.
+/// Gather the point files of several output folders (shards): each must
+/// belong to this sweep (fingerprint: machine, profile, action, seed, budget,
+/// limits, program version, and one arithmetic for all) and be unaltered
+/// (checksums of the point and its law file); duplicates must agree, and every
+/// point of the sweep must be present.
 pub fn merge(sw: &Sweep, dirs: &[PathBuf]) -> Result<(Vec<Row>, Vec<String>)> {
     let points = sw.points();
     let mut rows: Vec<Option<(Row, PathBuf)>> = vec![None; points.len()];
     let mut notes = vec![];
+    let mut want: Option<(Fingerprint, PathBuf)> = None;
     for d in dirs {
         let pd = d.join("points");
         let rd = std::fs::read_dir(&pd).map_err(|e| Error::io(&pd, e))?;
@@ -364,8 +438,14 @@ pub fn merge(sw: &Sweep, dirs: &[PathBuf]) -> Result<(Vec<Row>, Vec<String>)> {
             let Some(p) = points.get(row.index) else {
                 return Err(Error::input(format!("{}: point {} is not in this sweep ({} points)", f.display(), row.index, points.len())));
             };
-            if row.key != p.key() {
-                return Err(Error::input(format!("{}: holds `{}`, the sweep's point {} is `{}`", f.display(), row.key, row.index, p.key())));
+            let row = read_point(&f, d, p)?;
+            let Some(fp) = row.fingerprint.clone() else {
+                return Err(Error::input(format!("{}: has no fingerprint (written by an older ecocam): rerun that shard", f.display())));
+            };
+            // The sweep file fixes every field but the arithmetic, which the first file sets for all.
+            let (w, wf) = want.get_or_insert_with(|| (Fingerprint::of(sw, &fp.arith), f.clone()));
+            if let Some(why) = fp.differs(w) {
+                return Err(Error::input(format!("{}: does not belong to this sweep's run ({why}; reference {})", f.display(), wf.display())));
             }
             let idx = row.index;
             match &rows[idx] {
