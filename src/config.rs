@@ -34,6 +34,16 @@ pub enum Rule {
     Range(f64, f64),
 }
 
+/// A number for a message: plain when short, in exponent form when it would
+/// print more than a few digits (1e300 is not 301 characters).
+pub fn short_num(v: f64) -> String {
+    if v != 0.0 && (v.abs() >= 1e7 || v.abs() < 1e-4) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 impl Rule {
     fn check(self, v: f64) -> Option<String> {
         if !v.is_finite() {
@@ -43,7 +53,7 @@ impl Rule {
             Rule::Finite => None,
             Rule::Positive if v <= 0.0 => Some("must be > 0".into()),
             Rule::NonNegative if v < 0.0 => Some("must be >= 0".into()),
-            Rule::Range(lo, hi) if v < lo || v > hi => Some(format!("must lie in [{lo}, {hi}]")),
+            Rule::Range(lo, hi) if v < lo || v > hi => Some(format!("must lie in [{}, {}]", short_num(lo), short_num(hi))),
             _ => None,
         }
     }
@@ -103,11 +113,11 @@ impl<'a> Source<'a> {
                 let v = v.as_ref().unwrap();
                 let field = format!("{section}.{key}");
                 if let Some(why) = rule.check(*v.get_ref()) {
-                    return Err(self.err_at(v.span(), &field, format!("value {} {why}", v.get_ref())));
+                    return Err(self.err_at(v.span(), &field, format!("value {} {why}", short_num(*v.get_ref()))));
                 }
                 let si = v.get_ref() * factor;
                 if let Some(why) = rule.check(si) {
-                    return Err(self.err_at(v.span(), &field, format!("value {} {why}", v.get_ref())));
+                    return Err(self.err_at(v.span(), &field, format!("value {} {why}", short_num(*v.get_ref()))));
                 }
                 Ok(si)
             }
@@ -141,5 +151,12 @@ impl<'a> Source<'a> {
 
 /// Read a file for one of the loaders, mapping I/O errors.
 pub fn read(path: &std::path::Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let line = e.as_bytes()[..at].iter().filter(|b| **b == b'\n').count() + 1;
+        Error::input(format!("{}: not UTF-8 text: invalid byte 0x{:02x} at byte offset {at} (line {line}); save the file as UTF-8", path.display(), e.as_bytes()[at]))
+    })?;
+    // A byte-order mark (editors on Windows write one) is not content.
+    Ok(text.strip_prefix('\u{feff}').map(str::to_string).unwrap_or(text))
 }

@@ -8,6 +8,22 @@ use ecocam::sim::{simulate, Backend, Evaluator, SimOptions};
 use ecocam::{Error, Result};
 use std::path::PathBuf;
 
+/// Standard output, written fallibly: a full disk or a closed stream is an
+/// error (exit 1 with a message), not a panic; a closed pipe (`| head`) ends
+/// the process quietly, as Unix tools do (SIGPIPE restored in `main`).
+fn write_stdout(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut o = std::io::stdout().lock();
+    o.write_all(text.as_bytes()).and_then(|_| o.flush()).map_err(|e| Error::Io(format!("writing to standard output: {e}")))
+}
+
+macro_rules! out {
+    ($($t:tt)*) => { write_stdout(&format!($($t)*))? };
+}
+macro_rules! outln {
+    ($($t:tt)*) => { write_stdout(&(format!($($t)*) + "\n"))? };
+}
+
 #[derive(Parser)]
 #[command(name = "ecocam", version, about = "Energy-optimal motion laws for servo-driven mechanisms (electronic cams)")]
 struct Cli {
@@ -178,9 +194,9 @@ struct SimulateArgs {
     /// cubic-spline, quintic-spline (splines start from the 3-4-5 law's knot samples).
     #[arg(long, value_name = "L")]
     law: Option<String>,
-    /// Intervals per move of a spline given by --law.
-    #[arg(long, value_name = "N", default_value_t = ecocam::law::profile::DEFAULT_INTERVALS)]
-    intervals: usize,
+    /// Intervals per move of a spline given by --law (default 12).
+    #[arg(long, value_name = "N")]
+    intervals: Option<usize>,
     /// Print one JSON object instead of the summary.
     #[arg(long)]
     json: bool,
@@ -230,9 +246,18 @@ fn run_simulate(a: &SimulateArgs) -> Result<()> {
     if let Some(l) = &a.law {
         let mut spec = LawSpec::parse(l).ok_or_else(|| Error::input(format!("--law {l}: unknown law; use one of {}", LawSpec::NAMES)))?;
         if let LawSpec::Spline { intervals, .. } = &mut spec {
-            *intervals = a.intervals;
+            *intervals = a.intervals.unwrap_or(ecocam::law::profile::DEFAULT_INTERVALS);
+        } else if let Some(n) = a.intervals {
+            return Err(Error::input(format!("--intervals {n}: applies to the splines of --law cubic-spline or quintic-spline, not to --law {l}")));
         }
         case.profile = case.profile.with_law(&spec);
+    }
+    if a.law.is_none() {
+        if let Some(n) = a.intervals {
+            return Err(Error::input(format!(
+                "--intervals {n}: without --law the profile's own laws run (their intervals are set in the profile); pass --law cubic-spline or quintic-spline with it"
+            )));
+        }
     }
     let law = case.profile.build()?;
     let (r, backend, adapter) = if a.backend == Backend::Reference {
@@ -249,15 +274,15 @@ fn run_simulate(a: &SimulateArgs) -> Result<()> {
     let rep = report::json::SimulateReport { result: &r, backend, adapter, case: report::json::CaseInfo::new(&case.label, &case.profile, &law) };
     let json = serde_json::to_string_pretty(&rep).expect("json");
     if a.json {
-        println!("{json}");
+        outln!("{json}");
     } else {
-        print!("{}", report::summary(&format!("ecocam simulate: {} [backend {backend}]", case.label), &case.machine, &law, &r));
+        out!("{}", report::summary(&format!("ecocam simulate: {} [backend {backend}]", case.label), &case.machine, &law, &r));
     }
     if let Some(dir) = &a.out {
         let files = report::write_simulation(dir, &case.machine, &law, &r, &json)?;
         if !a.json {
             for f in files {
-                println!("wrote {}", f.display());
+                outln!("wrote {}", f.display());
             }
         }
     }
@@ -275,9 +300,9 @@ fn run_doctor(a: &DoctorArgs) -> Result<()> {
         }
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&rep).expect("json"));
+        outln!("{}", serde_json::to_string_pretty(&rep).expect("json"));
     } else {
-        print!("{}", rep.text());
+        out!("{}", rep.text());
     }
     if rep.bit_mismatches.is_some_and(|k| k > 0) {
         std::process::exit(5);
@@ -299,6 +324,10 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
     if !(a.cam_step.is_finite() && a.cam_step > 0.0) {
         return Err(Error::input(format!("--cam-step-deg {}: must be > 0", a.cam_step)));
     }
+    let rows = case.profile.build()?.cycle_deg / a.cam_step;
+    if a.out.is_some() && rows > ecocam::report::MAX_CAM_ROWS as f64 {
+        return Err(Error::input(format!("--cam-step-deg {}: the cam table would have {rows:.3e} rows, above the cap of {} (use a coarser step)", a.cam_step, ecocam::report::MAX_CAM_ROWS)));
+    }
     let mut limits = ecocam::opt::cam::Limits::of_motor(&case.machine.motor);
     if let Some(t) = positive("--torque-limit-nm", a.torque_limit)? {
         limits.torque_nm = t;
@@ -307,6 +336,9 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
     limits.rms_current_a = positive("--rms-limit-a", a.rms_limit)?;
     let baseline_law = case.profile.build()?;
     let baseline = simulate(&case.machine, &baseline_law, &SimOptions { trace: a.out.is_some() })?;
+    if let Some(u) = limits.untracked(&baseline_law, &baseline) {
+        eprintln!("ecocam: the baseline law already breaks a limit: {u}");
+    }
     // The limit beside the result: the least ideal-tracking energy of any law.
     let bound = ecocam::opt::bound::ideal_bound(&case.machine, &case.profile, limits.torque_nm, &ecocam::opt::bound::BoundSettings::default())?;
     let ideal_base = ecocam::sim::ideal::ideal_energy(&case.machine, &baseline_law);
@@ -335,16 +367,16 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
     let ideal = report::json::IdealSummary::new(&bound, &ideal_base, &results, &case.machine)?;
     if a.json {
         let v = report::json::OptimizeReport::new(&case.label, &baseline, &results, limits, a.backend, a.seed).with_ideal(&ideal);
-        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+        outln!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
-        print!("{}", report::optimize_table(&case.label, a.case.machine.is_none() && a.case.profile.is_none(), &baseline, &results));
-        print!("{}", ideal.text());
+        out!("{}", report::optimize_table(&case.label, a.case.machine.is_none() && a.case.profile.is_none(), &baseline, &results));
+        out!("{}", ideal.text());
     }
     if let Some(dir) = &a.out {
         let files = report::write_optimization(dir, &case.machine, &baseline_law, &baseline, &results, a.cam_step)?;
         if !a.json {
             for f in files {
-                println!("wrote {}", f.display());
+                outln!("wrote {}", f.display());
             }
         }
     }
@@ -364,9 +396,9 @@ fn run_bound(a: &BoundArgs) -> Result<()> {
     };
     let rep = report::json::BoundReport::new(&case.label, &b, &base, law.as_ref(), limit);
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&rep).expect("json"));
+        outln!("{}", serde_json::to_string_pretty(&rep).expect("json"));
     } else {
-        print!("{}", rep.text());
+        out!("{}", rep.text());
     }
     Ok(())
 }
@@ -404,6 +436,11 @@ fn run_merge(a: &MergeArgs) -> Result<()> {
 }
 
 fn main() {
+    // Die of SIGPIPE like other Unix tools instead of failing a write.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let res = match &cli.cmd {
         Cmd::Simulate(a) => run_simulate(a),

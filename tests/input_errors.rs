@@ -136,7 +136,7 @@ fn profile_errors() {
     let p = ref_file("profile.toml");
     expect("profile", "master_rpm = 500.0\n", &["at least one [[segment]]"]);
     expect("profile", &p.replacen("master_deg = 30.0", "master_deg = 0.0", 1), &["segment[2].master_deg", "must be > 0"]);
-    expect("profile", &p.replacen("to_deg = 100.0", "to_deg = 0.0", 1), &["zero-length move"]);
+    expect("profile", &p.replacen("to_deg = 100.0", "to_deg = 0.0", 1), &["shorter than"]);
     expect("profile", &p.replacen("to_deg = 0.0", "to_deg = 10.0", 1), &["periodic"]);
     expect("profile", &p.replacen("law = \"345\"", "law = \"trapezoid\"", 1), &["profile.toml:", "unknown law `trapezoid`"]);
     expect("profile", &p.replacen("type = \"dwell\"", "type = \"pause\"", 1), &["segment[2].type", "unknown segment type"]);

@@ -195,7 +195,10 @@ impl Profile {
             }
         };
         let master_rpm = src.num("profile", "master_rpm", &f.master_rpm, Rule::Positive, None)?;
-        let start_deg = src.num("profile", "start_deg", &f.start_deg, Rule::Finite, Some(0.0))?;
+        if master_rpm > 1e6 {
+            return Err(src.err("profile.master_rpm", format!("value {} must be at most 1e6 rpm", crate::config::short_num(master_rpm))));
+        }
+        let start_deg = src.num("profile", "start_deg", &f.start_deg, Rule::Range(-MAX_ANGLE_DEG, MAX_ANGLE_DEG), Some(0.0))?;
         if f.segment.is_empty() {
             return Err(src.err("segment", "a profile needs at least one [[segment]]"));
         }
@@ -203,6 +206,9 @@ impl Profile {
         for (i, s) in f.segment.iter().enumerate() {
             let sec = format!("segment[{}]", i + 1);
             let master_deg = src.num(&sec, "master_deg", &s.master_deg, Rule::Positive, None)?;
+            if master_deg > MAX_ANGLE_DEG {
+                return Err(src.err(&format!("{sec}.master_deg"), format!("value {} must be at most {MAX_ANGLE_DEG}°", crate::config::short_num(master_deg))));
+            }
             let spec = match s.kind.get_ref().as_str() {
                 "dwell" => {
                     if let Some(t) = &s.to_deg {
@@ -214,7 +220,7 @@ impl Profile {
                     SegmentSpec::Dwell
                 }
                 "move" => {
-                    let to_deg = src.num(&sec, "to_deg", &s.to_deg, Rule::Finite, None)?;
+                    let to_deg = src.num(&sec, "to_deg", &s.to_deg, Rule::Range(-MAX_ANGLE_DEG, MAX_ANGLE_DEG), None)?;
                     let mut law = match (&s.law, &default_law) {
                         (Some(l), _) => law_of(l, &format!("{sec}.law"))?,
                         (None, Some(d)) => d.clone(),
@@ -269,8 +275,8 @@ impl Profile {
         let mut at = self.start_deg;
         for (i, s) in self.segments.iter().enumerate() {
             if let SegmentSpec::Move { to_deg, .. } = s.spec {
-                if to_deg == at {
-                    return Err(format!("segment[{}] moves from {at}° to {to_deg}°: a zero-length move (use a dwell)", i + 1));
+                if (to_deg - at).abs() < MIN_STROKE_DEG {
+                    return Err(format!("segment[{}] moves from {at}° to {to_deg}°: a move shorter than {MIN_STROKE_DEG}° (use a dwell)", i + 1));
                 }
                 at = to_deg;
             }
@@ -288,6 +294,9 @@ impl Profile {
 
     /// Override the master speed.
     pub fn with_rpm(mut self, rpm: f64) -> Result<Profile> {
+        if rpm.is_finite() && rpm > 1e6 {
+            return Err(Error::input(format!("--rpm {rpm:e}: above 1e6 rpm no drive samples a cam")));
+        }
         if !(rpm.is_finite() && rpm > 0.0) {
             return Err(Error::input(format!("--rpm {rpm}: the master speed must be a finite number > 0")));
         }
@@ -296,10 +305,16 @@ impl Profile {
     }
 
     /// Scale every move so that the largest stroke becomes `stroke_deg`
+    /// (within [`MIN_STROKE_DEG`, `MAX_STROKE_DEG`])
     /// (all strokes by the same factor, which keeps the cycle periodic).
     pub fn with_stroke(mut self, stroke_deg: f64) -> Result<Profile> {
         if !(stroke_deg.is_finite() && stroke_deg > 0.0) {
-            return Err(Error::input(format!("--stroke-deg {stroke_deg}: the stroke must be a finite number > 0")));
+            return Err(Error::input(format!("--stroke-deg {stroke_deg:e}: the stroke must be a finite number > 0")));
+        }
+        if !(MIN_STROKE_DEG..=MAX_STROKE_DEG).contains(&stroke_deg) {
+            return Err(Error::input(format!(
+                "--stroke-deg {stroke_deg:e}: the stroke must lie in [{MIN_STROKE_DEG:e}, {MAX_STROKE_DEG:e}] degrees (an encoder's resolution to 100 turns)"
+            )));
         }
         let mut at = self.start_deg;
         let mut max: f64 = 0.0;
@@ -385,3 +400,10 @@ impl Profile {
         Ok(MotionLaw { period, cycle_deg, advance, segments })
     }
 }
+
+/// Smallest stroke `--stroke-deg` takes [deg]: about an encoder's resolution.
+pub const MIN_STROKE_DEG: f64 = 1e-3;
+/// Largest stroke `--stroke-deg` takes [deg]: 100 turns.
+pub const MAX_STROKE_DEG: f64 = 36_000.0;
+/// Largest angle a profile file takes [deg] (start, targets, segment lengths): 1000 turns.
+pub const MAX_ANGLE_DEG: f64 = 360_000.0;

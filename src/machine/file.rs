@@ -276,6 +276,26 @@ pub fn parse_table(file: &str, text: &str) -> Result<MechTable> {
         }
     }
     let t = MechTable::new(j, dj, dw);
+    // dj must be the derivative of j: a column in other units or of another
+    // quantity bends the Hermite inertia between nodes, down to zero or below
+    // (and the simulation to NaN). Check J stays above half its node values.
+    let mut bad = vec![];
+    for i in 0..n {
+        let lo = 0.5 * t.j[i].min(t.j[(i + 1) % n]);
+        let worst = (1..16).map(|k| t.eval((i as f64 + k as f64 / 16.0) * std::f64::consts::TAU / n as f64).j).fold(f64::INFINITY, f64::min);
+        if worst < lo {
+            bad.push((i, worst));
+        }
+    }
+    if let Some(&(i, w)) = bad.first() {
+        let row = |k: usize| th[k % n].0 + 1;
+        return Err(Error::input(format!(
+            "{file}:{}-{}: dj_kgm2_per_rad disagrees with j_kgm2: between these rows the interpolated inertia falls to {w:.4e} kg m² (below half its node values); dj must be dJ/dθ per radian{}",
+            row(i),
+            row(i + 1),
+            if bad.len() > 1 { format!(" ({} intervals in all)", bad.len()) } else { String::new() }
+        )));
+    }
     let scale: f64 = t.dw.iter().map(|x| x.abs()).sum::<f64>() * std::f64::consts::TAU / n as f64;
     if t.potential_drift().abs() > 1e-6 * scale.max(1e-12) {
         return Err(Error::input(format!(

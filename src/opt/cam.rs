@@ -62,6 +62,34 @@ impl Limits {
     pub fn of_motor(motor: &Motor) -> Limits {
         Limits { torque_nm: motor.m_max, tracking_rad: None, rms_current_a: None }
     }
+
+    /// The tracking error a result may show: the limit given, else
+    /// `DEFAULT_TRACKING_FRACTION` of the smallest stroke of `law`'s moves.
+    pub fn tracking_check_rad(&self, law: &MotionLaw) -> f64 {
+        self.tracking_rad.unwrap_or_else(|| default_tracking_rad(law))
+    }
+
+    /// Why `r` cannot count as a result the machine follows, if it cannot:
+    /// its max tracking error beyond `tracking_check_rad`.
+    pub fn untracked(&self, law: &MotionLaw, r: &SimResult) -> Option<String> {
+        let lim = self.tracking_check_rad(law);
+        (r.max_tracking_error_rad > lim).then(|| {
+            let whose = if self.tracking_rad.is_some() { "the tracking limit" } else { "the default tracking limit (25 % of the smallest stroke)" };
+            format!("tracking error {:.4} rad exceeds {whose} {lim:.4} rad: the machine does not follow this law", r.max_tracking_error_rad)
+        })
+    }
+}
+
+/// The default tracking limit as a fraction of the smallest stroke: the
+/// reference 3-4-5 law lags by 6 % of its stroke and the optimised laws by 5 %;
+/// a result beyond 25 % is a law the drive does not follow (one reported
+/// "feasible" before lagged by 4.4 rad on a 2.5 rad stroke).
+pub const DEFAULT_TRACKING_FRACTION: f64 = 0.25;
+
+/// `DEFAULT_TRACKING_FRACTION` of the smallest stroke of `law`'s moves [rad].
+pub fn default_tracking_rad(law: &MotionLaw) -> f64 {
+    let s = law.segments.iter().filter(|s| s.is_move()).map(|s| (s.theta1 - s.theta0).abs()).fold(f64::INFINITY, f64::min);
+    DEFAULT_TRACKING_FRACTION * s
 }
 
 /// What a cam problem is made of beyond the machine and the profile.

@@ -1,6 +1,10 @@
 //! Output: readable summaries, CSV traces, SVG plots of laws and power.
 
 pub mod json;
+
+/// Most rows of a cam table: 10 million rows (0.000036° over a turn) are about
+/// 1 GB of CSV, beyond what a drive takes; `--cam-step-deg` finer than that is refused.
+pub const MAX_CAM_ROWS: usize = 10_000_000;
 pub mod svg;
 
 use crate::error::{Error, Result};
@@ -254,6 +258,7 @@ pub fn profile_toml(p: &crate::law::Profile, title: &str) -> String {
 /// Cam table: slave angle and its derivatives with respect to the master
 /// angle (speed-independent, as drives take them) every `step` master degrees.
 pub fn cam_table(law: &MotionLaw, step_deg: f64) -> String {
+    debug_assert!(law.cycle_deg / step_deg <= MAX_CAM_ROWS as f64 + 1.0);
     let mut s = String::from("master_deg,slave_deg,velocity_deg_per_deg,acceleration_deg_per_deg2,jerk_deg_per_deg3\n");
     // dφ/dt of the master in deg/s: t = φ / rate.
     let rate = law.cycle_deg / law.period;

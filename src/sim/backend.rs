@@ -46,7 +46,7 @@ pub fn in_order<T, U>(items: Vec<Result<T>>, eval: impl FnOnce(&[T]) -> Vec<Resu
 /// a law the batch kernels cannot take comes back as its error.
 fn batch_in_order(m: &Machine, laws: &[MotionLaw], run: impl FnOnce(&Candidates) -> BatchOut) -> Vec<Result<SimResult>> {
     let mut c = Candidates::default();
-    let built: Vec<Result<()>> = laws.iter().map(|l| c.push(l, m.drive.t_i)).collect();
+    let built: Vec<Result<()>> = laws.iter().map(|l| super::check_resolution(m, l).and_then(|_| c.push(l, m.drive.t_i))).collect();
     in_order(built, |ok| {
         let out = run(&c);
         (0..ok.len()).map(|k| out.result(k, &c)).collect()

@@ -12,6 +12,50 @@ mod spirv;
 pub use backend::{Backend, Evaluator};
 pub use reference::simulate;
 
+use crate::error::{Error, Result};
+use crate::law::MotionLaw;
+use crate::machine::Machine;
+
+/// Fewest position ticks (`T_p`) a move may span: with fewer the sampled
+/// position loop sees the law at a handful of instants and cannot follow it,
+/// so the result would mean nothing (at 500 rpm a reference move spans 192).
+pub const MIN_POSITION_TICKS_PER_MOVE: f64 = 10.0;
+
+/// Most current ticks one simulation may run, warm-up included: 1e8 ticks are
+/// about 2 hours of machine time at the reference `T_i` and 2 minutes of f64
+/// simulation; a larger request is an input error, named before any work.
+pub const MAX_TICKS: f64 = 1e8;
+
+/// The f64 ledger must close to `LEDGER_REL_TOL · Σ|entries| + 1e-9 J`
+/// (measured on the reference case: 8e-11 J on 46 J, i.e. 2e-12).
+pub const LEDGER_REL_TOL: f64 = 1e-6;
+
+/// Refuse a law the machine cannot meaningfully run: a move shorter than
+/// `MIN_POSITION_TICKS_PER_MOVE` position ticks, or a cycle of more than
+/// `MAX_TICKS` ticks.
+pub fn check_resolution(m: &Machine, law: &MotionLaw) -> Result<()> {
+    let t_p = m.drive.t_p();
+    for (i, s) in law.segments.iter().enumerate() {
+        if s.is_move() && s.dt / t_p < MIN_POSITION_TICKS_PER_MOVE {
+            return Err(Error::input(format!(
+                "segment {}: the move lasts {:.3e} s = {:.2} position ticks of T_p = {:.3e} s; at least {MIN_POSITION_TICKS_PER_MOVE} are needed for the drive to follow it (lower the master speed)",
+                i + 1,
+                s.dt,
+                s.dt / t_p,
+                t_p
+            )));
+        }
+    }
+    let ticks = (law.period / m.drive.t_i).round() * (m.warmup_cycles as f64 + 1.0);
+    if !(ticks <= MAX_TICKS) {
+        return Err(Error::input(format!(
+            "the cycle of {:.3e} s needs {ticks:.3e} current ticks with its warm-up, above the cap of {MAX_TICKS:.0e} (raise the master speed)",
+            law.period
+        )));
+    }
+    Ok(())
+}
+
 use serde::Serialize;
 
 /// Where the energy drawn from the mains went over the measured cycle [J].

@@ -61,6 +61,16 @@ struct SweepFile {
     limits: Option<LimitsFile>,
 }
 
+/// Default cap on the points of one sweep: a million points is about a year
+/// of optimisations at the shipped map's pace on 2 cores; `ECOCAM_MAX_POINTS`
+/// raises it.
+pub const MAX_POINTS: usize = 1_000_000;
+
+/// The cap in force: `ECOCAM_MAX_POINTS` if set to a number, else `MAX_POINTS`.
+pub fn max_points() -> usize {
+    std::env::var("ECOCAM_MAX_POINTS").ok().and_then(|v| v.trim().parse().ok()).unwrap_or(MAX_POINTS)
+}
+
 /// A loaded sweep.
 #[derive(Clone, Debug)]
 pub struct Sweep {
@@ -123,6 +133,9 @@ impl Sweep {
                     if *steps < 1 {
                         return Err(src.err(&format!("axes.{name}"), "steps must be >= 1"));
                     }
+                    if *steps > max_points() {
+                        return Err(src.err(&format!("axes.{name}"), format!("steps = {steps} is above the cap of {} points per sweep (ECOCAM_MAX_POINTS raises it)", max_points())));
+                    }
                     if *steps == 1 {
                         vec![*from]
                     } else {
@@ -163,6 +176,10 @@ impl Sweep {
                 })
                 .collect::<Result<_>>()?,
         };
+        let count = [rpm.len(), stroke_deg.len(), dwell_deg.len(), spline.len(), intervals.len()].iter().fold(1usize, |a, b| a.saturating_mul(*b));
+        if count > max_points() {
+            return Err(src.err("axes", format!("the axes make {count} points, above the cap of {} per sweep (ECOCAM_MAX_POINTS raises it)", max_points())));
+        }
         let backend = match f.backend.as_deref() {
             None | Some("auto") => Backend::Auto,
             Some("cpu") => Backend::Cpu,

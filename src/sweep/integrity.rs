@@ -56,32 +56,17 @@ impl Fingerprint {
 
     /// The first field in which `self` (found) differs from `want`, in words.
     pub fn differs(&self, want: &Fingerprint) -> Option<String> {
-        let f = |name: &str, a: &dyn std::fmt::Debug, b: &dyn std::fmt::Debug| format!("{name} differs (found {a:?}, this run has {b:?})");
-        if self.machine != want.machine {
-            return Some(f("the machine", &short(&self.machine), &short(&want.machine)));
-        }
-        if self.profile != want.profile {
-            return Some(f("the profile", &short(&self.profile), &short(&want.profile)));
-        }
-        if self.action != want.action {
-            return Some(f("the action", &self.action, &want.action));
-        }
-        if self.seed != want.seed {
-            return Some(f("the seed", &self.seed, &want.seed));
-        }
-        if self.budget != want.budget {
-            return Some(f("the budget", &self.budget, &want.budget));
-        }
-        if self.limits != want.limits {
-            return Some(f("the limits", &short(&self.limits), &short(&want.limits)));
-        }
-        if self.arith != want.arith {
-            return Some(f("the arithmetic", &self.arith, &want.arith));
-        }
-        if self.version != want.version {
-            return Some(f("the program version", &self.version, &want.version));
-        }
-        None
+        let fields = [
+            ("the machine", short(&self.machine), short(&want.machine)),
+            ("the profile", short(&self.profile), short(&want.profile)),
+            ("the action", format!("{:?}", self.action), format!("{:?}", want.action)),
+            ("the seed", self.seed.to_string(), want.seed.to_string()),
+            ("the budget", self.budget.to_string(), want.budget.to_string()),
+            ("the limits", short(&self.limits), short(&want.limits)),
+            ("the arithmetic", self.arith.clone(), want.arith.clone()),
+            ("the program version", self.version.clone(), want.version.clone()),
+        ];
+        fields.into_iter().find(|(_, a, b)| a != b).map(|(name, a, b)| format!("{name} differs (found {a}, this run has {b})"))
     }
 }
 

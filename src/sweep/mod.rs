@@ -282,10 +282,15 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
     let mut rows: Vec<Row> = group
         .iter()
         .zip(&base)
-        .map(|(p, b)| {
-            let (be, bp, bf, reason) = match b {
-                Ok(b) => (Some(b.energy_j), Some(b.peak_torque_nm), Some(b.intervals.iter().all(|i| i.peak_torque_nm <= limit.torque_nm)), None),
-                Err(e) => (None, None, None, Some(format!("baseline: {e}"))),
+        .enumerate()
+        .map(|(k, (p, b))| {
+            let (be, bp, bf, reason) = match (b, &profiles[k]) {
+                (Ok(b), Ok(prof)) => {
+                    let untracked = prof.build().ok().and_then(|l| limit.untracked(&l, b));
+                    let torque_ok = b.intervals.iter().all(|i| i.peak_torque_nm <= limit.torque_nm);
+                    (Some(b.energy_j), Some(b.peak_torque_nm), Some(torque_ok && untracked.is_none()), untracked.map(|u| format!("3-4-5 law: {u}")))
+                }
+                (Err(e), _) | (_, Err(e)) => (None, None, None, Some(format!("baseline: {e}"))),
             };
             Row {
                 index: p.index,
