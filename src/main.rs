@@ -340,7 +340,14 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
         eprintln!("ecocam: the baseline law already breaks a limit: {u}");
     }
     // The limit beside the result: the least ideal-tracking energy of any law.
-    let bound = ecocam::opt::bound::ideal_bound(&case.machine, &case.profile, limits.torque_nm, &ecocam::opt::bound::BoundSettings::default())?;
+    // A bound that cannot be computed costs the comparison, never the optimisation.
+    let bound = match ecocam::opt::bound::ideal_bound(&case.machine, &case.profile, limits.torque_nm, &ecocam::opt::bound::BoundSettings::default()) {
+        Ok(b) => Some(b),
+        Err(e) => {
+            eprintln!("ecocam: no ideal-tracking bound for this case ({e}); optimising without it");
+            None
+        }
+    };
     let ideal_base = ecocam::sim::ideal::ideal_energy(&case.machine, &baseline_law);
     let degrees = match a.spline {
         SplineArg::Cubic => vec![ecocam::law::SplineDegree::Cubic],
@@ -364,13 +371,18 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
         bar.finish();
         results.push(r);
     }
-    let ideal = report::json::IdealSummary::new(&bound, &ideal_base, &results, &case.machine)?;
+    let ideal = bound.as_ref().map(|b| report::json::IdealSummary::new(b, &ideal_base, &results, &case.machine)).transpose()?;
     if a.json {
-        let v = report::json::OptimizeReport::new(&case.label, &baseline, &results, limits, a.backend, a.seed).with_ideal(&ideal);
+        let mut v = report::json::OptimizeReport::new(&case.label, &baseline, &results, limits, a.backend, a.seed);
+        if let Some(i) = &ideal {
+            v = v.with_ideal(i);
+        }
         outln!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
         out!("{}", report::optimize_table(&case.label, a.case.machine.is_none() && a.case.profile.is_none(), &baseline, &results));
-        out!("{}", ideal.text());
+        if let Some(i) = &ideal {
+            out!("{}", i.text());
+        }
     }
     if let Some(dir) = &a.out {
         let files = report::write_optimization(dir, &case.machine, &baseline_law, &baseline, &results, a.cam_step)?;

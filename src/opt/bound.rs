@@ -176,6 +176,9 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
         }
         let law = law_of(&template, &moves, &xs);
         let r = ideal_energy(m, &law);
+        if !(r.energy_j.is_finite() && r.peak_torque_nm.is_finite()) {
+            return Err(Error::Diverged(format!("the ideal-tracking bound at {n} intervals per move is not finite (energy {}): the machine's inverse dynamics break down on this profile", r.energy_j)));
+        }
         levels.push(BoundLevel { intervals: n, energy_j: r.energy_j, iterations });
         best = Some((r, law.clone()));
         prev = Some(law);
