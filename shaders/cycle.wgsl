@@ -29,11 +29,12 @@ struct Params {
     ki_vel_tv: f32, kp_cur: f32, ki_cur_ti: f32, t_i: f32,
     h: f32, h_half: f32, h_sixth: f32, v_lim: f32,
     v_lim2: f32, e_max: f32, warmup: u32, n_candidates: u32,
-    max_intervals: u32, slice: u32, pad1: u32, pad2: u32,
+    max_intervals: u32, slice: u32, tab_base: u32, ratio: f32,
+    inv_ratio: f32, fr_mg: f32, fr_inv_wepsg: f32, pad1: u32,
 }
 
 struct Header {
-    first_piece: u32, n_pieces: u32, n_ticks: u32, pad0: u32,
+    first_piece: u32, n_pieces: u32, n_ticks: u32, machine: u32,
     period: f32, inv_period: f32, advance: f32, inv_2n: f32,
 }
 
@@ -47,10 +48,13 @@ struct Out {
     status: u32, tick: u32, energy: f32, peak_torque: f32,
     max_track: f32, rms_current: f32, copper: f32, friction: f32,
     brake: f32, kinetic: f32, potential: f32, magnetic: f32,
-    capacitor: f32, pad0: f32, pad1: f32, pad2: f32,
+    capacitor: f32, rms_torque: f32, pad1: f32, pad2: f32,
 }
 
-@group(0) @binding(0) var<uniform> P: Params;
+// One Params per machine of the batch; each invocation copies its candidate's
+// into the private P (the CPU kernel runs each chunk with one machine).
+@group(0) @binding(0) var<storage, read> machines: array<Params>;
+var<private> P: Params;
 @group(0) @binding(1) var<storage, read> tab: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> headers: array<Header>;
 @group(0) @binding(3) var<storage, read> pieces: array<Piece>;
@@ -65,7 +69,7 @@ struct Loop {
     iq_ref: f32, e_cap: f32, e_grid: f32, copper: f32,
     friction: f32, brake: f32, peak: f32, track: f32,
     i2: f32, start_kin: f32, start_pot: f32, start_mag: f32,
-    start_cap: f32, pad0: f32, pad1: f32, pad2: f32,
+    start_cap: f32, t2: f32, pad1: f32, pad2: f32,
     k_next: u32, cur: u32, status: u32, tick_out: u32,
     pad3: u32, pad4: u32, pad5: u32, pad6: u32,
 }
@@ -96,8 +100,9 @@ fn mech(th: f32) -> vec4<f32> {
     let fl = floor(x);
     let u = x - fl;
     let i = table_index(fl, P.tab_n - 1u);
-    let val = tab[3u * i];
-    let del = tab[3u * i + 1u];
+    let b = 3u * (P.tab_base + i);
+    let val = tab[b];
+    let del = tab[b + 1u];
     return vec4<f32>(fma(u, del.x, val.x), fma(u, del.y, val.y), fma(u, del.z, val.z), fma(u, del.w, val.w));
 }
 
@@ -106,7 +111,7 @@ fn potential(th: f32) -> f32 {
     let x = th * P.tab_scale;
     let fl = floor(x);
     let u = x - fl;
-    let w = tab[3u * table_index(fl, P.tab_n - 1u) + 2u];
+    let w = tab[3u * (P.tab_base + table_index(fl, P.tab_n - 1u)) + 2u];
     return fma(u, w.y, w.x);
 }
 
@@ -128,7 +133,9 @@ fn deriv(x: S, vd: f32, vq: f32) -> S {
     let dw = m.z;
     let tm = fma(P.k_rel, id, P.k_lambda) * iq;
     let wc = min(max(w * P.fr_inv_weps, -1.0), 1.0);
-    let mr = fma(P.fr_b, w, P.fr_mc * wc);
+    // spec §1a: the gearbox's own Coulomb term.
+    let wg = min(max(w * P.fr_inv_wepsg, -1.0), 1.0);
+    let mr = fma(P.fr_b, w, fma(P.fr_mg, wg, P.fr_mc * wc));
     var f = (tm - mr) - dw;
     f = fma(-0.5 * dj, w * w, f);
     let dwdt = f * inv_j;
@@ -203,10 +210,11 @@ fn is_finite(v: f32) -> bool {
 @compute @workgroup_size(64)
 fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let ci = gid.x + gid.y * nwg.x * 64u;
-    if (ci >= P.n_candidates) {
+    if (ci >= machines[0].n_candidates) {
         return;
     }
     let hd = headers[ci];
+    P = machines[hd.machine];
     let mi = P.max_intervals;
     let ivb = ci * mi;
     let total = hd.n_ticks * (P.warmup + 1u);
@@ -218,7 +226,8 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
             ivs[ivb + q] = vec2<f32>(0.0, 0.0);
         }
         let l0 = law(hd, 0.0, hd.first_piece);
-        let th0 = l0.th;
+        // spec §1a: the law is mechanism-side; the controller works on the motor shaft.
+        let th0 = l0.th * P.ratio;
         let dw0 = mech(th0).z;
         let iq0 = dw0 * P.inv_k_lambda;
         L = Loop(th0, 0.0, 0.0, iq0, iq0, 0.0, P.rs * iq0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -240,6 +249,7 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     var peak = L.peak;
     var track = L.track;
     var i2 = L.i2;
+    var t2 = L.t2;
     var start = Stored(L.start_kin, L.start_pot, L.start_mag);
     var start_cap = L.start_cap;
     var status = L.status;
@@ -255,8 +265,8 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
         let t = f32(k) * P.t_i;
         let lw = law(hd, t, cur);
         cur = lw.cur;
-        let th_ref = lw.th;
-        let om_ref = lw.om;
+        let th_ref = lw.th * P.ratio;
+        let om_ref = lw.om * P.ratio;
         let idx = lw.idx;
         if (k == first_measured) {
             start = stored(x);
@@ -266,7 +276,8 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
         if (k % P.pos_every == 0u) {
             let err = th_ref - x.th;
             w_ref = fma(P.kp_pos, err, P.kff_pos * om_ref);
-            let ae = abs(err);
+            // spec §1a: reported mechanism-side, |θ*_m − θ_m| / i.
+            let ae = abs(err) * P.inv_ratio;
             track = select(track, max(track, ae), meas);
             if (meas) {
                 var s = ivs[ivb + idx];
@@ -348,6 +359,7 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
             brake = brake + br;
             peak = max(peak, tq);
             i2 = i2 + i_sq;
+            t2 = fma(tq, tq, t2);
             var s = ivs[ivb + idx];
             s.x = select(s.x, tq, tq > s.x);
             ivs[ivb + idx] = s;
@@ -356,7 +368,7 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     if (status == STATUS_OK && k < total) {
         // Slice done, cycle not: keep the state for the next dispatch.
         states[ci] = Loop(x.th, x.w, x.id, x.iq, i_v, i_d_int, i_q_int, w_ref, iq_ref, e_cap, e_grid, copper,
-                          friction, brake, peak, track, i2, start.kin, start.pot, start.mag, start_cap, 0.0, 0.0, 0.0,
+                          friction, brake, peak, track, i2, start.kin, start.pot, start.mag, start_cap, t2, 0.0, 0.0,
                           k, cur, status, tick_out, 0u, 0u, 0u, 0u);
         return;
     }
@@ -367,10 +379,13 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
     let ms = i2 * hd.inv_2n;
     let rms = select(0.0, ms * rsqrt(select(1.0, ms, ms > 0.0)), ms > 0.0);
+    // RMS motor torque, sqrt(mean(M_m²)) = sqrt(2 Σ M² · 1/(2N)).
+    let mt = (t2 + t2) * hd.inv_2n;
+    let rmst = select(0.0, mt * rsqrt(select(1.0, mt, mt > 0.0)), mt > 0.0);
     if (status != STATUS_OK) {
         outs[ci] = Out(status, tick_out, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         return;
     }
     outs[ci] = Out(status, tick_out, e_grid, peak, track, rms, copper, friction, brake,
-                   st.kin - start.kin, st.pot - start.pot, st.mag - start.mag, e_cap - start_cap, 0.0, 0.0, 0.0);
+                   st.kin - start.kin, st.pot - start.pot, st.mag - start.mag, e_cap - start_cap, rmst, 0.0, 0.0);
 }

@@ -29,13 +29,13 @@ fn wgsl_fields(src: &str, name: &str) -> Vec<String> {
 #[test]
 fn shared_struct_layouts_match_the_shader() {
     let src = include_str!("../shaders/cycle.wgsl");
-    assert_eq!(size_of::<Params>(), 176);
+    assert_eq!(size_of::<Params>(), 192);
     assert_eq!(size_of::<Params>() % 16, 0, "uniform buffers bind in 16-byte units");
     assert_eq!(size_of::<Header>(), 32);
     assert_eq!(size_of::<Piece>(), 32);
     assert_eq!(size_of::<Out>(), 64);
     let params = wgsl_fields(src, "Params");
-    assert_eq!(params.len(), 44);
+    assert_eq!(params.len(), 48);
     // Every Rust field sits at 4 × its index in the WGSL struct.
     let rust = [
         ("tab_n", offset_of!(Params, tab_n)),
@@ -52,26 +52,32 @@ fn shared_struct_layouts_match_the_shader() {
         ("n_candidates", offset_of!(Params, n_candidates)),
         ("max_intervals", offset_of!(Params, max_intervals)),
         ("slice", offset_of!(Params, slice)),
+        ("tab_base", offset_of!(Params, tab_base)),
+        ("ratio", offset_of!(Params, ratio)),
+        ("inv_ratio", offset_of!(Params, inv_ratio)),
+        ("fr_mg", offset_of!(Params, fr_mg)),
+        ("fr_inv_wepsg", offset_of!(Params, fr_inv_wepsg)),
     ];
     for (name, off) in rust {
         let i = params.iter().position(|f| f == name).unwrap_or_else(|| panic!("WGSL Params lacks {name}"));
         assert_eq!(4 * i, off, "Params.{name}");
     }
     let header = wgsl_fields(src, "Header");
-    assert_eq!(header, ["first_piece", "n_pieces", "n_ticks", "pad0", "period", "inv_period", "advance", "inv_2n"]);
+    assert_eq!(header, ["first_piece", "n_pieces", "n_ticks", "machine", "period", "inv_period", "advance", "inv_2n"]);
     assert_eq!(offset_of!(Header, period), 16);
     assert_eq!(offset_of!(Header, advance), 24);
     assert_eq!(wgsl_fields(src, "Piece"), ["c", "t_start", "inv_h"]);
     assert_eq!(offset_of!(Piece, t_start), 24);
     let out = wgsl_fields(src, "Out");
-    assert_eq!(&out[..13], ["status", "tick", "energy", "peak_torque", "max_track", "rms_current", "copper", "friction", "brake", "kinetic", "potential", "magnetic", "capacitor"]);
+    assert_eq!(&out[..14], ["status", "tick", "energy", "peak_torque", "max_track", "rms_current", "copper", "friction", "brake", "kinetic", "potential", "magnetic", "capacitor", "rms_torque"]);
+    assert_eq!(offset_of!(Out, rms_torque), 52);
     assert_eq!(offset_of!(Out, energy), 8);
     assert_eq!(offset_of!(Out, capacitor), 48);
     // The dispatch-to-dispatch state: the host sizes its buffer from the Rust twin.
     assert_eq!(size_of::<Loop>(), 128);
     let lp = wgsl_fields(src, "Loop");
     assert_eq!(lp.len(), 32);
-    for (name, off) in [("th", offset_of!(Loop, th)), ("i2", offset_of!(Loop, i2)), ("start_kin", offset_of!(Loop, start_kin)), ("start_cap", offset_of!(Loop, start_cap)), ("k_next", offset_of!(Loop, k_next)), ("tick_out", offset_of!(Loop, tick_out))] {
+    for (name, off) in [("th", offset_of!(Loop, th)), ("i2", offset_of!(Loop, i2)), ("start_kin", offset_of!(Loop, start_kin)), ("start_cap", offset_of!(Loop, start_cap)), ("t2", offset_of!(Loop, t2)), ("k_next", offset_of!(Loop, k_next)), ("tick_out", offset_of!(Loop, tick_out))] {
         let i = lp.iter().position(|f| f == name).unwrap_or_else(|| panic!("WGSL Loop lacks {name}"));
         assert_eq!(4 * i, off, "Loop.{name}");
     }

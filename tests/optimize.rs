@@ -78,7 +78,7 @@ fn finite_difference_gradient_is_consistent_across_steps() {
     // f32 evaluations carry rounding noise: measure it, then pick steps where
     // noise/h is small against the gradient.
     let m = Machine::reference();
-    let lim = Limits { torque_nm: 118.8, tracking_rad: None, rms_current_a: None };
+    let lim = Limits { torque_nm: 118.8, tracking_rad: None, rms_current_a: None, rms_torque_nm: None };
     let p = CamProblem::new(&m, &Profile::reference(), &CamSpec { limits: Some(lim), ..CamSpec::new(SplineDegree::Cubic) }, std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
     let n = p.dim();
     let z0 = DVector::from_element(n, 0.0);
@@ -120,7 +120,7 @@ fn an_impossible_torque_limit_is_reported_with_the_violated_constraint() {
     o.exec.backend = Backend::Cpu;
     o.settings.cmaes.budget = 640;
     o.settings.sqp.max_iter = 3;
-    o.problem.limits = Some(Limits { torque_nm: 5.0, tracking_rad: None, rms_current_a: None });
+    o.problem.limits = Some(Limits { torque_nm: 5.0, tracking_rad: None, rms_current_a: None, rms_torque_nm: None });
     let r = run(&o);
     assert!(!r.feasible);
     let v = r.violated.unwrap();

@@ -19,6 +19,7 @@ struct MachineFile {
     motor: MotorFile,
     drive: DriveFile,
     bus: BusFile,
+    gear: Option<GearFile>,
     simulation: Option<SimulationFile>,
 }
 
@@ -56,7 +57,19 @@ struct FrictionFile {
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct MotorFile {
+struct GearFile {
+    ratio: Num,
+    inertia_kgm2: Num,
+    viscous_nms_per_rad: Num,
+    coulomb_nm: Num,
+    coulomb_smoothing_rad_s: Num,
+    coulomb_smoothing_rpm: Num,
+}
+
+/// The `[motor]` keys (also the entries of a motor catalogue, beside `name`).
+#[derive(Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct MotorFile {
     pole_pairs: Int,
     resistance_ohm: Num,
     ld_h: Num,
@@ -65,6 +78,8 @@ struct MotorFile {
     lq_mh: Num,
     kt_nm_per_a: Num,
     torque_max_nm: Num,
+    rotor_inertia_kgm2: Num,
+    rated_torque_nm: Num,
 }
 
 #[derive(Deserialize)]
@@ -171,16 +186,7 @@ impl Machine {
                 }
             }
         };
-        let m = &f.motor;
-        let s = "motor";
-        let motor = Motor {
-            pole_pairs: src.int(s, "pole_pairs", &m.pole_pairs, 1, 1000, None)? as u32,
-            rs: src.num(s, "resistance_ohm", &m.resistance_ohm, Rule::Positive, None)?,
-            ld: src.quantity(s, &[("ld_h", &m.ld_h, 1.0), ("ld_mh", &m.ld_mh, 1e-3)], Rule::Positive, None)?,
-            lq: src.quantity(s, &[("lq_h", &m.lq_h, 1.0), ("lq_mh", &m.lq_mh, 1e-3)], Rule::Positive, None)?,
-            kt: src.num(s, "kt_nm_per_a", &m.kt_nm_per_a, Rule::Positive, None)?,
-            m_max: src.num(s, "torque_max_nm", &m.torque_max_nm, Rule::Positive, None)?,
-        };
+        let motor = motor_of(&src, "motor", &f.motor)?;
         let d = &f.drive;
         let s = "drive";
         let t_i = src.quantity(s, &[("ti_s", &d.ti_s, 1.0), ("ti_us", &d.ti_us, 1e-6)], Rule::Positive, None)?;
@@ -215,12 +221,53 @@ impl Machine {
         if bus.vbrake <= bus.vdc {
             return Err(src.err(s, format!("vbrake_v = {} V must be above vdc_v = {} V", bus.vbrake, bus.vdc)));
         }
+        let gear = match &f.gear {
+            None => Gear::direct(),
+            Some(g) => {
+                let s = "gear";
+                Gear {
+                    ratio: src.num(s, "ratio", &g.ratio, Rule::Range(1e-3, 1e4), None)?,
+                    inertia: src.num(s, "inertia_kgm2", &g.inertia_kgm2, Rule::NonNegative, Some(0.0))?,
+                    friction: Friction {
+                        b: src.num(s, "viscous_nms_per_rad", &g.viscous_nms_per_rad, Rule::NonNegative, Some(0.0))?,
+                        mc: src.num(s, "coulomb_nm", &g.coulomb_nm, Rule::NonNegative, Some(0.0))?,
+                        // spec §1a: ω_εg defaults to the mechanism's ω_ε.
+                        w_eps: src.quantity(
+                            s,
+                            &[("coulomb_smoothing_rad_s", &g.coulomb_smoothing_rad_s, 1.0), ("coulomb_smoothing_rpm", &g.coulomb_smoothing_rpm, RPM)],
+                            Rule::Positive,
+                            Some(friction.w_eps),
+                        )?,
+                    },
+                }
+            }
+        };
         let warmup_cycles = match &f.simulation {
             None => 1,
             Some(sim) => src.int("simulation", "warmup_cycles", &sim.warmup_cycles, 0, 1000, Some(1))? as u32,
         };
-        Ok(Machine { mechanism, friction, motor, drive, bus, warmup_cycles })
+        Ok(Machine { mechanism, friction, motor, drive, bus, gear, warmup_cycles })
     }
+}
+
+/// The `[motor]` keys of `section` as a `Motor`.
+pub(crate) fn motor_of(src: &Source, s: &str, m: &MotorFile) -> Result<Motor> {
+    let motor = Motor {
+        pole_pairs: src.int(s, "pole_pairs", &m.pole_pairs, 1, 1000, None)? as u32,
+        rs: src.num(s, "resistance_ohm", &m.resistance_ohm, Rule::Positive, None)?,
+        ld: src.quantity(s, &[("ld_h", &m.ld_h, 1.0), ("ld_mh", &m.ld_mh, 1e-3)], Rule::Positive, None)?,
+        lq: src.quantity(s, &[("lq_h", &m.lq_h, 1.0), ("lq_mh", &m.lq_mh, 1e-3)], Rule::Positive, None)?,
+        kt: src.num(s, "kt_nm_per_a", &m.kt_nm_per_a, Rule::Positive, None)?,
+        m_max: src.num(s, "torque_max_nm", &m.torque_max_nm, Rule::Positive, None)?,
+        rotor_inertia: src.num(s, "rotor_inertia_kgm2", &m.rotor_inertia_kgm2, Rule::NonNegative, Some(0.0))?,
+        rated_torque: m.rated_torque_nm.as_ref().map(|_| src.num(s, "rated_torque_nm", &m.rated_torque_nm, Rule::Positive, None)).transpose()?,
+    };
+    if let Some(r) = motor.rated_torque {
+        if r > motor.m_max {
+            return Err(src.err(s, format!("rated_torque_nm = {r} N m is above torque_max_nm = {} N m: the continuous torque cannot exceed the peak", motor.m_max)));
+        }
+    }
+    Ok(motor)
 }
 
 /// Read a mechanism table: CSV with header `theta_deg,j_kgm2,dj_kgm2_per_rad,dw_nm`,

@@ -23,6 +23,41 @@ impl Friction {
     pub fn torque(&self, w: f64) -> f64 {
         self.b * w + self.mc * (w / self.w_eps).clamp(-1.0, 1.0)
     }
+
+    /// This (mechanism-side) friction as the motor sees it behind ratio `i`
+    /// (spec §1a): `b/i²`, `M_c/i`, smoothing `i ω_ε`. Exact for `i = 1`.
+    pub fn behind(&self, i: f64) -> Friction {
+        Friction { b: self.b / (i * i), mc: self.mc / i, w_eps: i * self.w_eps }
+    }
+
+    /// `dM_r/dω` [N m s/rad] (the Coulomb ramp inside `|ω| < ω_ε`).
+    pub fn slope(&self, w: f64) -> f64 {
+        if (w / self.w_eps).abs() < 1.0 {
+            self.b + self.mc / self.w_eps
+        } else {
+            self.b
+        }
+    }
+}
+
+/// Gearbox between motor and mechanism (spec §1a): `θ_m = i θ_L`. Its
+/// inertia and losses are on the motor shaft.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Gear {
+    /// Ratio `i` [1]: motor turns per mechanism turn.
+    pub ratio: f64,
+    /// Inertia `J_g` referred to the motor shaft [kg m²].
+    pub inertia: f64,
+    /// Viscous `b_g`, no-load (Coulomb) `M_g` losses and their smoothing
+    /// `ω_εg`, on the motor shaft.
+    pub friction: Friction,
+}
+
+impl Gear {
+    /// Direct drive: ratio 1, no inertia, no losses.
+    pub fn direct() -> Gear {
+        Gear { ratio: 1.0, inertia: 0.0, friction: Friction { b: 0.0, mc: 0.0, w_eps: 1.0 } }
+    }
 }
 
 /// Permanent-magnet synchronous motor in the d-q frame (spec §2).
@@ -40,6 +75,12 @@ pub struct Motor {
     pub kt: f64,
     /// Torque limit `M_max` [N m].
     pub m_max: f64,
+    /// Rotor inertia `J_rotor` [kg m²] (spec §1a; 0 when folded into the
+    /// mechanism's crank-side inertia, as in the reference case).
+    pub rotor_inertia: f64,
+    /// Rated (continuous) torque [N m]: when given, the RMS motor torque over
+    /// the cycle is a limit of `optimize` and sweeps (thermal check).
+    pub rated_torque: Option<f64>,
 }
 
 impl Motor {
@@ -142,6 +183,8 @@ pub struct Machine {
     pub drive: Drive,
     /// Rectifier, capacitor and brake (spec §5).
     pub bus: Bus,
+    /// Gearbox (spec §1a); `Gear::direct()` for direct drive.
+    pub gear: Gear,
     /// Warm-up cycles before the measured one.
     pub warmup_cycles: u32,
 }
@@ -164,7 +207,7 @@ impl Machine {
                 g: 9.81,
             }),
             friction: Friction { b: 0.02, mc: 0.3, w_eps: 0.05 },
-            motor: Motor { pole_pairs: 5, rs: 0.68, ld: 10.35e-3, lq: 10.35e-3, kt: 3.23, m_max: 118.8 },
+            motor: Motor { pole_pairs: 5, rs: 0.68, ld: 10.35e-3, lq: 10.35e-3, kt: 3.23, m_max: 118.8, rotor_inertia: 0.0, rated_torque: None },
             drive: Drive {
                 kp_pos: 45.0,
                 kff_pos: 1.20,
@@ -178,7 +221,60 @@ impl Machine {
                 n_sub: 4,
             },
             bus: Bus { c: 470e-6, vdc: 565.0, vbrake: 820.0 },
+            gear: Gear::direct(),
             warmup_cycles: 1,
         }
+    }
+
+    /// Gear ratio `i` (1 for direct drive).
+    pub fn ratio(&self) -> f64 {
+        self.gear.ratio
+    }
+
+    /// `J`, `J'`, `W`, `dW/dθ` per unit of the motor angle `th_m` [rad] (spec
+    /// §1a): `J_rotor + J_g + J_L/i²`, `J_L'/i³`, `W_L`, `W_L'/i` at `θ_L = θ_m/i`.
+    /// For direct drive with `J_rotor = 0` it is exactly the mechanism's.
+    #[inline]
+    pub fn shaft(&self, th_m: f64) -> MechPoint {
+        let i = self.gear.ratio;
+        let mp = self.mechanism.eval(th_m / i);
+        MechPoint { j: (self.motor.rotor_inertia + self.gear.inertia) + mp.j / (i * i), dj: mp.dj / (i * i * i), w: mp.w, dw: mp.dw / i }
+    }
+
+    /// Friction torque on the motor shaft at `w_m` [rad/s] (spec §1a): the
+    /// mechanism's behind the ratio plus the gearbox's own.
+    #[inline]
+    pub fn shaft_friction(&self, w_m: f64) -> f64 {
+        self.friction.behind(self.gear.ratio).torque(w_m) + self.gear.friction.torque(w_m)
+    }
+
+    /// The drive train referred to the mechanism: `J_L + i²(J_rotor + J_g)`,
+    /// `J_L'`, `W_L`, `W_L'` at `th` [rad]. The motor torque of a motion is the
+    /// inverse dynamics of these, plus `load_friction`, divided by `i`.
+    #[inline]
+    pub fn load_point(&self, th: f64) -> MechPoint {
+        let i = self.gear.ratio;
+        let mp = self.mechanism.eval(th);
+        MechPoint { j: (i * i) * (self.motor.rotor_inertia + self.gear.inertia) + mp.j, ..mp }
+    }
+
+    /// Friction of the drive train referred to the mechanism at `w` [rad/s]:
+    /// `i · M_r,motor(i ω)`.
+    #[inline]
+    pub fn load_friction(&self, w: f64) -> f64 {
+        let i = self.gear.ratio;
+        self.friction.torque(w) + i * self.gear.friction.torque(i * w)
+    }
+
+    /// `d load_friction / dω` [N m s/rad].
+    pub fn load_friction_slope(&self, w: f64) -> f64 {
+        let i = self.gear.ratio;
+        self.friction.slope(w) + i * i * self.gear.friction.slope(i * w)
+    }
+
+    /// The viscous part of `load_friction`, `b + i² b_g` [N m s/rad].
+    pub fn load_viscous(&self) -> f64 {
+        let i = self.gear.ratio;
+        self.friction.b + i * i * self.gear.friction.b
     }
 }

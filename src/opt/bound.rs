@@ -213,7 +213,7 @@ fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec
         .collect();
     let rows: Vec<[DVector<f64>; 3]> = pts.iter().map(|&(i, u, _)| mv.rows(i, u)).collect();
     let nv = mv.n - 1;
-    let fr = &m.friction;
+    let ratio = m.ratio();
     // (f, gradient, Gauss-Newton Hessian) at x with penalty weight rho.
     let eval = |x: &[f64], rho: f64, want: bool| -> (f64, DVector<f64>, DMatrix<f64>) {
         let q = mv.knots(x);
@@ -222,23 +222,24 @@ fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec
         let mut hm = DMatrix::zeros(if want { nv } else { 0 }, if want { nv } else { 0 });
         for ((_, _, w), r) in pts.iter().zip(&rows) {
             let (th, om, al) = (r[0].dot(&q), r[1].dot(&q), r[2].dot(&q));
-            let mp = m.mechanism.eval(th);
-            let tq = mp.j * al + 0.5 * mp.dj * om * om + mp.dw + fr.torque(om);
+            // The drive train referred to the mechanism; the motor torque is the load torque over i (spec §1a).
+            let mp = m.load_point(th);
+            let tq = (mp.j * al + 0.5 * mp.dj * om * om + mp.dw + m.load_friction(om)) / ratio;
             let over = (tq.abs() - torque_limit).max(0.0);
-            f += w * (c * tq * tq + fr.torque(om) * om + rho * c * over * over);
+            f += w * (c * tq * tq + m.load_friction(om) * om + rho * c * over * over);
             if want {
                 let d = 1e-6;
-                let (mp_p, mp_m) = (m.mechanism.eval(th + d), m.mechanism.eval(th - d));
+                let (mp_p, mp_m) = (m.load_point(th + d), m.load_point(th - d));
                 let (ddj, ddw) = ((mp_p.dj - mp_m.dj) / (2.0 * d), (mp_p.dw - mp_m.dw) / (2.0 * d));
-                let dfr = if (om / fr.w_eps).abs() < 1.0 { fr.b + fr.mc / fr.w_eps } else { fr.b };
-                let (m_th, m_om, m_al) = (mp.dj * al + 0.5 * ddj * om * om + ddw, mp.dj * om + dfr, mp.j);
+                let dfr = m.load_friction_slope(om);
+                let (m_th, m_om, m_al) = ((mp.dj * al + 0.5 * ddj * om * om + ddw) / ratio, (mp.dj * om + dfr) / ratio, mp.j / ratio);
                 let gm: DVector<f64> = (&r[0] * m_th + &r[1] * m_om + &r[2] * m_al).rows(1, nv).into_owned();
                 let gw: DVector<f64> = r[1].rows(1, nv).into_owned();
                 let k = 2.0 * c * (tq + rho * over * tq.signum());
-                g += &gm * (w * k) + &gw * (w * (dfr * om + fr.torque(om)));
+                g += &gm * (w * k) + &gw * (w * (dfr * om + m.load_friction(om)));
                 let kh = 2.0 * c * (1.0 + if over > 0.0 { rho } else { 0.0 });
                 hm.ger(w * kh, &gm, &gm, 1.0);
-                hm.ger(w * 2.0 * fr.b, &gw, &gw, 1.0);
+                hm.ger(w * 2.0 * m.load_viscous(), &gw, &gw, 1.0);
             }
         }
         (f, g, hm)
@@ -278,8 +279,8 @@ fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec
         let q = mv.knots(x);
         let peak = rows.iter().map(|r| {
             let (th, om, al) = (r[0].dot(&q), r[1].dot(&q), r[2].dot(&q));
-            let mp = m.mechanism.eval(th);
-            (mp.j * al + 0.5 * mp.dj * om * om + mp.dw + fr.torque(om)).abs()
+            let mp = m.load_point(th);
+            ((mp.j * al + 0.5 * mp.dj * om * om + mp.dw + m.load_friction(om)) / ratio).abs()
         }).fold(0.0, f64::max);
         if peak <= torque_limit * (1.0 + 1e-6) {
             break;

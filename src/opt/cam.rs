@@ -55,12 +55,14 @@ pub struct Limits {
     pub tracking_rad: Option<f64>,
     /// RMS phase current [A] (default: none).
     pub rms_current_a: Option<f64>,
+    /// RMS motor torque [N m] (default: the motor's rated torque, if given).
+    pub rms_torque_nm: Option<f64>,
 }
 
 impl Limits {
     /// The default limits of a motor: its torque limit `M_max`, nothing else.
     pub fn of_motor(motor: &Motor) -> Limits {
-        Limits { torque_nm: motor.m_max, tracking_rad: None, rms_current_a: None }
+        Limits { torque_nm: motor.m_max, tracking_rad: None, rms_current_a: None, rms_torque_nm: motor.rated_torque }
     }
 
     /// The tracking error a result may show: the limit given, else
@@ -205,8 +207,9 @@ impl CamProblem {
     /// the torque limit: a via-point moved by σ·stroke over knots h apart changes
     /// the acceleration by about 2σ·stroke/h², the torque by J times that.
     pub fn suggested_sigma(&self) -> f64 {
-        let tab = self.machine.mechanism.tabulate(64);
-        let j = tab.j.iter().sum::<f64>() / tab.j.len() as f64;
+        // Motor torque per mechanism acceleration: J_L + i²(J_rotor + J_g) over i (spec §1a).
+        let m = &self.machine;
+        let j = (0..64).map(|k| m.load_point(k as f64 * std::f64::consts::TAU / 64.0).j).sum::<f64>() / 64.0 / m.ratio();
         self.moves
             .iter()
             .map(|mv| {
@@ -298,6 +301,9 @@ impl CamProblem {
         if let Some(i) = self.limits.rms_current_a {
             c.push(r.rms_current_a / i - 1.0);
         }
+        if let Some(t) = self.limits.rms_torque_nm {
+            c.push(r.rms_torque_nm / t - 1.0);
+        }
         c
     }
 
@@ -322,7 +328,7 @@ impl Problem for CamProblem {
         self.a.ncols()
     }
     fn n_ineq(&self) -> usize {
-        self.n_intervals * (1 + self.limits.tracking_rad.is_some() as usize) + self.limits.rms_current_a.is_some() as usize
+        self.n_intervals * (1 + self.limits.tracking_rad.is_some() as usize) + self.limits.rms_current_a.is_some() as usize + self.limits.rms_torque_nm.is_some() as usize
     }
     fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
         (vec![-1.0; self.dim()], vec![1.0; self.dim()])
@@ -346,8 +352,10 @@ impl Problem for CamProblem {
             format!("peak torque of interval {} <= {} N m", i + 1, self.limits.torque_nm)
         } else if self.limits.tracking_rad.is_some() && i < 2 * k {
             format!("tracking error of interval {} <= {} rad", i - k + 1, self.limits.tracking_rad.unwrap())
-        } else {
+        } else if self.limits.rms_current_a.is_some() && i == k * (1 + self.limits.tracking_rad.is_some() as usize) {
             format!("RMS current <= {} A", self.limits.rms_current_a.unwrap_or(0.0))
+        } else {
+            format!("RMS torque <= rated torque {} N m", self.limits.rms_torque_nm.unwrap_or(0.0))
         }
     }
 }

@@ -2,7 +2,7 @@
 //! CPU batch), `gpu`, `cpu` (the f32 batch kernel on rayon) and `reference`
 //! (the f64 simulator, one law per rayon task).
 
-use super::batch::{run_cpu, ArithMode, BatchMachine, BatchOut, Candidates};
+use super::batch::{run_cpu, run_cpu_on, ArithMode, BatchMachine, BatchOut, Candidates};
 use super::gpu::Gpu;
 use super::{simulate, SimOptions, SimResult};
 use crate::error::{Error, Result};
@@ -45,8 +45,14 @@ pub fn in_order<T, U>(items: Vec<Result<T>>, eval: impl FnOnce(&[T]) -> Vec<Resu
 /// The laws as batch candidates, run by `run`, decoded in the laws' order;
 /// a law the batch kernels cannot take comes back as its error.
 fn batch_in_order(m: &Machine, laws: &[MotionLaw], run: impl FnOnce(&Candidates) -> BatchOut) -> Vec<Result<SimResult>> {
+    let on: Vec<(usize, &MotionLaw)> = laws.iter().map(|l| (0, l)).collect();
+    batch_in_order_on(&[m], &on, run)
+}
+
+/// The same for laws each on one of several machines (`(machine, law)`).
+fn batch_in_order_on(ms: &[&Machine], laws: &[(usize, &MotionLaw)], run: impl FnOnce(&Candidates) -> BatchOut) -> Vec<Result<SimResult>> {
     let mut c = Candidates::default();
-    let built: Vec<Result<()>> = laws.iter().map(|l| super::check_resolution(m, l).and_then(|_| c.push(l, m.drive.t_i))).collect();
+    let built: Vec<Result<()>> = laws.iter().map(|&(k, l)| super::check_resolution(ms[k], l).and_then(|_| c.push_on(l, ms[k].drive.t_i, k as u32))).collect();
     in_order(built, |ok| {
         let out = run(&c);
         (0..ok.len()).map(|k| out.result(k, &c)).collect()
@@ -106,8 +112,13 @@ impl Evaluator {
     /// Run a prepared batch on the batch backends, falling back to the CPU (in
     /// the GPU's arithmetic) if the GPU fails; the notice says so once.
     pub fn run_batch(&mut self, bm: &BatchMachine, c: &Candidates) -> BatchOut {
+        self.run_batch_on(&[bm], c)
+    }
+
+    /// `run_batch` for candidates on several machines (`Header::machine`).
+    pub fn run_batch_on(&mut self, bms: &[&BatchMachine], c: &Candidates) -> BatchOut {
         if let Some(g) = self.gpu.as_mut() {
-            match g.run(bm, c) {
+            match g.run_on(bms, c) {
                 Ok(o) => return o,
                 Err(e) => {
                     let msg = format!("ecocam: {e}; continuing on the CPU with the GPU's arithmetic ({:?})", self.cpu_mode);
@@ -117,7 +128,7 @@ impl Evaluator {
                 }
             }
         }
-        run_cpu(bm, c, self.cpu_mode)
+        run_cpu_on(bms, c, self.cpu_mode)
     }
 
     /// Evaluate laws; each result is its own (a diverged law does not stop the rest).
@@ -132,6 +143,18 @@ impl Evaluator {
         match bm {
             Some(bm) if self.backend != Backend::Reference => batch_in_order(m, laws, |c| self.run_batch(bm, c)),
             _ => reference_all(m, laws),
+        }
+    }
+
+    /// Evaluate laws each on one of several machines, in one batch call:
+    /// `machines[k]` is a machine with its batch preparation (`None` only for
+    /// the reference backend), `laws` are `(k, law)`.
+    pub fn evaluate_on(&mut self, machines: &[(&Machine, Option<&BatchMachine>)], laws: &[(usize, &MotionLaw)]) -> Vec<Result<SimResult>> {
+        let ms: Vec<&Machine> = machines.iter().map(|(m, _)| *m).collect();
+        let bms: Option<Vec<&BatchMachine>> = machines.iter().map(|(_, b)| *b).collect();
+        match bms {
+            Some(bms) if self.backend != Backend::Reference => batch_in_order_on(&ms, laws, |c| self.run_batch_on(&bms, c)),
+            _ => laws.par_iter().map(|&(k, l)| simulate(ms[k], l, &SimOptions::default())).collect(),
         }
     }
 

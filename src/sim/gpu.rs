@@ -4,7 +4,7 @@
 //! fallback.
 
 use super::batch::layout::{binding, bytes};
-use super::batch::{ArithMode, BatchMachine, BatchOut, Candidates, Header, Out};
+use super::batch::{ArithMode, BatchMachine, BatchOut, Candidates, Header, Out, Params};
 use crate::error::{Error, Result};
 use bytemuck::Zeroable;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -227,9 +227,9 @@ impl Gpu {
         Ok(ArithMode { fused_fma: fused, flush_denormals: out[1] == 0.0 })
     }
 
-    fn ensure(&mut self, m: &BatchMachine, n: u64, pieces: u64, ivs: u64) {
+    fn ensure(&mut self, table: &[[f32; 4]], machines: usize, n: u64, pieces: u64, ivs: u64) {
         let d = &self.device;
-        let fits = self.bufs.as_ref().is_some_and(|b| b.cap.0 >= n && b.cap.1 >= pieces && b.cap.2 >= ivs);
+        let fits = self.bufs.as_ref().is_some_and(|b| b.cap.0 >= n && b.cap.1 >= pieces && b.cap.2 >= ivs && b.params.size() >= machines as u64 * bytes::PARAMS);
         if !fits {
             // Grow to at least double, so repeated calls with growing batches reallocate rarely.
             let old = self.bufs.as_ref().map_or((0, 0, 0), |b| b.cap);
@@ -243,13 +243,8 @@ impl Gpu {
             let out_sz = cap.0 * bytes::OUT;
             let iv_sz = cap.2 * bytes::INTERVAL;
             self.bufs = Some(Buffers {
-                params: d.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("params"),
-                    size: bytes::PARAMS,
-                    usage: wgpu::BufferUsages::UNIFORM | cd,
-                    mapped_at_creation: false,
-                }),
-                table: storage("table", m.table.len() as u64 * bytes::TABLE_ENTRY, cd),
+                params: storage("machines", machines.max(4) as u64 * bytes::PARAMS, cd),
+                table: storage("table", table.len() as u64 * bytes::TABLE_ENTRY, cd),
                 table_data: vec![],
                 headers: storage("headers", cap.0 * bytes::HEADER, cd),
                 pieces: storage("pieces", cap.1 * bytes::PIECE, cd),
@@ -262,12 +257,12 @@ impl Gpu {
             });
         }
         let b = self.bufs.as_mut().unwrap();
-        if b.table_data != m.table {
-            if b.table.size() < m.table.len() as u64 * bytes::TABLE_ENTRY {
-                b.table = storage_buffer(d, "table", m.table.len() as u64 * bytes::TABLE_ENTRY);
+        if b.table_data != table {
+            if b.table.size() < table.len() as u64 * bytes::TABLE_ENTRY {
+                b.table = storage_buffer(d, "table", table.len() as u64 * bytes::TABLE_ENTRY);
             }
-            self.queue.write_buffer(&b.table, 0, bytemuck::cast_slice(&m.table));
-            b.table_data = m.table.clone();
+            self.queue.write_buffer(&b.table, 0, bytemuck::cast_slice(table));
+            b.table_data = table.to_vec();
         }
     }
 
@@ -291,16 +286,28 @@ impl Gpu {
     /// Evaluate a batch. Any device failure comes back as `Error::Device`;
     /// the caller decides to fall back.
     pub fn run(&mut self, m: &BatchMachine, c: &Candidates) -> Result<BatchOut> {
+        self.run_on(&[m], c)
+    }
+
+    /// Evaluate a batch whose candidates name their machine in `ms`
+    /// (`Header::machine`): one `Params` per machine, their tables end to end.
+    pub fn run_on(&mut self, ms: &[&BatchMachine], c: &Candidates) -> Result<BatchOut> {
         if self.lost.load(Ordering::SeqCst) {
             return Err(Error::Device("the GPU device was lost".into()));
         }
         let mi = c.max_intervals().max(1);
         let mut out = Vec::with_capacity(c.len());
         let mut intervals = Vec::with_capacity(c.len() * mi);
+        let mut params = Vec::with_capacity(ms.len());
+        let mut table: Vec<[f32; 4]> = vec![];
+        for m in ms {
+            params.push(Params { tab_base: (table.len() / 3) as u32, ..m.params });
+            table.extend_from_slice(&m.table);
+        }
         let mut start = 0;
         while start < c.len() {
             let end = self.chunk_end(c, start, mi as u64);
-            let (o, iv) = self.run_chunk(m, c, start, end, mi)?;
+            let (o, iv) = self.run_chunk(&params, &table, c, start, end, mi)?;
             out.extend_from_slice(&o);
             intervals.extend_from_slice(&iv);
             start = end;
@@ -308,20 +315,19 @@ impl Gpu {
         Ok(BatchOut { out, intervals, max_intervals: mi })
     }
 
-    fn run_chunk(&mut self, m: &BatchMachine, c: &Candidates, start: usize, end: usize, mi: usize) -> Result<(Vec<Out>, Vec<[f32; 2]>)> {
+    fn run_chunk(&mut self, machines: &[Params], table: &[[f32; 4]], c: &Candidates, start: usize, end: usize, mi: usize) -> Result<(Vec<Out>, Vec<[f32; 2]>)> {
         let n = end - start;
         let p0 = c.headers[start].first_piece as usize;
         let p1 = c.headers[end - 1].first_piece as usize + c.headers[end - 1].n_pieces as usize;
         let headers: Vec<Header> = c.headers[start..end].iter().map(|h| Header { first_piece: h.first_piece - p0 as u32, ..*h }).collect();
-        let mut params = m.params;
-        params.n_candidates = n as u32;
-        params.max_intervals = mi as u32;
+        // The dispatch's fields, the same in every machine's copy.
+        let params: Vec<Params> = machines.iter().map(|p| Params { n_candidates: n as u32, max_intervals: mi as u32, ..*p }).collect();
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        self.ensure(m, n as u64, (p1 - p0) as u64, (n * mi) as u64);
+        self.ensure(table, params.len(), n as u64, (p1 - p0) as u64, (n * mi) as u64);
         let b = self.bufs.as_ref().unwrap();
         let q = &self.queue;
-        q.write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
+        q.write_buffer(&b.params, 0, bytemuck::cast_slice(&params));
         q.write_buffer(&b.headers, 0, bytemuck::cast_slice(&headers));
         q.write_buffer(&b.pieces, 0, bytemuck::cast_slice(&c.pieces[p0..p1]));
         let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -340,8 +346,9 @@ impl Gpu {
         let groups = (n as u32).div_ceil(WORKGROUP);
         let gx = groups.min(65_535);
         let gy = groups.div_ceil(gx);
-        let max_total = headers.iter().map(|h| h.n_ticks as u64 * (params.warmup as u64 + 1)).max().unwrap_or(0);
-        let dispatches = max_total.div_ceil(params.slice as u64).max(1);
+        let max_total = headers.iter().map(|h| h.n_ticks as u64 * (params[h.machine as usize].warmup as u64 + 1)).max().unwrap_or(0);
+        let slice = params.iter().map(|p| p.slice).min().unwrap_or(16);
+        let dispatches = max_total.div_ceil(slice as u64).max(1);
         let mut enc = self.device.create_command_encoder(&Default::default());
         enc.clear_buffer(&b.states, 0, Some(n as u64 * bytes::LOOP));
         {

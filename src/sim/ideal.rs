@@ -36,11 +36,12 @@ pub struct IdealResult {
     pub peak_torque_nm: f64,
 }
 
-/// Motor torque of the inverse dynamics at (θ, ω, α) (spec §1 eq. 1 solved for `M_m`).
+/// Motor torque of the inverse dynamics at the mechanism's (θ, ω, α) (spec §1
+/// eq. 1 solved for `M_m`, behind the gearbox of §1a).
 #[inline]
 pub fn torque(m: &Machine, th: f64, w: f64, a: f64) -> f64 {
-    let mp = m.mechanism.eval(th);
-    mp.j * a + 0.5 * mp.dj * w * w + mp.dw + m.friction.torque(w)
+    let mp = m.load_point(th);
+    (mp.j * a + 0.5 * mp.dj * w * w + mp.dw + m.load_friction(w)) / m.ratio()
 }
 
 /// The quadrature points of a law over one period: (t, weight) in time order.
@@ -69,11 +70,11 @@ pub fn ideal_energy(m: &Machine, law: &MotionLaw) -> IdealResult {
         let k = law.eval(t);
         let tq = torque(m, k.pos, k.vel, k.acc);
         let cu = c * tq * tq;
-        let fr = m.friction.torque(k.vel) * k.vel;
+        let fr = m.load_friction(k.vel) * k.vel;
         copper += w * cu;
         friction += w * fr;
         peak = peak.max(tq.abs());
-        power.push(w * (cu + tq * k.vel));
+        power.push(w * (cu + tq * (m.ratio() * k.vel)));
     }
     let brake = bus_brake(m, &power);
     IdealResult { energy_j: copper + friction + brake, copper_j: copper, friction_j: friction, brake_j: brake, peak_torque_nm: peak }

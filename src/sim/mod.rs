@@ -174,6 +174,9 @@ pub struct SimResult {
     pub max_tracking_error_rad: f64,
     /// RMS phase current [A]: `sqrt(mean(i_d² + i_q²) / 2)` (amplitude-invariant d-q).
     pub rms_current_a: f64,
+    /// RMS motor torque over the measured cycle [N m], `sqrt(mean(M_m²))` at
+    /// the ticks: the thermal load, against the rated torque.
+    pub rms_torque_nm: f64,
     /// Where the energy went.
     pub ledger: Ledger,
     /// `E_grid − Σ ledger` [J]: closes to rounding for a correct run.

@@ -22,9 +22,10 @@ impl Plant<'_> {
     fn deriv(&self, x: &State, vd: f64, vq: f64) -> State {
         let mo = &self.m.motor;
         let [th, w, id, iq, ..] = *x;
-        let mp = self.m.mechanism.eval(th);
+        // spec §1a: the mechanism and the gearbox as the motor shaft sees them.
+        let mp = self.m.shaft(th);
         let tm = mo.torque(id, iq);
-        let mr = self.m.friction.torque(w);
+        let mr = self.m.shaft_friction(w);
         let dw = (tm - mr - mp.dw) / mp.j - mp.dj * w * w / (2.0 * mp.j);
         let did = (vd - mo.rs * id + self.p * w * mo.lq * iq) / mo.ld;
         let diq = (vq - mo.rs * iq - self.p * w * (mo.ld * id + self.lambda)) / mo.lq;
@@ -48,7 +49,7 @@ impl Plant<'_> {
 
     /// Stored energies (spec §6): kinetic, potential, magnetic.
     fn stored(&self, x: &State) -> (f64, f64, f64) {
-        let mp = self.m.mechanism.eval(x[0]);
+        let mp = self.m.shaft(x[0]);
         let mo = &self.m.motor;
         (0.5 * mp.j * x[1] * x[1], mp.w, 0.75 * (mo.ld * x[2] * x[2] + mo.lq * x[3] * x[3]))
     }
@@ -82,9 +83,11 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
     let e_max = m.bus.e_max();
     let (t_i, t_v) = (d.t_i, d.t_v());
 
+    // spec §1a: the law is mechanism-side; the controller works on the motor shaft.
+    let ratio = m.ratio();
     // spec §6: start at rest in static equilibrium at θ*(0).
-    let th0 = law.eval_periodic(0.0).pos;
-    let iq0 = m.mechanism.eval(th0).dw / mo.torque_per_iq();
+    let th0 = ratio * law.eval_periodic(0.0).pos;
+    let iq0 = m.shaft(th0).dw / mo.torque_per_iq();
     let mut x: State = [th0, 0.0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0];
     let (mut i_v, mut i_d_int, mut i_q_int) = (iq0, 0.0, mo.rs * iq0);
     let (mut w_ref, mut iq_ref) = (0.0, iq0);
@@ -104,7 +107,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
         })
         .collect();
     let mut led = Ledger::default();
-    let (mut e_grid, mut peak, mut track, mut i2) = (0.0, 0.0f64, 0.0f64, 0.0);
+    let (mut e_grid, mut peak, mut track, mut i2, mut t2) = (0.0, 0.0f64, 0.0f64, 0.0, 0.0);
     let mut start = (0.0, 0.0, 0.0, 0.0);
     let mut trace = opt.trace.then(|| Vec::with_capacity(n));
 
@@ -113,7 +116,8 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
         // spec §7: the law at t mod T.
         let (cyc, tm) = law.wrap(t);
         let kin = law.eval(tm);
-        let th_ref = kin.pos + cyc * law.advance;
+        let th_ref_l = kin.pos + cyc * law.advance;
+        let th_ref = ratio * th_ref_l;
         let measured = k >= first;
         if k == first {
             let (ek, ep, em) = plant.stored(&x);
@@ -123,11 +127,13 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
         // spec §3 step 1: position loop
         if k % d.pos_every as usize == 0 {
             let err = th_ref - x[0];
-            w_ref = d.kp_pos * err + d.kff_pos * kin.vel;
+            w_ref = d.kp_pos * err + d.kff_pos * (ratio * kin.vel);
             if measured {
-                track = track.max(err.abs());
+                // spec §1a: reported mechanism-side, |θ*_m − θ_m| / i.
+                let ae = err.abs() / ratio;
+                track = track.max(ae);
                 let s = &mut imax[iv];
-                s.max_tracking_error_rad = s.max_tracking_error_rad.max(err.abs());
+                s.max_tracking_error_rad = s.max_tracking_error_rad.max(ae);
                 s.tracking_samples += 1;
             }
         }
@@ -184,14 +190,15 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
             let s = &mut imax[iv];
             s.peak_torque_nm = s.peak_torque_nm.max(torque.abs());
             i2 += x[2] * x[2] + x[3] * x[3];
+            t2 += torque * torque;
             if let Some(tr) = trace.as_mut() {
                 tr.push(TraceRow {
                     t_s: tm,
                     master_deg: law.master_deg(tm),
-                    theta_ref_rad: th_ref - cyc * law.advance,
+                    theta_ref_rad: th_ref_l - cyc * law.advance,
                     omega_ref_rad_s: kin.vel,
-                    theta_rad: x[0] - cyc * law.advance,
-                    omega_rad_s: x[1],
+                    theta_rad: x[0] / ratio - cyc * law.advance,
+                    omega_rad_s: x[1] / ratio,
                     id_a: x[2],
                     iq_a: x[3],
                     vd_v: vd,
@@ -223,6 +230,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
         peak_torque_nm: peak,
         max_tracking_error_rad: track,
         rms_current_a: (i2 / n as f64 / 2.0).sqrt(),
+        rms_torque_nm: (t2 / n as f64).sqrt(),
         ledger_residual_j: e_grid - led.total(),
         ledger: led,
         ticks_per_cycle: n,

@@ -43,6 +43,7 @@ struct LimitsFile {
     torque_nm: Option<f64>,
     tracking_rad: Option<f64>,
     rms_current_a: Option<f64>,
+    rms_torque_nm: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -205,6 +206,7 @@ impl Sweep {
                     torque_nm: pos("torque_nm", l.torque_nm)?.unwrap_or(machine.motor.m_max),
                     tracking_rad: pos("tracking_rad", l.tracking_rad)?,
                     rms_current_a: pos("rms_current_a", l.rms_current_a)?,
+                    rms_torque_nm: pos("rms_torque_nm", l.rms_torque_nm)?.or(machine.motor.rated_torque),
                 })
             }
         };

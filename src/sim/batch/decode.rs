@@ -23,16 +23,16 @@ impl BatchOut {
     /// Every output bit of candidates, for equality checks: (index, field) of the
     /// first difference and the count of differing candidates.
     pub fn mismatches(&self, o: &BatchOut) -> (usize, Option<(usize, &'static str)>) {
-        const F: [&str; 13] = [
+        const F: [&str; 14] = [
             "status", "tick", "energy", "peak_torque", "max_track", "rms_current", "copper", "friction", "brake", "kinetic", "potential", "magnetic",
-            "capacitor",
+            "capacitor", "rms_torque",
         ];
         let mut count = 0;
         let mut first = None;
         for i in 0..self.out.len().min(o.out.len()) {
             let a: &[u32] = bytemuck::cast_slice(std::slice::from_ref(&self.out[i]));
             let b: &[u32] = bytemuck::cast_slice(std::slice::from_ref(&o.out[i]));
-            let mut diff = a[..13].iter().zip(&b[..13]).position(|(x, y)| x != y).map(|f| F[f]);
+            let mut diff = a[..14].iter().zip(&b[..14]).position(|(x, y)| x != y).map(|f| F[f]);
             if diff.is_none() {
                 let (ia, ib) = (&self.intervals[i * self.max_intervals..(i + 1) * self.max_intervals], &o.intervals[i * o.max_intervals..(i + 1) * o.max_intervals]);
                 if ia.iter().zip(ib).any(|(x, y)| x[0].to_bits() != y[0].to_bits() || x[1].to_bits() != y[1].to_bits()) {
@@ -84,6 +84,7 @@ impl BatchOut {
             peak_torque_nm: o.peak_torque as f64,
             max_tracking_error_rad: o.max_track as f64,
             rms_current_a: o.rms_current as f64,
+            rms_torque_nm: o.rms_torque as f64,
             ledger_residual_j: o.energy as f64 - ledger.total(),
             ledger,
             ticks_per_cycle: h.n_ticks as usize,

@@ -67,7 +67,7 @@ fn mech<A: Arith, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V, cache: &m
     let fl = x.floor();
     let u = x - fl;
     let mask = p.tab_n - 1;
-    debug_assert_eq!(tab.len(), 3 * p.tab_n as usize);
+    debug_assert!(tab.len() >= 3 * (p.tab_base + p.tab_n) as usize);
     let mut idx = [0u32; LANES];
     let mut changed = false;
     for l in 0..LANES {
@@ -81,8 +81,9 @@ fn mech<A: Arith, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V, cache: &m
         let i = idx[l] as usize;
         if cache.idx[l] != i as u32 {
             cache.idx[l] = i as u32;
-            // SAFETY: i ≤ mask = tab_n − 1 and tab.len() == 3 tab_n (BatchMachine::with_table).
-            let (val, del) = unsafe { (tab.get_unchecked(3 * i), tab.get_unchecked(3 * i + 1)) };
+            // SAFETY: i ≤ mask = tab_n − 1 and tab.len() ≥ 3 (tab_base + tab_n) (BatchMachine::with_table).
+            let b = 3 * (p.tab_base as usize + i);
+            let (val, del) = unsafe { (tab.get_unchecked(b), tab.get_unchecked(b + 1)) };
             for q in 0..4 {
                 cache.val[q].0[l] = val[q];
                 cache.del[q].0[l] = del[q];
@@ -100,7 +101,7 @@ fn potential<A: Arith>(p: &Params, tab: &[[f32; 4]], th: V) -> V {
     let u = x - fl;
     let mut r = V::splat(0.0);
     for l in 0..LANES {
-        let w = tab[3 * table_index(fl.0[l], p.tab_n - 1) + 2];
+        let w = tab[3 * (p.tab_base as usize + table_index(fl.0[l], p.tab_n - 1)) + 2];
         r.0[l] = A::fma(u.0[l], w[1], w[0]);
     }
     r
@@ -133,7 +134,10 @@ fn deriv<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S, vd: V, vq: V, cell: &mut
     let [inv_j, dj, dw] = mech::<A, 3>(p, tab, th, cell);
     let tm = V::fma::<A>(V::splat(p.k_rel), id, V::splat(p.k_lambda)) * iq;
     let wc = (w * V::splat(p.fr_inv_weps)).max(V::splat(-1.0)).min(V::splat(1.0));
-    let mr = V::fma::<A>(V::splat(p.fr_b), w, V::splat(p.fr_mc) * wc);
+    // spec §1a: the gearbox's own Coulomb term; with none (M_g = 0) it adds a
+    // zero of ω's sign, which changes no bit of the direct-drive sum.
+    let wg = (w * V::splat(p.fr_inv_wepsg)).max(V::splat(-1.0)).min(V::splat(1.0));
+    let mr = V::fma::<A>(V::splat(p.fr_b), w, V::fma::<A>(V::splat(p.fr_mg), wg, V::splat(p.fr_mc) * wc));
     let mut f = (tm - mr) - dw;
     f = V::fma::<A>(V::splat(-0.5) * dj, w * w, f);
     let dwdt = f * inv_j;
@@ -228,15 +232,15 @@ fn is_finite(v: f32) -> bool {
     v.to_bits() & EXP != EXP
 }
 
-/// One machine cycle (warm-up and measured, spec §6) for the `LANES`
-/// candidates from `first` (WGSL `main`, one invocation per lane).
+/// One machine cycle (warm-up and measured, spec §6) for up to `LANES`
+/// candidates `ids` of one machine `bm` (WGSL `cycle`, one invocation per lane).
 #[inline(always)]
-pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
     let p = &bm.params;
     let tab = &bm.table[..];
-    let live = o.len();
+    let live = ids.len();
     // Per-lane candidate data; unused lanes repeat the last candidate.
-    let hd: Vec<Header> = (0..LANES).map(|l| c.headers[first + l.min(live - 1)]).collect();
+    let hd: Vec<Header> = (0..LANES).map(|l| c.headers[ids[l.min(live - 1)]]).collect();
     let n_ticks: Vec<u32> = hd.iter().map(|h| h.n_ticks).collect();
     let total: Vec<u32> = n_ticks.iter().map(|n| n * (p.warmup + 1)).collect();
     let first_measured: Vec<u32> = n_ticks.iter().map(|n| n * p.warmup).collect();
@@ -248,6 +252,9 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o
 
     // spec §6: start at rest in static equilibrium at θ*(0).
     let (th0, _, _) = law::<A>(c, &hd, period, inv_period, advance, V::splat(0.0), &mut cur);
+    // spec §1a: the law is mechanism-side; the controller works on the motor shaft.
+    let ratio = V::splat(p.ratio);
+    let th0 = th0 * ratio;
     let [_, _, dw0] = mech::<A, 3>(p, tab, th0, &mut Cell::default());
     let iq0 = dw0 * V::splat(p.inv_k_lambda);
     let z = V::splat(0.0);
@@ -267,6 +274,7 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o
     let mut peak = z;
     let mut track = z;
     let mut i2 = z;
+    let mut t2 = z;
     let mut start = Stored { kin: z, pot: z, mag: z };
     let mut start_cap = z;
     let mut status = [STATUS_OK; LANES];
@@ -284,7 +292,9 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o
         }
         let meas = M(std::array::from_fn(|l| run.0[l] && k >= first_measured[l]));
         let t = V::splat(k as f32) * V::splat(p.t_i);
-        let (th_ref, om_ref, idx) = law::<A>(c, &hd, period, inv_period, advance, t, &mut cur);
+        let (th_l, om_l, idx) = law::<A>(c, &hd, period, inv_period, advance, t, &mut cur);
+        let th_ref = th_l * ratio;
+        let om_ref = om_l * ratio;
         if (0..LANES).any(|l| k == first_measured[l]) {
             let st = stored::<A>(p, tab, &x);
             for l in 0..LANES {
@@ -300,7 +310,8 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o
         if k % p.pos_every == 0 {
             let err = th_ref - x[TH];
             w_ref = V::fma::<A>(V::splat(p.kp_pos), err, V::splat(p.kff_pos) * om_ref);
-            let ae = err.abs();
+            // spec §1a: reported mechanism-side, |θ*_m − θ_m| / i.
+            let ae = err.abs() * V::splat(p.inv_ratio);
             track = V::select(track, track.max(ae), meas);
             for l in 0..LANES {
                 if meas.0[l] {
@@ -395,6 +406,7 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o
         brake = V::select(brake, brake + br, meas);
         peak = V::select(peak, peak.max(tq), meas);
         i2 = V::select(i2, i2 + i_sq, meas);
+        t2 = V::select(t2, V::fma::<A>(tq, tq, t2), meas);
         for l in 0..LANES {
             if meas.0[l] {
                 let s = &mut ivl[l * mi + idx[l] as usize];
@@ -407,6 +419,9 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o
         // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
         let ms = i2.0[l] * hd[l].inv_2n;
         let rms = if ms > 0.0 { ms * rsqrt::<A>(V::splat(ms)).0[0] } else { 0.0 };
+        // RMS motor torque, sqrt(mean(M_m²)) = sqrt(2 Σ M² · 1/(2N)).
+        let mt = (t2.0[l] + t2.0[l]) * hd[l].inv_2n;
+        let rmst = if mt > 0.0 { mt * rsqrt::<A>(V::splat(mt)).0[0] } else { 0.0 };
         o[l] = if status[l] != STATUS_OK {
             Out { status: status[l], tick: tick_out[l], ..Out::zeroed() }
         } else {
@@ -424,7 +439,8 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, first: usize, o
                 potential: st.pot.0[l] - start.pot.0[l],
                 magnetic: st.mag.0[l] - start.mag.0[l],
                 capacitor: e_cap.0[l] - start_cap.0[l],
-                _pad: [0.0; 3],
+                rms_torque: rmst,
+                _pad: [0.0; 2],
             }
         };
         iv[l * mi..(l + 1) * mi].copy_from_slice(&ivl[l * mi..(l + 1) * mi]);

@@ -6,7 +6,8 @@
 use bytemuck::{Pod, Zeroable};
 
 /// Machine constants of the kernel, all derived on the host in f64 and rounded
-/// once (`BatchMachine::with_table`). WGSL `struct Params`. Symbols as in the
+/// once (`BatchMachine::with_table`). WGSL `struct Params`; the GPU holds one
+/// per machine of a batch (`machines[header.machine]`). Symbols as in the
 /// spec: `p` pole pairs, `λ_m` flux linkage, `h = T_i / n_sub` the RK4 step.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
@@ -19,13 +20,14 @@ pub struct Params {
     pub pos_every: u32,
     /// `T_v / T_i`: a velocity tick every this many current ticks (spec §3).
     pub vel_every: u32,
-    /// `tab_n / 2π` [1/rad]: table nodes per radian.
+    /// `tab_n / (2π i)` [1/rad]: table nodes per radian of the motor shaft
+    /// (the table spans one mechanism turn, spec §1a).
     pub tab_scale: f32,
-    /// Viscous friction `b` [N m s/rad] (spec §1).
+    /// Viscous friction on the motor shaft `b/i² + b_g` [N m s/rad] (spec §1, §1a).
     pub fr_b: f32,
-    /// Coulomb friction `M_c` [N m] (spec §1).
+    /// Coulomb friction of the mechanism on the motor shaft `M_c/i` [N m] (spec §1a).
     pub fr_mc: f32,
-    /// `1/ω_ε` [s/rad]: inverse regularisation speed of the Coulomb term (spec §1).
+    /// `1/(i ω_ε)` [s/rad]: inverse regularisation speed of that term (spec §1a).
     pub fr_inv_weps: f32,
     /// `3/2·p·λ_m` [N m/A]: torque per q-axis ampere (spec §2).
     pub k_lambda: f32,
@@ -95,8 +97,19 @@ pub struct Params {
     pub max_intervals: u32,
     /// Ticks per GPU dispatch (see cycle.wgsl); the CPU kernel ignores it.
     pub slice: u32,
-    /// Pads the uniform to 16-byte units.
-    pub _pad: [u32; 2],
+    /// First node of this machine's table in the `tab` buffer (0 on the CPU,
+    /// where each machine keeps its own table).
+    pub tab_base: u32,
+    /// Gear ratio `i` [1] (spec §1a): `θ*_m = i θ*`, `ω*_m = i ω*`.
+    pub ratio: f32,
+    /// `1/i` [1]: the tracking error is reported mechanism-side, `|θ*_m − θ_m|/i`.
+    pub inv_ratio: f32,
+    /// Gearbox no-load (Coulomb) torque `M_g` [N m] (spec §1a).
+    pub fr_mg: f32,
+    /// `1/ω_εg` [s/rad]: inverse regularisation speed of the gearbox's Coulomb term.
+    pub fr_inv_wepsg: f32,
+    /// Pads the struct to 16-byte units.
+    pub _pad: u32,
 }
 
 /// One candidate's cycle. WGSL `struct Header`.
@@ -109,8 +122,8 @@ pub struct Header {
     pub n_pieces: u32,
     /// Ticks per cycle `N = round(T/T_i)` (spec §7).
     pub n_ticks: u32,
-    /// Padding.
-    pub _pad0: u32,
+    /// The candidate's machine: its index in the batch's machines.
+    pub machine: u32,
     /// Period `T` of the law [s].
     pub period: f32,
     /// `1/T` [1/s].
@@ -171,8 +184,10 @@ pub struct Out {
     pub magnetic: f32,
     /// Change of capacitor energy [J].
     pub capacitor: f32,
+    /// RMS motor torque over the measured cycle [N m].
+    pub rms_torque: f32,
     /// Padding to 64 bytes.
-    pub _pad: [f32; 3],
+    pub _pad: [f32; 2],
 }
 
 /// Everything the tick loop carries from one GPU dispatch to the next
@@ -223,8 +238,8 @@ pub struct Loop {
     pub start_mag: f32,
     /// Capacitor energy at the start of the measured cycle [J].
     pub start_cap: f32,
-    /// Padding.
-    pub pad0: f32,
+    /// Σ M_m² so far [N² m²].
+    pub t2: f32,
     /// Padding.
     pub pad1: f32,
     /// Padding.
@@ -250,7 +265,7 @@ pub struct Loop {
 /// The bindings of `shaders/cycle.wgsl` (`@group(0) @binding(N)`), their one home
 /// on the host side.
 pub mod binding {
-    /// `var<uniform> P: Params`.
+    /// `machines: array<Params>`, one per machine of the batch (read).
     pub const PARAMS: u32 = 0;
     /// `tab: array<vec4<f32>>`, the mechanism table (read).
     pub const TABLE: u32 = 1;
@@ -265,7 +280,7 @@ pub mod binding {
     /// `states: array<Loop>` (read_write).
     pub const STATES: u32 = 6;
     /// The storage bindings and whether each is read-only.
-    pub const STORAGE: [(u32, bool); 6] = [(TABLE, true), (HEADERS, true), (PIECES, true), (OUTS, false), (IVS, false), (STATES, false)];
+    pub const STORAGE: [(u32, bool); 7] = [(PARAMS, true), (TABLE, true), (HEADERS, true), (PIECES, true), (OUTS, false), (IVS, false), (STATES, false)];
 }
 
 /// Bytes of each buffer element, from the Rust twins (never a literal).
@@ -284,6 +299,6 @@ pub mod bytes {
     pub const INTERVAL: u64 = size_of::<[f32; 2]>() as u64;
     /// One `Loop` state.
     pub const LOOP: u64 = size_of::<Loop>() as u64;
-    /// The `Params` uniform.
+    /// One machine's `Params`.
     pub const PARAMS: u64 = size_of::<Params>() as u64;
 }

@@ -31,4 +31,4 @@ pub mod runner;
 pub use decode::BatchOut;
 pub use layout::{Header, Loop, Out, Params, Piece, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 pub use prepare::{BatchMachine, Candidates, TABLE_NODES};
-pub use runner::{run_cpu, ArithMode};
+pub use runner::{run_cpu, run_cpu_on, ArithMode};

@@ -33,7 +33,16 @@ impl BatchMachine {
     /// `nodes` is rounded up to a power of two.
     pub fn with_table(m: &Machine, nodes: usize) -> BatchMachine {
         let nodes = nodes.next_power_of_two();
-        let tab: MechTable = m.mechanism.tabulate(nodes);
+        // One mechanism turn (spec §1a), in motor-shaft units: J_rotor + J_g +
+        // J_L/i², J_L'/i³, W_L'/i; exactly the mechanism's for direct drive.
+        let mech: MechTable = m.mechanism.tabulate(nodes);
+        let i = m.ratio();
+        let j0 = m.motor.rotor_inertia + m.gear.inertia;
+        let tab = MechTable::new(
+            mech.j.iter().map(|j| j0 + j / (i * i)).collect(),
+            mech.dj.iter().map(|d| d / (i * i * i)).collect(),
+            mech.dw.iter().map(|d| d / i).collect(),
+        );
         let wv: Vec<f64> = (0..nodes).map(|i| m.mechanism.eval(i as f64 * std::f64::consts::TAU / nodes as f64).w).collect();
         // Per node: [1/J, J', dW/dθ, J], the differences to the next node, and
         // [W, ΔW, 0, 0]. 1/J is tabulated rather than computed (its linear
@@ -51,15 +60,16 @@ impl BatchMachine {
         let lam = mo.lambda();
         let kl = mo.torque_per_iq();
         let h = d.t_i / d.n_sub as f64;
+        let fr = m.friction.behind(i);
         let params = Params {
             tab_n: nodes as u32,
             n_sub: d.n_sub,
             pos_every: d.pos_every,
             vel_every: d.vel_every,
-            tab_scale: (nodes as f64 / std::f64::consts::TAU) as f32,
-            fr_b: m.friction.b as f32,
-            fr_mc: m.friction.mc as f32,
-            fr_inv_weps: (1.0 / m.friction.w_eps) as f32,
+            tab_scale: (nodes as f64 / (std::f64::consts::TAU * i)) as f32,
+            fr_b: (fr.b + m.gear.friction.b) as f32,
+            fr_mc: fr.mc as f32,
+            fr_inv_weps: (1.0 / fr.w_eps) as f32,
             k_lambda: kl as f32,
             k_rel: (1.5 * p * (mo.ld - mo.lq)) as f32,
             inv_k_lambda: (1.0 / kl) as f32,
@@ -96,7 +106,12 @@ impl BatchMachine {
             // llvmpipe stops an invocation after 65535 loop iterations: a tick
             // costs 1 + n_sub of them, plus piece steps of the law.
             slice: (24_576 / (d.n_sub + 2)).max(16),
-            _pad: [0; 2],
+            tab_base: 0,
+            ratio: i as f32,
+            inv_ratio: (1.0 / i) as f32,
+            fr_mg: m.gear.friction.mc as f32,
+            fr_inv_wepsg: (1.0 / m.gear.friction.w_eps) as f32,
+            _pad: 0,
         };
         assert_eq!(table.len(), 3 * params.tab_n as usize);
         BatchMachine { params, table, t_i: d.t_i }
@@ -128,8 +143,13 @@ impl Candidates {
         self.headers.iter().map(|h| h.n_pieces as usize).max().unwrap_or(0)
     }
 
-    /// Add a law; its moves must be polynomial (3-4-5 or splines) or dwells.
+    /// Add a law for machine 0; its moves must be polynomial (3-4-5 or splines) or dwells.
     pub fn push(&mut self, law: &MotionLaw, t_i: f64) -> Result<()> {
+        self.push_on(law, t_i, 0)
+    }
+
+    /// Add a law for the batch's machine `machine` (whose current period is `t_i`).
+    pub fn push_on(&mut self, law: &MotionLaw, t_i: f64, machine: u32) -> Result<()> {
         let first = self.pieces.len() as u32;
         for (si, s) in law.segments.iter().enumerate() {
             let mut add = |c: [f64; 6], t0: f64, h: f64| {
@@ -166,7 +186,7 @@ impl Candidates {
             first_piece: first,
             n_pieces,
             n_ticks,
-            _pad0: 0,
+            machine,
             period: law.period as f32,
             inv_period: (1.0 / law.period) as f32,
             advance: law.advance as f32,

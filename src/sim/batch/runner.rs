@@ -29,16 +29,41 @@ impl Default for ArithMode {
     }
 }
 
-/// Run the batch on the CPU.
+/// Run a batch of one machine on the CPU (every header's `machine` is 0).
 pub fn run_cpu(m: &BatchMachine, c: &Candidates, mode: ArithMode) -> BatchOut {
+    run_cpu_on(&[m], c, mode)
+}
+
+/// Run a batch on the CPU whose candidates name their machine in `ms` by
+/// `Header::machine`. Lanes of one chunk share a machine: the candidates of
+/// each machine are taken in order, `LANES` at a time. Lanes are independent,
+/// so which candidates share a chunk changes no bit of any result.
+pub fn run_cpu_on(ms: &[&BatchMachine], c: &Candidates, mode: ArithMode) -> BatchOut {
     let n = c.len();
     let mi = c.max_intervals().max(1);
+    let mut by_machine: Vec<Vec<usize>> = vec![vec![]; ms.len()];
+    for (i, h) in c.headers.iter().enumerate() {
+        by_machine[h.machine as usize].push(i);
+    }
+    let chunks: Vec<(usize, &[usize])> = by_machine.iter().enumerate().flat_map(|(k, ids)| ids.chunks(LANES).map(move |ch| (k, ch))).collect();
+    let done: Vec<(Vec<Out>, Vec<[f32; 2]>)> = chunks
+        .par_iter()
+        .map(|&(k, ids)| {
+            let _ftz = mode.flush_denormals.then(denormal_guard);
+            let mut o = vec![Out::zeroed(); ids.len()];
+            let mut iv = vec![[0f32; 2]; LANES * mi];
+            run_chunk(ms[k], c, ids, &mut o, &mut iv, mi, mode.fused_fma);
+            (o, iv)
+        })
+        .collect();
     let mut out = vec![Out::zeroed(); n];
     let mut intervals = vec![[0f32; 2]; n * mi];
-    out.par_chunks_mut(LANES).zip(intervals.par_chunks_mut(LANES * mi)).enumerate().for_each(|(ci, (o, iv))| {
-        let _ftz = mode.flush_denormals.then(denormal_guard);
-        run_chunk(m, c, ci * LANES, o, iv, mi, mode.fused_fma);
-    });
+    for ((_, ids), (o, iv)) in chunks.iter().zip(done) {
+        for (l, &i) in ids.iter().enumerate() {
+            out[i] = o[l];
+            intervals[i * mi..(i + 1) * mi].copy_from_slice(&iv[l * mi..(l + 1) * mi]);
+        }
+    }
     BatchOut { out, intervals, max_intervals: mi }
 }
 
@@ -70,30 +95,30 @@ impl Drop for FtzGuard {
 
 /// One chunk with the best target features this CPU has: `mul_add` is a
 /// hardware FMA only when the function is compiled for it.
-fn run_chunk(m: &BatchMachine, c: &Candidates, first: usize, o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
+fn run_chunk(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
     #[cfg(target_arch = "x86_64")]
     {
         if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
             // SAFETY: the features were detected at run time.
             unsafe {
                 if fused {
-                    chunk_avx2::<Fused>(m, c, first, o, iv, mi)
+                    chunk_avx2::<Fused>(m, c, ids, o, iv, mi)
                 } else {
-                    chunk_avx2::<Unfused>(m, c, first, o, iv, mi)
+                    chunk_avx2::<Unfused>(m, c, ids, o, iv, mi)
                 }
             }
             return;
         }
     }
     if fused {
-        kernel::cycle::<Fused>(m, c, first, o, iv, mi)
+        kernel::cycle::<Fused>(m, c, ids, o, iv, mi)
     } else {
-        kernel::cycle::<Unfused>(m, c, first, o, iv, mi)
+        kernel::cycle::<Unfused>(m, c, ids, o, iv, mi)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn chunk_avx2<A: Arith>(m: &BatchMachine, c: &Candidates, first: usize, o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
-    kernel::cycle::<A>(m, c, first, o, iv, mi)
+unsafe fn chunk_avx2<A: Arith>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+    kernel::cycle::<A>(m, c, ids, o, iv, mi)
 }
