@@ -424,7 +424,7 @@ fn run_sweep(a: &SweepArgs) -> Result<()> {
     let bar = report::progress::Bar::new(&format!("sweep {}", sw.name), a.quiet);
     let rows = sweep::run(&sw, &o, &mut |stage, done, total| bar.set(&format!("{stage} ({done}/{total} points)"), done as f64 / total.max(1) as f64))?;
     bar.finish();
-    let files = sweep::RESULT_FILES.iter().map(|f| out.join(f));
+    let files = sweep::result_files(&sw).into_iter().map(|f| out.join(f));
     if !a.quiet {
         let infeasible = rows.iter().filter(|r| !r.feasible).count();
         eprintln!("sweep {}: {} points ({infeasible} infeasible) in {}", sw.name, rows.len(), out.display());

@@ -7,7 +7,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 ECOCAM=$(readlink -f "${1:-target/release/ecocam}")
-SWEEP=sweeps/tiny.toml
 W=$(mktemp -d /tmp/ecocam-slurm.XXXXXX)
 if ! command -v slurmctld >/dev/null || ! command -v munged >/dev/null; then
   export DEBIAN_FRONTEND=noninteractive
@@ -69,23 +68,29 @@ for _ in $(seq 60); do
   sleep 1
 done
 sinfo
-OUT=$W/sharded
-mkdir -p "$OUT"
 if ! sinfo -h -o %T 2>/dev/null | grep -qE '^(idle|mixed|allocated)'; then
   echo "slurm: the node did not come up" >&2
   exit 1
 fi
-SWEEP=$(readlink -f "$SWEEP") OUT=$OUT ECOCAM=$ECOCAM \
-  timeout 600 sbatch --wait --array=1-2 --cpus-per-task=1 --chdir="$W" --export=ALL scripts/slurm/sweep-array.sbatch
-"$ECOCAM" merge --sweep "$SWEEP" "$OUT"
-"$ECOCAM" sweep "$SWEEP" --out "$W/whole" --quiet
-python3 - "$OUT/results.jsonl" "$W/whole/results.jsonl" <<'PY'
+# A duty-cycle sweep and a design sweep (gear ratio × catalogue motor), each as
+# a 2-task array; each merged result must equal its unsharded run.
+for SWEEP in sweeps/tiny.toml sweeps/tiny-design.toml; do
+  NAME=$(basename "$SWEEP" .toml)
+  OUT=$W/sharded-$NAME
+  mkdir -p "$OUT"
+  SWEEP=$(readlink -f "$SWEEP") OUT=$OUT ECOCAM=$ECOCAM \
+    timeout 600 sbatch --wait --array=1-2 --cpus-per-task=1 --chdir="$W" --export=ALL scripts/slurm/sweep-array.sbatch
+  "$ECOCAM" merge --sweep "$SWEEP" "$OUT"
+  "$ECOCAM" sweep "$SWEEP" --out "$W/whole-$NAME" --quiet
+  python3 - "$OUT/results.jsonl" "$W/whole-$NAME/results.jsonl" "$NAME" <<'PY'
 import json, sys
 rows = [[json.loads(l) for l in open(f)] for f in sys.argv[1:3]]
 for r in rows[0] + rows[1]:
     r["seconds"] = 0
-assert len(rows[0]) == 4 and rows[0] == rows[1], "Slurm shards merged differ from the unsharded sweep"
-print("slurm: 2 array tasks merged equal the unsharded run (4 points)")
-print("slurm: 1 passed, 0 failed")
+assert len(rows[0]) == 4 and rows[0] == rows[1], f"{sys.argv[3]}: Slurm shards merged differ from the unsharded sweep"
+print(f"slurm: {sys.argv[3]}: 2 array tasks merged equal the unsharded run (4 points)")
 PY
+done
+[ -f "$W/sharded-tiny-design/designs.csv" ] || { echo "slurm: merge wrote no designs.csv" >&2; exit 1; }
+echo "slurm: 2 passed, 0 failed"
 OK=1

@@ -67,9 +67,11 @@ struct GearFile {
 }
 
 /// The `[motor]` keys (also the entries of a motor catalogue, beside `name`).
-#[derive(Clone, Deserialize, serde::Serialize)]
+#[derive(Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct MotorFile {
+    /// A name (required in a motor catalogue, optional in a machine file).
+    pub(crate) name: Option<String>,
     pole_pairs: Int,
     resistance_ohm: Num,
     ld_h: Num,

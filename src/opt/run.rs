@@ -121,6 +121,8 @@ pub struct OptResult {
     pub max_tracking_error_rad: f64,
     /// RMS phase current on the f64 reference [A].
     pub rms_current_a: f64,
+    /// RMS motor torque on the f64 reference [N m].
+    pub rms_torque_nm: f64,
     /// Every limit holds on the f64 reference.
     pub feasible: bool,
     /// The most violated constraint, when infeasible.
@@ -263,6 +265,8 @@ struct Job {
     /// Where the search starts: the 3-4-5 samples (`z = 0`) or a coarser optimum prolonged.
     start: Option<DVector<f64>>,
     p: CamProblem,
+    /// Index of the job's machine among the level's distinct machines.
+    mi: usize,
     o: OptOptions,
     es: Cmaes,
     archive: Vec<(RankKey, DVector<f64>)>,
@@ -277,12 +281,20 @@ struct Job {
 /// is kept full; each point's result depends only on its own inputs and seed.
 /// All jobs use the first job's backend and arithmetic.
 pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
-    let baselines: Vec<Option<f64>> = jobs.iter().map(|(p, _)| p.build().and_then(|l| simulate(machine, &l, &SimOptions::default())).ok().map(|r| r.energy_j)).collect();
+    let with: Vec<(&Machine, Profile, OptOptions)> = jobs.iter().map(|(p, o)| (machine, p.clone(), o.clone())).collect();
+    optimize_designs(&with, progress)
+}
+
+/// Optimise design points that may each have their own machine (a design
+/// sweep): as `optimize_many`, their population stages share batch calls,
+/// candidates of different machines side by side (`Header::machine`).
+pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+    let baselines: Vec<Option<f64>> = jobs.iter().map(|(m, p, _)| p.build().and_then(|l| simulate(m, &l, &SimOptions::default())).ok().map(|r| r.energy_j)).collect();
     let mut best: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
     for level in 0.. {
         // The jobs with a level `level`, at their intervals, started from their last optimum.
-        let mut run: Vec<(usize, Profile, OptOptions, Option<Profile>)> = vec![];
-        for (k, (profile, o)) in jobs.iter().enumerate() {
+        let mut run: Vec<(usize, &Machine, Profile, OptOptions, Option<Profile>)> = vec![];
+        for (k, (machine, profile, o)) in jobs.iter().enumerate() {
             let prev = match &best[k] {
                 None => None,
                 Some(Ok(r)) => Some(r),
@@ -296,13 +308,13 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
                     oo.settings.cmaes.budget = o.settings.refine_budget;
                     oo.settings.sqp.max_iter = o.settings.refine_iterations;
                 }
-                run.push((k, profile.clone(), oo, prev.map(|r| r.profile.clone())));
+                run.push((k, machine, profile.clone(), oo, prev.map(|r| r.profile.clone())));
             }
         }
         if run.is_empty() {
             break;
         }
-        let res = optimize_level(machine, &run, progress)?;
+        let res = optimize_level(&run, progress)?;
         for ((k, ..), r) in run.iter().zip(res) {
             let k = *k;
             best[k] = Some(match (best[k].take(), r) {
@@ -332,8 +344,8 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
 /// One resolution level of many design points: each job at its intervals,
 /// started from the 3-4-5 samples or from a coarser optimum (a profile whose
 /// spline moves are prolonged exactly to the job's intervals).
-fn optimize_level(machine: &Machine, jobs: &[(usize, Profile, OptOptions, Option<Profile>)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
-    let Some((_, _, o0, _)) = jobs.first() else { return Ok(vec![]) };
+fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Option<Profile>)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+    let Some((_, _, _, o0, _)) = jobs.first() else { return Ok(vec![]) };
     let mut ev = Evaluator::new(o0.exec.backend)?;
     if let Some(a) = o0.exec.arith {
         ev.cpu_mode = a;
@@ -341,7 +353,15 @@ fn optimize_level(machine: &Machine, jobs: &[(usize, Profile, OptOptions, Option
     let ev = Arc::new(Mutex::new(ev));
     let mut out: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
     let mut js: Vec<(usize, Job)> = vec![];
-    for (k, (_, profile, o, coarse)) in jobs.iter().enumerate() {
+    // The distinct machines of the jobs: candidates of one machine share lanes.
+    let mut machines: Vec<&Machine> = vec![];
+    for (_, m, ..) in jobs {
+        if !machines.iter().any(|x| *x == *m) {
+            machines.push(m);
+        }
+    }
+    for (k, (_, machine, profile, o, coarse)) in jobs.iter().enumerate() {
+        let mi = machines.iter().position(|x| *x == *machine).expect("listed");
         let made = CamProblem::new(machine, profile, &o.problem, ev.clone()).and_then(|p| {
             let start = coarse.as_ref().map(|c| p.z_prolonged(c)).transpose()?.map(DVector::from_vec);
             Ok((p, start))
@@ -354,7 +374,7 @@ fn optimize_level(machine: &Machine, jobs: &[(usize, Profile, OptOptions, Option
                 let sigma = cs.sigma0.filter(|s| *s > 0.0).unwrap_or_else(|| p.suggested_sigma());
                 let x0 = start.clone().unwrap_or_else(|| DVector::zeros(n));
                 let es = Cmaes::new(x0.as_slice(), sigma, p.bounds(), cs, o.settings.seed);
-                js.push((k, Job { start, p, o: o.clone(), es, archive: vec![], used: 0, t0: Instant::now(), cma_seconds: 0.0, active: true }));
+                js.push((k, Job { start, p, mi, o: o.clone(), es, archive: vec![], used: 0, t0: Instant::now(), cma_seconds: 0.0, active: true }));
             }
         }
     }
@@ -384,9 +404,16 @@ fn optimize_level(machine: &Machine, jobs: &[(usize, Profile, OptOptions, Option
                 a
             })
             .collect();
-        let laws: Vec<Result<MotionLaw>> = live.iter().zip(&asks).flat_map(|(&i, a)| a.iter().map(move |z| (i, z))).map(|(i, z)| js[i].1.p.law_at(z.as_slice())).collect();
-        let bm = js[live[0]].1.p.batch_machine();
-        let mut results = in_order(laws, |ok| ev.lock().expect("evaluator").evaluate_prepared(machine, Some(bm), ok)).into_iter();
+        let laws: Vec<Result<(usize, MotionLaw)>> =
+            live.iter().zip(&asks).flat_map(|(&i, a)| a.iter().map(move |z| (i, z))).map(|(i, z)| js[i].1.p.law_at(z.as_slice()).map(|l| (js[i].1.mi, l))).collect();
+        // One batch preparation per machine (the first job's of that machine).
+        let prepared: Vec<(&Machine, Option<&crate::sim::batch::BatchMachine>)> =
+            machines.iter().enumerate().map(|(k, m)| (*m, js.iter().find(|(_, j)| j.mi == k).map(|(_, j)| j.p.batch_machine()))).collect();
+        let mut results = in_order(laws, |ok| {
+            let on: Vec<(usize, &MotionLaw)> = ok.iter().map(|(k, l)| (*k, l)).collect();
+            ev.lock().expect("evaluator").evaluate_on(&prepared, &on)
+        })
+        .into_iter();
         let per: Vec<Vec<Result<SimResult>>> = asks.iter().map(|a| a.iter().map(|_| results.next().expect("one result per point")).collect()).collect();
         let dt = t.elapsed().as_secs_f64() / live.len() as f64;
         for (li, &i) in live.iter().enumerate() {
@@ -418,7 +445,7 @@ fn optimize_level(machine: &Machine, jobs: &[(usize, Profile, OptOptions, Option
     progress("refinement (SQP)", 0.0);
     let done: Vec<(usize, Result<OptResult>)> = {
         use rayon::prelude::*;
-        js.into_par_iter().map(|(k, j)| (k, finish(machine, j))).collect()
+        js.into_par_iter().map(|(k, j)| (k, finish(j))).collect()
     };
     for (k, r) in done {
         out[k] = Some(r);
@@ -426,8 +453,9 @@ fn optimize_level(machine: &Machine, jobs: &[(usize, Profile, OptOptions, Option
     Ok(out.into_iter().map(|r| r.expect("every job has a result")).collect())
 }
 
-fn finish(machine: &Machine, j: Job) -> Result<OptResult> {
+fn finish(j: Job) -> Result<OptResult> {
     let Job { start, p, o, es, archive, used, t0, cma_seconds, .. } = j;
+    let machine = &p.machine.clone();
     let n = p.dim();
     let z0: Vec<f64> = start.as_ref().map_or_else(|| vec![0.0; n], |s| s.as_slice().to_vec());
     let mut stages = vec![Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: cma_seconds }];
@@ -486,6 +514,7 @@ fn finish(machine: &Machine, j: Job) -> Result<OptResult> {
         peak_torque_nm: r.peak_torque_nm,
         max_tracking_error_rad: r.max_tracking_error_rad,
         rms_current_a: r.rms_current_a,
+        rms_torque_nm: r.rms_torque_nm,
         feasible,
         violated,
         evaluations: p.evaluations.load(Ordering::Relaxed),

@@ -61,6 +61,13 @@ pub fn summary(title: &str, m: &Machine, law: &MotionLaw, r: &SimResult) -> Stri
     s += &format!("peak torque              {:>10.3} N m   (limit {:.1} N m)\n", r.peak_torque_nm, m.motor.m_max);
     s += &format!("max tracking error       {:>10.5} rad ({:.3}°)\n", r.max_tracking_error_rad, r.max_tracking_error_rad * DEG);
     s += &format!("RMS phase current        {:>10.3} A\n", r.rms_current_a);
+    match m.motor.rated_torque {
+        Some(rt) => s += &format!("RMS motor torque         {:>10.3} N m   (rated {rt:.1} N m{})\n", r.rms_torque_nm, if r.rms_torque_nm > rt { ": ABOVE the rating" } else { "" }),
+        None => s += &format!("RMS motor torque         {:>10.3} N m\n", r.rms_torque_nm),
+    }
+    if m.gear != crate::machine::Gear::direct() {
+        s += &format!("gearbox                  ratio {} (motor turns per mechanism turn); tracking error mechanism-side\n", m.gear.ratio);
+    }
     if r.intervals.len() <= 40 {
         s += "per interval:  segment interval  master° from → to   peak N m   track rad\n";
         for iv in &r.intervals {

@@ -27,15 +27,8 @@ enum AxisFile {
     Range { from: f64, to: f64, steps: usize },
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct AxesFile {
-    rpm: Option<AxisFile>,
-    stroke_deg: Option<AxisFile>,
-    dwell_deg: Option<AxisFile>,
-    spline: Option<Vec<String>>,
-    intervals: Option<Vec<i64>>,
-}
+/// The duty-cycle axes; every other key of `[axes]` is a design axis.
+const DUTY_AXES: [&str; 5] = ["rpm", "stroke_deg", "dwell_deg", "spline", "intervals"];
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -44,6 +37,32 @@ struct LimitsFile {
     tracking_rad: Option<f64>,
     rms_current_a: Option<f64>,
     rms_torque_nm: Option<f64>,
+}
+
+/// The `[limits]` of a sweep file; what is not given comes from each design's motor.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct LimitSpec {
+    /// Per-interval peak torque [N m] (default: the motor's `torque_max_nm`).
+    pub torque_nm: Option<f64>,
+    /// Per-interval tracking error [rad] (default: 25 % of the smallest stroke, checked on results).
+    pub tracking_rad: Option<f64>,
+    /// RMS phase current [A] (default: none).
+    pub rms_current_a: Option<f64>,
+    /// RMS motor torque [N m] (default: the motor's `rated_torque_nm`, if given).
+    pub rms_torque_nm: Option<f64>,
+}
+
+impl LimitSpec {
+    /// The limits on machine `m`.
+    pub fn on(&self, m: &Machine) -> Limits {
+        let d = Limits::of_motor(&m.motor);
+        Limits {
+            torque_nm: self.torque_nm.unwrap_or(d.torque_nm),
+            tracking_rad: self.tracking_rad,
+            rms_current_a: self.rms_current_a,
+            rms_torque_nm: self.rms_torque_nm.or(d.rms_torque_nm),
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -58,7 +77,9 @@ struct SweepFile {
     seed: Option<u64>,
     backend: Option<String>,
     budget: Option<i64>,
-    axes: AxesFile,
+    /// Motor catalogue of the `motor` axis (also `motor = { catalogue = … }`).
+    catalogue: Option<String>,
+    axes: toml::Table,
     limits: Option<LimitsFile>,
 }
 
@@ -99,8 +120,12 @@ pub struct Sweep {
     pub spline: Vec<SplineDegree>,
     /// Intervals per move.
     pub intervals: Vec<usize>,
-    /// Limits (default: the motor's torque limit).
-    pub limits: Option<Limits>,
+    /// Limits given by the file (the rest from each design's motor).
+    pub limits: LimitSpec,
+    /// Design axes (machine keys, motors); `None` for a duty-cycle sweep.
+    pub designs: Option<super::design::Designs>,
+    /// The machine of every design, in `Designs::all` order (empty without designs).
+    pub design_machines: Vec<Machine>,
     /// The file's text (kept with the results).
     pub text: String,
 }
@@ -118,9 +143,22 @@ impl Sweep {
         let f: SweepFile = src.parse()?;
         super::integrity::check_name(src.file, &f.name)?;
         let rel = |p: &str| dir.map_or_else(|| Path::new(p).to_path_buf(), |d| d.join(p));
-        let machine = match &f.machine {
-            Some(p) => Machine::from_file(&rel(p))?,
-            None => Machine::reference(),
+        // The machine file's text too: design axes rewrite its keys.
+        let (machine, machine_text, machine_file, machine_dir) = match &f.machine {
+            Some(p) => {
+                let path = rel(p);
+                let text = read(&path)?;
+                let name = path.display().to_string();
+                (Machine::from_toml(Source { file: &name, text: &text }, path.parent())?, text, name, path.parent().map(Path::to_path_buf))
+            }
+            None => (Machine::reference(), super::design::REFERENCE_MACHINE_TOML.to_string(), "the reference machine".to_string(), None),
+        };
+        let axes = &f.axes;
+        let typed = |name: &str| -> Result<Option<toml::Value>> { Ok(axes.get(name).cloned()) };
+        let as_axis = |name: &str| -> Result<Option<AxisFile>> {
+            typed(name)?
+                .map(|v| v.try_into::<AxisFile>().map_err(|_| src.err(&format!("axes.{name}"), "expected a list of numbers or { from, to, steps }")))
+                .transpose()
         };
         let profile = match &f.profile {
             Some(p) => Profile::from_file(&rel(p))?,
@@ -152,10 +190,12 @@ impl Sweep {
             }
             Ok(Some(v))
         };
-        let rpm = axis("rpm", &f.axes.rpm, true)?.unwrap_or(vec![profile.master_rpm]);
-        let stroke_deg = axis("stroke_deg", &f.axes.stroke_deg, true)?.map_or(vec![None], |v| v.into_iter().map(Some).collect());
-        let dwell_deg = axis("dwell_deg", &f.axes.dwell_deg, true)?.map_or(vec![None], |v| v.into_iter().map(Some).collect());
-        let spline = match &f.axes.spline {
+        let rpm = axis("rpm", &as_axis("rpm")?, true)?.unwrap_or(vec![profile.master_rpm]);
+        let stroke_deg = axis("stroke_deg", &as_axis("stroke_deg")?, true)?.map_or(vec![None], |v| v.into_iter().map(Some).collect());
+        let dwell_deg = axis("dwell_deg", &as_axis("dwell_deg")?, true)?.map_or(vec![None], |v| v.into_iter().map(Some).collect());
+        let spline_v: Option<Vec<String>> = typed("spline")?.map(|v| v.try_into().map_err(|_| src.err("axes.spline", "expected a list of names (cubic, quintic)"))).transpose()?;
+        let intervals_v: Option<Vec<i64>> = typed("intervals")?.map(|v| v.try_into().map_err(|_| src.err("axes.intervals", "expected a list of integers"))).transpose()?;
+        let spline = match &spline_v {
             None => vec![SplineDegree::Cubic],
             Some(v) if v.is_empty() => return Err(src.err("axes.spline", "an axis needs at least one value")),
             Some(v) => v
@@ -163,7 +203,7 @@ impl Sweep {
                 .map(|s| SplineDegree::parse(s).ok_or_else(|| src.err("axes.spline", format!("unknown spline `{s}`: use cubic or quintic"))))
                 .collect::<Result<_>>()?,
         };
-        let intervals = match &f.axes.intervals {
+        let intervals = match &intervals_v {
             None => vec![12],
             Some(v) if v.is_empty() => return Err(src.err("axes.intervals", "an axis needs at least one value")),
             Some(v) => v
@@ -177,7 +217,91 @@ impl Sweep {
                 })
                 .collect::<Result<_>>()?,
         };
-        let count = [rpm.len(), stroke_deg.len(), dwell_deg.len(), spline.len(), intervals.len()].iter().fold(1usize, |a, b| a.saturating_mul(*b));
+        // Design axes: every other key of [axes], a dotted machine key or `motor`.
+        let mut design_axes = vec![];
+        let mut catalogue_file = f.catalogue.clone();
+        let mut motor_names: Option<Vec<String>> = None;
+        let mut pending: Vec<(String, toml::Value)> = axes.iter().filter(|(k, _)| !DUTY_AXES.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect();
+        while let Some((key, v)) = pending.first().cloned() {
+            pending.remove(0);
+            let field = format!("axes.{key}");
+            if key == super::design::MOTOR_AXIS {
+                match v {
+                    toml::Value::Array(a) => {
+                        let names: Option<Vec<String>> = a.iter().map(|x| x.as_str().map(str::to_string)).collect();
+                        motor_names = Some(names.filter(|n| !n.is_empty()).ok_or_else(|| src.err(&field, "expected a list of motor names, or { catalogue = \"motors.toml\", names = [...] }"))?);
+                    }
+                    toml::Value::Table(t) if t.contains_key("catalogue") || t.contains_key("names") => {
+                        for k in t.keys() {
+                            if k != "catalogue" && k != "names" {
+                                return Err(src.err(&field, format!("unknown key `{k}`: the motor axis takes `catalogue` and optionally `names`")));
+                            }
+                        }
+                        if let Some(c) = t.get("catalogue") {
+                            let c = c.as_str().ok_or_else(|| src.err(&field, "`catalogue` must be a file name"))?;
+                            if catalogue_file.as_deref().is_some_and(|o| o != c) {
+                                return Err(src.err(&field, format!("two catalogues given (`{}` and `{c}`): keep one", catalogue_file.as_deref().unwrap_or(""))));
+                            }
+                            catalogue_file = Some(c.to_string());
+                        }
+                        if let Some(n) = t.get("names") {
+                            let names: Option<Vec<String>> = n.as_array().and_then(|a| a.iter().map(|x| x.as_str().map(str::to_string)).collect());
+                            motor_names = Some(names.filter(|n| !n.is_empty()).ok_or_else(|| src.err(&field, "`names` must be a non-empty list of motor names"))?);
+                        } else {
+                            motor_names = Some(vec![]);
+                        }
+                    }
+                    toml::Value::Table(t) => {
+                        let keys: Vec<_> = t.into_iter().map(|(k, v)| (format!("{key}.{k}"), v)).collect();
+                        pending.splice(0..0, keys);
+                        continue;
+                    }
+                    _ => return Err(src.err(&field, "expected a list of motor names, or { catalogue = \"motors.toml\" }")),
+                }
+                design_axes.push(super::design::DesignAxis::Motor { names: vec![] });
+                continue;
+            }
+            match &v {
+                // `gear.ratio = [...]` under [axes] is the table {gear = {ratio = [...]}}.
+                toml::Value::Table(t) if !(t.contains_key("from") || t.contains_key("to") || t.contains_key("steps")) => {
+                    let keys: Vec<_> = t.iter().map(|(k, x)| (format!("{key}.{k}"), x.clone())).collect();
+                    pending.splice(0..0, keys);
+                }
+                _ => {
+                    let a: AxisFile = v.clone().try_into().map_err(|_| src.err(&field, "expected a list of numbers or { from, to, steps }"))?;
+                    let values = axis(&key, &Some(a), false)?.expect("given");
+                    design_axes.push(super::design::DesignAxis::Key { path: key, values });
+                }
+            }
+        }
+        let catalogue = match &catalogue_file {
+            Some(c) => Some(super::design::Catalogue::from_file(&rel(c))?),
+            None => None,
+        };
+        for a in &mut design_axes {
+            if let super::design::DesignAxis::Motor { names } = a {
+                let cat = catalogue.as_ref().ok_or_else(|| src.err("axes.motor", "a motor axis needs a catalogue: `catalogue = \"motors.toml\"` at the top level or `motor = { catalogue = \"motors.toml\" }`"))?;
+                let want = motor_names.clone().unwrap_or_default();
+                *names = if want.is_empty() { cat.names.clone() } else { want };
+                if let Some(n) = names.iter().find(|n| !cat.names.contains(n)) {
+                    return Err(src.err("axes.motor", format!("no motor named `{n}` in {} (it has: {})", cat.file, cat.names.join(", "))));
+                }
+            }
+        }
+        if catalogue.is_some() && !design_axes.iter().any(|a| matches!(a, super::design::DesignAxis::Motor { .. })) {
+            return Err(src.err("catalogue", "a catalogue is given but no `motor` axis uses it (add `motor = { catalogue = ... }` under [axes])"));
+        }
+        let designs = if design_axes.is_empty() {
+            None
+        } else {
+            let d = super::design::Designs::new(design_axes, catalogue, &machine_file, &machine_text, machine_dir.as_deref())?;
+            for a in &d.axes {
+                d.check_axis(a).map_err(|e| Error::input(format!("{}: {}", src.file, e.message())))?;
+            }
+            Some(d)
+        };
+        let n_designs = designs.as_ref().map_or(1, |d| d.count());
+        let count = [rpm.len(), stroke_deg.len(), dwell_deg.len(), spline.len(), intervals.len(), n_designs].iter().fold(1usize, |a, b| a.saturating_mul(*b));
         if count > max_points() {
             return Err(src.err("axes", format!("the axes make {count} points, above the cap of {} per sweep (ECOCAM_MAX_POINTS raises it)", max_points())));
         }
@@ -194,7 +318,7 @@ impl Sweep {
             Some(b) => return Err(src.err("budget", format!("value {b} must be >= 0"))),
         };
         let limits = match &f.limits {
-            None => None,
+            None => LimitSpec::default(),
             Some(l) => {
                 let pos = |k: &str, v: Option<f64>| -> Result<Option<f64>> {
                     match v {
@@ -202,13 +326,22 @@ impl Sweep {
                         _ => Ok(v),
                     }
                 };
-                Some(Limits {
-                    torque_nm: pos("torque_nm", l.torque_nm)?.unwrap_or(machine.motor.m_max),
+                LimitSpec {
+                    torque_nm: pos("torque_nm", l.torque_nm)?,
                     tracking_rad: pos("tracking_rad", l.tracking_rad)?,
                     rms_current_a: pos("rms_current_a", l.rms_current_a)?,
-                    rms_torque_nm: pos("rms_torque_nm", l.rms_torque_nm)?.or(machine.motor.rated_torque),
-                })
+                    rms_torque_nm: pos("rms_torque_nm", l.rms_torque_nm)?,
+                }
             }
+        };
+        // Every design's machine, built once (an invalid combination is an input error now).
+        let design_machines = match &designs {
+            None => vec![],
+            Some(d) => d
+                .all()
+                .iter()
+                .map(|x| d.machine(x).map_err(|e| Error::input(format!("{}: design {}: {}", src.file, super::design::describe(x), e.message()))))
+                .collect::<Result<_>>()?,
         };
         let sw = Sweep {
             name: f.name,
@@ -224,6 +357,8 @@ impl Sweep {
             spline,
             intervals,
             limits,
+            designs,
+            design_machines,
             text: src.text.to_string(),
         };
         // Every point's profile must build: check now, not hours into the run.
@@ -233,20 +368,35 @@ impl Sweep {
         Ok(sw)
     }
 
-    /// All points, in a fixed order: rpm outermost, then stroke, dwell, spline, intervals.
+    /// All points, in a fixed order: rpm outermost, then stroke, dwell,
+    /// spline, intervals, and the designs innermost (the designs of one duty
+    /// cycle are consecutive).
     pub fn points(&self) -> Vec<Point> {
+        let designs = self.designs.as_ref().map_or_else(|| vec![super::design::Design::new()], |d| d.all());
         let mut v = vec![];
         for &rpm in &self.rpm {
             for &stroke_deg in &self.stroke_deg {
                 for &dwell_deg in &self.dwell_deg {
                     for &spline in &self.spline {
                         for &intervals in &self.intervals {
-                            v.push(Point { index: v.len(), rpm, stroke_deg, dwell_deg, spline, intervals });
+                            for (di, d) in designs.iter().enumerate() {
+                                v.push(Point { index: v.len(), rpm, stroke_deg, dwell_deg, spline, intervals, design: d.clone(), design_index: di });
+                            }
                         }
                     }
                 }
             }
         }
         v
+    }
+
+    /// The machine of a point: its design's, or the sweep's.
+    pub fn machine_of(&self, p: &Point) -> &Machine {
+        self.design_machines.get(p.design_index).unwrap_or(&self.machine)
+    }
+
+    /// The limits of a point, on its machine.
+    pub fn limits_of(&self, p: &Point) -> Limits {
+        self.limits.on(self.machine_of(p))
     }
 }

@@ -43,7 +43,8 @@ impl Fingerprint {
     /// The fingerprint of a sweep's points run in arithmetic `arith`.
     pub fn of(sw: &Sweep, arith: &str) -> Fingerprint {
         Fingerprint {
-            machine: sha256(&format!("{:?}", sw.machine)),
+            // A design sweep's machines too (catalogue entries, rewritten keys).
+            machine: sha256(&if sw.design_machines.is_empty() { format!("{:?}", sw.machine) } else { format!("{:?}{:?}", sw.machine, sw.design_machines) }),
             profile: sha256(&format!("{:?}", sw.profile)),
             action: sw.action,
             seed: sw.seed,

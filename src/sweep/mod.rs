@@ -6,6 +6,8 @@
 //! and `--resume` continues; `--shard K/N` takes every N-th point, `merge`
 //! assembles shards and checks them.
 
+pub mod design;
+pub mod designs;
 pub mod file;
 pub mod integrity;
 pub mod plot;
@@ -13,7 +15,7 @@ pub mod plot;
 use crate::error::{Error, Result};
 use crate::law::{Profile, SegmentSpec, SplineDegree};
 use crate::opt::cam::Limits;
-use crate::opt::run::{optimize_many, OptOptions};
+use crate::opt::run::{optimize_designs, OptOptions};
 use crate::report::write_file;
 use crate::sim::{simulate, Backend, SimOptions};
 use serde::{Deserialize, Serialize};
@@ -37,11 +39,23 @@ pub struct Point {
     pub spline: SplineDegree,
     /// Intervals per move.
     pub intervals: usize,
+    /// The design: a value of every design axis (empty for a duty-cycle sweep).
+    #[serde(default, skip_serializing_if = "serde_json::Map::is_empty")]
+    pub design: design::Design,
+    /// Index of the design in `Designs::all` (0 without designs).
+    #[serde(default)]
+    pub design_index: usize,
 }
 
 impl Point {
     /// A stable text key: what a result file must match to be resumed.
     pub fn key(&self) -> String {
+        let val = |v: &serde_json::Value| v.as_str().map_or_else(|| v.to_string(), str::to_string);
+        format!("{}{}", self.duty_key(), self.design.iter().map(|(k, v)| format!(";{k}={}", val(v))).collect::<String>())
+    }
+
+    /// The key of the duty cycle alone (the designs of one duty point share it).
+    pub fn duty_key(&self) -> String {
         let o = |v: Option<f64>| v.map_or("profile".to_string(), |x| format!("{x:?}"));
         format!("rpm={:?};stroke_deg={};dwell_deg={};spline={};intervals={}", self.rpm, o(self.stroke_deg), o(self.dwell_deg), self.spline.name(), self.intervals)
     }
@@ -64,6 +78,9 @@ pub struct Row {
     pub spline: String,
     /// Intervals per move.
     pub intervals: usize,
+    /// The point's design (design sweeps only).
+    #[serde(default, skip_serializing_if = "serde_json::Map::is_empty")]
+    pub design: design::Design,
     /// Mains energy of the 3-4-5 law [J].
     pub baseline_energy_j: Option<f64>,
     /// Peak torque of the 3-4-5 law [N m].
@@ -78,6 +95,9 @@ pub struct Row {
     pub peak_torque_nm: Option<f64>,
     /// Max tracking error of the optimal law [rad].
     pub max_tracking_error_rad: Option<f64>,
+    /// RMS motor torque of the result (optimal law, or 3-4-5 for `simulate`) [N m].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rms_torque_nm: Option<f64>,
     /// The point's result meets every limit.
     pub feasible: bool,
     /// Why a point is infeasible or failed.
@@ -274,21 +294,25 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
 fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &mut dyn FnMut(&str)) -> Result<Vec<Row>> {
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
-    let m = &sw.machine;
-    let limit = sw.limits.unwrap_or_else(|| Limits::of_motor(&m.motor));
+    let machines: Vec<&crate::machine::Machine> = group.iter().map(|p| sw.machine_of(p)).collect();
+    let limits: Vec<Limits> = group.iter().map(|p| sw.limits_of(p)).collect();
     let profiles: Vec<Result<Profile>> = group.iter().map(|p| point_profile(&sw.profile, p)).collect();
-    // Baselines (the base profile's laws) on the f64 reference.
-    let base: Vec<Result<crate::sim::SimResult>> = profiles.par_iter().map(|p| p.as_ref().map_err(|e| e.clone()).and_then(|p| simulate(m, &p.build()?, &SimOptions::default()))).collect();
+    // Baselines (the base profile's laws) on the f64 reference, each on its point's machine.
+    let base: Vec<Result<crate::sim::SimResult>> =
+        profiles.par_iter().zip(&machines).map(|(p, m)| p.as_ref().map_err(|e| e.clone()).and_then(|p| simulate(m, &p.build()?, &SimOptions::default()))).collect();
     let mut rows: Vec<Row> = group
         .iter()
         .zip(&base)
         .enumerate()
         .map(|(k, (p, b))| {
+            let limit = &limits[k];
             let (be, bp, bf, reason) = match (b, &profiles[k]) {
                 (Ok(b), Ok(prof)) => {
                     let untracked = prof.build().ok().and_then(|l| limit.untracked(&l, b));
                     let torque_ok = b.intervals.iter().all(|i| i.peak_torque_nm <= limit.torque_nm);
-                    (Some(b.energy_j), Some(b.peak_torque_nm), Some(torque_ok && untracked.is_none()), untracked.map(|u| format!("3-4-5 law: {u}")))
+                    let rms = limit.rms_torque_nm.filter(|r| b.rms_torque_nm > *r).map(|r| format!("3-4-5 law: RMS torque {:.3} N m exceeds the rated torque {r} N m", b.rms_torque_nm));
+                    let why = untracked.map(|u| format!("3-4-5 law: {u}")).or(rms);
+                    (Some(b.energy_j), Some(b.peak_torque_nm), Some(torque_ok && why.is_none()), why)
                 }
                 (Err(e), _) | (_, Err(e)) => (None, None, None, Some(format!("baseline: {e}"))),
             };
@@ -300,6 +324,7 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
                 dwell_deg: p.dwell_deg,
                 spline: p.spline.name().into(),
                 intervals: p.intervals,
+                design: p.design.clone(),
                 baseline_energy_j: be,
                 baseline_peak_torque_nm: bp,
                 baseline_feasible: bf,
@@ -307,6 +332,7 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
                 saving_pct: None,
                 peak_torque_nm: None,
                 max_tracking_error_rad: None,
+                rms_torque_nm: b.as_ref().ok().map(|b| b.rms_torque_nm),
                 feasible: bf.unwrap_or(false),
                 reason: reason.or_else(|| (bf == Some(false)).then(|| format!("3-4-5 law exceeds the torque limit {} N m", limit.torque_nm))),
                 evaluations: 1,
@@ -326,16 +352,16 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
             if let Ok(prof) = prof {
                 let mut oo = OptOptions::new(p.spline);
                 oo.problem.intervals = p.intervals;
-                oo.problem.limits = Some(limit);
+                oo.problem.limits = Some(limits[k]);
                 oo.exec.backend = backend;
                 oo.settings.cmaes.budget = sw.budget;
                 // Each point its own stream: results do not depend on grouping or shards.
                 oo.settings.seed = sw.seed.wrapping_mul(1_000_003).wrapping_add(p.index as u64);
-                jobs.push((prof.clone(), oo));
+                jobs.push((machines[k], prof.clone(), oo));
                 which.push(k);
             }
         }
-        let res = optimize_many(m, &jobs, &mut |s, _| stage(s))?;
+        let res = optimize_designs(&jobs, &mut |s, _| stage(s))?;
         for (k, r) in which.into_iter().zip(res) {
             let row = &mut rows[k];
             row.evaluations = 0;
@@ -353,6 +379,7 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
                     row.saving_pct = row.baseline_energy_j.map(|b| 100.0 * (1.0 - r.energy_j / b));
                     row.peak_torque_nm = Some(r.peak_torque_nm);
                     row.max_tracking_error_rad = Some(r.max_tracking_error_rad);
+                    row.rms_torque_nm = Some(r.rms_torque_nm);
                     row.feasible = r.feasible;
                     row.reason = r.violated.clone();
                     row.evaluations = r.evaluations;
@@ -405,19 +432,52 @@ pub fn csv(rows: &[Row]) -> String {
 /// The files `write_results` writes.
 pub const RESULT_FILES: [&str; 4] = ["results.jsonl", "results.csv", "saving_map.svg", "energy_vs_speed.svg"];
 
+/// The files `write_results` adds for a sweep with design axes.
+pub const DESIGN_FILES: [&str; 3] = ["designs.csv", "pareto.csv", "pareto.svg"];
+
+/// The result files of this sweep.
+pub fn result_files(sw: &Sweep) -> Vec<&'static str> {
+    let mut v = RESULT_FILES.to_vec();
+    if sw.designs.is_some() {
+        v.extend(DESIGN_FILES);
+    }
+    v
+}
+
+/// `results.csv` of a design sweep: the columns of `csv`, then the RMS
+/// torque and one column per design axis.
+pub fn design_csv(sw: &Sweep, rows: &[Row]) -> String {
+    let axes: Vec<String> = sw.designs.as_ref().map_or(vec![], |d| d.axes.iter().map(|a| a.name().to_string()).collect());
+    let base = csv(rows);
+    let mut lines = base.lines();
+    let mut s = format!("{},rms_torque_nm{}\n", lines.next().unwrap_or(CSV_HEADER), axes.iter().map(|a| format!(",{a}")).collect::<String>());
+    for (line, r) in lines.zip(rows) {
+        let cells: String = axes.iter().map(|a| format!(",{}", r.design.get(a).map_or(String::new(), |v| v.as_str().map_or_else(|| v.to_string(), str::to_string)))).collect();
+        s += &format!("{line},{}{cells}\n", opt(&r.rms_torque_nm));
+    }
+    s
+}
+
 /// Write `results.jsonl`, `results.csv` and the plots for the rows at hand.
 pub fn write_results(out: &Path, sw: &Sweep, rows: &[Row]) -> Result<Vec<PathBuf>> {
     let jsonl: String = rows.iter().map(|r| serde_json::to_string(r).expect("json") + "\n").collect();
     let mut files = vec![];
     for (name, text) in [
         ("results.jsonl".to_string(), jsonl),
-        ("results.csv".to_string(), csv(rows)),
+        ("results.csv".to_string(), if sw.designs.is_some() { design_csv(sw, rows) } else { csv(rows) }),
         ("saving_map.svg".to_string(), plot::saving_map(&sw.name, rows)),
         ("energy_vs_speed.svg".to_string(), plot::energy_vs_speed(&sw.name, rows)),
     ] {
         let p = out.join(name);
         write_file(&p, &text)?;
         files.push(p);
+    }
+    if sw.designs.is_some() {
+        for (name, text) in [("designs.csv", designs::designs_csv(sw, rows)), ("pareto.csv", designs::pareto_csv(sw, rows)), ("pareto.svg", designs::pareto_svg(sw, rows))] {
+            let p = out.join(name);
+            write_file(&p, &text)?;
+            files.push(p);
+        }
     }
     Ok(files)
 }

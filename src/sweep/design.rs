@@ -1,0 +1,269 @@
+//! Design axes of a sweep: any numeric key of the machine file by its dotted
+//! path (`gear.ratio`, `bus.capacitance_uf`, …), and motors from a catalogue.
+//! A design is one value of every design axis; its machine is the sweep's
+//! machine file with those values written in and read again by the machine
+//! loader, so a design obeys exactly the rules a machine file does.
+
+use crate::config::{read, Source};
+use crate::error::{Error, Result};
+use crate::machine::file::MotorFile;
+use crate::machine::Machine;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// One design: axis → value (numbers, or a motor's name), in axis order.
+pub type Design = serde_json::Map<String, serde_json::Value>;
+
+/// The name of the motor axis.
+pub const MOTOR_AXIS: &str = "motor";
+
+/// The machine file of the embedded reference machine (the default of a
+/// design sweep without `machine`).
+pub const REFERENCE_MACHINE_TOML: &str = include_str!("../../sweeps/reference/machine.toml");
+
+/// One design axis.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DesignAxis {
+    /// A numeric machine-file key by its dotted path, and its values.
+    Key {
+        /// `section.key` of the machine file.
+        path: String,
+        /// Values, in the file's units of that key.
+        values: Vec<f64>,
+    },
+    /// Motors of the catalogue, by name.
+    Motor {
+        /// The names, in catalogue order or the file's.
+        names: Vec<String>,
+    },
+}
+
+impl DesignAxis {
+    /// The axis name (`gear.ratio`, `motor`).
+    pub fn name(&self) -> &str {
+        match self {
+            DesignAxis::Key { path, .. } => path,
+            DesignAxis::Motor { .. } => MOTOR_AXIS,
+        }
+    }
+    fn len(&self) -> usize {
+        match self {
+            DesignAxis::Key { values, .. } => values.len(),
+            DesignAxis::Motor { names } => names.len(),
+        }
+    }
+    fn value(&self, k: usize) -> serde_json::Value {
+        match self {
+            DesignAxis::Key { values, .. } => serde_json::json!(values[k]),
+            DesignAxis::Motor { names } => serde_json::json!(names[k]),
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CatalogueFile {
+    #[allow(dead_code)]
+    notes: Option<String>,
+    motor: Vec<MotorFile>,
+}
+
+/// A motor catalogue: `[[motor]]` entries, each a `name` and the `[motor]` keys
+/// of a machine file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Catalogue {
+    /// The file, for messages.
+    pub file: String,
+    /// Entry names, in file order.
+    pub names: Vec<String>,
+    /// Each entry's keys (without `name`), as they replace a machine's `[motor]`.
+    pub tables: Vec<toml::Table>,
+}
+
+impl Catalogue {
+    /// Load a catalogue; every entry must be a valid `[motor]` with a unique name.
+    pub fn from_file(path: &Path) -> Result<Catalogue> {
+        let text = read(path)?;
+        let file = path.display().to_string();
+        Catalogue::from_toml(Source { file: &file, text: &text })
+    }
+
+    /// Parse a catalogue's text.
+    pub fn from_toml(src: Source) -> Result<Catalogue> {
+        let f: CatalogueFile = src.parse()?;
+        let doc: toml::Table = src.text.parse().map_err(|e: toml::de::Error| Error::input(format!("{}: {e}", src.file)))?;
+        let raw = doc.get("motor").and_then(|v| v.as_array()).cloned().unwrap_or_default();
+        if f.motor.is_empty() {
+            return Err(src.err("motor", "a catalogue needs at least one [[motor]] entry"));
+        }
+        let mut names: Vec<String> = vec![];
+        let mut tables = vec![];
+        for (k, (m, t)) in f.motor.iter().zip(raw).enumerate() {
+            let section = format!("motor[{}]", k + 1);
+            let name = match &m.name {
+                Some(n) if !n.trim().is_empty() => n.trim().to_string(),
+                _ => return Err(src.err(&section, "missing field `name` (every catalogue motor needs one)")),
+            };
+            if names.contains(&name) {
+                return Err(src.err(&section, format!("the name `{name}` is used twice: catalogue names must be unique")));
+            }
+            // The same rules as a machine file's [motor].
+            crate::machine::file::motor_of(&src, &format!("{section} (`{name}`)"), m)?;
+            let mut t = t.as_table().cloned().unwrap_or_default();
+            t.remove("name");
+            names.push(name);
+            tables.push(t);
+        }
+        Ok(Catalogue { file: src.file.to_string(), names, tables })
+    }
+}
+
+/// The design axes of a sweep and how to build each design's machine.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Designs {
+    /// The axes, outermost first.
+    pub axes: Vec<DesignAxis>,
+    /// The catalogue of the motor axis, if there is one.
+    pub catalogue: Option<Catalogue>,
+    base: toml::Table,
+    base_file: String,
+    base_dir: Option<PathBuf>,
+}
+
+impl Designs {
+    /// Design axes over the machine file `base_text` (named `base_file`, its
+    /// table mechanism relative to `base_dir`).
+    pub fn new(axes: Vec<DesignAxis>, catalogue: Option<Catalogue>, base_file: &str, base_text: &str, base_dir: Option<&Path>) -> Result<Designs> {
+        let base: toml::Table = base_text.parse().map_err(|e: toml::de::Error| Error::input(format!("{base_file}: {e}")))?;
+        Ok(Designs { axes, catalogue, base, base_file: base_file.to_string(), base_dir: base_dir.map(Path::to_path_buf) })
+    }
+
+    /// Every design, the last axis fastest.
+    pub fn all(&self) -> Vec<Design> {
+        let mut out = vec![Design::new()];
+        for a in &self.axes {
+            out = out
+                .into_iter()
+                .flat_map(|d| {
+                    (0..a.len()).map(move |k| {
+                        let mut d = d.clone();
+                        d.insert(a.name().to_string(), a.value(k));
+                        d
+                    })
+                })
+                .collect();
+        }
+        out
+    }
+
+    /// Number of designs.
+    pub fn count(&self) -> usize {
+        self.axes.iter().fold(1usize, |n, a| n.saturating_mul(a.len()))
+    }
+
+    /// The machine of a design: the motor entry replaces `[motor]`, then each
+    /// key axis writes its value; the machine loader checks the result.
+    pub fn machine(&self, d: &Design) -> Result<Machine> {
+        let mut doc = self.base.clone();
+        if let (Some(serde_json::Value::String(name)), Some(cat)) = (d.get(MOTOR_AXIS), &self.catalogue) {
+            let k = cat.names.iter().position(|n| n == name).ok_or_else(|| Error::input(format!("{}: no motor named `{name}`", cat.file)))?;
+            doc.insert("motor".into(), toml::Value::Table(cat.tables[k].clone()));
+        }
+        for (axis, v) in d {
+            if axis == MOTOR_AXIS {
+                continue;
+            }
+            let x = v.as_f64().unwrap_or(f64::NAN);
+            set_path(&mut doc, axis, toml::Value::Float(x))?;
+        }
+        let label = format!("{} with {}", self.base_file, describe(d));
+        match self.parse(&doc, &label) {
+            // An integer key (pole_pairs, n_sub, warmup_cycles) takes an integral value as an integer.
+            Err(Error::Input(m)) if m.contains("expected i64") || m.contains("invalid type: floating point") => {
+                for (axis, v) in d {
+                    if let Some(x) = v.as_f64().filter(|x| x.fract() == 0.0 && x.abs() < 1e15) {
+                        if axis != MOTOR_AXIS && get_path(&self.base, axis).is_some_and(|b| b.is_integer()) || is_integer_key(axis) {
+                            set_path(&mut doc, axis, toml::Value::Integer(x as i64))?;
+                        }
+                    }
+                }
+                self.parse(&doc, &label)
+            }
+            r => r,
+        }
+    }
+
+    fn parse(&self, doc: &toml::Table, label: &str) -> Result<Machine> {
+        let text = toml::to_string(doc).map_err(|e| Error::input(format!("{label}: {e}")))?;
+        // Positions in the rewritten text would mislead: keep the key and rule.
+        Machine::from_toml(Source { file: label, text: &text }, self.base_dir.as_deref()).map_err(|e| match e {
+            Error::Input(m) => Error::Input(strip_position(&m, label)),
+            e => e,
+        })
+    }
+
+    /// Check one axis on its own: its path exists in the machine file's
+    /// schema and every value is one the file would accept.
+    pub fn check_axis(&self, a: &DesignAxis) -> Result<()> {
+        let n = a.len();
+        for k in 0..n {
+            let mut d = Design::new();
+            d.insert(a.name().to_string(), a.value(k));
+            self.machine(&d).map_err(|e| Error::input(format!("axes.{}: value {}: {}", a.name(), a.value(k), e.message())))?;
+        }
+        Ok(())
+    }
+}
+
+fn is_integer_key(path: &str) -> bool {
+    matches!(path, "motor.pole_pairs" | "drive.n_sub" | "simulation.warmup_cycles")
+}
+
+/// `gear.ratio = 3, motor = M2` for messages and labels.
+pub fn describe(d: &Design) -> String {
+    d.iter().map(|(k, v)| format!("{k} = {}", v.as_str().map_or_else(|| v.to_string(), str::to_string))).collect::<Vec<_>>().join(", ")
+}
+
+fn strip_position(m: &str, label: &str) -> String {
+    // `label:12:3: field: msg` → `label: field: msg`
+    if let Some(rest) = m.strip_prefix(label) {
+        let rest = rest.trim_start_matches(|c: char| c == ':' || c.is_ascii_digit());
+        return format!("{label}: {}", rest.trim_start());
+    }
+    m.to_string()
+}
+
+fn get_path<'a>(doc: &'a toml::Table, path: &str) -> Option<&'a toml::Value> {
+    let (sec, key) = path.split_once('.')?;
+    doc.get(sec)?.as_table()?.get(key)
+}
+
+/// Write `value` at `section.key`; the section is created if the file has none.
+fn set_path(doc: &mut toml::Table, path: &str, value: toml::Value) -> Result<()> {
+    let Some((sec, key)) = path.split_once('.').filter(|(s, k)| !s.is_empty() && !k.is_empty() && !k.contains('.')) else {
+        return Err(Error::input(format!("machine key `{path}`: a design axis names a machine-file key as `section.key` (e.g. `gear.ratio`)")));
+    };
+    if !KNOWN_SECTIONS.contains(&sec) {
+        return Err(Error::input(format!("machine key `{path}`: the machine file has no section [{sec}] (sections: {})", KNOWN_SECTIONS.join(", "))));
+    }
+    let t = doc.entry(sec.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    match t.as_table_mut() {
+        Some(t) => {
+            t.insert(key.to_string(), value);
+            Ok(())
+        }
+        None => Err(Error::input(format!("machine key `{path}`: `{sec}` is not a section"))),
+    }
+}
+
+/// The sections of a machine file.
+pub const KNOWN_SECTIONS: [&str; 7] = ["mechanism", "friction", "motor", "drive", "bus", "gear", "simulation"];
+
+impl Error {
+    /// The message without its kind.
+    pub fn message(&self) -> &str {
+        match self {
+            Error::Input(m) | Error::Diverged(m) | Error::Io(m) | Error::Device(m) => m,
+        }
+    }
+}
