@@ -150,6 +150,10 @@ struct OptimizeArgs {
     /// RMS phase current limit [A] (thermal).
     #[arg(long = "rms-limit-a")]
     rms_limit: Option<f64>,
+    /// Limit on the RMS motor torque over the cycle [N m] (thermal check;
+    /// default: the motor's `rated_torque_nm`, if the machine file gives it)
+    #[arg(long = "rms-torque-limit-nm")]
+    rms_torque_limit: Option<f64>,
     /// Master resolution of the cam tables written by --out [deg].
     #[arg(long = "cam-step-deg", default_value_t = 0.1)]
     cam_step: f64,
@@ -334,6 +338,9 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
     }
     limits.tracking_rad = positive("--tracking-limit-rad", a.tracking_limit)?;
     limits.rms_current_a = positive("--rms-limit-a", a.rms_limit)?;
+    if let Some(t) = positive("--rms-torque-limit-nm", a.rms_torque_limit)? {
+        limits.rms_torque_nm = Some(t);
+    }
     let baseline_law = case.profile.build()?;
     let baseline = simulate(&case.machine, &baseline_law, &SimOptions { trace: a.out.is_some() })?;
     if let Some(u) = limits.untracked(&baseline_law, &baseline) {

@@ -1,6 +1,7 @@
 //! The batched evaluator: shared layouts, CPU-GPU bit equality, thread-count
 //! invariance, agreement with the f64 reference, divergence reports.
 
+mod common;
 use ecocam::law::{LawSpec, Profile};
 use ecocam::machine::Machine;
 use ecocam::doctor::random_laws;
@@ -246,16 +247,7 @@ fn non_polynomial_laws_are_refused_by_the_batch() {
 /// ECOCAM_REQUIRE_GPU=1 (CI sets it, with llvmpipe installed).
 #[test]
 fn gpu_and_cpu_agree_bit_for_bit() {
-    let mut gpu = match ecocam::sim::gpu::Gpu::new() {
-        Ok(g) => g,
-        Err(e) => {
-            if std::env::var("ECOCAM_REQUIRE_GPU").is_ok_and(|v| v == "1") {
-                panic!("ECOCAM_REQUIRE_GPU=1 but no GPU: {e}");
-            }
-            eprintln!("skipping: {e}");
-            return;
-        }
-    };
+    let Some(mut gpu) = common::gpu_or_skip() else { return };
     let m = Machine::reference();
     let laws = random_laws(1024, 42);
     let (bm, c) = batch(&m, &laws);

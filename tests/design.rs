@@ -6,7 +6,8 @@ use ecocam::config::Source;
 use ecocam::machine::Machine;
 use ecocam::sweep::Sweep;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+use common::{ecocam, rows};
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
@@ -110,27 +111,11 @@ fn the_gear_machine_with_r1_and_ratio_1_is_the_reference() {
     assert!((a.energy_j - b.energy_j).abs() < 1e-9 * b.energy_j, "{} vs {}", a.energy_j, b.energy_j);
 }
 
-fn ecocam() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ecocam"));
-    c.env("ECOCAM_ADAPTER", "none-wanted-here");
-    c
-}
 
 fn run(file: &Path, out: &Path, args: &[&str]) -> std::process::Output {
     ecocam().arg("sweep").arg(file).arg("--out").arg(out).arg("--quiet").args(args).output().unwrap()
 }
 
-fn rows(dir: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(dir.join("results.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            v["seconds"] = serde_json::json!(0);
-            v
-        })
-        .collect()
-}
 
 /// A design sweep file in `dir` with the shipped gear machine and catalogue.
 fn design_file(dir: &Path, action: &str, budget: usize, axes: &str) -> PathBuf {

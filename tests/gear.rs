@@ -3,6 +3,7 @@
 //! RMS torque, direct-drive bits unchanged, and CPU/GPU bit equality for
 //! batches that mix machines.
 
+mod common;
 use ecocam::doctor::random_laws;
 use ecocam::law::{MotionLaw, Profile};
 use ecocam::machine::{Friction, Gear, Machine, MechTable, Mechanism};
@@ -232,16 +233,7 @@ fn f32_batch_agrees_with_the_f64_reference_behind_a_gearbox() {
 /// Skips without an adapter unless ECOCAM_REQUIRE_GPU=1 (CI, llvmpipe).
 #[test]
 fn gpu_and_cpu_agree_bit_for_bit_on_mixed_geared_machines() {
-    let mut gpu = match ecocam::sim::gpu::Gpu::new() {
-        Ok(g) => g,
-        Err(e) => {
-            if std::env::var("ECOCAM_REQUIRE_GPU").is_ok_and(|v| v == "1") {
-                panic!("ECOCAM_REQUIRE_GPU=1 but no GPU: {e}");
-            }
-            eprintln!("skipping: {e}");
-            return;
-        }
-    };
+    let Some(mut gpu) = common::gpu_or_skip() else { return };
     let ms = machines();
     let bms: Vec<BatchMachine> = ms.iter().map(BatchMachine::new).collect();
     let refs: Vec<&BatchMachine> = bms.iter().collect();
@@ -253,4 +245,32 @@ fn gpu_and_cpu_agree_bit_for_bit_on_mixed_geared_machines() {
     let g = gpu.run_on(&refs, &c).unwrap();
     let cpu = run_cpu_on(&refs, &c, gpu.arith);
     assert_eq!(g.mismatches(&cpu), (0, None));
+}
+
+/// The ideal-tracking model and its bound see the gearbox too: the scaled
+/// geared machine of the first test has the direct drive's ideal energy and bound.
+#[test]
+fn ideal_model_and_bound_are_those_of_the_equivalent_direct_drive() {
+    use ecocam::opt::bound::{ideal_bound, BoundSettings};
+    use ecocam::sim::ideal::ideal_energy;
+    let (j, b, mc, we) = (0.04, 0.02, 0.3, 0.05);
+    let direct = table_machine(j, b, mc, we);
+    let d = ideal_energy(&direct, &Profile::reference().build().unwrap());
+    let bd = ideal_bound(&direct, &Profile::reference(), direct.motor.m_max, &BoundSettings::default()).unwrap();
+    for i in [2.5, 0.4] {
+        let m = geared(table_machine(i * i * j, i * i * b, i * mc, we / i), i);
+        let p = Profile::reference().with_stroke(100.0 / i).unwrap();
+        let g = ideal_energy(&m, &p.build().unwrap());
+        assert!(rel(g.energy_j, d.energy_j) < 1e-9 && rel(g.peak_torque_nm, d.peak_torque_nm) < 1e-9, "i = {i}: {g:?} vs {d:?}");
+        let bg = ideal_bound(&m, &p, m.motor.m_max, &BoundSettings::default()).unwrap();
+        assert!(rel(bg.ideal_bound_j, bd.ideal_bound_j) < 1e-6, "i = {i}: bound {} vs {}", bg.ideal_bound_j, bd.ideal_bound_j);
+    }
+    // Rotor and gearbox inertia and losses raise the ideal energy of a law.
+    let mut heavy = geared(table_machine(0.05, 0.0, 0.0, 1.0), 3.0);
+    let law = Profile::reference().build().unwrap();
+    let e0 = ideal_energy(&heavy, &law).energy_j;
+    heavy.motor.rotor_inertia = 2e-3;
+    heavy.gear.friction = Friction { b: 1e-3, mc: 0.1, w_eps: 0.5 };
+    let e1 = ideal_energy(&heavy, &law);
+    assert!(e1.energy_j > e0 && e1.friction_j > 0.0, "{e0} → {e1:?}");
 }

@@ -166,3 +166,15 @@ fn diverging_run_exits_3_and_says_when() {
     assert_eq!(code, 3, "{err}");
     assert!(err.contains("diverged") && err.contains("at t = "), "{err}");
 }
+
+#[test]
+fn bad_gear_and_drive_train_keys() {
+    let with = |extra: &str| format!("{}\n[gear]\n{extra}\n", ref_file("machine.toml"));
+    expect("machine", &with("ratio = 0.0"), &["gear.ratio", "value 0", "must lie in"]);
+    expect("machine", &with("inertia_kgm2 = 1e-3"), &["gear", "missing field", "ratio"]);
+    expect("machine", &with("ratio = 3.0\ninertia_kgm2 = -1e-3"), &["gear.inertia_kgm2", "must be >= 0"]);
+    expect("machine", &with("ratio = 3.0\nefficiency = 0.9"), &["unknown field `efficiency`"]);
+    expect("machine", &with("ratio = 3.0\ncoulomb_smoothing_rad_s = 0.5\ncoulomb_smoothing_rpm = 5.0"), &["gear", "given twice"]);
+    expect("machine", &machine_with("torque_max_nm = 118.8", "torque_max_nm = 118.8\nrated_torque_nm = 150.0"), &["motor", "rated_torque_nm = 150", "cannot exceed the peak"]);
+    expect("machine", &machine_with("torque_max_nm = 118.8", "torque_max_nm = 118.8\nrotor_inertia_kgm2 = -0.1"), &["motor.rotor_inertia_kgm2", "must be >= 0"]);
+}

@@ -1,25 +1,12 @@
 //! Sweeps: crash and resume, shards and merge, infeasible points, bad files.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
-fn ecocam() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ecocam"));
-    c.env("ECOCAM_ADAPTER", "none-wanted-here");
-    c
-}
+mod common;
+use common::{ecocam, rows};
 
-fn rows(dir: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(dir.join("results.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            v["seconds"] = serde_json::json!(0);
-            v
-        })
-        .collect()
-}
+
 
 /// A 4-point sweep file in `dir` (cheap: a short population stage).
 fn tiny(dir: &Path, extra: &str) -> PathBuf {

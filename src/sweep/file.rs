@@ -267,6 +267,12 @@ impl Sweep {
                     let keys: Vec<_> = t.iter().map(|(k, x)| (format!("{key}.{k}"), x.clone())).collect();
                     pending.splice(0..0, keys);
                 }
+                _ if !key.contains('.') => {
+                    return Err(src.err(
+                        &field,
+                        format!("unknown field `{key}`: the duty-cycle axes are {}; a design axis is `motor` or a machine-file key as `section.key` (e.g. `gear.ratio`)", DUTY_AXES.join(", ")),
+                    ))
+                }
                 _ => {
                     let a: AxisFile = v.clone().try_into().map_err(|_| src.err(&field, "expected a list of numbers or { from, to, steps }"))?;
                     let values = axis(&key, &Some(a), false)?.expect("given");

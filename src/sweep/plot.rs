@@ -5,10 +5,11 @@ use super::Row;
 use crate::report::svg::{Figure, Panel, Series, COLORS};
 use std::fmt::Write;
 
-/// The rows of the first spline, intervals and dwell of the sweep (one map).
+/// The rows of the first spline, intervals, dwell and design of the sweep (one
+/// map; a design sweep ranks its designs in `designs.csv`).
 fn first_slice(rows: &[Row]) -> Vec<&Row> {
     let Some(r0) = rows.first() else { return vec![] };
-    rows.iter().filter(|r| r.spline == r0.spline && r.intervals == r0.intervals && r.dwell_deg == r0.dwell_deg).collect()
+    rows.iter().filter(|r| r.spline == r0.spline && r.intervals == r0.intervals && r.dwell_deg == r0.dwell_deg && r.design == r0.design).collect()
 }
 
 /// The saving over speed × stroke as an SVG map (infeasible cells marked, starred where the 3-4-5 law breaks the torque limit).
@@ -59,7 +60,7 @@ pub fn saving_map(name: &str, rows: &[Row]) -> String {
 /// Baseline and optimal energy against speed, as SVG.
 pub fn energy_vs_speed(name: &str, rows: &[Row]) -> String {
     let Some(r0) = rows.first() else { return Figure { title: name.into(), x_label: "master speed [rpm]".into(), panels: vec![] }.render() };
-    let same = |r: &&Row| r.stroke_deg == r0.stroke_deg && r.dwell_deg == r0.dwell_deg;
+    let same = |r: &&Row| r.stroke_deg == r0.stroke_deg && r.dwell_deg == r0.dwell_deg && r.design == r0.design;
     let mut series = vec![];
     let mut base: Vec<(f64, f64)> = rows.iter().filter(same).filter(|r| r.spline == r0.spline && r.intervals == r0.intervals).filter_map(|r| r.baseline_energy_j.map(|e| (r.rpm, e))).collect();
     base.sort_by(|a, b| a.0.total_cmp(&b.0));
