@@ -4,7 +4,7 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use ecocam::law::{LawSpec, Profile};
 use ecocam::machine::Machine;
-use ecocam::sim::batch::{run_cpu, ArithMode, BatchMachine, Candidates};
+use ecocam::sim::batch::{lane_path, run_cpu, run_cpu_width, ArithMode, BatchMachine, Candidates};
 use ecocam::sim::gpu::Gpu;
 use ecocam::sim::{simulate, SimOptions};
 use std::time::Duration;
@@ -30,6 +30,11 @@ fn backends(cr: &mut Criterion) {
     let c = candidates(&m, n);
     g.throughput(Throughput::Elements(n as u64));
     g.bench_function("cpu_batch_all_cores", |b| b.iter(|| run_cpu(&bm, &c, ArithMode::default()).out[0].energy));
+    // Each lane width (`--lanes`), the same bits; the CPU model names the figure.
+    eprintln!("CPU: {}", ecocam::doctor::cpu_model());
+    for w in ecocam::sim::lanes::WIDTHS {
+        g.bench_function(format!("cpu_batch_lanes_{w} [{}]", lane_path(w)), |b| b.iter(|| run_cpu_width(&[&bm], &c, ArithMode::default(), w).out[0].energy));
+    }
     match Gpu::new() {
         Ok(mut gpu) => {
             let n = if gpu.info.device_type == "Cpu" { 256 } else { 65536 };

@@ -4,7 +4,7 @@
 use crate::machine::Machine;
 use crate::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
 use crate::rng::Rng;
-use crate::sim::batch::{run_cpu, ArithMode, BatchMachine, BatchOut, Candidates};
+use crate::sim::batch::{lane_path, lanes, run_cpu, run_cpu_width, ArithMode, BatchMachine, BatchOut, Candidates};
 use crate::sim::gpu::{adapters, AdapterSummary, Gpu};
 use crate::sim::{simulate, SimOptions, SimResult};
 use rayon::prelude::*;
@@ -50,11 +50,52 @@ pub struct GpuReport {
     pub exact_spirv: bool,
 }
 
+/// The CPU and the lane width its batch kernel ran with.
+#[derive(Debug, Serialize)]
+pub struct CpuReport {
+    /// The CPU model (`/proc/cpuinfo`), for any throughput figure.
+    pub model: String,
+    /// Cores rayon uses.
+    pub threads: usize,
+    /// Lane width of the CPU kernel that ran (`--lanes` forces one).
+    pub lanes: usize,
+    /// The instruction set of that width here (AVX-512F, AVX2 + FMA, …).
+    pub path: &'static str,
+    /// Each width on the first candidates: throughput and bit mismatches
+    /// against the width that ran.
+    pub widths: Vec<WidthReport>,
+}
+
+/// One lane width in `CpuReport`.
+#[derive(Debug, Serialize)]
+pub struct WidthReport {
+    /// Lanes.
+    pub lanes: usize,
+    /// Its instruction set here.
+    pub path: &'static str,
+    /// Candidates run.
+    pub candidates: usize,
+    /// Throughput [candidates/s].
+    pub candidates_per_s: f64,
+    /// Candidates whose bits differ from the width that ran (must be 0).
+    pub bit_mismatches: usize,
+}
+
+/// The CPU's model name, or the architecture when the OS does not say.
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
+}
+
 /// What `ecocam doctor` found.
 #[derive(Debug, Serialize)]
 pub struct Report {
     /// Candidates run.
     pub candidates: usize,
+    /// The CPU and its kernel's lane width.
+    pub cpu: CpuReport,
     /// Adapters found, best first.
     pub adapters: Vec<AdapterSummary>,
     /// The GPU that ran, if any.
@@ -125,6 +166,25 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
     let cpu = run_cpu(&bm, &c, canonical);
     let secs = t.elapsed().as_secs_f64();
     backends.insert("cpu".into(), batch_report(&cpu, &c, &reference, secs, m.motor.m_max, canonical));
+    // Every lane width on the first candidates: the same bits, their speeds.
+    progress("CPU lane widths");
+    let k = n.min(128);
+    let mut head = Candidates::default();
+    for l in &laws[..k] {
+        head.push(l, m.drive.t_i).expect("random laws are polynomial");
+    }
+    let ran = lanes();
+    let base = run_cpu_width(&[&bm], &head, canonical, ran);
+    let widths = crate::sim::lanes::WIDTHS
+        .iter()
+        .map(|&w| {
+            let t = Instant::now();
+            let o = run_cpu_width(&[&bm], &head, canonical, w);
+            let secs = t.elapsed().as_secs_f64();
+            WidthReport { lanes: w, path: lane_path(w), candidates: k, candidates_per_s: k as f64 / secs, bit_mismatches: o.mismatches(&base).0 }
+        })
+        .collect();
+    let cpu_report = CpuReport { model: cpu_model(), threads: rayon::current_num_threads(), lanes: ran, path: lane_path(ran), widths };
     let (mut gpu_report, mut gpu_error, mut bit_mismatches, mut first_mismatch) = (None, None, None, None);
     progress("GPU");
     match Gpu::new() {
@@ -149,13 +209,25 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
             gpu_report = Some(GpuReport { adapter: g.info.clone(), arith: g.arith, exact_spirv: g.exact });
         }
     }
-    Report { candidates: n, adapters: adapters(), gpu: gpu_report, gpu_error, bit_mismatches, first_mismatch, backends }
+    Report { candidates: n, cpu: cpu_report, adapters: adapters(), gpu: gpu_report, gpu_error, bit_mismatches, first_mismatch, backends }
 }
 
 impl Report {
     /// The report as text.
     pub fn text(&self) -> String {
         let mut s = String::new();
+        let c = &self.cpu;
+        s += &format!("CPU: {} ({} threads), batch kernel {} lanes ({})\n", c.model, c.threads, c.lanes, c.path);
+        for w in &c.widths {
+            s += &format!(
+                "  --lanes {:<2} {:<14} {:>8.0} cand/s on {} candidates, {}\n",
+                w.lanes,
+                w.path,
+                w.candidates_per_s,
+                w.candidates,
+                if w.bit_mismatches == 0 { "same bits".to_string() } else { format!("{} DIFFER", w.bit_mismatches) }
+            );
+        }
         s += &format!("adapters ({}):\n", self.adapters.len());
         for a in &self.adapters {
             s += &format!("  {} [{} {}] {}\n", a.name, a.backend, a.device_type, a.driver);

@@ -29,6 +29,10 @@ macro_rules! outln {
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
+    /// Lane width of the CPU batch kernel: 1, 8 or 16 (default: 16 with
+    /// AVX-512F, else 8). Every width gives the same bits.
+    #[arg(long, global = true, value_name = "1|8|16")]
+    lanes: Option<usize>,
 }
 
 #[derive(Subcommand)]
@@ -308,7 +312,7 @@ fn run_doctor(a: &DoctorArgs) -> Result<()> {
     } else {
         out!("{}", rep.text());
     }
-    if rep.bit_mismatches.is_some_and(|k| k > 0) {
+    if rep.bit_mismatches.is_some_and(|k| k > 0) || rep.cpu.widths.iter().any(|w| w.bit_mismatches > 0) {
         std::process::exit(5);
     }
     Ok(())
@@ -461,14 +465,14 @@ fn main() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
-    let res = match &cli.cmd {
+    let res = ecocam::sim::batch::set_lanes(cli.lanes).and_then(|_| match &cli.cmd {
         Cmd::Simulate(a) => run_simulate(a),
         Cmd::Doctor(a) => run_doctor(a),
         Cmd::Optimize(a) => run_optimize(a),
         Cmd::Sweep(a) => run_sweep(a),
         Cmd::Merge(a) => run_merge(a),
         Cmd::Bound(a) => run_bound(a),
-    };
+    });
     if let Err(e) = res {
         eprintln!("ecocam: {e}");
         std::process::exit(e.exit_code());

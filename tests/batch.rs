@@ -264,3 +264,25 @@ fn gpu_and_cpu_agree_bit_for_bit() {
     let again = gpu.run(&bm, &c).unwrap();
     assert_eq!(again.mismatches(&g), (0, None));
 }
+
+/// `--lanes 1|8|16`: every lane width gives the same bits, in both arithmetic
+/// modes and with denormals flushed, on any thread count.
+#[test]
+fn every_lane_width_gives_the_same_bits() {
+    let m = Machine::reference();
+    let laws = random_laws(37, 17);
+    let (bm, c) = batch(&m, &laws);
+    for mode in [ArithMode::default(), ArithMode { fused_fma: false, flush_denormals: false }, ArithMode { fused_fma: true, flush_denormals: true }] {
+        let w8 = run_cpu_width(&[&bm], &c, mode, 8);
+        for w in [1, 16] {
+            let o = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap().install(|| run_cpu_width(&[&bm], &c, mode, w));
+            assert_eq!(o.mismatches(&w8), (0, None), "{w} lanes against 8, {mode:?}");
+        }
+    }
+    // The width in force follows --lanes.
+    set_lanes(Some(1)).unwrap();
+    assert_eq!(lanes(), 1);
+    set_lanes(None).unwrap();
+    assert_eq!(lanes(), best_lanes());
+    assert!(set_lanes(Some(4)).unwrap_err().to_string().contains("1, 8 or 16"));
+}

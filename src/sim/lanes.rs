@@ -1,17 +1,20 @@
-//! Lane vectors for the CPU batch kernel: `V` holds one f32 per candidate of a
-//! chunk; every operation is a plain loop over lanes that the compiler turns
-//! into SIMD. The arithmetic mode `A` fixes what `fma` means, so the CPU kernel
+//! Lane vectors for the CPU batch kernel: `V<N>` holds one f32 per candidate
+//! of a chunk of `N` (16 on AVX-512F, 8 on AVX2 + FMA, 1 for the scalar path,
+//! chosen at run time by `runner`); every operation is a plain loop over lanes
+//! that the compiler turns into SIMD of the width the function is compiled for.
+//! Lanes are independent and each does the same operations in the same order
+//! whatever `N`, so every width gives the same bits. The arithmetic mode `A` fixes what `fma` means, so the CPU kernel
 //! can reproduce a GPU whose `fma` is fused (hardware) or not (llvmpipe).
 
 use std::ops::{Add, Mul, Neg, Sub};
 
-/// Candidates per lane vector.
-pub const LANES: usize = 8;
+/// Lane widths the runner can choose (`--lanes`).
+pub const WIDTHS: [usize; 3] = [1, 8, 16];
 
-/// One f32 per candidate of a chunk.
+/// One f32 per candidate of a chunk of `N`.
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[repr(C, align(32))]
-pub struct V(pub [f32; LANES]);
+#[repr(C, align(64))]
+pub struct V<const N: usize>(pub [f32; N]);
 
 /// Meaning of `fma(a, b, c)`.
 pub trait Arith: Copy + Send + Sync + 'static {
@@ -46,12 +49,12 @@ impl Arith for Unfused {
 
 macro_rules! lanewise {
     ($tr:ident, $f:ident, $op:tt) => {
-        impl $tr for V {
-            type Output = V;
+        impl<const N: usize> $tr for V<N> {
+            type Output = V<N>;
             #[inline(always)]
-            fn $f(self, o: V) -> V {
-                let mut r = [0.0; LANES];
-                for l in 0..LANES {
+            fn $f(self, o: V<N>) -> V<N> {
+                let mut r = [0.0; N];
+                for l in 0..N {
                     r[l] = self.0[l] $op o.0[l];
                 }
                 V(r)
@@ -63,19 +66,19 @@ lanewise!(Add, add, +);
 lanewise!(Sub, sub, -);
 lanewise!(Mul, mul, *);
 
-impl Neg for V {
-    type Output = V;
+impl<const N: usize> Neg for V<N> {
+    type Output = V<N>;
     #[inline(always)]
-    fn neg(self) -> V {
+    fn neg(self) -> V<N> {
         self.map(|x| -x)
     }
 }
 
 /// A lane mask.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct M(pub [bool; LANES]);
+pub struct M<const N: usize>(pub [bool; N]);
 
-impl M {
+impl<const N: usize> M<N> {
     /// Some lane is set.
     #[inline(always)]
     pub fn any(self) -> bool {
@@ -83,96 +86,96 @@ impl M {
     }
     /// Lane-wise and.
     #[inline(always)]
-    pub fn and(self, o: M) -> M {
-        let mut r = [false; LANES];
-        for l in 0..LANES {
+    pub fn and(self, o: M<N>) -> M<N> {
+        let mut r = [false; N];
+        for l in 0..N {
             r[l] = self.0[l] && o.0[l];
         }
         M(r)
     }
 }
 
-impl V {
+impl<const N: usize> V<N> {
     /// `x` in every lane.
     #[inline(always)]
-    pub fn splat(x: f32) -> V {
-        V([x; LANES])
+    pub fn splat(x: f32) -> V<N> {
+        V([x; N])
     }
     /// `f` on every lane.
     #[inline(always)]
-    pub fn map(self, f: impl Fn(f32) -> f32) -> V {
-        let mut r = [0.0; LANES];
-        for l in 0..LANES {
+    pub fn map(self, f: impl Fn(f32) -> f32) -> V<N> {
+        let mut r = [0.0; N];
+        for l in 0..N {
             r[l] = f(self.0[l]);
         }
         V(r)
     }
     /// `f` on every pair of lanes.
     #[inline(always)]
-    pub fn zip(self, o: V, f: impl Fn(f32, f32) -> f32) -> V {
-        let mut r = [0.0; LANES];
-        for l in 0..LANES {
+    pub fn zip(self, o: V<N>, f: impl Fn(f32, f32) -> f32) -> V<N> {
+        let mut r = [0.0; N];
+        for l in 0..N {
             r[l] = f(self.0[l], o.0[l]);
         }
         V(r)
     }
     /// `a·b + c` per lane in mode `A`.
     #[inline(always)]
-    pub fn fma<A: Arith>(a: V, b: V, c: V) -> V {
-        let mut r = [0.0; LANES];
-        for l in 0..LANES {
+    pub fn fma<A: Arith>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
+        let mut r = [0.0; N];
+        for l in 0..N {
             r[l] = A::fma(a.0[l], b.0[l], c.0[l]);
         }
         V(r)
     }
     /// WGSL `min`/`max` on non-NaN inputs.
     #[inline(always)]
-    pub fn min(self, o: V) -> V {
+    pub fn min(self, o: V<N>) -> V<N> {
         self.zip(o, |a, b| if b < a { b } else { a })
     }
     /// WGSL `max` on non-NaN inputs.
     #[inline(always)]
-    pub fn max(self, o: V) -> V {
+    pub fn max(self, o: V<N>) -> V<N> {
         self.zip(o, |a, b| if b > a { b } else { a })
     }
     /// `|x|` per lane.
     #[inline(always)]
-    pub fn abs(self) -> V {
+    pub fn abs(self) -> V<N> {
         self.map(f32::abs)
     }
     /// `floor(x)` per lane.
     #[inline(always)]
-    pub fn floor(self) -> V {
+    pub fn floor(self) -> V<N> {
         self.map(f32::floor)
     }
     /// `self > o` per lane.
     #[inline(always)]
-    pub fn gt(self, o: V) -> M {
-        let mut r = [false; LANES];
-        for l in 0..LANES {
+    pub fn gt(self, o: V<N>) -> M<N> {
+        let mut r = [false; N];
+        for l in 0..N {
             r[l] = self.0[l] > o.0[l];
         }
         M(r)
     }
     /// `self ≥ o` per lane.
     #[inline(always)]
-    pub fn ge(self, o: V) -> M {
-        let mut r = [false; LANES];
-        for l in 0..LANES {
+    pub fn ge(self, o: V<N>) -> M<N> {
+        let mut r = [false; N];
+        for l in 0..N {
             r[l] = self.0[l] >= o.0[l];
         }
         M(r)
     }
     /// `self < o` per lane.
     #[inline(always)]
-    pub fn lt(self, o: V) -> M {
+    pub fn lt(self, o: V<N>) -> M<N> {
         o.gt(self)
     }
     /// WGSL `select(f, t, m)`: `t` where `m`, else `f`.
     #[inline(always)]
-    pub fn select(f: V, t: V, m: M) -> V {
-        let mut r = [0.0; LANES];
-        for l in 0..LANES {
+    pub fn select(f: V<N>, t: V<N>, m: M<N>) -> V<N> {
+        let mut r = [0.0; N];
+        for l in 0..N {
             r[l] = if m.0[l] { t.0[l] } else { f.0[l] };
         }
         V(r)

@@ -14,24 +14,24 @@
 
 use super::layout::{Header, Out, Params, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 use super::prepare::{BatchMachine, Candidates};
-use crate::sim::lanes::{Arith, LANES, M, V};
+use crate::sim::lanes::{Arith, M, V};
 use bytemuck::Zeroable;
 
 /// One Newton step of `1/sqrt(x)` from `y`.
 #[inline(always)]
-fn rsqrt_step<A: Arith>(x: V, y: V) -> V {
+fn rsqrt_step<A: Arith, const N: usize>(x: V<N>, y: V<N>) -> V<N> {
     let t = (x * y) * y;
     y * V::fma::<A>(V::splat(-0.5), t, V::splat(1.5))
 }
 
 /// `1/sqrt(x)` for positive normal `x`: integer seed and three Newton steps.
 #[inline(always)]
-fn rsqrt<A: Arith>(x: V) -> V {
-    let mut y = V([0.0; LANES]);
-    for l in 0..LANES {
+fn rsqrt<A: Arith, const N: usize>(x: V<N>) -> V<N> {
+    let mut y = V([0.0; N]);
+    for l in 0..N {
         y.0[l] = f32::from_bits(0x5F37_59DFu32.wrapping_sub(x.0[l].to_bits() >> 1));
     }
-    rsqrt_step::<A>(x, rsqrt_step::<A>(x, rsqrt_step::<A>(x, y)))
+    rsqrt_step::<A, N>(x, rsqrt_step::<A, N>(x, rsqrt_step::<A, N>(x, y)))
 }
 
 /// Table index of `fl = floor(x)` modulo the node count (a power of two):
@@ -47,60 +47,56 @@ fn table_index(fl: f32, mask: u32) -> usize {
 /// stages nearly always fall in the same cell, and reusing its values skips
 /// the per-lane loads (the values, hence the bits, are the same). CPU only.
 #[derive(Clone, Copy)]
-struct Cell {
-    idx: [u32; LANES],
-    val: [V; 4],
-    del: [V; 4],
+struct Cell<const N: usize> {
+    idx: [u32; N],
+    val: [V<N>; 4],
+    del: [V<N>; 4],
 }
 
-impl Default for Cell {
+impl<const N: usize> Default for Cell<N> {
     fn default() -> Self {
-        Cell { idx: [u32::MAX; LANES], val: [V::splat(0.0); 4], del: [V::splat(0.0); 4] }
+        Cell { idx: [u32::MAX; N], val: [V::splat(0.0); 4], del: [V::splat(0.0); 4] }
     }
 }
 
 /// spec §1 (tabulated): the first `Q` of `[1/J, J', dW/dθ, J]` at `th`,
 /// linearly interpolated (three table entries per node).
 #[inline(always)]
-fn mech<A: Arith, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V, cache: &mut Cell) -> [V; Q] {
+fn mech<A: Arith, const N: usize, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V<N>, cache: &mut Cell<N>) -> [V<N>; Q] {
     let x = th * V::splat(p.tab_scale);
     let fl = x.floor();
     let u = x - fl;
     let mask = p.tab_n - 1;
     debug_assert!(tab.len() >= 3 * (p.tab_base + p.tab_n) as usize);
-    let mut idx = [0u32; LANES];
+    let mut idx = [0u32; N];
     let mut changed = false;
-    for l in 0..LANES {
+    for l in 0..N {
         idx[l] = table_index(fl.0[l], mask) as u32;
         changed |= idx[l] != cache.idx[l];
     }
     if !changed {
         return std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]));
     }
-    for l in 0..LANES {
-        let i = idx[l] as usize;
-        if cache.idx[l] != i as u32 {
-            cache.idx[l] = i as u32;
-            // SAFETY: i ≤ mask = tab_n − 1 and tab.len() ≥ 3 (tab_base + tab_n) (BatchMachine::with_table).
-            let b = 3 * (p.tab_base as usize + i);
-            let (val, del) = unsafe { (tab.get_unchecked(b), tab.get_unchecked(b + 1)) };
-            for q in 0..4 {
-                cache.val[q].0[l] = val[q];
-                cache.del[q].0[l] = del[q];
-            }
-        }
+    // Rebuild every lane's cell as whole vectors: per-lane stores into a
+    // vector that is then loaded whole stall store forwarding (measured).
+    cache.idx = idx;
+    let base: [usize; N] = std::array::from_fn(|l| 3 * (p.tab_base as usize + idx[l] as usize));
+    // SAFETY: idx ≤ mask = tab_n − 1 and tab.len() ≥ 3 (tab_base + tab_n) (BatchMachine::with_table).
+    for q in 0..4 {
+        cache.val[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l])[q] }));
+        cache.del[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l] + 1)[q] }));
     }
     std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]))
 }
 
 /// spec §1: `W` at `th`, from the third table entry of each node.
 #[inline(always)]
-fn potential<A: Arith>(p: &Params, tab: &[[f32; 4]], th: V) -> V {
+fn potential<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], th: V<N>) -> V<N> {
     let x = th * V::splat(p.tab_scale);
     let fl = x.floor();
     let u = x - fl;
     let mut r = V::splat(0.0);
-    for l in 0..LANES {
+    for l in 0..N {
         let w = tab[3 * (p.tab_base as usize + table_index(fl.0[l], p.tab_n - 1)) + 2];
         r.0[l] = A::fma(u.0[l], w[1], w[0]);
     }
@@ -113,7 +109,7 @@ fn potential<A: Arith>(p: &Params, tab: &[[f32; 4]], th: V) -> V {
 /// An array, not a struct: with named struct fields LLVM's SLP vectoriser split
 /// the RK4 updates into 128-bit pieces and spilled, and the kernel ran at 45 %
 /// of this speed (measured, `cargo bench --bench batch`).
-type S = [V; 8];
+type S<const N: usize> = [V<N>; 8];
 const TH: usize = 0;
 const W: usize = 1;
 const ID: usize = 2;
@@ -126,12 +122,12 @@ const FR: usize = 7;
 /// Right-hand side of the plant: spec §1 eq. 1 (mechanism with friction) and
 /// spec §2 (d-q currents), plus the integrands of spec §4.
 #[inline(always)]
-fn deriv<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S, vd: V, vq: V, cell: &mut Cell) -> S {
+fn deriv<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>, vd: V<N>, vq: V<N>, cell: &mut Cell<N>) -> S<N> {
     let th = x[TH];
     let w = x[W];
     let id = x[ID];
     let iq = x[IQ];
-    let [inv_j, dj, dw] = mech::<A, 3>(p, tab, th, cell);
+    let [inv_j, dj, dw] = mech::<A, N, 3>(p, tab, th, cell);
     let tm = V::fma::<A>(V::splat(p.k_rel), id, V::splat(p.k_lambda)) * iq;
     let wc = (w * V::splat(p.fr_inv_weps)).max(V::splat(-1.0)).min(V::splat(1.0));
     // spec §1a: the gearbox's own Coulomb term; with none (M_g = 0) it adds a
@@ -152,7 +148,7 @@ fn deriv<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S, vd: V, vq: V, cell: &mut
 
 /// `x + h k`, field for field.
 #[inline(always)]
-fn axpy<A: Arith>(x: &S, k: &S, h: V) -> S {
+fn axpy<A: Arith, const N: usize>(x: &S<N>, k: &S<N>, h: V<N>) -> S<N> {
     let mut y = *x;
     for i in 0..8 {
         y[i] = V::fma::<A>(k[i], h, x[i]);
@@ -162,7 +158,7 @@ fn axpy<A: Arith>(x: &S, k: &S, h: V) -> S {
 
 /// spec §4: the RK4 update `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
 #[inline(always)]
-fn rk4_combine<A: Arith>(p: &Params, x: V, k1: V, k2: V, k3: V, k4: V) -> V {
+fn rk4_combine<A: Arith, const N: usize>(p: &Params, x: V<N>, k1: V<N>, k2: V<N>, k3: V<N>, k4: V<N>) -> V<N> {
     let s = V::fma::<A>(V::splat(2.0), k2 + k3, k1 + k4);
     V::fma::<A>(V::splat(p.h_sixth), s, x)
 }
@@ -170,16 +166,16 @@ fn rk4_combine<A: Arith>(p: &Params, x: V, k1: V, k2: V, k3: V, k4: V) -> V {
 /// Stored energies of a state (spec §6): kinetic `½Jω²`, potential `W`,
 /// magnetic `¾(L_d i_d² + L_q i_q²)`. WGSL `struct Stored`.
 #[derive(Clone, Copy)]
-struct Stored {
-    kin: V,
-    pot: V,
-    mag: V,
+struct Stored<const N: usize> {
+    kin: V<N>,
+    pot: V<N>,
+    mag: V<N>,
 }
 
 #[inline(always)]
-fn stored<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S) -> Stored {
-    let [_, _, _, jm] = mech::<A, 4>(p, tab, x[TH], &mut Cell::default());
-    let wp = potential::<A>(p, tab, x[TH]);
+fn stored<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>) -> Stored<N> {
+    let [_, _, _, jm] = mech::<A, N, 4>(p, tab, x[TH], &mut Cell::default());
+    let wp = potential::<A, N>(p, tab, x[TH]);
     let ek = (V::splat(0.5) * jm) * (x[W] * x[W]);
     let em = V::fma::<A>(V::splat(p.m_ld) * x[ID], x[ID], (V::splat(p.m_lq) * x[IQ]) * x[IQ]);
     Stored { kin: ek, pot: wp, mag: em }
@@ -189,7 +185,7 @@ fn stored<A: Arith>(p: &Params, tab: &[[f32; 4]], x: &S) -> Stored {
 /// (interval) index per lane; `cur` is each lane's piece cursor, moved forward
 /// (ticks come in time order) or back to the first piece at a new cycle.
 #[inline(always)]
-fn law<A: Arith>(c: &Candidates, hd: &[Header], period: V, inv_period: V, advance: V, t: V, cur: &mut [u32; LANES]) -> (V, V, [u32; LANES]) {
+fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, inv_period: V<N>, advance: V<N>, t: V<N>, cur: &mut [u32; N]) -> (V<N>, V<N>, [u32; N]) {
     let cyc = (t * inv_period).floor();
     let mut tm = V::fma::<A>(-cyc, period, t);
     let mut cy = cyc;
@@ -201,8 +197,8 @@ fn law<A: Arith>(c: &Candidates, hd: &[Header], period: V, inv_period: V, advanc
     cy = V::select(cy, cy + V::splat(1.0), ge);
     let mut th = V::splat(0.0);
     let mut om = V::splat(0.0);
-    let mut idx = [0u32; LANES];
-    for l in 0..LANES {
+    let mut idx = [0u32; N];
+    for l in 0..N {
         let h = &hd[l];
         let end = h.first_piece + h.n_pieces;
         let mut k = cur[l];
@@ -232,15 +228,15 @@ fn is_finite(v: f32) -> bool {
     v.to_bits() & EXP != EXP
 }
 
-/// One machine cycle (warm-up and measured, spec §6) for up to `LANES`
+/// One machine cycle (warm-up and measured, spec §6) for up to `N`
 /// candidates `ids` of one machine `bm` (WGSL `cycle`, one invocation per lane).
 #[inline(always)]
-pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
     let p = &bm.params;
     let tab = &bm.table[..];
     let live = ids.len();
     // Per-lane candidate data; unused lanes repeat the last candidate.
-    let hd: Vec<Header> = (0..LANES).map(|l| c.headers[ids[l.min(live - 1)]]).collect();
+    let hd: Vec<Header> = (0..N).map(|l| c.headers[ids[l.min(live - 1)]]).collect();
     let n_ticks: Vec<u32> = hd.iter().map(|h| h.n_ticks).collect();
     let total: Vec<u32> = n_ticks.iter().map(|n| n * (p.warmup + 1)).collect();
     let first_measured: Vec<u32> = n_ticks.iter().map(|n| n * p.warmup).collect();
@@ -248,17 +244,17 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], 
     let period = V(std::array::from_fn(|l| hd[l].period));
     let inv_period = V(std::array::from_fn(|l| hd[l].inv_period));
     let advance = V(std::array::from_fn(|l| hd[l].advance));
-    let mut cur: [u32; LANES] = std::array::from_fn(|l| hd[l].first_piece);
+    let mut cur: [u32; N] = std::array::from_fn(|l| hd[l].first_piece);
 
     // spec §6: start at rest in static equilibrium at θ*(0).
-    let (th0, _, _) = law::<A>(c, &hd, period, inv_period, advance, V::splat(0.0), &mut cur);
+    let (th0, _, _) = law::<A, N>(c, &hd, period, inv_period, advance, V::splat(0.0), &mut cur);
     // spec §1a: the law is mechanism-side; the controller works on the motor shaft.
     let ratio = V::splat(p.ratio);
     let th0 = th0 * ratio;
-    let [_, _, dw0] = mech::<A, 3>(p, tab, th0, &mut Cell::default());
+    let [_, _, dw0] = mech::<A, N, 3>(p, tab, th0, &mut Cell::default());
     let iq0 = dw0 * V::splat(p.inv_k_lambda);
     let z = V::splat(0.0);
-    let mut x: S = [z; 8];
+    let mut x: S<N> = [z; 8];
     x[TH] = th0;
     x[IQ] = iq0;
     let mut i_v = iq0;
@@ -277,9 +273,9 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], 
     let mut t2 = z;
     let mut start = Stored { kin: z, pot: z, mag: z };
     let mut start_cap = z;
-    let mut status = [STATUS_OK; LANES];
-    let mut tick_out = [0u32; LANES];
-    let mut ivl = vec![[0f32; 2]; LANES * mi];
+    let mut status = [STATUS_OK; N];
+    let mut tick_out = [0u32; N];
+    let mut ivl = vec![[0f32; 2]; N * mi];
     let mut cell = Cell::default();
     let h = V::splat(p.h);
     let hh = V::splat(p.h_half);
@@ -292,12 +288,12 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], 
         }
         let meas = M(std::array::from_fn(|l| run.0[l] && k >= first_measured[l]));
         let t = V::splat(k as f32) * V::splat(p.t_i);
-        let (th_l, om_l, idx) = law::<A>(c, &hd, period, inv_period, advance, t, &mut cur);
+        let (th_l, om_l, idx) = law::<A, N>(c, &hd, period, inv_period, advance, t, &mut cur);
         let th_ref = th_l * ratio;
         let om_ref = om_l * ratio;
-        if (0..LANES).any(|l| k == first_measured[l]) {
-            let st = stored::<A>(p, tab, &x);
-            for l in 0..LANES {
+        if (0..N).any(|l| k == first_measured[l]) {
+            let st = stored::<A, N>(p, tab, &x);
+            for l in 0..N {
                 if k == first_measured[l] {
                     start.kin.0[l] = st.kin.0[l];
                     start.pot.0[l] = st.pot.0[l];
@@ -313,7 +309,7 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], 
             // spec §1a: reported mechanism-side, |θ*_m − θ_m| / i.
             let ae = err.abs() * V::splat(p.inv_ratio);
             track = V::select(track, track.max(ae), meas);
-            for l in 0..LANES {
+            for l in 0..N {
                 if meas.0[l] {
                     let s = &mut ivl[l * mi + idx[l] as usize];
                     s[1] = if ae.0[l] > s[1] { ae.0[l] } else { s[1] };
@@ -336,7 +332,7 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], 
         let mut vq = V::fma::<A>(V::splat(p.kp_cur), eq, i_q_int);
         let v2 = V::fma::<A>(vd, vd, vq * vq);
         let over = v2.gt(V::splat(p.v_lim2));
-        let sc = V::splat(p.v_lim) * rsqrt::<A>(V::select(V::splat(1.0), v2, over));
+        let sc = V::splat(p.v_lim) * rsqrt::<A, N>(V::select(V::splat(1.0), v2, over));
         vd = V::select(vd, vd * sc, over);
         vq = V::select(vq, vq * sc, over);
         i_d_int = V::select(V::fma::<A>(V::splat(p.ki_cur_ti), ed, i_d_int), i_d_int, over);
@@ -348,12 +344,12 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], 
         x[CU] = z;
         x[FR] = z;
         for _ in 0..p.n_sub {
-            let k1 = deriv::<A>(p, tab, &x, vd, vq, &mut cell);
-            let k2 = deriv::<A>(p, tab, &axpy::<A>(&x, &k1, hh), vd, vq, &mut cell);
-            let k3 = deriv::<A>(p, tab, &axpy::<A>(&x, &k2, hh), vd, vq, &mut cell);
-            let k4 = deriv::<A>(p, tab, &axpy::<A>(&x, &k3, h), vd, vq, &mut cell);
+            let k1 = deriv::<A, N>(p, tab, &x, vd, vq, &mut cell);
+            let k2 = deriv::<A, N>(p, tab, &axpy::<A, N>(&x, &k1, hh), vd, vq, &mut cell);
+            let k3 = deriv::<A, N>(p, tab, &axpy::<A, N>(&x, &k2, hh), vd, vq, &mut cell);
+            let k4 = deriv::<A, N>(p, tab, &axpy::<A, N>(&x, &k3, h), vd, vq, &mut cell);
             for q in 0..8 {
-                x[q] = rk4_combine::<A>(p, x[q], k1[q], k2[q], k3[q], k4[q]);
+                x[q] = rk4_combine::<A, N>(p, x[q], k1[q], k2[q], k3[q], k4[q]);
             }
         }
         // spec §4: energy into the inverter over the tick
@@ -369,19 +365,22 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], 
         e_cap_n = V::select(e_cap_n, V::splat(p.e_max), br_on);
         // Divergence: a non-finite state or |i|² beyond (10 i_max)².
         let i_sq = V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]);
-        let xs = &x;
-        let mut bad = false;
-        for l in 0..LANES {
-            let nonfinite = xs.iter().chain(std::iter::once(&e_cap_n)).any(|v| !is_finite(v.0[l]));
-            bad |= nonfinite | (i_sq.0[l] > p.i_lim2);
+        // Branch-free over lanes and values (it vectorises); the per-lane
+        // decisions only when some lane is out.
+        let mut nonfinite = [false; N];
+        for v in x.iter().chain(std::iter::once(&e_cap_n)) {
+            for l in 0..N {
+                nonfinite[l] |= !is_finite(v.0[l]);
+            }
         }
+        let over = i_sq.gt(V::splat(p.i_lim2));
+        let bad = (0..N).fold(false, |a, l| a | nonfinite[l] | over.0[l]);
         if bad {
-            for l in 0..LANES {
+            for l in 0..N {
                 if !run.0[l] {
                     continue;
                 }
-                let finite = xs.iter().all(|v| is_finite(v.0[l])) && is_finite(e_cap_n.0[l]);
-                if !finite {
+                if nonfinite[l] {
                     status[l] = STATUS_NONFINITE;
                     tick_out[l] = k;
                 } else if i_sq.0[l] > p.i_lim2 {
@@ -407,21 +406,21 @@ pub(super) fn cycle<A: Arith>(bm: &BatchMachine, c: &Candidates, ids: &[usize], 
         peak = V::select(peak, peak.max(tq), meas);
         i2 = V::select(i2, i2 + i_sq, meas);
         t2 = V::select(t2, V::fma::<A>(tq, tq, t2), meas);
-        for l in 0..LANES {
+        for l in 0..N {
             if meas.0[l] {
                 let s = &mut ivl[l * mi + idx[l] as usize];
                 s[0] = if tq.0[l] > s[0] { tq.0[l] } else { s[0] };
             }
         }
     }
-    let st = stored::<A>(p, tab, &x);
+    let st = stored::<A, N>(p, tab, &x);
     for l in 0..live {
         // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
         let ms = i2.0[l] * hd[l].inv_2n;
-        let rms = if ms > 0.0 { ms * rsqrt::<A>(V::splat(ms)).0[0] } else { 0.0 };
+        let rms = if ms > 0.0 { ms * rsqrt::<A, N>(V::splat(ms)).0[0] } else { 0.0 };
         // RMS motor torque, sqrt(mean(M_m²)) = sqrt(2 Σ M² · 1/(2N)).
         let mt = (t2.0[l] + t2.0[l]) * hd[l].inv_2n;
-        let rmst = if mt > 0.0 { mt * rsqrt::<A>(V::splat(mt)).0[0] } else { 0.0 };
+        let rmst = if mt > 0.0 { mt * rsqrt::<A, N>(V::splat(mt)).0[0] } else { 0.0 };
         o[l] = if status[l] != STATUS_OK {
             Out { status: status[l], tick: tick_out[l], ..Out::zeroed() }
         } else {

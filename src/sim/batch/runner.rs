@@ -7,7 +7,9 @@ use super::decode::BatchOut;
 use super::kernel;
 use super::layout::Out;
 use super::prepare::{BatchMachine, Candidates};
-use crate::sim::lanes::{Arith, Fused, Unfused, LANES};
+use crate::error::{Error, Result};
+use crate::sim::lanes::{Arith, Fused, Unfused, WIDTHS};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use bytemuck::Zeroable;
 use rayon::prelude::*;
 
@@ -29,6 +31,64 @@ impl Default for ArithMode {
     }
 }
 
+/// The lane width forced by `set_lanes` (0: chosen from the CPU's features).
+static LANES_FORCED: AtomicUsize = AtomicUsize::new(0);
+
+/// Force the CPU kernel's lane width (`--lanes 1|8|16`), or `None` for the
+/// CPU's best. Every width gives the same bits; only the speed differs.
+pub fn set_lanes(width: Option<usize>) -> Result<()> {
+    match width {
+        None => LANES_FORCED.store(0, Ordering::Relaxed),
+        Some(w) if WIDTHS.contains(&w) => LANES_FORCED.store(w, Ordering::Relaxed),
+        Some(w) => return Err(Error::input(format!("--lanes {w}: the CPU kernel runs 1, 8 or 16 lanes"))),
+    }
+    Ok(())
+}
+
+/// The lane width for this CPU: 16 with AVX-512F, 8 with AVX2 + FMA, 8
+/// (portable code, NEON on aarch64) elsewhere.
+pub fn best_lanes() -> usize {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx512f") {
+            return 16;
+        }
+    }
+    8
+}
+
+/// The lane width the CPU kernel runs now: the forced one, else `best_lanes`.
+pub fn lanes() -> usize {
+    match LANES_FORCED.load(Ordering::Relaxed) {
+        0 => best_lanes(),
+        w => w,
+    }
+}
+
+/// The instruction set a width runs with on this CPU, in words.
+pub fn lane_path(width: usize) -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if width == 16 && is_x86_feature_detected!("avx512f") {
+            return "AVX-512F";
+        }
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            return if width == 1 { "scalar (FMA)" } else { "AVX2 + FMA" };
+        }
+        return "portable (SSE2, software fma)";
+    }
+    #[allow(unreachable_code)]
+    if cfg!(target_arch = "aarch64") {
+        if width == 1 {
+            "scalar"
+        } else {
+            "NEON"
+        }
+    } else {
+        "portable"
+    }
+}
+
 /// Run a batch of one machine on the CPU (every header's `machine` is 0).
 pub fn run_cpu(m: &BatchMachine, c: &Candidates, mode: ArithMode) -> BatchOut {
     run_cpu_on(&[m], c, mode)
@@ -39,20 +99,39 @@ pub fn run_cpu(m: &BatchMachine, c: &Candidates, mode: ArithMode) -> BatchOut {
 /// each machine are taken in order, `LANES` at a time. Lanes are independent,
 /// so which candidates share a chunk changes no bit of any result.
 pub fn run_cpu_on(ms: &[&BatchMachine], c: &Candidates, mode: ArithMode) -> BatchOut {
+    run_cpu_width(ms, c, mode, lanes())
+}
+
+/// `run_cpu_on` with `width` lanes (1, 8 or 16; another width runs as 8).
+pub fn run_cpu_width(ms: &[&BatchMachine], c: &Candidates, mode: ArithMode, width: usize) -> BatchOut {
+    match width {
+        1 => run_lanes::<1>(ms, c, mode),
+        16 => run_lanes::<16>(ms, c, mode),
+        _ => run_lanes::<8>(ms, c, mode),
+    }
+}
+
+fn run_lanes<const N: usize>(ms: &[&BatchMachine], c: &Candidates, mode: ArithMode) -> BatchOut {
     let n = c.len();
     let mi = c.max_intervals().max(1);
     let mut by_machine: Vec<Vec<usize>> = vec![vec![]; ms.len()];
     for (i, h) in c.headers.iter().enumerate() {
         by_machine[h.machine as usize].push(i);
     }
-    let chunks: Vec<(usize, &[usize])> = by_machine.iter().enumerate().flat_map(|(k, ids)| ids.chunks(LANES).map(move |ch| (k, ch))).collect();
+    // A chunk runs until its longest lane is done: candidates of similar tick
+    // counts share chunks (a population has one count; mixed batches gain,
+    // measured on the doctor's random laws below).
+    for ids in &mut by_machine {
+        ids.sort_by_key(|&i| c.headers[i].n_ticks * (ms[c.headers[i].machine as usize].params.warmup + 1));
+    }
+    let chunks: Vec<(usize, &[usize])> = by_machine.iter().enumerate().flat_map(|(k, ids)| ids.chunks(N).map(move |ch| (k, ch))).collect();
     let done: Vec<(Vec<Out>, Vec<[f32; 2]>)> = chunks
         .par_iter()
         .map(|&(k, ids)| {
             let _ftz = mode.flush_denormals.then(denormal_guard);
             let mut o = vec![Out::zeroed(); ids.len()];
-            let mut iv = vec![[0f32; 2]; LANES * mi];
-            run_chunk(ms[k], c, ids, &mut o, &mut iv, mi, mode.fused_fma);
+            let mut iv = vec![[0f32; 2]; N * mi];
+            run_chunk::<N>(ms[k], c, ids, &mut o, &mut iv, mi, mode.fused_fma);
             (o, iv)
         })
         .collect();
@@ -93,32 +172,49 @@ impl Drop for FtzGuard {
     }
 }
 
-/// One chunk with the best target features this CPU has: `mul_add` is a
-/// hardware FMA only when the function is compiled for it.
-fn run_chunk(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
+/// One chunk of `N` lanes with the best target features this CPU has:
+/// `mul_add` is a hardware FMA only when the function is compiled for it.
+fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
     #[cfg(target_arch = "x86_64")]
     {
+        if N == 16 && is_x86_feature_detected!("avx512f") {
+            // SAFETY: the features were detected at run time.
+            unsafe {
+                if fused {
+                    chunk_avx512::<Fused, N>(m, c, ids, o, iv, mi)
+                } else {
+                    chunk_avx512::<Unfused, N>(m, c, ids, o, iv, mi)
+                }
+            }
+            return;
+        }
         if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
             // SAFETY: the features were detected at run time.
             unsafe {
                 if fused {
-                    chunk_avx2::<Fused>(m, c, ids, o, iv, mi)
+                    chunk_avx2::<Fused, N>(m, c, ids, o, iv, mi)
                 } else {
-                    chunk_avx2::<Unfused>(m, c, ids, o, iv, mi)
+                    chunk_avx2::<Unfused, N>(m, c, ids, o, iv, mi)
                 }
             }
             return;
         }
     }
     if fused {
-        kernel::cycle::<Fused>(m, c, ids, o, iv, mi)
+        kernel::cycle::<Fused, N>(m, c, ids, o, iv, mi)
     } else {
-        kernel::cycle::<Unfused>(m, c, ids, o, iv, mi)
+        kernel::cycle::<Unfused, N>(m, c, ids, o, iv, mi)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn chunk_avx2<A: Arith>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
-    kernel::cycle::<A>(m, c, ids, o, iv, mi)
+unsafe fn chunk_avx2<A: Arith, const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+    kernel::cycle::<A, N>(m, c, ids, o, iv, mi)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn chunk_avx512<A: Arith, const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+    kernel::cycle::<A, N>(m, c, ids, o, iv, mi)
 }
