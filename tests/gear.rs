@@ -274,3 +274,29 @@ fn ideal_model_and_bound_are_those_of_the_equivalent_direct_drive() {
     let e1 = ideal_energy(&heavy, &law);
     assert!(e1.energy_j > e0 && e1.friction_j > 0.0, "{e0} → {e1:?}");
 }
+
+/// A rated torque below the 3-4-5 law's RMS torque is a limit the optimum
+/// meets (or names): the thermal check of `optimize`.
+#[test]
+fn optimize_holds_the_rated_torque_as_an_rms_limit() {
+    use ecocam::law::SplineDegree;
+    use ecocam::opt::run::{optimize, OptOptions};
+    let mut m = Machine::reference();
+    let p = Profile::reference();
+    let base = run(&m, &p.build().unwrap());
+    m.motor.rated_torque = Some(0.93 * base.rms_torque_nm);
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.settings.cmaes.budget = 640;
+    o.exec.backend = ecocam::sim::Backend::Cpu;
+    let r = optimize(&m, &p, &o, &mut |_, _| {}).unwrap();
+    let rated = m.motor.rated_torque.unwrap();
+    if r.feasible {
+        assert!(r.rms_torque_nm <= rated * (1.0 + 1e-6), "RMS {} N m above the rating {rated}", r.rms_torque_nm);
+    } else {
+        assert!(r.violated.as_deref().unwrap_or("").contains("RMS torque"), "{:?}", r.violated);
+    }
+    // And an impossible rating is never reported feasible.
+    m.motor.rated_torque = Some(1.0);
+    let r = optimize(&m, &p, &o, &mut |_, _| {}).unwrap();
+    assert!(!r.feasible && r.violated.as_deref().unwrap_or("").contains("RMS torque <= rated torque 1 N m"), "{:?}", r.violated);
+}

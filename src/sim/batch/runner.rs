@@ -45,16 +45,60 @@ pub fn set_lanes(width: Option<usize>) -> Result<()> {
     Ok(())
 }
 
-/// The lane width for this CPU: 16 with AVX-512F, 8 with AVX2 + FMA, 8
-/// (portable code, NEON on aarch64) elsewhere.
+/// The lane width for this CPU: 8 with AVX2 + FMA (measured: 16 lanes run 3×
+/// slower there, 1 lane 3.5× slower), 8 (portable code, NEON on aarch64)
+/// elsewhere; with AVX-512F, 16 or 8, whichever runs a short calibration
+/// batch faster (once per process). The choice changes no bit, only speed.
 pub fn best_lanes() -> usize {
     #[cfg(target_arch = "x86_64")]
     {
         if is_x86_feature_detected!("avx512f") {
-            return 16;
+            static BEST: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+            return *BEST.get_or_init(calibrate);
         }
     }
     8
+}
+
+/// Time 16 candidates of a short reference cycle at 8 and at 16 lanes on this
+/// thread (best of two each); the faster width wins (16 on a tie).
+#[allow(dead_code)]
+fn calibrate() -> usize {
+    let m = crate::machine::Machine::reference();
+    let Ok(law) = crate::law::Profile::reference().with_rpm(1000.0).and_then(|p| p.build()) else { return 8 };
+    let bm = BatchMachine::new(&m);
+    let mut c = Candidates::default();
+    for _ in 0..16 {
+        if c.push(&law, m.drive.t_i).is_err() {
+            return 8;
+        }
+    }
+    let ids: Vec<usize> = (0..16).collect();
+    let mi = c.max_intervals().max(1);
+    let time = |w: usize| {
+        (0..2)
+            .map(|_| {
+                let mut o = vec![Out::zeroed(); 16];
+                let mut iv = vec![[0f32; 2]; 16 * mi];
+                let t = std::time::Instant::now();
+                for ch in ids.chunks(w) {
+                    let n = ch.len();
+                    if w == 16 {
+                        run_chunk::<16>(&bm, &c, ch, &mut o[..n], &mut iv, mi, true);
+                    } else {
+                        run_chunk::<8>(&bm, &c, ch, &mut o[..n], &mut iv[..8 * mi], mi, true);
+                    }
+                }
+                t.elapsed()
+            })
+            .min()
+            .unwrap_or_default()
+    };
+    if time(16) <= time(8) {
+        16
+    } else {
+        8
+    }
 }
 
 /// The lane width the CPU kernel runs now: the forced one, else `best_lanes`.
@@ -217,4 +261,13 @@ unsafe fn chunk_avx2<A: Arith, const N: usize>(m: &BatchMachine, c: &Candidates,
 #[target_feature(enable = "avx512f,avx2,fma")]
 unsafe fn chunk_avx512<A: Arith, const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
     kernel::cycle::<A, N>(m, c, ids, o, iv, mi)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn calibration_picks_a_width_the_kernel_has() {
+        let w = super::calibrate();
+        assert!(w == 8 || w == 16, "{w}");
+    }
 }
