@@ -28,5 +28,14 @@ bench=$(ls target/release/deps/batch-* 2>/dev/null | grep -v '\.d$' | head -1)
 if [ -n "$bench" ]; then
   "$bench" --bench 'candidates/' >"$out/bench.txt" 2>&1
 fi
-cat "$out/gpu.txt" "$out/doctor.txt" "$out/doctor-wgsl.txt"
+# 4. The GPU host: a design sweep (4 machines, mixed in every batch call) with
+#    the SQP of its points in lockstep, against the same on the CPU; the two
+#    results must agree to f32 accuracy, the times go in the README.
+sw=sweeps/tiny-design.toml
+{ /usr/bin/time -f "gpu sweep %e s" "$bin" sweep "$sw" --backend gpu --out "$out/td-gpu" --quiet
+  /usr/bin/time -f "cpu sweep %e s (the CPU model: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2))" "$bin" sweep "$sw" --backend cpu --out "$out/td-cpu" --quiet
+} >"$out/sweep.txt" 2>&1
+# 5. The CPU kernel's lane widths on this machine's CPU (AVX-512 where present).
+"$bin" doctor --candidates 512 --json 2>/dev/null | python3 -c 'import json,sys; d=json.load(sys.stdin)["cpu"]; print(d["model"], d["lanes"], d["path"]); [print(w) for w in d["widths"]]' >"$out/lanes.txt" 2>&1
+cat "$out/gpu.txt" "$out/doctor.txt" "$out/doctor-wgsl.txt" "$out/sweep.txt" "$out/lanes.txt"
 grep -E "time:|thrpt:|candidates/" "$out/bench.txt" 2>/dev/null

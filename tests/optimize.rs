@@ -159,3 +159,69 @@ fn out_files_reload_and_give_the_reported_energy() {
         assert!(dir.path().join(f).exists(), "{f}");
     }
 }
+
+/// On a GPU the SQP stages of a group run in lockstep (one batch call holds
+/// every point's finite differences): each point's optimum is the one it
+/// reaches alone, bit for bit.
+#[test]
+fn lockstep_refinement_on_a_gpu_changes_no_bit() {
+    use ecocam::opt::run::optimize_many;
+    if ecocam::sim::gpu::Gpu::new().is_err() {
+        assert!(std::env::var("ECOCAM_REQUIRE_GPU").map_or(true, |v| v != "1"), "ECOCAM_REQUIRE_GPU=1 but no GPU");
+        return;
+    }
+    let m = Machine::reference();
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.settings.cmaes.budget = 128;
+    o.settings.sqp.max_iter = 3;
+    o.exec.backend = Backend::Gpu;
+    let jobs: Vec<(Profile, OptOptions)> = [60.0, 100.0, 140.0].iter().map(|&s| (Profile::reference().with_stroke(s).unwrap(), o.clone())).collect();
+    let together = optimize_many(&m, &jobs, &mut |_, _| {}).unwrap();
+    for (k, job) in jobs.iter().enumerate() {
+        let alone = optimize_many(&m, std::slice::from_ref(job), &mut |_, _| {}).unwrap().pop().unwrap().unwrap();
+        let t = together[k].as_ref().unwrap();
+        assert_eq!(t.energy_batch_j.to_bits(), alone.energy_batch_j.to_bits(), "stroke point {k}");
+        assert_eq!(t.points, alone.points, "stroke point {k}");
+    }
+}
+
+/// The lockstep itself: laws submitted from several threads at once come back
+/// as direct evaluations give them, in fewer batch calls.
+#[test]
+fn a_lockstep_shares_batch_calls_and_returns_each_its_own() {
+    use ecocam::opt::lockstep::{Lockstep, Participant};
+    use ecocam::sim::batch::BatchMachine;
+    use std::sync::{Arc, Mutex};
+    let m = Arc::new(Machine::reference());
+    let bm = Arc::new(BatchMachine::new(&m));
+    let laws = ecocam::doctor::random_laws(24, 4);
+    let ev = Arc::new(Mutex::new(ecocam::sim::Evaluator::new(Backend::Cpu).unwrap()));
+    let direct: Vec<f64> = ev.lock().unwrap().evaluate(&m, &laws).into_iter().map(|r| r.unwrap().energy_j).collect();
+    let ls = Lockstep::new(4, ev.clone());
+    let got: Vec<Vec<f64>> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..4)
+            .map(|t| {
+                let (ls, m, bm, laws) = (ls.clone(), m.clone(), bm.clone(), &laws);
+                s.spawn(move || {
+                    let _p = Participant(ls.clone());
+                    // Two rounds of three laws each.
+                    let mut out = vec![];
+                    for r in 0..2 {
+                        let mine: Vec<_> = (0..3).map(|i| laws[t * 6 + r * 3 + i].clone()).collect();
+                        out.extend(ls.evaluate(&m, &bm, &mine).into_iter().map(|x| x.unwrap().energy_j));
+                    }
+                    out
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (t, g) in got.iter().enumerate() {
+        for (i, e) in g.iter().enumerate() {
+            assert_eq!(e.to_bits(), direct[t * 6 + i].to_bits(), "thread {t}, law {i}");
+        }
+    }
+    let (calls, n) = ls.calls();
+    assert_eq!(n, 24);
+    assert_eq!(calls, 2, "4 threads × 2 rounds: every round one call");
+}

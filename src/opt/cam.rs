@@ -134,8 +134,12 @@ pub struct CamProblem {
     template: MotionLaw,
     basis: SplineBasis,
     /// The machine prepared once for the batch kernels.
-    bm: BatchMachine,
+    bm: Arc<BatchMachine>,
+    /// The machine again, shared with a lockstep's batch calls.
+    shared: Arc<Machine>,
     evaluator: Arc<Mutex<Evaluator>>,
+    /// Batch calls shared with other problems refined side by side on a GPU.
+    pub lockstep: Option<Arc<super::lockstep::Lockstep>>,
     /// Points simulated so far.
     pub evaluations: AtomicUsize,
 }
@@ -197,8 +201,10 @@ impl CamProblem {
             b,
             template: law,
             basis,
-            bm: BatchMachine::new(machine),
+            bm: Arc::new(BatchMachine::new(machine)),
+            shared: Arc::new(machine.clone()),
             evaluator,
+            lockstep: None,
             evaluations: AtomicUsize::new(0),
         })
     }
@@ -255,7 +261,11 @@ impl CamProblem {
     pub fn simulate(&self, zs: &[DVector<f64>]) -> Vec<Result<SimResult>> {
         self.evaluations.fetch_add(zs.len(), Ordering::Relaxed);
         let laws: Vec<Result<MotionLaw>> = zs.iter().map(|z| self.law_at(z.as_slice())).collect();
-        // Without a GPU, problems evaluate concurrently; a GPU takes turns.
+        if let Some(ls) = &self.lockstep {
+            return in_order(laws, |ok| ls.evaluate(&self.shared, &self.bm, ok));
+        }
+        // Without a GPU, problems evaluate concurrently; a GPU takes turns
+        // (or shares calls in a lockstep).
         let cpu = self.evaluator.lock().expect("evaluator").cpu_only();
         in_order(laws, |ok| match cpu {
             Some(cpu) => cpu.evaluate(&self.machine, &self.bm, ok),

@@ -4,6 +4,7 @@
 pub mod bound;
 pub mod cam;
 pub mod cmaes;
+pub mod lockstep;
 pub mod qp;
 pub mod run;
 pub mod sqp;

@@ -443,7 +443,28 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Option<Profile>
     // Refinement and the f64 check: points side by side on rayon (on a GPU
     // their batch calls take turns). Each result depends on its point only.
     progress("refinement (SQP)", 0.0);
-    let done: Vec<(usize, Result<OptResult>)> = {
+    let gpu = ev.lock().expect("evaluator").cpu_only().is_none();
+    let done: Vec<(usize, Result<OptResult>)> = if gpu && js.len() > 1 {
+        // On a GPU the points' SQP iterations run in lockstep: every live
+        // point's finite differences in one batch call (one thread each).
+        let ls = super::lockstep::Lockstep::new(js.len(), ev.clone());
+        for (_, j) in js.iter_mut() {
+            j.p.lockstep = Some(ls.clone());
+        }
+        std::thread::scope(|s| {
+            let handles: Vec<_> = js
+                .into_iter()
+                .map(|(k, j)| {
+                    let part = super::lockstep::Participant(ls.clone());
+                    s.spawn(move || {
+                        let _leaves_when_done = part;
+                        (k, finish(j))
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().expect("refinement thread")).collect()
+        })
+    } else {
         use rayon::prelude::*;
         js.into_par_iter().map(|(k, j)| (k, finish(j))).collect()
     };
