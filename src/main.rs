@@ -391,6 +391,10 @@ fn run_optimize(a: &OptimizeArgs) -> Result<()> {
         outln!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
         out!("{}", report::optimize_table(&case.label, a.case.machine.is_none() && a.case.profile.is_none(), &baseline, &results));
+        if let Some(t) = limits.rms_torque_nm {
+            let each: Vec<String> = results.iter().map(|r| format!("{} {:.3} N m", r.spline, r.rms_torque_nm)).collect();
+            outln!("RMS motor torque (limit {t} N m, the rated torque): 3-4-5 {:.3} N m, {}", baseline.rms_torque_nm, each.join(", "));
+        }
         if let Some(i) = &ideal {
             out!("{}", i.text());
         }
