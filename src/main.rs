@@ -29,8 +29,9 @@ macro_rules! outln {
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
-    /// Lane width of the CPU batch kernel: 1, 8 or 16 (default: 16 with
-    /// AVX-512F, else 8). Every width gives the same bits.
+    /// Lane width of the CPU batch kernel: 1, 8 or 16 (default: 8; with
+    /// AVX-512F the faster of 16 and 8, calibrated at start). Every width
+    /// gives the same bits.
     #[arg(long, global = true, value_name = "1|8|16")]
     lanes: Option<usize>,
 }
