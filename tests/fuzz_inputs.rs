@@ -92,6 +92,30 @@ proptest! {
     }
 
     #[test]
+    fn mutated_gear_machines_and_design_sweeps(kind in 0u8..6, pos in 0usize..1400, pick in 0usize..100, which in 0u8..3) {
+        // The drive-train machine, the design sweep and the catalogue: input
+        // errors naming their file, or designs whose cycles close their ledger.
+        let (file, name) = [("sweeps/gear/machine.toml", "m.toml"), ("sweeps/gear.toml", "s.toml"), ("sweeps/gear/motors.toml", "c.toml")][which as usize];
+        let text = std::fs::read_to_string(root().join(file)).unwrap();
+        let t = mutate(&text, kind, pos % text.len().max(1), pick);
+        let src = Source { file: name, text: &t };
+        let r = match which {
+            0 => Machine::from_toml(src, None).map(|m| check_run(&m, &Profile::reference())),
+            1 => ecocam::sweep::Sweep::from_toml(src, Some(&root().join("sweeps"))).map(|sw| {
+                let pts = sw.points();
+                assert!(!pts.is_empty());
+                check_run(sw.machine_of(&pts[pts.len() / 2]), &Profile::reference());
+            }),
+            _ => ecocam::sweep::design::Catalogue::from_toml(src).map(|_| ()),
+        };
+        match r {
+            Ok(()) => {}
+            Err(Error::Input(msg)) => prop_assert!(msg.contains(name) || msg.contains("gear/"), "{msg}"),
+            Err(e) => prop_assert!(false, "not an input error: {e}"),
+        }
+    }
+
+    #[test]
     fn mutated_sweep_files(kind in 0u8..6, pos in 0usize..200, pick in 0usize..100) {
         let text = std::fs::read_to_string(root().join("sweeps/map.toml")).unwrap();
         let t = mutate(&text, kind, pos, pick);
