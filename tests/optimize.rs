@@ -35,9 +35,9 @@ fn table2_cubic_saves_at_least_31_percent_and_beats_quintic() {
     // The README's Table 2, to the bit (default seed and budget, canonical CPU
     // arithmetic): a refactoring that changes any operation's order shows here.
     assert_eq!(cubic.energy_j.to_bits(), 31.36780630655119f64.to_bits(), "cubic {}", cubic.energy_j);
-    assert_eq!(quintic.energy_j.to_bits(), 33.502964582690126f64.to_bits(), "quintic {}", quintic.energy_j);
+    assert_eq!(quintic.energy_j.to_bits(), 33.50297166789056f64.to_bits(), "quintic {}", quintic.energy_j);
     assert_eq!(cubic.energy_batch_j.to_bits(), 31.367340087890625f64.to_bits(), "cubic f32 {}", cubic.energy_batch_j);
-    assert_eq!(quintic.energy_batch_j.to_bits(), 33.50246810913086f64.to_bits(), "quintic f32 {}", quintic.energy_batch_j);
+    assert_eq!(quintic.energy_batch_j.to_bits(), 33.5025749206543f64.to_bits(), "quintic f32 {}", quintic.energy_batch_j);
 }
 
 #[test]

@@ -94,6 +94,11 @@ pub fn default_tracking_rad(law: &MotionLaw) -> f64 {
     DEFAULT_TRACKING_FRACTION * s
 }
 
+/// Relative back-off of the peak-torque constraints in the search (see
+/// `CamProblem::search_constraints_of`): twice the largest f32-f64 peak-torque
+/// difference of the documented tolerance (1e-4).
+pub const TORQUE_BACKOFF: f64 = 2e-4;
+
 /// What a cam problem is made of beyond the machine and the profile.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CamSpec {
@@ -317,6 +322,25 @@ impl CamProblem {
         c
     }
 
+    /// The constraints the search works with (`constraints_of` otherwise):
+    /// the peak-torque ones backed off by `TORQUE_BACKOFF` near the limit.
+    /// The f32 batch's peak torque may sit up to ~1e-4 below the f64
+    /// reference's, and the SQP drives it onto the limit: without the back-off
+    /// a torque-limited optimum passed the f64 check by chance (measured:
+    /// 900 rpm / 82.2°, over the limit by < 0.001 %). The back-off ramps in
+    /// over the last 1 % below the limit, so a constraint that is not near
+    /// its limit keeps its value bit for bit.
+    pub fn search_constraints_of(&self, r: &SimResult) -> Vec<f64> {
+        let mut c = self.constraints_of(r);
+        for v in c.iter_mut().take(self.n_intervals) {
+            let ramp = ((*v + 0.01) / 0.01).clamp(0.0, 1.0);
+            if ramp > 0.0 {
+                *v += TORQUE_BACKOFF * ramp * ramp * (3.0 - 2.0 * ramp);
+            }
+        }
+        c
+    }
+
     /// Violation of the linear (kinematic) constraints at `z`.
     pub fn lin_violation(&self, z: &DVector<f64>) -> f64 {
         (&self.a * z - &self.b).iter().map(|v| v.max(0.0)).sum()
@@ -350,7 +374,7 @@ impl Problem for CamProblem {
         self.simulate(xs)
             .into_iter()
             .map(|r| match r {
-                Ok(r) if r.energy_j.is_finite() => Ok(Eval { f: r.energy_j, c: self.constraints_of(&r) }),
+                Ok(r) if r.energy_j.is_finite() => Ok(Eval { f: r.energy_j, c: self.search_constraints_of(&r) }),
                 Ok(_) => Err("non-finite energy".into()),
                 Err(e) => Err(e.to_string()),
             })

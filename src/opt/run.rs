@@ -423,7 +423,7 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Option<Profile>
                 .iter()
                 .zip(&per[li])
                 .map(|(z, r)| match r {
-                    Ok(r) if r.energy_j.is_finite() => RankKey::new(r.energy_j, violation(&j.p, &j.p.constraints_of(r)) + j.p.lin_violation(z)),
+                    Ok(r) if r.energy_j.is_finite() => RankKey::new(r.energy_j, violation(&j.p, &j.p.search_constraints_of(r)) + j.p.lin_violation(z)),
                     _ => RankKey::FAILED,
                 })
                 .collect();
