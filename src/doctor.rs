@@ -174,15 +174,18 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
         head.push(l, m.drive.t_i).expect("random laws are polynomial");
     }
     let ran = lanes();
-    let base = run_cpu_width(&[&bm], &head, canonical, ran);
-    let widths = crate::sim::lanes::WIDTHS
+    let runs: Vec<(usize, BatchOut, f64)> = crate::sim::lanes::WIDTHS
         .iter()
         .map(|&w| {
             let t = Instant::now();
             let o = run_cpu_width(&[&bm], &head, canonical, w);
-            let secs = t.elapsed().as_secs_f64();
-            WidthReport { lanes: w, path: lane_path(w), candidates: k, candidates_per_s: k as f64 / secs, bit_mismatches: o.mismatches(&base).0 }
+            (w, o, t.elapsed().as_secs_f64())
         })
+        .collect();
+    let base = &runs.iter().find(|r| r.0 == ran).expect("the width in force is one of WIDTHS").1;
+    let widths = runs
+        .iter()
+        .map(|(w, o, secs)| WidthReport { lanes: *w, path: lane_path(*w), candidates: k, candidates_per_s: k as f64 / secs, bit_mismatches: o.mismatches(base).0 })
         .collect();
     let cpu_report = CpuReport { model: cpu_model(), threads: rayon::current_num_threads(), lanes: ran, path: lane_path(ran), widths };
     let (mut gpu_report, mut gpu_error, mut bit_mismatches, mut first_mismatch) = (None, None, None, None);

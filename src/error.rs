@@ -25,6 +25,12 @@ impl Error {
     pub fn io(path: &std::path::Path, e: std::io::Error) -> Self {
         Error::Io(format!("{}: {e}", path.display()))
     }
+    /// The message without its kind.
+    pub fn message(&self) -> &str {
+        match self {
+            Error::Input(m) | Error::Diverged(m) | Error::Io(m) | Error::Device(m) => m,
+        }
+    }
     /// Process exit code the CLI uses for this error.
     pub fn exit_code(&self) -> i32 {
         match self {

@@ -82,7 +82,7 @@ impl Lockstep {
         let mut machines: Vec<(&Machine, Option<&BatchMachine>)> = vec![];
         let mut idx = vec![];
         for p in &round {
-            let k = match machines.iter().position(|(m, _)| Arc::as_ptr(&p.machine) == *m as *const Machine || **m == *p.machine) {
+            let k = match machines.iter().position(|(m, _)| **m == *p.machine) {
                 Some(k) => k,
                 None => {
                     machines.push((&p.machine, Some(&p.bm)));

@@ -476,7 +476,7 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Option<Profile>
 
 fn finish(j: Job) -> Result<OptResult> {
     let Job { start, p, o, es, archive, used, t0, cma_seconds, .. } = j;
-    let machine = &p.machine.clone();
+    let machine = &p.machine;
     let n = p.dim();
     let z0: Vec<f64> = start.as_ref().map_or_else(|| vec![0.0; n], |s| s.as_slice().to_vec());
     let mut stages = vec![Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: cma_seconds }];

@@ -174,23 +174,12 @@ impl Designs {
                 continue;
             }
             let x = v.as_f64().unwrap_or(f64::NAN);
-            set_path(&mut doc, axis, toml::Value::Float(x))?;
+            // An integer key (pole_pairs, n_sub, warmup_cycles) takes an integral value as an integer.
+            let value = if is_integer_key(axis) && x.fract() == 0.0 && x.abs() < 1e15 { toml::Value::Integer(x as i64) } else { toml::Value::Float(x) };
+            set_path(&mut doc, axis, value)?;
         }
         let label = format!("{} with {}", self.base_file, describe(d));
-        match self.parse(&doc, &label) {
-            // An integer key (pole_pairs, n_sub, warmup_cycles) takes an integral value as an integer.
-            Err(Error::Input(m)) if m.contains("expected i64") || m.contains("invalid type: floating point") => {
-                for (axis, v) in d {
-                    if let Some(x) = v.as_f64().filter(|x| x.fract() == 0.0 && x.abs() < 1e15) {
-                        if axis != MOTOR_AXIS && get_path(&self.base, axis).is_some_and(|b| b.is_integer()) || is_integer_key(axis) {
-                            set_path(&mut doc, axis, toml::Value::Integer(x as i64))?;
-                        }
-                    }
-                }
-                self.parse(&doc, &label)
-            }
-            r => r,
-        }
+        self.parse(&doc, &label)
     }
 
     fn parse(&self, doc: &toml::Table, label: &str) -> Result<Machine> {
@@ -233,11 +222,6 @@ fn strip_position(m: &str, label: &str) -> String {
     m.to_string()
 }
 
-fn get_path<'a>(doc: &'a toml::Table, path: &str) -> Option<&'a toml::Value> {
-    let (sec, key) = path.split_once('.')?;
-    doc.get(sec)?.as_table()?.get(key)
-}
-
 /// Write `value` at `section.key`; the section is created if the file has none.
 fn set_path(doc: &mut toml::Table, path: &str, value: toml::Value) -> Result<()> {
     let Some((sec, key)) = path.split_once('.').filter(|(s, k)| !s.is_empty() && !k.is_empty() && !k.contains('.')) else {
@@ -259,11 +243,3 @@ fn set_path(doc: &mut toml::Table, path: &str, value: toml::Value) -> Result<()>
 /// The sections of a machine file.
 pub const KNOWN_SECTIONS: [&str; 7] = ["mechanism", "friction", "motor", "drive", "bus", "gear", "simulation"];
 
-impl Error {
-    /// The message without its kind.
-    pub fn message(&self) -> &str {
-        match self {
-            Error::Input(m) | Error::Diverged(m) | Error::Io(m) | Error::Device(m) => m,
-        }
-    }
-}

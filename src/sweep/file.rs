@@ -154,9 +154,9 @@ impl Sweep {
             None => (Machine::reference(), super::design::REFERENCE_MACHINE_TOML.to_string(), "the reference machine".to_string(), None),
         };
         let axes = &f.axes;
-        let typed = |name: &str| -> Result<Option<toml::Value>> { Ok(axes.get(name).cloned()) };
+        let typed = |name: &str| axes.get(name).cloned();
         let as_axis = |name: &str| -> Result<Option<AxisFile>> {
-            typed(name)?
+            typed(name)
                 .map(|v| v.try_into::<AxisFile>().map_err(|_| src.err(&format!("axes.{name}"), "expected a list of numbers or { from, to, steps }")))
                 .transpose()
         };
@@ -193,8 +193,8 @@ impl Sweep {
         let rpm = axis("rpm", &as_axis("rpm")?, true)?.unwrap_or(vec![profile.master_rpm]);
         let stroke_deg = axis("stroke_deg", &as_axis("stroke_deg")?, true)?.map_or(vec![None], |v| v.into_iter().map(Some).collect());
         let dwell_deg = axis("dwell_deg", &as_axis("dwell_deg")?, true)?.map_or(vec![None], |v| v.into_iter().map(Some).collect());
-        let spline_v: Option<Vec<String>> = typed("spline")?.map(|v| v.try_into().map_err(|_| src.err("axes.spline", "expected a list of names (cubic, quintic)"))).transpose()?;
-        let intervals_v: Option<Vec<i64>> = typed("intervals")?.map(|v| v.try_into().map_err(|_| src.err("axes.intervals", "expected a list of integers"))).transpose()?;
+        let spline_v: Option<Vec<String>> = typed("spline").map(|v| v.try_into().map_err(|_| src.err("axes.spline", "expected a list of names (cubic, quintic)"))).transpose()?;
+        let intervals_v: Option<Vec<i64>> = typed("intervals").map(|v| v.try_into().map_err(|_| src.err("axes.intervals", "expected a list of integers"))).transpose()?;
         let spline = match &spline_v {
             None => vec![SplineDegree::Cubic],
             Some(v) if v.is_empty() => return Err(src.err("axes.spline", "an axis needs at least one value")),
