@@ -1,5 +1,6 @@
-//! A small sweep end to end on the CPU fallback (sweeps/tiny.toml: 4 points);
-//! sweeps/map.toml (100 points) is timed in the README.
+//! A small sweep end to end on the CPU fallback (sweeps/tiny.toml: 4 points),
+//! and one row of sweeps/map.toml (900 rpm, 4 strokes) cold and chained;
+//! the whole map.toml (100 points) is timed in the README.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use ecocam::sim::Backend;
@@ -18,6 +19,23 @@ fn bench(c: &mut Criterion) {
             run(&sw, &o, &mut |_, _, _| {}).unwrap().len()
         })
     });
+    // One row of the map: its settings, four strokes, with and without its chain.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps");
+    let map = std::fs::read_to_string(root.join("map.toml")).unwrap();
+    let row = map.replace("rpm = { from = 100.0, to = 1000.0, steps = 10 }", "rpm = [900.0]").replace("stroke_deg = { from = 20.0, to = 160.0, steps = 10 }", "stroke_deg = { from = 20.0, to = 66.66666666666667, steps = 4 }");
+    assert!(row.contains("[chain]") && row.contains("rpm = [900.0]"), "map.toml changed: update this benchmark");
+    let cold_text = row[..row.find("[chain]").unwrap()].to_string() + &row[row.find("[axes]").unwrap()..];
+    for (name, text) in [("map_row_900rpm_4_strokes_chained", row.clone()), ("map_row_900rpm_4_strokes_cold", cold_text)] {
+        let sw = Sweep::from_toml(ecocam::config::Source { file: name, text: &text }, Some(&root)).unwrap();
+        assert_eq!(sw.chain.is_some(), name.ends_with("chained"));
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let d = tempfile::tempdir().unwrap();
+                let o = RunOptions { out: d.path().to_path_buf(), resume: false, shard: None, quiet: true, backend: Some(Backend::Cpu), group: 16, recompute: false };
+                run(&sw, &o, &mut |_, _, _| {}).unwrap().len()
+            })
+        });
+    }
     g.finish();
 }
 

@@ -82,13 +82,30 @@ pub struct OptOptions {
     pub settings: OptSettings,
     /// Where.
     pub exec: Execution,
+    /// Variables to start from (`OptResult::z` of a neighbouring point: z is
+    /// stroke-relative, so it carries over to another stroke, speed or
+    /// machine). Default `None`: the 3-4-5 law. With a start only the finest
+    /// level runs (the start is already a finest-level optimum), and the start
+    /// competes on the f64 check, so the result is never worse than it.
+    pub start: Option<Vec<f64>>,
 }
 
 impl OptOptions {
     /// The defaults for moves of the given spline degree.
     pub fn new(degree: SplineDegree) -> OptOptions {
-        OptOptions { problem: CamSpec::new(degree), levels: Levels::Halving, settings: OptSettings::default(), exec: Execution::default() }
+        OptOptions { problem: CamSpec::new(degree), levels: Levels::Halving, settings: OptSettings::default(), exec: Execution::default(), start: None }
     }
+}
+
+/// Where a level's search starts.
+#[derive(Clone, Debug)]
+enum Start {
+    /// The 3-4-5 samples, `z = 0`.
+    Law345,
+    /// A coarser level's optimum, prolonged exactly.
+    Prolonged(Profile),
+    /// Given variables.
+    Variables(Vec<f64>),
 }
 
 /// Iterations, evaluations and time of one stage.
@@ -133,6 +150,10 @@ pub struct OptResult {
     pub seconds: f64,
     /// Knots q_0 … q_n of each move [deg].
     pub points: Vec<Vec<f64>>,
+    /// The optimum's variables (free via-points as `(q − q_345)/stroke`): a
+    /// start for a neighbouring point (`OptOptions::start`).
+    #[serde(skip)]
+    pub z: Vec<f64>,
     /// The stages in order.
     pub stages: Vec<Stage>,
     /// The optimal law as a profile.
@@ -262,7 +283,7 @@ pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: 
 
 /// One design point of `optimize_many` while it runs.
 struct Job {
-    /// Where the search starts: the 3-4-5 samples (`z = 0`) or a coarser optimum prolonged.
+    /// Where the search starts: the 3-4-5 samples (`z = 0`), a coarser optimum prolonged or given variables.
     start: Option<DVector<f64>>,
     p: CamProblem,
     /// Index of the job's machine among the level's distinct machines.
@@ -293,7 +314,7 @@ pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], progress: &mut
     let mut best: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
     for level in 0.. {
         // The jobs with a level `level`, at their intervals, started from their last optimum.
-        let mut run: Vec<(usize, &Machine, Profile, OptOptions, Option<Profile>)> = vec![];
+        let mut run: Vec<(usize, &Machine, Profile, OptOptions, Start)> = vec![];
         for (k, (machine, profile, o)) in jobs.iter().enumerate() {
             let prev = match &best[k] {
                 None => None,
@@ -301,6 +322,17 @@ pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], progress: &mut
                 Some(Err(_)) => continue,
             };
             let saving = |e: f64| baselines[k].map(|b| 100.0 * (1.0 - e / b));
+            if let Some(z) = &o.start {
+                // A given start is a finest-level optimum: that level alone.
+                if level == 0 {
+                    if matches!(o.levels, Levels::Auto { .. }) {
+                        best[k] = Some(Err(crate::Error::input("a start point needs a fixed resolution (--intervals N or a list), not `auto`")));
+                        continue;
+                    }
+                    run.push((k, machine, profile.clone(), o.clone(), Start::Variables(z.clone())));
+                }
+                continue;
+            }
             if let Some(n) = o.levels.intervals(level, o.problem.intervals, prev.map(|r| &r.levels[..]), &saving) {
                 let mut oo = o.clone();
                 oo.problem.intervals = n;
@@ -308,7 +340,7 @@ pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], progress: &mut
                     oo.settings.cmaes.budget = o.settings.refine_budget;
                     oo.settings.sqp.max_iter = o.settings.refine_iterations;
                 }
-                run.push((k, machine, profile.clone(), oo, prev.map(|r| r.profile.clone())));
+                run.push((k, machine, profile.clone(), oo, prev.map_or(Start::Law345, |r| Start::Prolonged(r.profile.clone()))));
             }
         }
         if run.is_empty() {
@@ -344,7 +376,7 @@ pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], progress: &mut
 /// One resolution level of many design points: each job at its intervals,
 /// started from the 3-4-5 samples or from a coarser optimum (a profile whose
 /// spline moves are prolonged exactly to the job's intervals).
-fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Option<Profile>)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
     let Some((_, _, _, o0, _)) = jobs.first() else { return Ok(vec![]) };
     let mut ev = Evaluator::new(o0.exec.backend)?;
     if let Some(a) = o0.exec.arith {
@@ -363,8 +395,15 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Option<Profile>
     for (k, (_, machine, profile, o, coarse)) in jobs.iter().enumerate() {
         let mi = machines.iter().position(|x| *x == *machine).expect("listed");
         let made = CamProblem::new(machine, profile, &o.problem, ev.clone()).and_then(|p| {
-            let start = coarse.as_ref().map(|c| p.z_prolonged(c)).transpose()?.map(DVector::from_vec);
-            Ok((p, start))
+            let start = match coarse {
+                Start::Law345 => None,
+                Start::Prolonged(c) => Some(p.z_prolonged(c)?),
+                Start::Variables(z) if z.len() == p.dim() && z.iter().all(|x| x.is_finite()) => Some(z.clone()),
+                Start::Variables(z) => {
+                    return Err(crate::Error::input(format!("the start point has {} variables (finite: {}), this problem {}", z.len(), z.iter().all(|x| x.is_finite()), p.dim())))
+                }
+            };
+            Ok((p, start.map(DVector::from_vec)))
         });
         match made {
             Err(e) => out[k] = Some(Err(e)),
@@ -444,7 +483,8 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Option<Profile>
     // their batch calls take turns). Each result depends on its point only.
     progress("refinement (SQP)", 0.0);
     let gpu = ev.lock().expect("evaluator").cpu_only().is_none();
-    let done: Vec<(usize, Result<OptResult>)> = if gpu && js.len() > 1 {
+    let lockstep = (gpu || std::env::var("ECOCAM_NO_CPU_LOCKSTEP").is_err()) && js.len() > 1;
+    let done: Vec<(usize, Result<OptResult>)> = if lockstep {
         // On a GPU the points' SQP iterations run in lockstep: every live
         // point's finite differences in one batch call (one thread each).
         let ls = super::lockstep::Lockstep::new(js.len(), ev.clone());
@@ -541,6 +581,7 @@ fn finish(j: Job) -> Result<OptResult> {
         evaluations: p.evaluations.load(Ordering::Relaxed),
         seconds: t0.elapsed().as_secs_f64(),
         points,
+        z,
         stages,
         profile: prof,
         levels: vec![],

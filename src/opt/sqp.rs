@@ -20,6 +20,12 @@ use std::collections::BTreeMap;
 pub struct SqpSettings {
     /// Iterations per seed. Default 40: the reference case converges in 12-25.
     pub max_iter: usize,
+    /// More iterations for a seed still violating the constraints after
+    /// `max_iter`. Default 0. Chained sweep points use it: started from a
+    /// neighbour's optimum where a limit is just becoming active, 25
+    /// iterations ended over the torque limit and 40 reached 120.6 J, within
+    /// 0.5 % of a full-budget run (900 rpm, 82.2°).
+    pub infeasible_iter: usize,
     /// Central-difference step per variable. Default 1e-4 (a stroke, on the cam
     /// problem): the f32 energy's noise (2.7e-5 J measured on the reference
     /// case) over the step is 0.27 J/stroke, against gradients up to ~100
@@ -42,7 +48,7 @@ pub struct SqpSettings {
 
 impl Default for SqpSettings {
     fn default() -> Self {
-        SqpSettings { max_iter: 40, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6, ftol: 1e-7 }
+        SqpSettings { max_iter: 40, infeasible_iter: 0, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6, ftol: 1e-7 }
     }
 }
 
@@ -166,7 +172,12 @@ pub fn sqp(p: &dyn Problem, x0s: &[Vec<f64>], settings: &SqpSettings) -> Vec<Sqp
     let (a_lin, b_lin) = p.linear();
     let q = Sqp { p, s: settings, n: p.dim(), m: p.n_eq() + p.n_ineq(), lo, hi, a_lin, b_lin };
     let mut seeds = q.start(x0s);
-    for _ in 0..settings.max_iter {
+    for round in 0..settings.max_iter + settings.infeasible_iter {
+        if round >= settings.max_iter {
+            for s in seeds.iter_mut().filter(|s| s.done.is_none() && violation(p, &s.ev.c) <= settings.ctol) {
+                s.done = Some(SqpStatus::IterationLimit);
+            }
+        }
         let active: Vec<usize> = (0..seeds.len()).filter(|&i| seeds[i].done.is_none()).collect();
         if active.is_empty() {
             break;
@@ -434,7 +445,12 @@ fn qp_step(p: &dyn Problem, s: &Seed, a_lin: &DMatrix<f64>, b_lin: &DVector<f64>
     let ne = p.n_eq();
     let m = ne + p.n_ineq();
     let nv = n + m;
-    let rho = 1e3 * (1.0 + s.g.amax()).max(10.0 * s.lam.amax());
+    // The elastic penalty exceeds the multipliers, but an elastic step's
+    // multipliers sit at the last penalty: uncapped, the penalty grew 10× per
+    // iteration from an infeasible start and the QP failed ("DualInfeasible")
+    // after 5 iterations (measured on chained torque-limited points).
+    let scale = 1.0 + s.g.amax();
+    let rho = (1e3 * scale).max((10.0 * s.lam.amax()).min(1e6 * scale));
     let mut pm = DMatrix::zeros(nv, nv);
     pm.view_mut((0, 0), (n, n)).copy_from(&(0.5 * (&s.b + s.b.transpose())));
     let mut q = DVector::zeros(nv);

@@ -81,6 +81,17 @@ struct SweepFile {
     catalogue: Option<String>,
     axes: toml::Table,
     limits: Option<LimitsFile>,
+    chain: Option<ChainFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ChainFile {
+    axis: Option<String>,
+    budget: Option<i64>,
+    iterations: Option<i64>,
+    infeasible_iterations: Option<i64>,
+    seeds: Option<i64>,
 }
 
 /// Default cap on the points of one sweep: a million points is about a year
@@ -126,6 +137,8 @@ pub struct Sweep {
     pub designs: Option<super::design::Designs>,
     /// The machine of every design, in `Designs::all` order (empty without designs).
     pub design_machines: Vec<Machine>,
+    /// Points chained along one axis (`[chain]`); `None`: every point starts cold.
+    pub chain: Option<super::chain::ChainSpec>,
     /// The file's text (kept with the results).
     pub text: String,
 }
@@ -340,6 +353,47 @@ impl Sweep {
                 }
             }
         };
+        let chain = match &f.chain {
+            None => None,
+            Some(c) => {
+                if f.action != Action::Optimize {
+                    return Err(src.err("chain", "a chain starts each point from its neighbour's optimum: it needs action = \"optimize\""));
+                }
+                let design_names: Vec<String> = designs.as_ref().map_or(vec![], |d| d.axes.iter().map(|a| a.name().to_string()).collect());
+                let mut chainable: Vec<String> = vec![];
+                for k in axes.keys() {
+                    if DUTY_AXES.contains(&k.as_str()) {
+                        if !super::chain::UNCHAINABLE.contains(&k.as_str()) {
+                            chainable.push(k.clone());
+                        }
+                    } else {
+                        chainable.extend(design_names.iter().filter(|n| *n == k || n.starts_with(&format!("{k}."))).cloned());
+                    }
+                }
+                let axis = match &c.axis {
+                    Some(a) if chainable.contains(a) => a.clone(),
+                    Some(a) if super::chain::UNCHAINABLE.contains(&a.as_str()) => {
+                        return Err(src.err("chain.axis", format!("`{a}` cannot chain: a neighbour's optimum has other variables (chain along one of: {})", chainable.join(", "))))
+                    }
+                    Some(a) => return Err(src.err("chain.axis", format!("`{a}` is not an axis of this sweep (chainable axes: {})", if chainable.is_empty() { "none".to_string() } else { chainable.join(", ") }))),
+                    None => chainable.last().cloned().ok_or_else(|| src.err("chain", "no axis to chain along: give rpm, stroke_deg, dwell_deg or a design axis under [axes]"))?,
+                };
+                let count = |k: &str, v: Option<i64>, min: i64, default: usize| -> Result<usize> {
+                    match v {
+                        None => Ok(default),
+                        Some(x) if x >= min => Ok(x as usize),
+                        Some(x) => Err(src.err(&format!("chain.{k}"), format!("value {x} must be >= {min}"))),
+                    }
+                };
+                Some(super::chain::ChainSpec {
+                    axis,
+                    budget: count("budget", c.budget, 0, super::chain::CHAIN_BUDGET)?,
+                    iterations: count("iterations", c.iterations, 1, super::chain::CHAIN_ITERATIONS)?,
+                    infeasible_iterations: count("infeasible_iterations", c.infeasible_iterations, 0, super::chain::CHAIN_INFEASIBLE_ITERATIONS)?,
+                    seeds: count("seeds", c.seeds, 0, super::chain::CHAIN_SEEDS)?,
+                })
+            }
+        };
         // Every design's machine, built once (an invalid combination is an input error now).
         let design_machines = match &designs {
             None => vec![],
@@ -365,6 +419,7 @@ impl Sweep {
             limits,
             designs,
             design_machines,
+            chain,
             text: src.text.to_string(),
         };
         // Every point's profile must build: check now, not hours into the run.

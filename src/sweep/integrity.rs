@@ -37,6 +37,9 @@ pub struct Fingerprint {
     pub arith: String,
     /// The program version that computed it.
     pub version: String,
+    /// The chain (`ChainSpec::describe`); absent for cold sweeps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chain: Option<String>,
 }
 
 impl Fingerprint {
@@ -52,6 +55,7 @@ impl Fingerprint {
             limits: sha256(&format!("{:?}", sw.limits)),
             arith: if sw.action == Action::Simulate { "f64 reference".into() } else { arith.to_string() },
             version: env!("CARGO_PKG_VERSION").to_string(),
+            chain: sw.chain.as_ref().map(|c| c.describe()),
         }
     }
 
@@ -66,6 +70,7 @@ impl Fingerprint {
             ("the limits", short(&self.limits), short(&want.limits)),
             ("the arithmetic", self.arith.clone(), want.arith.clone()),
             ("the program version", self.version.clone(), want.version.clone()),
+            ("the chain", self.chain.clone().unwrap_or_else(|| "none".into()), want.chain.clone().unwrap_or_else(|| "none".into())),
         ];
         fields.into_iter().find(|(_, a, b)| a != b).map(|(name, a, b)| format!("{name} differs (found {a}, this run has {b})"))
     }

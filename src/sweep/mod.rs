@@ -6,6 +6,7 @@
 //! and `--resume` continues; `--shard K/N` takes every N-th point, `merge`
 //! assembles shards and checks them.
 
+pub mod chain;
 pub mod design;
 pub mod designs;
 pub mod file;
@@ -106,6 +107,13 @@ pub struct Row {
     pub evaluations: usize,
     /// The optimal law as a profile file, relative to the output folder.
     pub law_file: Option<String>,
+    /// Chained sweeps: the point whose optimum this point started from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chained_from: Option<usize>,
+    /// Chained sweeps: the optimum's variables z (`OptResult::z`), the start of
+    /// the chain's next point, exact (shortest round-trip decimals).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variables: Option<Vec<f64>>,
     /// Wall time of the point (not part of the result: excluded from comparisons).
     pub seconds: f64,
     /// What determined this result beyond the axis values (`integrity::Fingerprint`).
@@ -158,13 +166,14 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// Continue a run: skip the points already written.
     pub resume: bool,
-    /// Run only this shard's points.
+    /// Run only this shard's points (whole chains in a chained sweep).
     pub shard: Option<Shard>,
     /// No progress output.
     pub quiet: bool,
     /// Override the sweep file's backend.
     pub backend: Option<Backend>,
-    /// Points whose population stages share batch calls.
+    /// Points whose population stages share batch calls (in a chained sweep:
+    /// chains stepping side by side).
     pub group: usize,
     /// On `--resume`, recompute the points whose files belong to another run
     /// (fingerprint) or were altered (checksum) instead of refusing.
@@ -243,7 +252,11 @@ pub fn point_profile(base: &Profile, p: &Point) -> Result<Profile> {
 /// Run a sweep under the output folder's lock, write its point files and
 /// assembled results; returns the rows of this run's points (finished earlier or now).
 pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usize)) -> Result<Vec<Row>> {
-    let points: Vec<Point> = sw.points().into_iter().filter(|p| o.shard.is_none_or(|s| s.owns(p.index))).collect();
+    let all = sw.points();
+    // A shard takes whole chains (without a chain, every point is one).
+    let chains: Vec<Vec<usize>> = chain::chains(sw, &all).into_iter().enumerate().filter(|(c, _)| o.shard.is_none_or(|s| s.owns(*c))).map(|(_, ch)| ch).collect();
+    let mut points: Vec<&Point> = chains.iter().flatten().map(|&i| &all[i]).collect();
+    points.sort_by_key(|p| p.index);
     std::fs::create_dir_all(o.out.join("points")).map_err(|e| Error::io(&o.out, e))?;
     let lock = integrity::Lock::take(&o.out, &o.shard.map_or("all".to_string(), |s| format!("shard-{}-of-{}", s.k, s.n)))?;
     if let Some(n) = &lock.notice {
@@ -251,47 +264,99 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
     }
     let backend = o.backend.unwrap_or(sw.backend);
     let want = Fingerprint::of(sw, &arith_of(sw, backend)?);
-    let mut rows = vec![];
-    let mut todo = vec![];
+    let mut done: Vec<Option<Row>> = vec![None; all.len()];
     let mut notes = vec![];
     for p in &points {
-        let done = finished(&o.out, p, &want, o.recompute && o.resume, &mut notes)?;
+        let found = finished(&o.out, p, &want, o.recompute && o.resume, &mut notes)?;
         for n in notes.drain(..) {
             eprintln!("ecocam: {n}");
         }
-        match done {
-            Some(r) if o.resume => rows.push(r),
+        match found {
+            Some(r) if o.resume => done[p.index] = Some(r),
             Some(_) => {
                 return Err(Error::input(format!(
                     "{}: already holds results of this sweep; pass --resume to continue it, or another --out",
                     o.out.display()
                 )))
             }
-            None => todo.push(p.clone()),
+            None => {}
         }
     }
     write_file(&o.out.join("sweep.toml"), &sw.text)?;
     let total = points.len();
-    for group in todo.chunks(o.group.max(1)) {
-        progress("baseline", rows.len(), total);
-        let new = run_group(sw, group, backend, &o.out, &mut |stage| progress(stage, rows.len(), total))?;
-        for mut r in new {
-            r.fingerprint = Some(want.clone());
-            r.checksum = Some(integrity::row_checksum(&r));
-            // One file per point, written atomically: the point is done when it exists.
-            write_file(&point_file(&o.out, r.index), &serde_json::to_string_pretty(&r).expect("json"))?;
-            rows.push(r);
+    let count = |d: &[Option<Row>]| d.iter().filter(|r| r.is_some()).count();
+    // Chains step side by side: step s of every chain of a group is one
+    // optimisation group (cold sweeps: chains of one point, `group` at a time).
+    for cg in chains.chunks(o.group.max(1)) {
+        let len = cg.iter().map(Vec::len).max().unwrap_or(0);
+        for step in 0..len {
+            let mut todo: Vec<Point> = vec![];
+            let mut starts: Vec<Option<Chained>> = vec![];
+            for ch in cg {
+                let Some(&i) = ch.get(step) else { continue };
+                if done[i].is_some() {
+                    continue;
+                }
+                // The nearest earlier feasible point of the chain, as its file holds it.
+                let start = ch[..step].iter().rev().filter_map(|&j| done[j].as_ref()).find(|r| r.feasible).and_then(|r| r.variables.clone().map(|z| Chained { from: r.index, z }));
+                todo.push(all[i].clone());
+                starts.push(start);
+            }
+            if todo.is_empty() {
+                continue;
+            }
+            progress("baseline", count(&done), total);
+            let mut new = run_group(sw, &todo, &starts, backend, &mut |stage| progress(stage, count(&done), total))?;
+            // A chained point that ends infeasible is run cold too, and the
+            // better result kept: a neighbour's optimum can lead the short
+            // refinement astray where a limit becomes active.
+            let retry: Vec<usize> = (0..todo.len()).filter(|&k| new[k].0.chained_from.is_some() && !new[k].0.feasible).collect();
+            if !retry.is_empty() {
+                let pts: Vec<Point> = retry.iter().map(|&k| todo[k].clone()).collect();
+                let cold = run_group(sw, &pts, &vec![None; pts.len()], backend, &mut |stage| progress(stage, count(&done), total))?;
+                for (k, c) in retry.into_iter().zip(cold) {
+                    let chained = &new[k].0;
+                    let better = |a: &Row, b: &Row| (a.feasible && !b.feasible) || (a.feasible == b.feasible && a.energy_j.unwrap_or(f64::INFINITY) < b.energy_j.unwrap_or(f64::INFINITY));
+                    let spent = chained.evaluations + c.0.evaluations;
+                    if better(&c.0, chained) {
+                        new[k] = c;
+                    }
+                    new[k].0.evaluations = spent;
+                }
+            }
+            for (mut r, law) in new {
+                if let (Some(name), Some(text)) = (&r.law_file, &law) {
+                    write_file(&o.out.join(name), text)?;
+                }
+                r.fingerprint = Some(want.clone());
+                r.checksum = Some(integrity::row_checksum(&r));
+                // One file per point, written atomically: the point is done when it exists.
+                let text = serde_json::to_string_pretty(&r).expect("json");
+                write_file(&point_file(&o.out, r.index), &text)?;
+                // The chain goes on from the file's content, as a resumed run would.
+                let back: Row = serde_json::from_str(&text).map_err(|e| Error::input(format!("point {}: its file does not read back ({e})", r.index)))?;
+                let i = back.index;
+                done[i] = Some(back);
+            }
         }
     }
-    progress("done", rows.len(), total);
-    rows.sort_by_key(|r| r.index);
+    progress("done", count(&done), total);
+    let rows: Vec<Row> = points.iter().filter_map(|p| done[p.index].clone()).collect();
     // The assembled results are written under the lock too.
     write_results(&o.out, sw, &rows)?;
     drop(lock);
     Ok(rows)
 }
 
-fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &mut dyn FnMut(&str)) -> Result<Vec<Row>> {
+/// Where a chained point starts: its neighbour's optimum.
+#[derive(Clone)]
+struct Chained {
+    from: usize,
+    z: Vec<f64>,
+}
+
+/// Baselines and optima of a group of points; each row with its law file's text.
+fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], backend: Backend, stage: &mut dyn FnMut(&str)) -> Result<Vec<(Row, Option<String>)>> {
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
     let machines: Vec<&crate::machine::Machine> = group.iter().map(|p| sw.machine_of(p)).collect();
@@ -337,6 +402,8 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
                 reason: reason.or_else(|| (bf == Some(false)).then(|| format!("3-4-5 law exceeds the torque limit {} N m", limit.torque_nm))),
                 evaluations: 1,
                 law_file: None,
+                chained_from: None,
+                variables: None,
                 seconds: 0.0,
                 fingerprint: None,
                 law_checksum: None,
@@ -344,6 +411,7 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
             }
         })
         .collect();
+    let mut laws: Vec<Option<String>> = vec![None; group.len()];
     if sw.action == Action::Optimize {
         stage("optimize");
         let mut jobs = vec![];
@@ -357,6 +425,14 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
                 oo.settings.cmaes.budget = sw.budget;
                 // Each point its own stream: results do not depend on grouping or shards.
                 oo.settings.seed = sw.seed.wrapping_mul(1_000_003).wrapping_add(p.index as u64);
+                if let (Some(c), Some(st)) = (&sw.chain, &starts[k]) {
+                    oo.settings.cmaes.budget = c.budget;
+                    oo.settings.sqp.max_iter = c.iterations;
+                    oo.settings.sqp.infeasible_iter = c.infeasible_iterations;
+                    oo.settings.seeds = c.seeds;
+                    oo.start = Some(st.z.clone());
+                    rows[k].chained_from = Some(st.from);
+                }
                 jobs.push((machines[k], prof.clone(), oo));
                 which.push(k);
             }
@@ -373,8 +449,8 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
                 Ok(r) => {
                     let name = format!("laws/{:06}-{}.toml", row.index, r.spline);
                     let law_text = crate::report::profile_toml(&r.profile, &format!("sweep point {}: {}", row.index, row.key));
-                    write_file(&out.join(&name), &law_text)?;
                     row.law_checksum = Some(integrity::sha256(&law_text));
+                    laws[k] = Some(law_text);
                     row.energy_j = Some(r.energy_j);
                     row.saving_pct = row.baseline_energy_j.map(|b| 100.0 * (1.0 - r.energy_j / b));
                     row.peak_torque_nm = Some(r.peak_torque_nm);
@@ -384,13 +460,16 @@ fn run_group(sw: &Sweep, group: &[Point], backend: Backend, out: &Path, stage: &
                     row.reason = r.violated.clone();
                     row.evaluations = r.evaluations;
                     row.law_file = Some(name);
+                    if sw.chain.is_some() {
+                        row.variables = Some(r.z.clone());
+                    }
                 }
             }
         }
     }
     let dt = t0.elapsed().as_secs_f64() / group.len().max(1) as f64;
     rows.iter_mut().for_each(|r| r.seconds = dt);
-    Ok(rows)
+    Ok(rows.into_iter().zip(laws).collect())
 }
 
 /// Header of `results.csv`.

@@ -1,0 +1,87 @@
+//! Chained sweeps: the points along one axis form a chain in which each point
+//! starts from the optimum of the one before it (its variables z are
+//! stroke-relative, so they carry over to another stroke, speed, dwell or
+//! design) with a short population stage and a short refinement. A point
+//! depends only on its inputs and its chain's earlier points, so thread count,
+//! grouping, resume and shards (which own whole chains) keep every bit.
+
+use super::{Point, Sweep};
+use serde::Serialize;
+
+/// The axes that cannot chain: a neighbour's optimum has other variables.
+pub const UNCHAINABLE: [&str; 2] = ["spline", "intervals"];
+
+/// Default population-stage evaluations of a chain step: 0, one generation
+/// around the neighbour's optimum (which it evaluates too). See the README's
+/// chained-map table for the measurements behind it.
+pub const CHAIN_BUDGET: usize = 0;
+
+/// Default SQP iterations of a chain step: 25. See the README's chained-map table.
+pub const CHAIN_ITERATIONS: usize = 25;
+
+/// Default further SQP iterations of a chain step whose seed still violates a
+/// limit: 25 (`SqpSettings::infeasible_iter`).
+pub const CHAIN_INFEASIBLE_ITERATIONS: usize = 25;
+
+/// Default seeds of a chain step handed to SQP beside the start: 1 (the
+/// population stage's best, if distinct from the start).
+pub const CHAIN_SEEDS: usize = 1;
+
+/// The `[chain]` of a sweep file.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ChainSpec {
+    /// The axis along which points chain (`rpm`, `stroke_deg`, `dwell_deg` or
+    /// a design axis). Default: the last chainable axis of `[axes]`.
+    pub axis: String,
+    /// Population-stage evaluations of each point after a chain's first.
+    /// Default `CHAIN_BUDGET`. The first point runs the sweep's `budget`.
+    pub budget: usize,
+    /// SQP iterations per seed of each point after a chain's first. Default `CHAIN_ITERATIONS`.
+    pub iterations: usize,
+    /// Further SQP iterations while a seed violates a limit. Default `CHAIN_INFEASIBLE_ITERATIONS`.
+    pub infeasible_iterations: usize,
+    /// Population-stage points handed to SQP beside the start. Default `CHAIN_SEEDS`.
+    pub seeds: usize,
+}
+
+impl ChainSpec {
+    /// The fingerprint's text of a chain.
+    pub fn describe(&self) -> String {
+        format!("axis={};budget={};iterations={};infeasible_iterations={};seeds={}", self.axis, self.budget, self.iterations, self.infeasible_iterations, self.seeds)
+    }
+}
+
+/// The point's key without the chain axis: what the points of one chain share.
+fn chain_key(p: &Point, axis: &str) -> String {
+    let mut q = p.clone();
+    match axis {
+        "rpm" => q.rpm = 0.0,
+        "stroke_deg" => q.stroke_deg = None,
+        "dwell_deg" => q.dwell_deg = None,
+        _ => {
+            q.design.remove(axis);
+        }
+    }
+    q.key()
+}
+
+/// The chains of a sweep's points: point indices, each chain in the order of
+/// its axis's values as the file lists them; chains in the order of their
+/// first point. Without a `[chain]`, every point is a chain of its own.
+pub fn chains(sw: &Sweep, points: &[Point]) -> Vec<Vec<usize>> {
+    let Some(c) = &sw.chain else { return points.iter().map(|p| vec![p.index]).collect() };
+    let mut keys: Vec<String> = vec![];
+    let mut out: Vec<Vec<usize>> = vec![];
+    for p in points {
+        let k = chain_key(p, &c.axis);
+        match keys.iter().position(|x| *x == k) {
+            Some(i) => out[i].push(p.index),
+            None => {
+                keys.push(k);
+                out.push(vec![p.index]);
+            }
+        }
+    }
+    // Points are generated with every axis in its listed order: index order is the axis order.
+    out
+}

@@ -1,0 +1,159 @@
+//! Chained sweeps: each point starts from its chain neighbour's optimum; the
+//! bits do not depend on threads, resume or shards (which own whole chains);
+//! a chained point is never worse on the f64 reference than the law it started
+//! from; bad `[chain]` tables are clear errors.
+
+use std::path::{Path, PathBuf};
+
+mod common;
+use common::{ecocam, rows};
+
+/// 2 speeds × 3 strokes, chained along the strokes; short stages (cheap).
+fn chained(dir: &Path, chain: &str) -> PathBuf {
+    let f = dir.join("chain.toml");
+    std::fs::write(
+        &f,
+        format!("name = \"c\"\naction = \"optimize\"\nseed = 5\nbackend = \"cpu\"\nbudget = 256\n[axes]\nrpm = [300.0, 600.0]\nstroke_deg = [60.0, 80.0, 100.0]\n{chain}\n"),
+    )
+    .unwrap();
+    f
+}
+
+const CHAIN: &str = "[chain]\niterations = 6\ninfeasible_iterations = 4";
+
+fn sweep(file: &Path, out: &Path, args: &[&str]) -> std::process::Output {
+    ecocam().arg("sweep").arg(file).arg("--out").arg(out).arg("--quiet").args(args).output().unwrap()
+}
+
+fn ok(o: &std::process::Output) {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn chained_points_start_from_their_neighbour_at_a_fraction_of_the_cost() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("o");
+    ok(&sweep(&chained(d.path(), CHAIN), &out, &[]));
+    let r = rows(&out);
+    assert_eq!(r.len(), 6);
+    // Points 0-2 are 300 rpm at 60, 80, 100°, points 3-5 the same at 600 rpm.
+    for head in [0, 3] {
+        assert!(r[head].get("chained_from").is_none(), "a chain's first point starts cold");
+        assert!(r[head]["feasible"].as_bool().unwrap());
+        for k in 1..3 {
+            let p = &r[head + k];
+            assert_eq!(p["chained_from"].as_u64(), Some((head + k - 1) as u64), "point {}: {p}", head + k);
+            assert_eq!(p["variables"].as_array().unwrap().len(), r[head]["variables"].as_array().unwrap().len());
+            // One generation and 6 SQP iterations of one or two seeds, against
+            // the cold point's 256 + four seeds' refinement.
+            assert!(p["evaluations"].as_u64().unwrap() * 2 < r[head]["evaluations"].as_u64().unwrap(), "{p}");
+        }
+    }
+    // Energy grows with the stroke along each chain (kinetic energy ∝ stroke²).
+    for c in [0, 3] {
+        let e: Vec<f64> = (c..c + 3).map(|i| r[i]["energy_j"].as_f64().unwrap()).collect();
+        assert!(e[0] < e[1] && e[1] < e[2], "{e:?}");
+    }
+}
+
+#[test]
+fn chained_bits_survive_threads_resume_and_shards() {
+    let d = tempfile::tempdir().unwrap();
+    let f = chained(d.path(), CHAIN);
+    let whole = d.path().join("whole");
+    ok(&sweep(&f, &whole, &[]));
+    // One thread, one chain at a time.
+    let one = d.path().join("one");
+    ok(&ecocam().env("RAYON_NUM_THREADS", "1").arg("sweep").arg(&f).arg("--out").arg(&one).args(["--quiet", "--group", "1"]).output().unwrap());
+    assert_eq!(rows(&one), rows(&whole));
+    // A lost point in the middle of a chain: the resumed run redoes it from
+    // its predecessor's file and keeps its successor.
+    let cut = d.path().join("cut");
+    ok(&sweep(&f, &cut, &[]));
+    std::fs::remove_file(cut.join("points/000001.json")).unwrap();
+    std::fs::remove_file(cut.join("laws/000001-cubic.toml")).unwrap();
+    ok(&sweep(&f, &cut, &["--resume"]));
+    assert_eq!(rows(&cut), rows(&whole));
+    assert_eq!(std::fs::read_to_string(cut.join("laws/000001-cubic.toml")).unwrap(), std::fs::read_to_string(whole.join("laws/000001-cubic.toml")).unwrap());
+    // Shards take whole chains: 1/2 the 300 rpm chain, 2/2 the 600 rpm one.
+    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    ok(&sweep(&f, &a, &["--shard", "1/2"]));
+    ok(&sweep(&f, &b, &["--shard", "2/2"]));
+    let idx = |dir: &Path| rows(dir).iter().map(|r| r["index"].as_u64().unwrap()).collect::<Vec<_>>();
+    assert_eq!(idx(&a), vec![0, 1, 2]);
+    assert_eq!(idx(&b), vec![3, 4, 5]);
+    let merged = d.path().join("merged");
+    ok(&ecocam().args(["merge", "--sweep"]).arg(&f).arg(&a).arg(&b).arg("--out").arg(&merged).output().unwrap());
+    assert_eq!(rows(&merged), rows(&whole));
+}
+
+#[test]
+fn a_chained_folder_is_not_resumed_by_another_chain_or_a_cold_sweep() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("o");
+    ok(&sweep(&chained(d.path(), CHAIN), &out, &[]));
+    for other in ["", "[chain]\niterations = 7\ninfeasible_iterations = 4", "[chain]\naxis = \"rpm\"\niterations = 6\ninfeasible_iterations = 4"] {
+        let o = sweep(&chained(d.path(), other), &out, &["--resume"]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{other}: {e}");
+        assert!(e.contains("the chain differs"), "{other}: {e}");
+    }
+}
+
+#[test]
+fn a_chained_point_is_never_worse_on_f64_than_the_law_it_started_from() {
+    use ecocam::opt::cam::{CamProblem, CamSpec};
+    use ecocam::sim::{simulate, Backend, Evaluator, SimOptions};
+    use ecocam::sweep::{point_profile, Sweep};
+    let d = tempfile::tempdir().unwrap();
+    let f = chained(d.path(), CHAIN);
+    let out = d.path().join("o");
+    ok(&sweep(&f, &out, &[]));
+    let sw = Sweep::from_file(&f).unwrap();
+    let points = sw.points();
+    let r = rows(&out);
+    let ev = std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()));
+    let mut checked = 0;
+    for row in &r {
+        let Some(from) = row["chained_from"].as_u64() else { continue };
+        let z: Vec<f64> = r[from as usize]["variables"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let p = &points[row["index"].as_u64().unwrap() as usize];
+        let prof = point_profile(&sw.profile, p).unwrap();
+        let cam = CamProblem::new(&sw.machine, &prof, &CamSpec::new(p.spline), ev.clone()).unwrap();
+        // The neighbour's optimum mapped to this point's stroke and timing.
+        let start = simulate(&sw.machine, &cam.profile_at(&z).build().unwrap(), &SimOptions::default()).unwrap();
+        let e = row["energy_j"].as_f64().unwrap();
+        // A start that breaks a limit here may lose to a feasible result.
+        let start_ok = cam.constraints_of(&start).iter().all(|c| *c <= 1e-6);
+        assert!(e <= start.energy_j || !start_ok, "point {}: {e} J, its start {} J", row["index"], start.energy_j);
+        assert!(row["feasible"].as_bool().unwrap() || !start_ok, "a feasible start gives a feasible result: {row}");
+        checked += 1;
+    }
+    assert_eq!(checked, 4);
+}
+
+#[test]
+fn bad_chain_tables_are_clear_errors() {
+    let d = tempfile::tempdir().unwrap();
+    let cases = [
+        ("[chain]\naxis = \"spline\"", "chain.axis: `spline` cannot chain"),
+        ("[chain]\naxis = \"dwell_deg\"", "chain.axis: `dwell_deg` is not an axis of this sweep (chainable axes: rpm, stroke_deg)"),
+        ("[chain]\nbudget = -1", "chain.budget: value -1 must be >= 0"),
+        ("[chain]\niterations = 0", "chain.iterations: value 0 must be >= 1"),
+        ("[chain]\nlength = 3", "unknown field `length`"),
+    ];
+    for (i, (chain, needle)) in cases.iter().enumerate() {
+        let dir = d.path().join(format!("c{i}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let o = sweep(&chained(&dir, chain), &dir.join("o"), &[]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{chain}: {e}");
+        assert!(e.contains(needle) && e.contains("chain.toml"), "{chain}: `{needle}` not in {e}");
+    }
+    let f = d.path().join("sim.toml");
+    std::fs::write(&f, "name = \"s\"\naction = \"simulate\"\n[axes]\nrpm = [300.0, 600.0]\n[chain]\n").unwrap();
+    let o = sweep(&f, &d.path().join("so"), &[]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(e.contains("chain") && e.contains("action = \"optimize\""), "{e}");
+}
