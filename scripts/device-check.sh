@@ -35,6 +35,11 @@ sw=sweeps/tiny-design.toml
 { /usr/bin/time -f "gpu sweep %e s" "$bin" sweep "$sw" --backend gpu --out "$out/td-gpu" --quiet
   /usr/bin/time -f "cpu sweep %e s (the CPU model: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2))" "$bin" sweep "$sw" --backend cpu --out "$out/td-cpu" --quiet
 } >"$out/sweep.txt" 2>&1
+# 6. A chained sweep (one row of map.toml, 4 strokes) on the GPU and the CPU.
+sed -e 's/^rpm = .*/rpm = [900.0]/' -e 's/^stroke_deg = .*/stroke_deg = { from = 20.0, to = 66.66666666666667, steps = 4 }/' -e "s#\"reference/#\"$PWD/sweeps/reference/#" sweeps/map.toml >"$out/map-row.toml"
+{ /usr/bin/time -f "gpu chained map row %e s" "$bin" sweep "$out/map-row.toml" --backend gpu --out "$out/row-gpu" --quiet
+  /usr/bin/time -f "cpu chained map row %e s" "$bin" sweep "$out/map-row.toml" --backend cpu --out "$out/row-cpu" --quiet
+} >>"$out/sweep.txt" 2>&1
 # 5. The CPU kernel's lane widths on this machine's CPU (AVX-512 where present).
 "$bin" doctor --candidates 512 --json 2>/dev/null | python3 -c 'import json,sys; d=json.load(sys.stdin)["cpu"]; print(d["model"], d["lanes"], d["path"]); [print(w) for w in d["widths"]]' >"$out/lanes.txt" 2>&1
 cat "$out/gpu.txt" "$out/doctor.txt" "$out/doctor-wgsl.txt" "$out/sweep.txt" "$out/lanes.txt"

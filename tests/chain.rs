@@ -157,3 +157,29 @@ fn bad_chain_tables_are_clear_errors() {
     assert_eq!(o.status.code(), Some(2));
     assert!(e.contains("chain") && e.contains("action = \"optimize\""), "{e}");
 }
+
+#[test]
+fn the_default_chain_axis_is_the_last_and_the_shipped_map_chains_its_strokes() {
+    use ecocam::sweep::chain::{chains, ChainSpec};
+    use ecocam::sweep::Sweep;
+    let d = tempfile::tempdir().unwrap();
+    let sw = Sweep::from_file(&chained(d.path(), "[chain]")).unwrap();
+    assert_eq!(sw.chain.as_ref().unwrap().axis, "stroke_deg");
+    // Axes listed the other way round: the last is rpm.
+    let f = d.path().join("r.toml");
+    std::fs::write(&f, "name = \"r\"\naction = \"optimize\"\n[axes]\nstroke_deg = [60.0, 80.0]\nrpm = [300.0, 600.0, 900.0]\n[chain]\n").unwrap();
+    let sw = Sweep::from_file(&f).unwrap();
+    assert_eq!(sw.chain.as_ref().unwrap().axis, "rpm");
+    assert_eq!(chains(&sw, &sw.points()), vec![vec![0, 2, 4], vec![1, 3, 5]]);
+    let map = Sweep::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/map.toml")).unwrap();
+    assert_eq!(map.chain, Some(ChainSpec { axis: "stroke_deg".into(), budget: 0, iterations: 25, infeasible_iterations: 25, seeds: 1 }));
+    let points = map.points();
+    let ch = chains(&map, &points);
+    assert_eq!(ch.len(), 10);
+    for c in &ch {
+        assert_eq!(c.len(), 10);
+        assert_eq!(points[c[0]].stroke_deg, Some(20.0));
+        assert!(c.iter().all(|&i| points[i].rpm == points[c[0]].rpm));
+        assert!(c.windows(2).all(|w| points[w[0]].stroke_deg < points[w[1]].stroke_deg));
+    }
+}

@@ -225,3 +225,32 @@ fn a_lockstep_shares_batch_calls_and_returns_each_its_own() {
     assert_eq!(n, 24);
     assert_eq!(calls, 2, "4 threads × 2 rounds: every round one call");
 }
+
+/// A given start (a neighbour's optimum) runs the finest level from it and is
+/// never beaten on the f64 check by a worse result; a start of the wrong
+/// size or with `--intervals auto` is an input error naming why.
+#[test]
+fn a_start_point_is_refined_never_lost_and_checked() {
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.exec.backend = Backend::Cpu;
+    o.settings.cmaes.budget = 640;
+    let first = run(&o);
+    assert_eq!(first.z.len(), 18, "two moves of 9 free via-points");
+    // From its own optimum with a short refinement: not worse, in one level.
+    let mut again = o.clone();
+    again.start = Some(first.z.clone());
+    again.settings.cmaes.budget = 0;
+    again.settings.sqp.max_iter = 5;
+    let r = run(&again);
+    assert!(r.energy_j <= first.energy_j, "{} > {}", r.energy_j, first.energy_j);
+    assert_eq!(r.levels.len(), 1);
+    assert!(r.evaluations < first.evaluations / 2, "{} vs {}", r.evaluations, first.evaluations);
+    let mut bad = again.clone();
+    bad.start = Some(vec![0.0; 17]);
+    let e = optimize(&Machine::reference(), &Profile::reference(), &bad, &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("17 variables") && e.contains("18"), "{e}");
+    bad.start = Some(first.z.clone());
+    bad.levels = ecocam::opt::run::Levels::AUTO;
+    let e = optimize(&Machine::reference(), &Profile::reference(), &bad, &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("auto"), "{e}");
+}
