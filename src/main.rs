@@ -79,7 +79,7 @@ struct SweepArgs {
     /// Continue a run: skip the points already written.
     #[arg(long)]
     resume: bool,
-    /// Take only points with index % N == K − 1.
+    /// Take only points with index % N == K − 1 (in a chained sweep: whole chains, numbered in order of their first points).
     #[arg(long, value_name = "K/N")]
     shard: Option<String>,
     /// No progress output.
@@ -88,7 +88,7 @@ struct SweepArgs {
     /// Override the sweep file's backend.
     #[arg(long, value_enum)]
     backend: Option<Backend>,
-    /// Points whose population stages share batch calls (larger keeps a GPU fuller).
+    /// Points whose population stages share batch calls (larger keeps a GPU fuller); in a chained sweep, chains stepping side by side.
     #[arg(long, default_value_t = 16)]
     group: usize,
     /// With --resume: recompute points whose files belong to another run or were altered, instead of refusing.
