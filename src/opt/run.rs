@@ -483,7 +483,7 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], progre
     // their batch calls take turns). Each result depends on its point only.
     progress("refinement (SQP)", 0.0);
     let gpu = ev.lock().expect("evaluator").cpu_only().is_none();
-    // (On the CPU the lockstep changed nothing: map.toml chained 150.1 s with
+    // (On the CPU the lockstep changed nothing: map.toml chained, 25 iterations, 150.1 s with
     // it, 150.2 s without, same bits; rayon keeps both cores busy already.)
     let done: Vec<(usize, Result<OptResult>)> = if gpu && js.len() > 1 {
         // On a GPU the points' SQP iterations run in lockstep: every live

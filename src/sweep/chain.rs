@@ -16,8 +16,11 @@ pub const UNCHAINABLE: [&str; 2] = ["spline", "intervals"];
 /// chained-map table for the measurements behind it.
 pub const CHAIN_BUDGET: usize = 0;
 
-/// Default SQP iterations of a chain step: 25. See the README's chained-map table.
-pub const CHAIN_ITERATIONS: usize = 25;
+/// Default SQP iterations of a chain step: 30. Measured on map.toml (README's
+/// chained-map table): 25 left one cell 2.4 % above its cold run, 40 one
+/// 24.6 % above the full budget; 30 kept every cell within 0.38 % of cold
+/// and 1 % of full budget, chain heads aside.
+pub const CHAIN_ITERATIONS: usize = 30;
 
 /// Default further SQP iterations of a chain step whose seed still violates a
 /// limit: 25 (`SqpSettings::infeasible_iter`).
