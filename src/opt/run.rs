@@ -399,9 +399,8 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], progre
                 Start::Law345 => None,
                 Start::Prolonged(c) => Some(p.z_prolonged(c)?),
                 Start::Variables(z) if z.len() == p.dim() && z.iter().all(|x| x.is_finite()) => Some(z.clone()),
-                Start::Variables(z) => {
-                    return Err(crate::Error::input(format!("the start point has {} variables (finite: {}), this problem {}", z.len(), z.iter().all(|x| x.is_finite()), p.dim())))
-                }
+                Start::Variables(z) if z.len() != p.dim() => return Err(crate::Error::input(format!("the start point has {} variables, this problem {}", z.len(), p.dim()))),
+                Start::Variables(_) => return Err(crate::Error::input("the start point has a non-finite variable")),
             };
             Ok((p, start.map(DVector::from_vec)))
         });

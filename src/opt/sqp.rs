@@ -22,9 +22,9 @@ pub struct SqpSettings {
     pub max_iter: usize,
     /// More iterations for a seed still violating the constraints after
     /// `max_iter`. Default 0. Chained sweep points use it: started from a
-    /// neighbour's optimum where a limit is just becoming active, 25
-    /// iterations ended over the torque limit and 40 reached 120.6 J, within
-    /// 0.5 % of a full-budget run (900 rpm, 82.2°).
+    /// neighbour's optimum where a limit is just becoming active (900 rpm,
+    /// 82.2°), 25 iterations ended over the torque limit, 25 more reached
+    /// 121.6 J, feasible, within 0.2 % of a full-budget run (121.8 J).
     pub infeasible_iter: usize,
     /// Central-difference step per variable. Default 1e-4 (a stroke, on the cam
     /// problem): the f32 energy's noise (2.7e-5 J measured on the reference

@@ -6,7 +6,6 @@
 //! grouping, resume and shards (which own whole chains) keep every bit.
 
 use super::{Point, Sweep};
-use serde::Serialize;
 
 /// The axes that cannot chain: a neighbour's optimum has other variables.
 pub const UNCHAINABLE: [&str; 2] = ["spline", "intervals"];
@@ -31,7 +30,7 @@ pub const CHAIN_INFEASIBLE_ITERATIONS: usize = 25;
 pub const CHAIN_SEEDS: usize = 1;
 
 /// The `[chain]` of a sweep file.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ChainSpec {
     /// The axis along which points chain (`rpm`, `stroke_deg`, `dwell_deg` or
     /// a design axis). Default: the last chainable axis of `[axes]`.
