@@ -49,5 +49,35 @@ fn backends(cr: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, backends);
+/// The GPU host: laws built, run and decoded through the evaluator, as one
+/// call (chunk = the batch: build, then run, then decode) and as two
+/// double-buffered chunks (the host builds and decodes while the GPU runs).
+fn gpu_host(cr: &mut Criterion) {
+    use ecocam::sim::{Backend, Evaluator};
+    let mut ev = match Evaluator::new(Backend::Gpu) {
+        Ok(e) => e,
+        Err(e) => return eprintln!("no GPU host benchmark: {e}"),
+    };
+    let m = Machine::reference();
+    let bm = BatchMachine::new(&m);
+    let software = ev.gpu_name().is_some_and(|n| n.contains("llvmpipe"));
+    // Chunks run one after another, so each must fill the device alone:
+    // llvmpipe runs a workgroup (64 candidates) per thread (four per chunk
+    // here), a hardware GPU takes `DEFAULT_CHUNK` candidates per chunk.
+    let (n, split) = if software { (512, 2) } else { (2 * ecocam::sim::gpu::DEFAULT_CHUNK, 2) };
+    let laws = ecocam::doctor::random_laws(n, 5);
+    let mut g = cr.benchmark_group("gpu_host");
+    g.sample_size(10).measurement_time(Duration::from_secs(if software { 20 } else { 8 })).warm_up_time(Duration::from_secs(1));
+    g.throughput(Throughput::Elements(n as u64));
+    let name = ev.gpu_name().unwrap_or("?").to_string();
+    for chunks in [1, split] {
+        ev.set_gpu_chunk(n / chunks);
+        ev.evaluate_prepared(&m, Some(&bm), &laws);
+        g.bench_function(format!("{n}_laws_{chunks}_chunks [{name}]"), |b| b.iter(|| ev.evaluate_prepared(&m, Some(&bm), &laws).len()));
+    }
+    assert!(ev.notice.is_none(), "the GPU fell back: {:?}", ev.notice);
+    g.finish();
+}
+
+criterion_group!(benches, backends, gpu_host);
 criterion_main!(benches);

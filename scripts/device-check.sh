@@ -21,12 +21,16 @@ bin=./target/release/ecocam
 ECOCAM_REQUIRE_GPU=1 "$bin" doctor --candidates 4096 --json >"$out/doctor.json" 2>"$out/doctor.err"
 echo "doctor exit code $?" >>"$out/doctor.err"
 "$bin" doctor --candidates 4096 >"$out/doctor.txt" 2>&1
+# 1b. The same bits with the batch in double-buffered chunks of 1 000.
+ECOCAM_GPU_CHUNK=1000 "$bin" doctor --candidates 4096 >"$out/doctor-chunked.txt" 2>&1
 # 2. The same without the NoContraction SPIR-V path, to see what the driver does with plain WGSL.
 ECOCAM_NO_PASSTHROUGH=1 "$bin" doctor --candidates 1024 >"$out/doctor-wgsl.txt" 2>&1
 # 3. Throughput: the criterion benchmark of the batch backends.
 bench=$(ls target/release/deps/batch-* 2>/dev/null | grep -v '\.d$' | head -1)
 if [ -n "$bench" ]; then
   "$bench" --bench 'candidates/' >"$out/bench.txt" 2>&1
+  # 3b. The GPU host: 2^19 laws built, run and decoded as one call and as two double-buffered chunks.
+  "$bench" --bench 'gpu_host/' >>"$out/bench.txt" 2>&1
 fi
 # 4. The GPU host: a design sweep (4 machines, mixed in every batch call) with
 #    the SQP of its points in lockstep, against the same on the CPU; the two
@@ -42,5 +46,5 @@ sed -e 's/^rpm = .*/rpm = [900.0]/' -e 's/^stroke_deg = .*/stroke_deg = { from =
 } >>"$out/sweep.txt" 2>&1
 # 5. The CPU kernel's lane widths on this machine's CPU (AVX-512 where present).
 "$bin" doctor --candidates 512 --json 2>/dev/null | python3 -c 'import json,sys; d=json.load(sys.stdin)["cpu"]; print(d["model"], d["lanes"], d["path"]); [print(w) for w in d["widths"]]' >"$out/lanes.txt" 2>&1
-cat "$out/gpu.txt" "$out/doctor.txt" "$out/doctor-wgsl.txt" "$out/sweep.txt" "$out/lanes.txt"
+cat "$out/gpu.txt" "$out/doctor.txt" "$out/doctor-chunked.txt" "$out/doctor-wgsl.txt" "$out/sweep.txt" "$out/lanes.txt"
 grep -E "time:|thrpt:|candidates/" "$out/bench.txt" 2>/dev/null

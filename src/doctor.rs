@@ -48,6 +48,10 @@ pub struct GpuReport {
     pub arith: ArithMode,
     /// Kernel loaded as SPIR-V with every float operation NoContraction.
     pub exact_spirv: bool,
+    /// Candidates per double-buffered chunk (`ECOCAM_GPU_CHUNK`).
+    pub chunk: usize,
+    /// Chunks the check's batch ran as.
+    pub chunks: usize,
 }
 
 /// The CPU and the lane width its batch kernel ran with.
@@ -209,7 +213,8 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
                     first_mismatch = first.map(|(i, f)| format!("candidate {i}, field {f}"));
                 }
             }
-            gpu_report = Some(GpuReport { adapter: g.info.clone(), arith: g.arith, exact_spirv: g.exact });
+            let chunks = n.div_ceil(g.chunk_len(n));
+            gpu_report = Some(GpuReport { adapter: g.info.clone(), arith: g.arith, exact_spirv: g.exact, chunk: g.chunk, chunks });
         }
     }
     Report { candidates: n, cpu: cpu_report, adapters: adapters(), gpu: gpu_report, gpu_error, bit_mismatches, first_mismatch, backends }
@@ -237,11 +242,13 @@ impl Report {
         }
         match (&self.gpu, &self.gpu_error) {
             (Some(g), _) => s += &format!(
-                "GPU in use: {} (fma {}, denormals {}, kernel {})\n",
+                "GPU in use: {} (fma {}, denormals {}, kernel {}; chunks of up to {} candidates, this batch in {})\n",
                 g.adapter.name,
                 if g.arith.fused_fma { "fused" } else { "unfused" },
                 if g.arith.flush_denormals { "flushed" } else { "kept" },
-                if g.exact_spirv { "SPIR-V with NoContraction" } else { "WGSL (driver may contract)" }
+                if g.exact_spirv { "SPIR-V with NoContraction" } else { "WGSL (driver may contract)" },
+                g.chunk,
+                g.chunks
             ),
             (None, Some(e)) => s += &format!("GPU: none ({e})\n"),
             _ => {}

@@ -300,3 +300,64 @@ fn optimize_holds_the_rated_torque_as_an_rms_limit() {
     let r = optimize(&m, &p, &o, &mut |_, _| {}).unwrap();
     assert!(!r.feasible && r.violated.as_deref().unwrap_or("").contains("RMS torque <= rated torque 1 N m"), "{:?}", r.violated);
 }
+
+/// Double-buffered chunks (`Gpu::chunk`) give the bits of one batch call on
+/// mixed machines; the evaluator's streamed chunks give the CPU's results
+/// with each failure in its place (a law the kernels refuse, one that
+/// diverges) and no fallback taken. Skips without an adapter unless
+/// ECOCAM_REQUIRE_GPU=1 (CI, llvmpipe).
+#[test]
+fn gpu_chunks_in_flight_two_at_a_time_give_the_bits_of_one_call() {
+    use ecocam::law::LawSpec;
+    use ecocam::sim::{Backend, Evaluator};
+    let Some(mut gpu) = common::gpu_or_skip() else { return };
+    let ms = machines();
+    let bms: Vec<BatchMachine> = ms.iter().map(BatchMachine::new).collect();
+    let refs: Vec<&BatchMachine> = bms.iter().collect();
+    let laws = random_laws(96, 21);
+    let mut c = Candidates::default();
+    for (k, l) in laws.iter().enumerate() {
+        c.push_on(l, ms[(k * 7) % 3].drive.t_i, ((k * 7) % 3) as u32).unwrap();
+    }
+    assert_eq!(gpu.chunk_len(96), 96, "the default keeps an optimisation's batch in one chunk");
+    let one = gpu.run_on(&refs, &c).unwrap();
+    gpu.chunk = 7;
+    assert_eq!(gpu.chunk_len(96), 7);
+    let chunked = gpu.run_on(&refs, &c).unwrap();
+    assert_eq!(chunked.max_intervals, one.max_intervals);
+    assert_eq!(chunked.mismatches(&one), (0, None));
+    assert_eq!(chunked.out.len(), 96);
+
+    let mut ev = Evaluator::new(Backend::Gpu).unwrap();
+    ev.set_gpu_chunk(5);
+    let mut cpu = Evaluator::new(Backend::Cpu).unwrap();
+    cpu.cpu_mode = ev.cpu_mode;
+    let refused = Profile::reference().with_law(&LawSpec::parse("cycloidal").unwrap()).build().unwrap();
+    // An unstable plant (the inductances of tests/batch.rs) diverges.
+    let mut unstable = Machine::reference();
+    unstable.motor.ld = 1e-6;
+    unstable.motor.lq = 1e-6;
+    let (mut ms, mut bms) = (ms, bms);
+    bms.push(BatchMachine::new(&unstable));
+    ms.push(unstable);
+    let mut list: Vec<(usize, &MotionLaw)> = laws[..23].iter().enumerate().map(|(k, l)| (k % 3, l)).collect();
+    list.insert(6, (0, &refused));
+    list.insert(13, (3, &laws[3]));
+    let on: Vec<(&Machine, Option<&BatchMachine>)> = ms.iter().zip(&bms).map(|(m, b)| (m, Some(b))).collect();
+    let g = ev.evaluate_on(&on, &list);
+    let cp = cpu.evaluate_on(&on, &list);
+    assert!(ev.notice.is_none(), "the GPU fell back: {:?}", ev.notice);
+    assert_eq!(ev.active(), "gpu");
+    assert_eq!(g.len(), list.len());
+    for (k, (a, b)) in g.iter().zip(&cp).enumerate() {
+        match (a, b) {
+            (Ok(a), Ok(b)) => assert_eq!((a.energy_j.to_bits(), a.peak_torque_nm.to_bits(), &a.intervals), (b.energy_j.to_bits(), b.peak_torque_nm.to_bits(), &b.intervals), "law {k}"),
+            (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "law {k}"),
+            _ => panic!("law {k}: GPU {:?}, CPU {:?}", a.as_ref().map(|r| r.energy_j), b.as_ref().map(|r| r.energy_j)),
+        }
+    }
+    assert!(g[6].as_ref().unwrap_err().to_string().contains("piecewise polynomials"));
+    let e = g[13].as_ref().unwrap_err().to_string();
+    assert!(e.contains("candidate 12:"), "the divergence names its place in the whole batch: {e}");
+    assert!(ev.evaluate_on(&on, &[]).is_empty());
+}

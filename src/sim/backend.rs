@@ -3,7 +3,7 @@
 //! (the f64 simulator, one law per rayon task).
 
 use super::batch::{run_cpu, run_cpu_on, ArithMode, BatchMachine, BatchOut, Candidates};
-use super::gpu::Gpu;
+use super::gpu::{ChunkSource, Gpu};
 use super::{simulate, SimOptions, SimResult};
 use crate::error::{Error, Result};
 use crate::law::MotionLaw;
@@ -57,6 +57,45 @@ fn batch_in_order_on(ms: &[&Machine], laws: &[(usize, &MotionLaw)], run: impl Fn
         let out = run(&c);
         (0..ok.len()).map(|k| out.result(k, &c)).collect()
     })
+}
+
+/// A chunk of laws built for the GPU: its candidates and, per law, whether
+/// it was built (a law the kernels cannot take keeps its error here).
+struct Built {
+    c: Candidates,
+    built: Vec<Result<()>>,
+}
+
+impl ChunkSource for Built {
+    fn candidates(&self) -> &Candidates {
+        &self.c
+    }
+}
+
+/// Evaluate laws on the GPU as a stream of chunks (`Gpu::run_stream`): the
+/// host builds chunk k+1 and decodes chunk k-1 while the GPU runs chunk k.
+fn gpu_in_order_on(g: &mut Gpu, ms: &[&Machine], bms: &[&BatchMachine], laws: &[(usize, &MotionLaw)]) -> Result<Vec<Result<SimResult>>> {
+    let per = g.chunk_len(laws.len());
+    let mut rest = laws.chunks(per);
+    let mut res = Vec::with_capacity(laws.len());
+    // Candidates built before this chunk: a divergence names its place in the whole batch.
+    let mut before = 0;
+    g.run_stream(
+        bms,
+        || {
+            rest.next().map(|chunk| {
+                let mut c = Candidates::default();
+                let built = chunk.iter().map(|&(k, l)| super::check_resolution(ms[k], l).and_then(|_| c.push_on(l, ms[k].drive.t_i, k as u32))).collect();
+                Built { c, built }
+            })
+        },
+        |b, out| {
+            let n = b.c.len();
+            res.extend(in_order(b.built, |ok| (0..ok.len()).map(|k| out.result_as(k, &b.c, before + k)).collect()));
+            before += n;
+        },
+    )?;
+    Ok(res)
 }
 
 /// Evaluates many laws on one machine with the chosen backend.
@@ -120,15 +159,25 @@ impl Evaluator {
         if let Some(g) = self.gpu.as_mut() {
             match g.run_on(bms, c) {
                 Ok(o) => return o,
-                Err(e) => {
-                    let msg = format!("ecocam: {e}; continuing on the CPU with the GPU's arithmetic ({:?})", self.cpu_mode);
-                    eprintln!("{msg}");
-                    self.notice = Some(msg);
-                    self.gpu = None;
-                }
+                Err(e) => self.gpu_failed(e),
             }
         }
         run_cpu_on(bms, c, self.cpu_mode)
+    }
+
+    /// The GPU failed: say so once and continue on the CPU in its arithmetic.
+    fn gpu_failed(&mut self, e: Error) {
+        let msg = format!("ecocam: {e}; continuing on the CPU with the GPU's arithmetic ({:?})", self.cpu_mode);
+        eprintln!("{msg}");
+        self.notice = Some(msg);
+        self.gpu = None;
+    }
+
+    /// Candidates per GPU chunk (`Gpu::chunk`); no effect without a GPU.
+    pub fn set_gpu_chunk(&mut self, chunk: usize) {
+        if let Some(g) = self.gpu.as_mut() {
+            g.chunk = chunk.max(1);
+        }
     }
 
     /// Evaluate laws; each result is its own (a diverged law does not stop the rest).
@@ -141,7 +190,10 @@ impl Evaluator {
     /// (`None` only for the reference backend).
     pub fn evaluate_prepared(&mut self, m: &Machine, bm: Option<&BatchMachine>, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
         match bm {
-            Some(bm) if self.backend != Backend::Reference => batch_in_order(m, laws, |c| self.run_batch(bm, c)),
+            Some(bm) if self.backend != Backend::Reference => {
+                let on: Vec<(usize, &MotionLaw)> = laws.iter().map(|l| (0, l)).collect();
+                self.batch_on(&[m], &[bm], &on)
+            }
             _ => reference_all(m, laws),
         }
     }
@@ -153,9 +205,21 @@ impl Evaluator {
         let ms: Vec<&Machine> = machines.iter().map(|(m, _)| *m).collect();
         let bms: Option<Vec<&BatchMachine>> = machines.iter().map(|(_, b)| *b).collect();
         match bms {
-            Some(bms) if self.backend != Backend::Reference => batch_in_order_on(&ms, laws, |c| self.run_batch_on(&bms, c)),
+            Some(bms) if self.backend != Backend::Reference => self.batch_on(&ms, &bms, laws),
             _ => laws.par_iter().map(|&(k, l)| simulate(ms[k], l, &SimOptions::default())).collect(),
         }
+    }
+
+    /// The batch backends on laws each on one of several machines: streamed
+    /// through the GPU, or (without one, or after it failed) the CPU batch.
+    fn batch_on(&mut self, ms: &[&Machine], bms: &[&BatchMachine], laws: &[(usize, &MotionLaw)]) -> Vec<Result<SimResult>> {
+        if let Some(g) = self.gpu.as_mut() {
+            match gpu_in_order_on(g, ms, bms, laws) {
+                Ok(r) => return r,
+                Err(e) => self.gpu_failed(e),
+            }
+        }
+        batch_in_order_on(ms, laws, |c| run_cpu_on(bms, c, self.cpu_mode))
     }
 
     /// Without a GPU the evaluator holds no state: callers may then evaluate

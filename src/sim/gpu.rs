@@ -65,10 +65,10 @@ pub fn adapters() -> Vec<AdapterSummary> {
     a.iter().map(|x| AdapterSummary::from(&x.get_info())).collect()
 }
 
+/// One set of per-chunk buffers; the host fills one set while the GPU runs
+/// the other's chunk.
 struct Buffers {
     params: wgpu::Buffer,
-    table: wgpu::Buffer,
-    table_data: Vec<[f32; 4]>,
     headers: wgpu::Buffer,
     pieces: wgpu::Buffer,
     outs: wgpu::Buffer,
@@ -80,6 +80,62 @@ struct Buffers {
     cap: (u64, u64, u64),
 }
 
+/// A chunk submitted and not yet read back.
+struct Inflight {
+    slot: usize,
+    index: wgpu::SubmissionIndex,
+    out_bytes: u64,
+    iv_bytes: u64,
+}
+
+/// A source of candidates for `Gpu::run_stream`: the candidates and the
+/// interval slots per candidate their results use.
+pub trait ChunkSource {
+    /// The chunk's candidates (`first_piece` indexes its own `pieces`).
+    fn candidates(&self) -> &Candidates;
+    /// Interval slots per candidate in the results.
+    fn max_intervals(&self) -> usize {
+        self.candidates().max_intervals().max(1)
+    }
+}
+
+impl ChunkSource for Candidates {
+    fn candidates(&self) -> &Candidates {
+        self
+    }
+}
+
+/// A prebuilt batch with a fixed interval stride (`run_on`).
+struct Whole<'a>(&'a Candidates, usize);
+
+impl ChunkSource for Whole<'_> {
+    fn candidates(&self) -> &Candidates {
+        self.0
+    }
+    fn max_intervals(&self) -> usize {
+        self.1
+    }
+}
+
+/// A source chunk being evaluated: its ranges, submitted in order, and the
+/// results read back so far.
+struct Job<S> {
+    src: S,
+    ranges: Vec<(usize, usize)>,
+    submitted: usize,
+    collected: usize,
+    out: Vec<Out>,
+    intervals: Vec<[f32; 2]>,
+}
+
+/// Candidates per chunk when a batch is split to overlap host and GPU work
+/// (`ECOCAM_GPU_CHUNK` sets it). Chunks run one after another, so one chunk
+/// must fill the device by itself: 2^18 threads is about an H100's 132 SMs x
+/// 2 048 resident threads. The batches of an optimisation (tens to a few
+/// thousand candidates) stay one chunk each; on llvmpipe, chunks of 64
+/// candidates (one workgroup, one thread) made 256 laws 1.9x slower.
+pub const DEFAULT_CHUNK: usize = 1 << 18;
+
 /// A GPU ready to evaluate batches.
 pub struct Gpu {
     device: wgpu::Device,
@@ -89,7 +145,13 @@ pub struct Gpu {
     pub info: AdapterSummary,
     /// What this adapter's `fma` and denormals do (probed at start).
     pub arith: ArithMode,
-    bufs: Option<Buffers>,
+    /// Two buffer sets, used by turns.
+    bufs: [Option<Buffers>; 2],
+    /// The machines' tables, end to end, as last uploaded.
+    table: Option<(wgpu::Buffer, Vec<[f32; 4]>)>,
+    /// Candidates per chunk when a batch is split to overlap host work with
+    /// the GPU's (`DEFAULT_CHUNK`, or `ECOCAM_GPU_CHUNK`); at least 1.
+    pub chunk: usize,
     max_binding: u64,
     lost: Arc<AtomicBool>,
     /// Shaders loaded as SPIR-V with every float operation `NoContraction`.
@@ -189,7 +251,7 @@ impl Gpu {
             return Err(device_err("shader", e));
         }
         let max_binding = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
-        let mut g = Gpu { device, queue, pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: None, max_binding, lost, exact };
+        let mut g = Gpu { device, queue, pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: [None, None], table: None, chunk: default_chunk(), max_binding, lost, exact };
         g.arith = g.probe()?;
         Ok(g)
     }
@@ -227,12 +289,12 @@ impl Gpu {
         Ok(ArithMode { fused_fma: fused, flush_denormals: out[1] == 0.0 })
     }
 
-    fn ensure(&mut self, table: &[[f32; 4]], machines: usize, n: u64, pieces: u64, ivs: u64) {
+    fn ensure(&mut self, slot: usize, table: &[[f32; 4]], machines: usize, n: u64, pieces: u64, ivs: u64) {
         let d = &self.device;
-        let fits = self.bufs.as_ref().is_some_and(|b| b.cap.0 >= n && b.cap.1 >= pieces && b.cap.2 >= ivs && b.params.size() >= machines as u64 * bytes::PARAMS);
+        let fits = self.bufs[slot].as_ref().is_some_and(|b| b.cap.0 >= n && b.cap.1 >= pieces && b.cap.2 >= ivs && b.params.size() >= machines as u64 * bytes::PARAMS);
         if !fits {
             // Grow to at least double, so repeated calls with growing batches reallocate rarely.
-            let old = self.bufs.as_ref().map_or((0, 0, 0), |b| b.cap);
+            let old = self.bufs[slot].as_ref().map_or((0, 0, 0), |b| b.cap);
             let cap = (n.max(old.0).max(64), pieces.max(old.1).max(64), ivs.max(old.2).max(64));
             let storage = |label, size: u64, extra| {
                 d.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage: wgpu::BufferUsages::STORAGE | extra, mapped_at_creation: false })
@@ -242,10 +304,8 @@ impl Gpu {
             let read = |label, size| d.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage: wgpu::BufferUsages::MAP_READ | cd, mapped_at_creation: false });
             let out_sz = cap.0 * bytes::OUT;
             let iv_sz = cap.2 * bytes::INTERVAL;
-            self.bufs = Some(Buffers {
+            self.bufs[slot] = Some(Buffers {
                 params: storage("machines", machines.max(4) as u64 * bytes::PARAMS, cd),
-                table: storage("table", table.len() as u64 * bytes::TABLE_ENTRY, cd),
-                table_data: vec![],
                 headers: storage("headers", cap.0 * bytes::HEADER, cd),
                 pieces: storage("pieces", cap.1 * bytes::PIECE, cd),
                 outs: storage("outs", out_sz, cs),
@@ -256,22 +316,25 @@ impl Gpu {
                 cap,
             });
         }
-        let b = self.bufs.as_mut().unwrap();
-        if b.table_data != table {
-            if b.table.size() < table.len() as u64 * bytes::TABLE_ENTRY {
-                b.table = storage_buffer(d, "table", table.len() as u64 * bytes::TABLE_ENTRY);
+        // The queue orders this write after the submissions that read the old table.
+        if self.table.as_ref().is_none_or(|t| t.1 != table) {
+            let size = table.len() as u64 * bytes::TABLE_ENTRY;
+            if self.table.as_ref().is_none_or(|t| t.0.size() < size) {
+                self.table = Some((storage_buffer(d, "table", size), vec![]));
             }
-            self.queue.write_buffer(&b.table, 0, bytemuck::cast_slice(table));
-            b.table_data = table.to_vec();
+            let t = self.table.as_mut().unwrap();
+            self.queue.write_buffer(&t.0, 0, bytemuck::cast_slice(table));
+            t.1 = table.to_vec();
         }
     }
 
-    /// Largest chunk (in candidates, from `start`) whose buffers fit one binding.
-    fn chunk_end(&self, c: &Candidates, start: usize, mi: u64) -> usize {
+    /// Largest chunk (in candidates, from `start`, at most `max_n`) whose
+    /// buffers fit one binding.
+    fn chunk_end(&self, c: &Candidates, start: usize, mi: u64, max_n: usize) -> usize {
         let mut end = start;
         let mut pieces = 0u64;
         let lim = self.max_binding;
-        while end < c.len() {
+        while end < c.len() && end - start < max_n {
             let np = c.headers[end].n_pieces as u64;
             let n = (end - start + 1) as u64;
             if (pieces + np) * bytes::PIECE > lim || n * bytes::LOOP > lim || n * mi * bytes::INTERVAL > lim || n > 4_000_000 {
@@ -283,6 +346,17 @@ impl Gpu {
         end.max(start + 1)
     }
 
+    /// Candidates per chunk for a batch of `n`: one chunk up to `chunk`, else
+    /// equal chunks of at most `chunk`.
+    pub fn chunk_len(&self, n: usize) -> usize {
+        let chunk = self.chunk.max(1);
+        if n <= chunk {
+            n.max(1)
+        } else {
+            n.div_ceil(n.div_ceil(chunk))
+        }
+    }
+
     /// Evaluate a batch. Any device failure comes back as `Error::Device`;
     /// the caller decides to fall back.
     pub fn run(&mut self, m: &BatchMachine, c: &Candidates) -> Result<BatchOut> {
@@ -291,31 +365,102 @@ impl Gpu {
 
     /// Evaluate a batch whose candidates name their machine in `ms`
     /// (`Header::machine`): one `Params` per machine, their tables end to end.
+    /// A batch above `chunk` candidates runs as double-buffered chunks.
     pub fn run_on(&mut self, ms: &[&BatchMachine], c: &Candidates) -> Result<BatchOut> {
-        if self.lost.load(Ordering::SeqCst) {
-            return Err(Error::Device("the GPU device was lost".into()));
-        }
         let mi = c.max_intervals().max(1);
-        let mut out = Vec::with_capacity(c.len());
-        let mut intervals = Vec::with_capacity(c.len() * mi);
+        let mut whole = Some(Whole(c, mi));
+        let mut res = None;
+        self.run_stream(ms, || whole.take(), |_, o| res = Some(o))?;
+        Ok(res.unwrap_or(BatchOut { out: vec![], intervals: vec![], max_intervals: mi }))
+    }
+
+    /// Evaluate the chunks `next` yields, in order, handing each with its
+    /// results to `done`. Two buffer sets take turns: chunk k+1 is built (by
+    /// `next`) and uploaded while the GPU runs chunk k, and chunk k's results
+    /// are read back and handed on while the GPU runs chunk k+1. A source
+    /// chunk above `chunk` candidates or one binding is split further.
+    /// A candidate's bits do not depend on its chunk (tested).
+    pub fn run_stream<S: ChunkSource>(&mut self, ms: &[&BatchMachine], mut next: impl FnMut() -> Option<S>, mut done: impl FnMut(S, BatchOut)) -> Result<()> {
+        self.check_lost()?;
         let mut params = Vec::with_capacity(ms.len());
         let mut table: Vec<[f32; 4]> = vec![];
         for m in ms {
             params.push(Params { tab_base: (table.len() / 3) as u32, ..m.params });
             table.extend_from_slice(&m.table);
         }
-        let mut start = 0;
-        while start < c.len() {
-            let end = self.chunk_end(c, start, mi as u64);
-            let (o, iv) = self.run_chunk(&params, &table, c, start, end, mi)?;
-            out.extend_from_slice(&o);
-            intervals.extend_from_slice(&iv);
-            start = end;
+        let mut jobs: std::collections::VecDeque<Job<S>> = Default::default();
+        // Sequence number of `jobs.front()`.
+        let mut first = 0usize;
+        let mut pending: Option<(usize, Inflight)> = None;
+        let mut turn = 0usize;
+        loop {
+            let at = match jobs.iter().position(|j| j.submitted < j.ranges.len()) {
+                Some(at) => at,
+                None => match next() {
+                    Some(src) => {
+                        let c = src.candidates();
+                        let (mi, max_n) = (src.max_intervals() as u64, self.chunk_len(c.len()));
+                        let mut ranges = vec![];
+                        let mut start = 0;
+                        while start < c.len() {
+                            let end = self.chunk_end(c, start, mi, max_n);
+                            ranges.push((start, end));
+                            start = end;
+                        }
+                        jobs.push_back(Job { src, ranges, submitted: 0, collected: 0, out: vec![], intervals: vec![] });
+                        Self::hand_on(&mut jobs, &mut first, &mut done);
+                        continue;
+                    }
+                    None => break,
+                },
+            };
+            let j = &mut jobs[at];
+            let (start, end) = j.ranges[j.submitted];
+            j.submitted += 1;
+            let f = self.submit(turn % 2, &params, &table, j.src.candidates(), start, end, j.src.max_intervals())?;
+            turn += 1;
+            if let Some((seq, prev)) = pending.replace((first + at, f)) {
+                self.collect_into(&mut jobs[seq - first], prev)?;
+                Self::hand_on(&mut jobs, &mut first, &mut done);
+            }
         }
-        Ok(BatchOut { out, intervals, max_intervals: mi })
+        if let Some((seq, prev)) = pending {
+            self.collect_into(&mut jobs[seq - first], prev)?;
+            Self::hand_on(&mut jobs, &mut first, &mut done);
+        }
+        debug_assert!(jobs.is_empty());
+        Ok(())
     }
 
-    fn run_chunk(&mut self, machines: &[Params], table: &[[f32; 4]], c: &Candidates, start: usize, end: usize, mi: usize) -> Result<(Vec<Out>, Vec<[f32; 2]>)> {
+    /// Hand on the finished jobs at the front, in order.
+    fn hand_on<S: ChunkSource>(jobs: &mut std::collections::VecDeque<Job<S>>, first: &mut usize, done: &mut impl FnMut(S, BatchOut)) {
+        while jobs.front().is_some_and(|j| j.collected == j.ranges.len()) {
+            let j = jobs.pop_front().unwrap();
+            *first += 1;
+            let mi = j.src.max_intervals();
+            done(j.src, BatchOut { out: j.out, intervals: j.intervals, max_intervals: mi });
+        }
+    }
+
+    fn collect_into<S>(&self, j: &mut Job<S>, f: Inflight) -> Result<()> {
+        let (o, iv) = self.collect(f)?;
+        j.out.extend_from_slice(&o);
+        j.intervals.extend_from_slice(&iv);
+        j.collected += 1;
+        Ok(())
+    }
+
+    fn check_lost(&self) -> Result<()> {
+        if self.lost.load(Ordering::SeqCst) {
+            return Err(Error::Device("the GPU device was lost".into()));
+        }
+        Ok(())
+    }
+
+    /// Upload candidates `start..end` of `c` into buffer set `slot` and
+    /// submit their dispatches and readback copies; returns without waiting.
+    #[allow(clippy::too_many_arguments)]
+    fn submit(&mut self, slot: usize, machines: &[Params], table: &[[f32; 4]], c: &Candidates, start: usize, end: usize, mi: usize) -> Result<Inflight> {
         let n = end - start;
         let p0 = c.headers[start].first_piece as usize;
         let p1 = c.headers[end - 1].first_piece as usize + c.headers[end - 1].n_pieces as usize;
@@ -324,8 +469,9 @@ impl Gpu {
         let params: Vec<Params> = machines.iter().map(|p| Params { n_candidates: n as u32, max_intervals: mi as u32, ..*p }).collect();
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        self.ensure(table, params.len(), n as u64, (p1 - p0) as u64, (n * mi) as u64);
-        let b = self.bufs.as_ref().unwrap();
+        self.ensure(slot, table, params.len(), n as u64, (p1 - p0) as u64, (n * mi) as u64);
+        let b = self.bufs[slot].as_ref().unwrap();
+        let tb = &self.table.as_ref().unwrap().0;
         let q = &self.queue;
         q.write_buffer(&b.params, 0, bytemuck::cast_slice(&params));
         q.write_buffer(&b.headers, 0, bytemuck::cast_slice(&headers));
@@ -335,7 +481,7 @@ impl Gpu {
             layout: &self.pipeline.get_bind_group_layout(0),
             entries: &[
                 wgpu::BindGroupEntry { binding: binding::PARAMS, resource: b.params.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: binding::TABLE, resource: b.table.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: binding::TABLE, resource: tb.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: binding::HEADERS, resource: b.headers.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: binding::PIECES, resource: b.pieces.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: binding::OUTS, resource: b.outs.as_entire_binding() },
@@ -365,7 +511,7 @@ impl Gpu {
         let iv_bytes = (n * mi) as u64 * bytes::INTERVAL;
         enc.copy_buffer_to_buffer(&b.outs, 0, &b.read_outs, 0, out_bytes);
         enc.copy_buffer_to_buffer(&b.ivs, 0, &b.read_ivs, 0, iv_bytes);
-        q.submit([enc.finish()]);
+        let index = q.submit([enc.finish()]);
         if let Some(e) = pollster::block_on(val.pop()) {
             drop(oom);
             return Err(device_err("validation", e));
@@ -373,11 +519,30 @@ impl Gpu {
         if let Some(e) = pollster::block_on(oom.pop()) {
             return Err(device_err("out of memory", e));
         }
-        let o = self.read_prefix::<Out>(&b.read_outs, out_bytes)?;
-        let iv = self.read_prefix::<[f32; 2]>(&b.read_ivs, iv_bytes)?;
-        if self.lost.load(Ordering::SeqCst) {
-            return Err(Error::Device("the GPU device was lost".into()));
+        Ok(Inflight { slot, index, out_bytes, iv_bytes })
+    }
+
+    /// Wait for a submitted chunk (only that one: a later submission keeps
+    /// running) and read its results back.
+    fn collect(&self, f: Inflight) -> Result<(Vec<Out>, Vec<[f32; 2]>)> {
+        let b = self.bufs[f.slot].as_ref().unwrap();
+        let (so, si) = (b.read_outs.slice(..f.out_bytes), b.read_ivs.slice(..f.iv_bytes));
+        let (tx, rx) = std::sync::mpsc::channel();
+        for s in [&so, &si] {
+            let tx = tx.clone();
+            s.map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
         }
+        self.device.poll(wgpu::PollType::Wait { submission_index: Some(f.index), timeout: None }).map_err(|e| device_err("poll", e))?;
+        for _ in 0..2 {
+            rx.recv().map_err(|e| device_err("map", e))?.map_err(|e| device_err("map", e))?;
+        }
+        let o: Vec<Out> = bytemuck::cast_slice(&so.get_mapped_range().map_err(|e| device_err("map range", e))?).to_vec();
+        let iv: Vec<[f32; 2]> = bytemuck::cast_slice(&si.get_mapped_range().map_err(|e| device_err("map range", e))?).to_vec();
+        b.read_outs.unmap();
+        b.read_ivs.unmap();
+        self.check_lost()?;
         Ok((o, iv))
     }
 
@@ -393,6 +558,11 @@ impl Gpu {
         b.unmap();
         Ok(v)
     }
+}
+
+/// `ECOCAM_GPU_CHUNK` if set to a positive number, else `DEFAULT_CHUNK`.
+fn default_chunk() -> usize {
+    std::env::var("ECOCAM_GPU_CHUNK").ok().and_then(|v| v.trim().parse().ok()).filter(|&n: &usize| n > 0).unwrap_or(DEFAULT_CHUNK)
 }
 
 fn storage_buffer(d: &wgpu::Device, label: &str, size: u64) -> wgpu::Buffer {

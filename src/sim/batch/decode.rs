@@ -50,11 +50,17 @@ impl BatchOut {
 
     /// One candidate's result in SI f64, or its divergence as an error.
     pub fn result(&self, i: usize, cands: &Candidates) -> Result<SimResult> {
+        self.result_as(i, cands, i)
+    }
+
+    /// The same, the error naming the candidate `shown` (its place in the
+    /// whole batch when this is one chunk of it).
+    pub fn result_as(&self, i: usize, cands: &Candidates, shown: usize) -> Result<SimResult> {
         let o = &self.out[i];
         let h = &cands.headers[i];
         if o.status != STATUS_OK {
             let what = if o.status == STATUS_NONFINITE { "a state became non-finite" } else { "current beyond 10x the limit" };
-            return Err(Error::Diverged(format!("candidate {i}: {what} at tick {} (t = {:.6} s)", o.tick, o.tick as f64 * h.period as f64 / h.n_ticks as f64)));
+            return Err(Error::Diverged(format!("candidate {shown}: {what} at tick {} (t = {:.6} s)", o.tick, o.tick as f64 * h.period as f64 / h.n_ticks as f64)));
         }
         let ledger = Ledger {
             copper_j: o.copper as f64,
