@@ -15,11 +15,12 @@ pub const UNCHAINABLE: [&str; 2] = ["spline", "intervals"];
 /// chained-map table for the measurements behind it.
 pub const CHAIN_BUDGET: usize = 0;
 
-/// Default SQP iterations of a chain step: 30. Measured on map.toml (README's
-/// chained-map table): 25 left one cell 2.4 % above its cold run, 40 one
-/// 24.6 % above the full budget; 30 kept every cell within 0.38 % of cold
-/// and 1 % of full budget, chain heads aside.
-pub const CHAIN_ITERATIONS: usize = 30;
+/// Default SQP iterations of a chain step: at most 100. A chained point
+/// stops on the SQP's own tests after 30-50 iterations (measured on map.toml,
+/// README's chained-map table); a cap of 30 stopped most of them short (8 cells
+/// 0.10-0.38 % above their cold run), 40 too (one cell then ended infeasible
+/// and its chain took a worse branch). 100 costs 9 % more evaluations than 30.
+pub const CHAIN_ITERATIONS: usize = 100;
 
 /// Default further SQP iterations of a chain step whose seed still violates a
 /// limit: 25 (`SqpSettings::infeasible_iter`).
