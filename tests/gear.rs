@@ -229,19 +229,25 @@ fn f32_batch_agrees_with_the_f64_reference_behind_a_gearbox() {
     }
 }
 
+/// 96 random laws on the three machines of `machines()`, interleaved.
+fn mixed_batch(ms: &[Machine]) -> (Vec<BatchMachine>, Vec<MotionLaw>, Candidates) {
+    let bms: Vec<BatchMachine> = ms.iter().map(BatchMachine::new).collect();
+    let laws = random_laws(96, 21);
+    let mut c = Candidates::default();
+    for (k, l) in laws.iter().enumerate() {
+        c.push_on(l, ms[(k * 7) % 3].drive.t_i, ((k * 7) % 3) as u32).unwrap();
+    }
+    (bms, laws, c)
+}
+
 /// GPU and CPU give the same bits on a batch of mixed, geared machines.
 /// Skips without an adapter unless ECOCAM_REQUIRE_GPU=1 (CI, llvmpipe).
 #[test]
 fn gpu_and_cpu_agree_bit_for_bit_on_mixed_geared_machines() {
     let Some(mut gpu) = common::gpu_or_skip() else { return };
     let ms = machines();
-    let bms: Vec<BatchMachine> = ms.iter().map(BatchMachine::new).collect();
+    let (bms, _, c) = mixed_batch(&ms);
     let refs: Vec<&BatchMachine> = bms.iter().collect();
-    let laws = random_laws(96, 21);
-    let mut c = Candidates::default();
-    for (k, l) in laws.iter().enumerate() {
-        c.push_on(l, ms[(k * 7) % 3].drive.t_i, ((k * 7) % 3) as u32).unwrap();
-    }
     let g = gpu.run_on(&refs, &c).unwrap();
     let cpu = run_cpu_on(&refs, &c, gpu.arith);
     assert_eq!(g.mismatches(&cpu), (0, None));
@@ -312,13 +318,8 @@ fn gpu_chunks_in_flight_two_at_a_time_give_the_bits_of_one_call() {
     use ecocam::sim::{Backend, Evaluator};
     let Some(mut gpu) = common::gpu_or_skip() else { return };
     let ms = machines();
-    let bms: Vec<BatchMachine> = ms.iter().map(BatchMachine::new).collect();
+    let (bms, laws, c) = mixed_batch(&ms);
     let refs: Vec<&BatchMachine> = bms.iter().collect();
-    let laws = random_laws(96, 21);
-    let mut c = Candidates::default();
-    for (k, l) in laws.iter().enumerate() {
-        c.push_on(l, ms[(k * 7) % 3].drive.t_i, ((k * 7) % 3) as u32).unwrap();
-    }
     assert_eq!(gpu.chunk_len(96), 96, "the default keeps an optimisation's batch in one chunk");
     let one = gpu.run_on(&refs, &c).unwrap();
     gpu.chunk = 7;
