@@ -142,6 +142,8 @@ struct Seed {
     d: DVector<f64>,
     g: DVector<f64>,
     jac: DMatrix<f64>,
+    /// `g` and `jac` are those at the current x (a rejected step left x there).
+    current: bool,
 }
 
 /// Constraint violation of the nonlinear constraints.
@@ -231,6 +233,7 @@ impl Sqp<'_> {
                     d: DVector::zeros(n),
                     g: DVector::zeros(n),
                     jac: DMatrix::zeros(m, n),
+                    current: false,
                 }
             })
             .collect()
@@ -240,6 +243,16 @@ impl Sqp<'_> {
     /// BFGS update.
     fn gradients(&self, seeds: &mut [Seed], active: &[usize]) {
         let (n, m, h) = (self.n, self.m, self.s.fd_step);
+        // After a rejected step x has not moved: the differences there would
+        // come out the same bits (a candidate does not depend on its batch), so
+        // they are reused; the BFGS model restarts as it always did there.
+        let (again, active): (Vec<usize>, Vec<usize>) = active.iter().partition(|&&i| seeds[i].current);
+        for i in again {
+            let s = &mut seeds[i];
+            let (g, jac) = (s.g.clone(), s.jac.clone());
+            bfgs_update(s, &g, &jac);
+        }
+        let active = &active[..];
         let mut pts = Vec::with_capacity(active.len() * 2 * n);
         for &si in active {
             for j in 0..n {
@@ -273,6 +286,7 @@ impl Sqp<'_> {
             bfgs_update(s, &g, &jac);
             s.g = g;
             s.jac = jac;
+            s.current = true;
         }
     }
 
@@ -376,6 +390,7 @@ impl Sqp<'_> {
                     }
                     s.x = x;
                     s.ev = e;
+                    s.current = false;
                 }
                 None => {
                     s.trust *= 0.25;
