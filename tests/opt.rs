@@ -142,3 +142,40 @@ fn cmaes_is_deterministic_and_respects_bounds() {
     assert_eq!(xa, xb);
     assert!(xa.iter().all(|x| x.iter().all(|v| (-0.1..=0.2).contains(v))));
 }
+
+/// Rosenbrock in 3-D, recording every point each batch call holds.
+struct Recorded {
+    calls: std::sync::Mutex<Vec<Vec<DVector<f64>>>>,
+}
+
+impl Problem for Recorded {
+    fn dim(&self) -> usize {
+        3
+    }
+    fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, String>> {
+        self.calls.lock().unwrap().push(xs.to_vec());
+        xs.iter().map(|x| Ok(Eval { f: (0..2).map(|i| 100.0 * (x[i + 1] - x[i] * x[i]).powi(2) + (1.0 - x[i]).powi(2)).sum(), c: vec![] })).collect()
+    }
+}
+
+/// A rejected step leaves x where it was: the next iteration reuses its
+/// differences instead of evaluating them again, so no point is ever
+/// evaluated twice, and the SQP still converges.
+#[test]
+fn a_rejected_step_costs_no_second_differences() {
+    let p = Recorded { calls: Default::default() };
+    // A first trust region far too wide for Rosenbrock: early steps are rejected.
+    let s = SqpSettings { trust0: 1000.0, ..smooth() };
+    let r = &sqp(&p, &[vec![-1.2, 1.0, 0.5]], &s)[0];
+    assert!(r.converged(), "{r:?}");
+    assert!(r.x.iter().all(|v| (v - 1.0).abs() < 1e-5), "{:?}", r.x);
+    let calls = p.calls.lock().unwrap();
+    let mut seen = std::collections::HashSet::new();
+    let evaluated: usize = calls.iter().map(Vec::len).sum();
+    for x in calls.iter().flatten() {
+        assert!(seen.insert(x.iter().map(|v| v.to_bits()).collect::<Vec<u64>>()), "{x:?} evaluated twice");
+    }
+    assert_eq!(r.evaluations, evaluated, "the count reported is the count evaluated");
+    let fd_batches = calls.iter().filter(|c| c.len() == 6).count();
+    assert!(r.iterations > fd_batches, "no step was rejected ({} iterations, {fd_batches} difference batches): the test proves nothing", r.iterations);
+}
