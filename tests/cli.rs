@@ -55,6 +55,30 @@ fn doctor_json_reports_backends() {
     assert!(v["backends"]["reference"]["max_rel_diff_vs_reference"].is_null());
 }
 
+/// `ECOCAM_GPU_CHUNK` splits doctor's batch into double-buffered chunks with
+/// the bits of one call; a value that is not a positive number is said and
+/// the default kept. Skips without an adapter unless ECOCAM_REQUIRE_GPU=1.
+#[test]
+fn doctor_checks_the_chunked_gpu_path_and_names_a_bad_chunk_setting() {
+    let doctor = |chunk: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_GPU_CHUNK", chunk).args(["doctor", "--candidates", "24", "--json"]).output().unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        (o.status.code().unwrap(), v, String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let (code, v, err) = doctor("10");
+    if v["gpu"].is_null() {
+        assert!(std::env::var("ECOCAM_REQUIRE_GPU").map_or(true, |v| v != "1"), "ECOCAM_REQUIRE_GPU=1 but no GPU: {err}");
+        return;
+    }
+    assert_eq!(code, 0, "{err}");
+    assert_eq!((v["gpu"]["chunk"].as_u64(), v["gpu"]["chunks"].as_u64()), (Some(10), Some(3)));
+    assert_eq!(v["bit_mismatches"], 0, "chunked GPU and CPU differ: {}", v["first_mismatch"]);
+    let (code, v, err) = doctor("lots");
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("ECOCAM_GPU_CHUNK = \"lots\" is not a positive whole number of candidates; using 262144"), "{err}");
+    assert_eq!((v["gpu"]["chunk"].as_u64(), v["gpu"]["chunks"].as_u64()), (Some(262_144), Some(1)));
+}
+
 #[test]
 fn optimize_rejects_bad_flags() {
     for (args, needle) in [

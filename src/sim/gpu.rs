@@ -560,9 +560,17 @@ impl Gpu {
     }
 }
 
-/// `ECOCAM_GPU_CHUNK` if set to a positive number, else `DEFAULT_CHUNK`.
+/// `ECOCAM_GPU_CHUNK` if set to a positive number, else `DEFAULT_CHUNK`
+/// (said on stderr when the variable is set to something else).
 fn default_chunk() -> usize {
-    std::env::var("ECOCAM_GPU_CHUNK").ok().and_then(|v| v.trim().parse().ok()).filter(|&n: &usize| n > 0).unwrap_or(DEFAULT_CHUNK)
+    let Ok(v) = std::env::var("ECOCAM_GPU_CHUNK") else { return DEFAULT_CHUNK };
+    match v.trim().parse::<usize>() {
+        Ok(n) if n > 0 => n,
+        _ => {
+            eprintln!("ecocam: ECOCAM_GPU_CHUNK = {v:?} is not a positive whole number of candidates; using {DEFAULT_CHUNK}");
+            DEFAULT_CHUNK
+        }
+    }
 }
 
 fn storage_buffer(d: &wgpu::Device, label: &str, size: u64) -> wgpu::Buffer {
