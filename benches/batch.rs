@@ -35,6 +35,11 @@ fn backends(cr: &mut Criterion) {
     for w in ecocam::sim::lanes::WIDTHS {
         g.bench_function(format!("cpu_batch_lanes_{w} [{}]", lane_path(w)), |b| b.iter(|| run_cpu_width(&[&bm], &c, ArithMode::default(), w).out[0].energy));
     }
+    // One SQP iteration of one seed on a cubic n = 12 law: 36 central
+    // differences then 4 line-search trials (two narrow tail chunks).
+    let (c36, c4) = (candidates(&m, 36), candidates(&m, 4));
+    g.throughput(Throughput::Elements(40));
+    g.bench_function("cpu_sqp_iteration_36_plus_4", |b| b.iter(|| run_cpu(&bm, &c36, ArithMode::default()).out[0].energy + run_cpu(&bm, &c4, ArithMode::default()).out[0].energy));
     match Gpu::new() {
         Ok(mut gpu) => {
             let n = if gpu.info.device_type == "Cpu" { 256 } else { 65536 };

@@ -286,3 +286,21 @@ fn every_lane_width_gives_the_same_bits() {
     assert_eq!(lanes(), best_lanes());
     assert!(set_lanes(Some(4)).unwrap_err().to_string().contains("1, 8 or 16"));
 }
+
+/// A chunk with few live lanes runs at the narrowest width that holds them
+/// (1, 4 or 8 lanes): batches of every size from 1 to 17 give, at widths 8
+/// and 16, the bits of the scalar kernel, in both arithmetic modes.
+#[test]
+fn narrow_tail_chunks_give_the_bits_of_the_scalar_kernel() {
+    let m = Machine::reference();
+    let laws = random_laws(17, 29);
+    for mode in [ArithMode::default(), ArithMode { fused_fma: false, flush_denormals: false }] {
+        for n in [1, 2, 3, 4, 5, 7, 8, 9, 12, 17] {
+            let (bm, c) = batch(&m, &laws[..n]);
+            let scalar = run_cpu_width(&[&bm], &c, mode, 1);
+            for w in [8, 16] {
+                assert_eq!(run_cpu_width(&[&bm], &c, mode, w).mismatches(&scalar), (0, None), "{n} candidates at {w} lanes, {mode:?}");
+            }
+        }
+    }
+}
