@@ -51,19 +51,26 @@ fn batch_in_order(m: &Machine, laws: &[MotionLaw], run: impl FnOnce(&Candidates)
 
 /// The same for laws each on one of several machines (`(machine, law)`).
 fn batch_in_order_on(ms: &[&Machine], laws: &[(usize, &MotionLaw)], run: impl FnOnce(&Candidates) -> BatchOut) -> Vec<Result<SimResult>> {
-    let mut c = Candidates::default();
-    let built: Vec<Result<()>> = laws.iter().map(|&(k, l)| super::check_resolution(ms[k], l).and_then(|_| c.push_on(l, ms[k].drive.t_i, k as u32))).collect();
+    let Built { c, built } = Built::new(ms, laws);
     in_order(built, |ok| {
         let out = run(&c);
         (0..ok.len()).map(|k| out.result(k, &c)).collect()
     })
 }
 
-/// A chunk of laws built for the GPU: its candidates and, per law, whether
+/// Laws built for the batch kernels: their candidates and, per law, whether
 /// it was built (a law the kernels cannot take keeps its error here).
 struct Built {
     c: Candidates,
     built: Vec<Result<()>>,
+}
+
+impl Built {
+    fn new(ms: &[&Machine], laws: &[(usize, &MotionLaw)]) -> Built {
+        let mut c = Candidates::default();
+        let built = laws.iter().map(|&(k, l)| super::check_resolution(ms[k], l).and_then(|_| c.push_on(l, ms[k].drive.t_i, k as u32))).collect();
+        Built { c, built }
+    }
 }
 
 impl ChunkSource for Built {
@@ -82,13 +89,7 @@ fn gpu_in_order_on(g: &mut Gpu, ms: &[&Machine], bms: &[&BatchMachine], laws: &[
     let mut before = 0;
     g.run_stream(
         bms,
-        || {
-            rest.next().map(|chunk| {
-                let mut c = Candidates::default();
-                let built = chunk.iter().map(|&(k, l)| super::check_resolution(ms[k], l).and_then(|_| c.push_on(l, ms[k].drive.t_i, k as u32))).collect();
-                Built { c, built }
-            })
-        },
+        || rest.next().map(|chunk| Built::new(ms, chunk)),
         |b, out| {
             let n = b.c.len();
             res.extend(in_order(b.built, |ok| (0..ok.len()).map(|k| out.result_as(k, &b.c, before + k)).collect()));
@@ -146,23 +147,6 @@ impl Evaluator {
     /// The GPU adapter's name, when one runs.
     pub fn gpu_name(&self) -> Option<&str> {
         self.gpu.as_ref().map(|g| g.info.name.as_str())
-    }
-
-    /// Run a prepared batch on the batch backends, falling back to the CPU (in
-    /// the GPU's arithmetic) if the GPU fails; the notice says so once.
-    pub fn run_batch(&mut self, bm: &BatchMachine, c: &Candidates) -> BatchOut {
-        self.run_batch_on(&[bm], c)
-    }
-
-    /// `run_batch` for candidates on several machines (`Header::machine`).
-    pub fn run_batch_on(&mut self, bms: &[&BatchMachine], c: &Candidates) -> BatchOut {
-        if let Some(g) = self.gpu.as_mut() {
-            match g.run_on(bms, c) {
-                Ok(o) => return o,
-                Err(e) => self.gpu_failed(e),
-            }
-        }
-        run_cpu_on(bms, c, self.cpu_mode)
     }
 
     /// The GPU failed: say so once and continue on the CPU in its arithmetic.

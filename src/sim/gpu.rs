@@ -88,32 +88,16 @@ struct Inflight {
     iv_bytes: u64,
 }
 
-/// A source of candidates for `Gpu::run_stream`: the candidates and the
-/// interval slots per candidate their results use.
+/// A source of candidates for `Gpu::run_stream` (a chunk the caller built,
+/// handed back with its results).
 pub trait ChunkSource {
     /// The chunk's candidates (`first_piece` indexes its own `pieces`).
     fn candidates(&self) -> &Candidates;
-    /// Interval slots per candidate in the results.
-    fn max_intervals(&self) -> usize {
-        self.candidates().max_intervals().max(1)
-    }
 }
 
-impl ChunkSource for Candidates {
+impl ChunkSource for &Candidates {
     fn candidates(&self) -> &Candidates {
         self
-    }
-}
-
-/// A prebuilt batch with a fixed interval stride (`run_on`).
-struct Whole<'a>(&'a Candidates, usize);
-
-impl ChunkSource for Whole<'_> {
-    fn candidates(&self) -> &Candidates {
-        self.0
-    }
-    fn max_intervals(&self) -> usize {
-        self.1
     }
 }
 
@@ -121,6 +105,8 @@ impl ChunkSource for Whole<'_> {
 /// results read back so far.
 struct Job<S> {
     src: S,
+    /// Interval slots per candidate in its results.
+    mi: usize,
     ranges: Vec<(usize, usize)>,
     submitted: usize,
     collected: usize,
@@ -367,11 +353,10 @@ impl Gpu {
     /// (`Header::machine`): one `Params` per machine, their tables end to end.
     /// A batch above `chunk` candidates runs as double-buffered chunks.
     pub fn run_on(&mut self, ms: &[&BatchMachine], c: &Candidates) -> Result<BatchOut> {
-        let mi = c.max_intervals().max(1);
-        let mut whole = Some(Whole(c, mi));
+        let mut whole = Some(c);
         let mut res = None;
         self.run_stream(ms, || whole.take(), |_, o| res = Some(o))?;
-        Ok(res.unwrap_or(BatchOut { out: vec![], intervals: vec![], max_intervals: mi }))
+        Ok(res.expect("one source chunk, handed back"))
     }
 
     /// Evaluate the chunks `next` yields, in order, handing each with its
@@ -399,15 +384,15 @@ impl Gpu {
                 None => match next() {
                     Some(src) => {
                         let c = src.candidates();
-                        let (mi, max_n) = (src.max_intervals() as u64, self.chunk_len(c.len()));
+                        let (mi, max_n) = (c.max_intervals().max(1), self.chunk_len(c.len()));
                         let mut ranges = vec![];
                         let mut start = 0;
                         while start < c.len() {
-                            let end = self.chunk_end(c, start, mi, max_n);
+                            let end = self.chunk_end(c, start, mi as u64, max_n);
                             ranges.push((start, end));
                             start = end;
                         }
-                        jobs.push_back(Job { src, ranges, submitted: 0, collected: 0, out: vec![], intervals: vec![] });
+                        jobs.push_back(Job { src, mi, ranges, submitted: 0, collected: 0, out: vec![], intervals: vec![] });
                         Self::hand_on(&mut jobs, &mut first, &mut done);
                         continue;
                     }
@@ -417,7 +402,7 @@ impl Gpu {
             let j = &mut jobs[at];
             let (start, end) = j.ranges[j.submitted];
             j.submitted += 1;
-            let f = self.submit(turn % 2, &params, &table, j.src.candidates(), start, end, j.src.max_intervals())?;
+            let f = self.submit(turn % 2, &params, &table, j.src.candidates(), start, end, j.mi)?;
             turn += 1;
             if let Some((seq, prev)) = pending.replace((first + at, f)) {
                 self.collect_into(&mut jobs[seq - first], prev)?;
@@ -437,8 +422,7 @@ impl Gpu {
         while jobs.front().is_some_and(|j| j.collected == j.ranges.len()) {
             let j = jobs.pop_front().unwrap();
             *first += 1;
-            let mi = j.src.max_intervals();
-            done(j.src, BatchOut { out: j.out, intervals: j.intervals, max_intervals: mi });
+            done(j.src, BatchOut { out: j.out, intervals: j.intervals, max_intervals: j.mi });
         }
     }
 
