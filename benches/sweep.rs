@@ -1,5 +1,6 @@
 //! A small sweep end to end on the CPU fallback (sweeps/tiny.toml: 4 points),
-//! and one row of sweeps/map.toml (900 rpm, 4 strokes) cold and chained;
+//! one row of sweeps/map.toml (900 rpm, 4 strokes) cold and chained, and
+//! four points of its spine (20°, 700-1000 rpm) chained and cold;
 //! the whole map.toml (100 points) is timed in the README.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -28,6 +29,22 @@ fn bench(c: &mut Criterion) {
     for (name, text) in [("map_row_900rpm_4_strokes_chained", row.clone()), ("map_row_900rpm_4_strokes_cold", cold_text)] {
         let sw = Sweep::from_toml(ecocam::config::Source { file: name, text: &text }, Some(&root)).unwrap();
         assert_eq!(sw.chain.is_some(), name.ends_with("chained"));
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let d = tempfile::tempdir().unwrap();
+                let o = RunOptions { out: d.path().to_path_buf(), resume: false, shard: None, quiet: true, backend: Some(Backend::Cpu), group: 16, recompute: false };
+                run(&sw, &o, &mut |_, _, _| {}).unwrap().len()
+            })
+        });
+    }
+    // The map's spine: its 20° column at 700-1000 rpm, chained from 1000 rpm
+    // down against every point cold (the map without a spine).
+    let column = map.replace("rpm = { from = 100.0, to = 1000.0, steps = 10 }", "rpm = [700.0, 800.0, 900.0, 1000.0]").replace("stroke_deg = { from = 20.0, to = 160.0, steps = 10 }", "stroke_deg = [20.0]");
+    assert!(column.contains("\nspine = \"rpm\"") && column.contains("stroke_deg = [20.0]"), "map.toml changed: update this benchmark");
+    let heads_cold: String = column.lines().filter(|l| !l.starts_with("spine")).map(|l| format!("{l}\n")).collect();
+    for (name, text) in [("map_column_20deg_4_speeds_spine", column), ("map_column_20deg_4_speeds_cold", heads_cold)] {
+        let sw = Sweep::from_toml(ecocam::config::Source { file: name, text: &text }, Some(&root)).unwrap();
+        assert_eq!(sw.chain.as_ref().unwrap().spine.is_some(), name.ends_with("spine"));
         g.bench_function(name, |b| {
             b.iter(|| {
                 let d = tempfile::tempdir().unwrap();

@@ -88,11 +88,50 @@ fn chained_bits_survive_threads_resume_and_shards() {
 }
 
 #[test]
+fn a_spine_chains_the_first_points_and_shards_still_merge_into_the_whole() {
+    let d = tempfile::tempdir().unwrap();
+    let f = chained(d.path(), &format!("{CHAIN}\nspine = \"rpm\"\nspine_from = \"last\""));
+    let whole = d.path().join("whole");
+    ok(&sweep(&f, &whole, &[]));
+    let r = rows(&whole);
+    // 600 rpm / 60° (point 3) alone starts cold; 300 rpm / 60° starts from it.
+    assert!(r[3].get("chained_from").is_none(), "{}", r[3]);
+    assert_eq!(r[0]["chained_from"].as_u64(), Some(3), "{}", r[0]);
+    assert!(r[0]["evaluations"].as_u64().unwrap() * 2 < r[3]["evaluations"].as_u64().unwrap(), "{} vs {}", r[0], r[3]);
+    for i in [1, 2, 4, 5] {
+        assert_eq!(r[i]["chained_from"].as_u64(), Some(i as u64 - 1));
+    }
+    // The spine's start is 600 rpm's optimum: z is stroke- and timing-relative,
+    // so at 300 rpm (a quarter of the kinetic energy) it starts near its optimum.
+    let (e300, e600) = (r[0]["energy_j"].as_f64().unwrap(), r[3]["energy_j"].as_f64().unwrap());
+    assert!(e300 < e600, "{e300} J at 300 rpm, {e600} J at 600");
+    // Shard 1/2 owns the 300 rpm chain: it computes 600 rpm / 60° in memory
+    // (no file) and gets the same bits as the whole run.
+    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    ok(&sweep(&f, &a, &["--shard", "1/2"]));
+    ok(&sweep(&f, &b, &["--shard", "2/2"]));
+    assert!(!a.join("points/000003.json").exists() && !a.join("laws/000003-cubic.toml").exists());
+    assert_eq!(rows(&a), r[..3].to_vec());
+    assert_eq!(rows(&b), r[3..].to_vec());
+    let merged = d.path().join("merged");
+    ok(&ecocam().args(["merge", "--sweep"]).arg(&f).arg(&a).arg(&b).arg("--out").arg(&merged).output().unwrap());
+    assert_eq!(rows(&merged), r);
+    // One thread, one chain at a time; and a lost spine point redone on resume.
+    let one = d.path().join("one");
+    ok(&ecocam().env("RAYON_NUM_THREADS", "1").arg("sweep").arg(&f).arg("--out").arg(&one).args(["--quiet", "--group", "1"]).output().unwrap());
+    assert_eq!(rows(&one), r);
+    std::fs::remove_file(one.join("points/000003.json")).unwrap();
+    std::fs::remove_file(one.join("points/000000.json")).unwrap();
+    ok(&sweep(&f, &one, &["--resume"]));
+    assert_eq!(rows(&one), r);
+}
+
+#[test]
 fn a_chained_folder_is_not_resumed_by_another_chain_or_a_cold_sweep() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("o");
     ok(&sweep(&chained(d.path(), CHAIN), &out, &[]));
-    for other in ["", "[chain]\niterations = 7\ninfeasible_iterations = 4", "[chain]\naxis = \"rpm\"\niterations = 6\ninfeasible_iterations = 4"] {
+    for other in ["", "[chain]\niterations = 7\ninfeasible_iterations = 4", "[chain]\naxis = \"rpm\"\niterations = 6\ninfeasible_iterations = 4", &format!("{CHAIN}\nspine = \"rpm\""), &format!("{CHAIN}\nrefine_345 = true"), &format!("{CHAIN}\nbroken_start_budget = 100")] {
         let o = sweep(&chained(d.path(), other), &out, &["--resume"]);
         let e = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{other}: {e}");
@@ -141,6 +180,11 @@ fn bad_chain_tables_are_clear_errors() {
         ("[chain]\nbudget = -1", "chain.budget: value -1 must be >= 0"),
         ("[chain]\niterations = 0", "chain.iterations: value 0 must be >= 1"),
         ("[chain]\nlength = 3", "unknown field `length`"),
+        ("[chain]\nspine = \"stroke_deg\"", "chain.spine: `stroke_deg` is the chain's own axis"),
+        ("[chain]\nspine = \"spline\"", "chain.spine: `spline` cannot carry a spine (axes it can run along: rpm)"),
+        ("[chain]\nspine = \"rpm\"\nspine_from = \"top\"", "chain.spine_from: `top`: must be \"first\" or \"last\""),
+        ("[chain]\nspine_from = \"last\"", "chain.spine_from: needs a spine"),
+        ("[chain]\nbroken_start_budget = -5", "chain.broken_start_budget: value -5 must be >= 0"),
     ];
     for (i, (chain, needle)) in cases.iter().enumerate() {
         let dir = d.path().join(format!("c{i}"));
@@ -160,7 +204,7 @@ fn bad_chain_tables_are_clear_errors() {
 
 #[test]
 fn the_default_chain_axis_is_the_last_and_the_shipped_map_chains_its_strokes() {
-    use ecocam::sweep::chain::{chains, ChainSpec};
+    use ecocam::sweep::chain::{chains, spines, ChainSpec, Spine};
     use ecocam::sweep::Sweep;
     let d = tempfile::tempdir().unwrap();
     let sw = Sweep::from_file(&chained(d.path(), "[chain]")).unwrap();
@@ -172,9 +216,14 @@ fn the_default_chain_axis_is_the_last_and_the_shipped_map_chains_its_strokes() {
     assert_eq!(sw.chain.as_ref().unwrap().axis, "rpm");
     assert_eq!(chains(&sw, &sw.points()), vec![vec![0, 2, 4], vec![1, 3, 5]]);
     let map = Sweep::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/map.toml")).unwrap();
-    assert_eq!(map.chain, Some(ChainSpec { axis: "stroke_deg".into(), budget: 0, iterations: 100, infeasible_iterations: 25, seeds: 1 }));
+    assert_eq!(map.chain, Some(ChainSpec { axis: "stroke_deg".into(), budget: 0, iterations: 100, infeasible_iterations: 25, seeds: 1, spine: Some(Spine { axis: "rpm".into(), from_last: true }), refine_345: true, broken_start_budget: Some(3000) }));
     let points = map.points();
     let ch = chains(&map, &points);
+    // One spine: the 20° points from 1000 rpm down.
+    let sp = spines(&map, &points, &ch);
+    assert_eq!(sp.len(), 1);
+    assert_eq!(sp[0].iter().map(|&i| points[i].rpm).collect::<Vec<_>>(), (1..=10).rev().map(|k| 100.0 * k as f64).collect::<Vec<_>>());
+    assert!(sp[0].iter().all(|&i| points[i].stroke_deg == Some(20.0)));
     assert_eq!(ch.len(), 10);
     for c in &ch {
         assert_eq!(c.len(), 10);

@@ -254,3 +254,53 @@ fn a_start_point_is_refined_never_lost_and_checked() {
     let e = optimize(&Machine::reference(), &Profile::reference(), &bad, &mut |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("auto"), "{e}");
 }
+
+/// `refine_345` adds the 3-4-5 law (z = 0) to a start's SQP seeds: the result
+/// is then the better of a run from the start alone and one from z = 0 alone.
+#[test]
+fn refine_345_brings_back_the_cold_basin_from_a_bad_start() {
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.exec.backend = Backend::Cpu;
+    o.settings.cmaes.budget = 0;
+    o.settings.seeds = 0;
+    o.settings.sqp.max_iter = 4;
+    // A poor start: every via-point 4 % of a stroke late.
+    let bad: Vec<f64> = (0..18).map(|i| if i % 9 < 8 { -0.04 } else { 0.0 }).collect();
+    let from = |z: Vec<f64>, both: bool| {
+        let mut a = o.clone();
+        a.start = Some(z);
+        a.settings.refine_345 = both;
+        run(&a)
+    };
+    let (alone, zero, both) = (from(bad.clone(), false), from(vec![0.0; 18], false), from(bad, true));
+    // The precondition that lets the test fail: z = 0 beats the bad start.
+    assert!(zero.energy_j < 0.99 * alone.energy_j, "from 0: {} J, from the bad start: {} J", zero.energy_j, alone.energy_j);
+    // The same SQP seeds side by side keep their bits: the better one wins.
+    assert_eq!(both.energy_j.to_bits(), zero.energy_j.to_bits(), "{} J vs {} J", both.energy_j, zero.energy_j);
+    assert!(both.evaluations > alone.evaluations);
+}
+
+/// `broken_start_budget` lengthens the population stage only where the start
+/// breaks a limit of the problem (decided on the first generation, which
+/// evaluates the start); a start that meets every limit keeps `budget`.
+#[test]
+fn a_start_that_breaks_a_limit_gets_the_longer_population_stage() {
+    let mut o = OptOptions::new(SplineDegree::Cubic);
+    o.exec.backend = Backend::Cpu;
+    o.settings.cmaes.budget = 0;
+    o.settings.cmaes.broken_start_budget = Some(640);
+    o.settings.seeds = 1;
+    o.settings.sqp.max_iter = 1;
+    o.start = Some(vec![0.0; 18]);
+    let population = |torque_nm: f64| {
+        let mut a = o.clone();
+        a.problem.limits = Some(Limits { torque_nm, ..Limits::of_motor(&Machine::reference().motor) });
+        let r = run(&a);
+        assert_eq!(r.stages[0].name, "cma-es");
+        r.stages[0].evaluations
+    };
+    // The 3-4-5 law (z = 0) peaks at 53.2 N m on the reference case (`ecocam simulate`).
+    assert_eq!(population(118.8), 65, "a start within the limit: one generation of 64 and the start");
+    // Generations of 64 while they fit in 640 evaluations.
+    assert_eq!(population(45.0), 65 + 8 * 64, "a start over a 45 N m limit");
+}

@@ -22,11 +22,17 @@ pub struct CmaesSettings {
     /// measured, a fixed σ₀ ended sweep points on laws costing up to 2× the
     /// 3-4-5 law.
     pub sigma0: Option<f64>,
+    /// Evaluations of the stage when it has a start (`OptOptions::start`) that
+    /// breaks a limit of this problem, decided after the first generation
+    /// (which evaluates the start). Default `None`: `budget`. A neighbour's
+    /// optimum carried past the torque limit is where a short refinement
+    /// fails; measured on map.toml (README's chained-map table).
+    pub broken_start_budget: Option<usize>,
 }
 
 impl Default for CmaesSettings {
     fn default() -> Self {
-        CmaesSettings { population: 64, budget: 20_000, sigma0: None }
+        CmaesSettings { population: 64, budget: 20_000, sigma0: None, broken_start_budget: None }
     }
 }
 

@@ -37,6 +37,12 @@ pub struct OptSettings {
     /// SQP iterations per seed at every level after the first. Default
     /// `REFINE_ITERATIONS`.
     pub refine_iterations: usize,
+    /// With a start (`OptOptions::start` or a coarser optimum), also refine
+    /// from the 3-4-5 law (z = 0), as a cold run does. Default false. Measured
+    /// on map.toml (README's chained-map table): it brings chained points back
+    /// to the cold run's basin where the chain followed a worse branch, for
+    /// about twice the refinement's evaluations.
+    pub refine_345: bool,
 }
 
 /// Default `refine_budget`: 0, the SQP alone from the prolonged optimum (one
@@ -51,7 +57,7 @@ pub const REFINE_ITERATIONS: usize = 200;
 
 impl Default for OptSettings {
     fn default() -> Self {
-        OptSettings { cmaes: CmaesSettings::default(), sqp: SqpSettings::default(), seeds: 3, seed: 1, refine_budget: REFINE_BUDGET, refine_iterations: REFINE_ITERATIONS }
+        OptSettings { cmaes: CmaesSettings::default(), sqp: SqpSettings::default(), seeds: 3, seed: 1, refine_budget: REFINE_BUDGET, refine_iterations: REFINE_ITERATIONS, refine_345: false }
     }
 }
 
@@ -418,7 +424,6 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], progre
     }
     // Population stages, all points per batch call.
     let budget = |j: &Job| j.o.settings.cmaes.budget.max(j.es.lambda);
-    let total_budget: usize = js.iter().map(|(_, j)| budget(j)).sum::<usize>().max(1);
     loop {
         for (_, j) in js.iter_mut() {
             j.active &= j.used + j.es.lambda <= budget(j) && j.es.spread() > 1e-6;
@@ -471,11 +476,18 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], progre
             j.archive.sort_by(|x, y| x.0.cmp(&y.0));
             j.archive.truncate(64 * j.o.settings.seeds.max(1));
             let lam = j.es.lambda;
+            // The start (evaluated last in the first generation) breaks a limit here.
+            if j.es.generation == 0 && j.start.is_some() && keys.last().is_some_and(|k| k.infeasible) {
+                if let Some(b) = j.o.settings.cmaes.broken_start_budget {
+                    j.o.settings.cmaes.budget = b;
+                }
+            }
             j.es.tell(&asks[li][..lam], &keys[..lam]);
             j.used += asks[li].len();
             j.cma_seconds += dt;
         }
         let done: usize = js.iter().map(|(_, j)| j.used).sum();
+        let total_budget: usize = js.iter().map(|(_, j)| budget(j)).sum::<usize>().max(1);
         progress("population (CMA-ES)", done as f64 / total_budget as f64);
     }
     // Refinement and the f64 check: points side by side on rayon (on a GPU
@@ -534,6 +546,10 @@ fn finish(j: Job) -> Result<OptResult> {
     // coarser optimum), side by side.
     if seeds.iter().all(|s| s.iter().zip(&z0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01) {
         seeds.push(z0.clone());
+    }
+    let zero = vec![0.0; n];
+    if start.is_some() && o.settings.refine_345 && seeds.iter().all(|s| s.iter().zip(&zero).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01) {
+        seeds.push(zero);
     }
     let t = Instant::now();
     let before = p.evaluations.load(Ordering::Relaxed);

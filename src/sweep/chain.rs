@@ -4,6 +4,12 @@
 //! design) with a short population stage and a short refinement. A point
 //! depends only on its inputs and its chain's earlier points, so thread count,
 //! grouping, resume and shards (which own whole chains) keep every bit.
+//!
+//! A spine (`[chain] spine = "rpm"`) chains the chains' first points too,
+//! along a second axis: only the spine's first point then runs the full
+//! population stage. A shard computes the spine points its chains need (those
+//! of other shards in memory only, with the same bits), so shards still merge
+//! identical to the whole.
 
 use super::{Point, Sweep};
 
@@ -45,12 +51,43 @@ pub struct ChainSpec {
     pub infeasible_iterations: usize,
     /// Population-stage points handed to SQP beside the start. Default `CHAIN_SEEDS`.
     pub seeds: usize,
+    /// The chains' first points chained along a second axis. Default `None`:
+    /// every chain's first point starts cold.
+    pub spine: Option<Spine>,
+    /// Also refine every chained point from the 3-4-5 law, as a cold run
+    /// does (`OptSettings::refine_345`). Default false.
+    pub refine_345: bool,
+    /// Population-stage evaluations of a chained point whose start breaks a
+    /// limit there (`CmaesSettings::broken_start_budget`). Default `None`: `budget`.
+    pub broken_start_budget: Option<usize>,
+}
+
+/// The axis along which the chains' first points chain, and from which end.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Spine {
+    /// An axis of the sweep other than the chain's.
+    pub axis: String,
+    /// Start at the axis's last value as the file lists it (`spine_from =
+    /// "last"`) instead of its first. Measured on map.toml: from 1000 rpm down,
+    /// the cold start is the cheapest point (cost per evaluation ∝ 1/rpm).
+    pub from_last: bool,
 }
 
 impl ChainSpec {
     /// The fingerprint's text of a chain.
     pub fn describe(&self) -> String {
-        format!("axis={};budget={};iterations={};infeasible_iterations={};seeds={}", self.axis, self.budget, self.iterations, self.infeasible_iterations, self.seeds)
+        let mut d = format!("axis={};budget={};iterations={};infeasible_iterations={};seeds={}", self.axis, self.budget, self.iterations, self.infeasible_iterations, self.seeds);
+        // Without a spine the text is what it was before spines: old folders still resume.
+        if let Some(sp) = &self.spine {
+            d += &format!(";spine={};spine_from={}", sp.axis, if sp.from_last { "last" } else { "first" });
+        }
+        if self.refine_345 {
+            d += ";refine_345=true";
+        }
+        if let Some(b) = self.broken_start_budget {
+            d += &format!(";broken_start_budget={b}");
+        }
+        d
     }
 }
 
@@ -86,5 +123,29 @@ pub fn chains(sw: &Sweep, points: &[Point]) -> Vec<Vec<usize>> {
         }
     }
     // Points are generated with every axis in its listed order: index order is the axis order.
+    out
+}
+
+/// The spines of a sweep: the first points of `chains` that differ only in
+/// the spine axis, each spine in the axis's order (reversed with
+/// `spine_from = "last"`). Empty without a spine.
+pub fn spines(sw: &Sweep, points: &[Point], chains: &[Vec<usize>]) -> Vec<Vec<usize>> {
+    let Some(sp) = sw.chain.as_ref().and_then(|c| c.spine.as_ref()) else { return vec![] };
+    let mut keys: Vec<String> = vec![];
+    let mut out: Vec<Vec<usize>> = vec![];
+    for ch in chains {
+        let head = ch[0];
+        let k = chain_key(&points[head], &sp.axis);
+        match keys.iter().position(|x| *x == k) {
+            Some(i) => out[i].push(head),
+            None => {
+                keys.push(k);
+                out.push(vec![head]);
+            }
+        }
+    }
+    if sp.from_last {
+        out.iter_mut().for_each(|s| s.reverse());
+    }
     out
 }

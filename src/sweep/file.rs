@@ -92,6 +92,10 @@ struct ChainFile {
     iterations: Option<i64>,
     infeasible_iterations: Option<i64>,
     seeds: Option<i64>,
+    spine: Option<String>,
+    spine_from: Option<String>,
+    refine_345: Option<bool>,
+    broken_start_budget: Option<i64>,
 }
 
 /// Default cap on the points of one sweep: a million points is about a year
@@ -385,7 +389,27 @@ impl Sweep {
                         Some(x) => Err(src.err(&format!("chain.{k}"), format!("value {x} must be >= {min}"))),
                     }
                 };
+                let spine = match (&c.spine, &c.spine_from) {
+                    (None, None) => None,
+                    (None, Some(_)) => return Err(src.err("chain.spine_from", "needs a spine: give chain.spine, the axis along which the chains' first points chain")),
+                    (Some(a), _) if *a == axis => return Err(src.err("chain.spine", format!("`{a}` is the chain's own axis: a spine runs along another one"))),
+                    (Some(a), _) if !chainable.contains(a) => {
+                        let others: Vec<&str> = chainable.iter().filter(|x| **x != axis).map(String::as_str).collect();
+                        return Err(src.err("chain.spine", format!("`{a}` cannot carry a spine (axes it can run along: {})", if others.is_empty() { "none".to_string() } else { others.join(", ") })));
+                    }
+                    (Some(a), from) => Some(super::chain::Spine {
+                        axis: a.clone(),
+                        from_last: match from.as_deref() {
+                            None | Some("first") => false,
+                            Some("last") => true,
+                            Some(x) => return Err(src.err("chain.spine_from", format!("`{x}`: must be \"first\" or \"last\" (the end of the spine axis, as the file lists it, that starts cold)"))),
+                        },
+                    }),
+                };
                 Some(super::chain::ChainSpec {
+                    spine,
+                    refine_345: c.refine_345.unwrap_or(false),
+                    broken_start_budget: c.broken_start_budget.map(|b| count("broken_start_budget", Some(b), 0, 0)).transpose()?,
                     axis,
                     budget: count("budget", c.budget, 0, super::chain::CHAIN_BUDGET)?,
                     iterations: count("iterations", c.iterations, 1, super::chain::CHAIN_ITERATIONS)?,

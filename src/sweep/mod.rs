@@ -254,9 +254,22 @@ pub fn point_profile(base: &Profile, p: &Point) -> Result<Profile> {
 pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usize)) -> Result<Vec<Row>> {
     let all = sw.points();
     // A shard takes whole chains (without a chain, every point is one).
-    let chains: Vec<Vec<usize>> = chain::chains(sw, &all).into_iter().enumerate().filter(|(c, _)| o.shard.is_none_or(|s| s.owns(*c))).map(|(_, ch)| ch).collect();
+    let every = chain::chains(sw, &all);
+    let chains: Vec<Vec<usize>> = every.iter().enumerate().filter(|(c, _)| o.shard.is_none_or(|s| s.owns(*c))).map(|(_, ch)| ch.clone()).collect();
     let mut points: Vec<&Point> = chains.iter().flatten().map(|&i| &all[i]).collect();
     points.sort_by_key(|p| p.index);
+    let mut own = vec![false; all.len()];
+    points.iter().for_each(|p| own[p.index] = true);
+    // Each spine up to its last point this run owns: the points before it
+    // that other shards own are computed here too, in memory only.
+    let spines: Vec<Vec<usize>> = chain::spines(sw, &all, &every)
+        .into_iter()
+        .filter_map(|mut s| {
+            let last = s.iter().rposition(|&i| own[i])?;
+            s.truncate(last + 1);
+            Some(s)
+        })
+        .collect();
     std::fs::create_dir_all(o.out.join("points")).map_err(|e| Error::io(&o.out, e))?;
     let lock = integrity::Lock::take(&o.out, &o.shard.map_or("all".to_string(), |s| format!("shard-{}-of-{}", s.k, s.n)))?;
     if let Some(n) = &lock.notice {
@@ -284,10 +297,11 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
     }
     write_file(&o.out.join("sweep.toml"), &sw.text)?;
     let total = points.len();
-    let count = |d: &[Option<Row>]| d.iter().filter(|r| r.is_some()).count();
+    let count = |d: &[Option<Row>]| d.iter().zip(&own).filter(|(r, o)| r.is_some() && **o).count();
     // Chains step side by side: step s of every chain of a group is one
     // optimisation group (cold sweeps: chains of one point, `group` at a time).
-    for cg in chains.chunks(o.group.max(1)) {
+    // The spines first: then every chain's first point is done.
+    for cg in spines.chunks(o.group.max(1)).chain(chains.chunks(o.group.max(1))) {
         let len = cg.iter().map(Vec::len).max().unwrap_or(0);
         for step in 0..len {
             let mut todo: Vec<Point> = vec![];
@@ -325,14 +339,17 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
                 }
             }
             for (mut r, law) in new {
-                if let (Some(name), Some(text)) = (&r.law_file, &law) {
+                let mine = own[r.index];
+                if let (Some(name), Some(text), true) = (&r.law_file, &law, mine) {
                     write_file(&o.out.join(name), text)?;
                 }
                 r.fingerprint = Some(want.clone());
                 r.checksum = Some(integrity::row_checksum(&r));
                 // One file per point, written atomically: the point is done when it exists.
                 let text = serde_json::to_string_pretty(&r).expect("json");
-                write_file(&point_file(&o.out, r.index), &text)?;
+                if mine {
+                    write_file(&point_file(&o.out, r.index), &text)?;
+                }
                 // The chain goes on from the file's content, as a resumed run would.
                 let back: Row = serde_json::from_str(&text).map_err(|e| Error::input(format!("point {}: its file does not read back ({e})", r.index)))?;
                 let i = back.index;
@@ -430,6 +447,8 @@ fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], backend: B
                     oo.settings.sqp.max_iter = c.iterations;
                     oo.settings.sqp.infeasible_iter = c.infeasible_iterations;
                     oo.settings.seeds = c.seeds;
+                    oo.settings.refine_345 = c.refine_345;
+                    oo.settings.cmaes.broken_start_budget = c.broken_start_budget;
                     oo.start = Some(st.z.clone());
                     rows[k].chained_from = Some(st.from);
                 }
