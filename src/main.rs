@@ -79,7 +79,7 @@ struct SweepArgs {
     /// Continue a run: skip the points already written.
     #[arg(long)]
     resume: bool,
-    /// Take only points with index % N == K − 1 (in a chained sweep: whole chains, numbered in order of their first points).
+    /// Take only points with index % N == K − 1 (in a chained sweep: whole chains, numbered in order of their first points; with a spine, the spine points before them are computed too, not written).
     #[arg(long, value_name = "K/N")]
     shard: Option<String>,
     /// No progress output.
