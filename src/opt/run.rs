@@ -533,22 +533,23 @@ fn finish(j: Job) -> Result<OptResult> {
     let z0: Vec<f64> = start.as_ref().map_or_else(|| vec![0.0; n], |s| s.as_slice().to_vec());
     let mut stages = vec![Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: cma_seconds }];
     // Best distinct points (∞-distance above 1 % of a stroke) go on to SQP.
+    let distinct = |seeds: &[Vec<f64>], z: &[f64]| seeds.iter().all(|s| s.iter().zip(z).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01);
     let mut seeds: Vec<Vec<f64>> = vec![];
     for (_, z) in &archive {
         if seeds.len() >= o.settings.seeds {
             break;
         }
-        if seeds.iter().all(|s| s.iter().zip(z.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01) {
+        if distinct(&seeds, z.as_slice()) {
             seeds.push(z.as_slice().to_vec());
         }
     }
     // The start is refined too: a local optimum from the 3-4-5 law (or the
-    // coarser optimum), side by side.
-    if seeds.iter().all(|s| s.iter().zip(&z0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01) {
+    // coarser optimum), side by side; with `refine_345` the 3-4-5 law as well.
+    if distinct(&seeds, &z0) {
         seeds.push(z0.clone());
     }
     let zero = vec![0.0; n];
-    if start.is_some() && o.settings.refine_345 && seeds.iter().all(|s| s.iter().zip(&zero).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01) {
+    if start.is_some() && o.settings.refine_345 && distinct(&seeds, &zero) {
         seeds.push(zero);
     }
     let t = Instant::now();

@@ -110,19 +110,23 @@ fn chain_key(p: &Point, axis: &str) -> String {
 /// first point. Without a `[chain]`, every point is a chain of its own.
 pub fn chains(sw: &Sweep, points: &[Point]) -> Vec<Vec<usize>> {
     let Some(c) = &sw.chain else { return points.iter().map(|p| vec![p.index]).collect() };
+    // Points are generated with every axis in its listed order: index order is the axis order.
+    group_by_key(points.iter().map(|p| (chain_key(p, &c.axis), p.index)))
+}
+
+/// Point indices grouped by key, groups in the order of their first member.
+fn group_by_key(items: impl Iterator<Item = (String, usize)>) -> Vec<Vec<usize>> {
     let mut keys: Vec<String> = vec![];
     let mut out: Vec<Vec<usize>> = vec![];
-    for p in points {
-        let k = chain_key(p, &c.axis);
+    for (k, i) in items {
         match keys.iter().position(|x| *x == k) {
-            Some(i) => out[i].push(p.index),
+            Some(g) => out[g].push(i),
             None => {
                 keys.push(k);
-                out.push(vec![p.index]);
+                out.push(vec![i]);
             }
         }
     }
-    // Points are generated with every axis in its listed order: index order is the axis order.
     out
 }
 
@@ -131,19 +135,7 @@ pub fn chains(sw: &Sweep, points: &[Point]) -> Vec<Vec<usize>> {
 /// `spine_from = "last"`). Empty without a spine.
 pub fn spines(sw: &Sweep, points: &[Point], chains: &[Vec<usize>]) -> Vec<Vec<usize>> {
     let Some(sp) = sw.chain.as_ref().and_then(|c| c.spine.as_ref()) else { return vec![] };
-    let mut keys: Vec<String> = vec![];
-    let mut out: Vec<Vec<usize>> = vec![];
-    for ch in chains {
-        let head = ch[0];
-        let k = chain_key(&points[head], &sp.axis);
-        match keys.iter().position(|x| *x == k) {
-            Some(i) => out[i].push(head),
-            None => {
-                keys.push(k);
-                out.push(vec![head]);
-            }
-        }
-    }
+    let mut out = group_by_key(chains.iter().map(|ch| (chain_key(&points[ch[0]], &sp.axis), ch[0])));
     if sp.from_last {
         out.iter_mut().for_each(|s| s.reverse());
     }
