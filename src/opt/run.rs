@@ -298,6 +298,9 @@ struct Job {
     es: Cmaes,
     archive: Vec<(RankKey, DVector<f64>)>,
     used: usize,
+    /// Population evaluations this job may use: `cmaes.budget`, or
+    /// `cmaes.broken_start_budget` once its start proved to break a limit.
+    budget: usize,
     t0: Instant,
     cma_seconds: f64,
     active: bool,
@@ -418,12 +421,12 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], progre
                 let sigma = cs.sigma0.filter(|s| *s > 0.0).unwrap_or_else(|| p.suggested_sigma());
                 let x0 = start.clone().unwrap_or_else(|| DVector::zeros(n));
                 let es = Cmaes::new(x0.as_slice(), sigma, p.bounds(), cs, o.settings.seed);
-                js.push((k, Job { start, p, mi, o: o.clone(), es, archive: vec![], used: 0, t0: Instant::now(), cma_seconds: 0.0, active: true }));
+                js.push((k, Job { start, p, mi, o: o.clone(), es, archive: vec![], used: 0, budget: o.settings.cmaes.budget, t0: Instant::now(), cma_seconds: 0.0, active: true }));
             }
         }
     }
     // Population stages, all points per batch call.
-    let budget = |j: &Job| j.o.settings.cmaes.budget.max(j.es.lambda);
+    let budget = |j: &Job| j.budget.max(j.es.lambda);
     loop {
         for (_, j) in js.iter_mut() {
             j.active &= j.used + j.es.lambda <= budget(j) && j.es.spread() > 1e-6;
@@ -479,7 +482,7 @@ fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], progre
             // The start (evaluated last in the first generation) breaks a limit here.
             if j.es.generation == 0 && j.start.is_some() && keys.last().is_some_and(|k| k.infeasible) {
                 if let Some(b) = j.o.settings.cmaes.broken_start_budget {
-                    j.o.settings.cmaes.budget = b;
+                    j.budget = b;
                 }
             }
             j.es.tell(&asks[li][..lam], &keys[..lam]);
