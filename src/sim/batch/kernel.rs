@@ -14,7 +14,7 @@
 
 use super::layout::{Header, Out, Params, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 use super::prepare::{BatchMachine, Candidates};
-use crate::sim::lanes::{Arith, M, V};
+use crate::sim::lanes::{Arith, M, U, V};
 use bytemuck::Zeroable;
 
 /// One Newton step of `1/sqrt(x)` from `y`.
@@ -48,14 +48,14 @@ fn table_index(fl: f32, mask: u32) -> usize {
 /// the per-lane loads (the values, hence the bits, are the same). CPU only.
 #[derive(Clone, Copy)]
 struct Cell<const N: usize> {
-    idx: [u32; N],
+    idx: U<N>,
     val: [V<N>; 4],
     del: [V<N>; 4],
 }
 
 impl<const N: usize> Default for Cell<N> {
     fn default() -> Self {
-        Cell { idx: [u32::MAX; N], val: [V::splat(0.0); 4], del: [V::splat(0.0); 4] }
+        Cell { idx: U::splat(u32::MAX), val: [V::splat(0.0); 4], del: [V::splat(0.0); 4] }
     }
 }
 
@@ -68,19 +68,15 @@ fn mech<A: Arith, const N: usize, const Q: usize>(p: &Params, tab: &[[f32; 4]], 
     let u = x - fl;
     let mask = p.tab_n - 1;
     debug_assert!(tab.len() >= 3 * (p.tab_base + p.tab_n) as usize);
-    let mut idx = [0u32; N];
-    let mut changed = false;
-    for l in 0..N {
-        idx[l] = table_index(fl.0[l], mask) as u32;
-        changed |= idx[l] != cache.idx[l];
-    }
-    if !changed {
+    // `table_index` of every lane at once.
+    let idx = (fl + V::splat(12_582_912.0)).to_bits().and(mask);
+    if idx.eq(cache.idx).all() {
         return std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]));
     }
     // Rebuild every lane's cell as whole vectors: per-lane stores into a
     // vector that is then loaded whole stall store forwarding (measured).
     cache.idx = idx;
-    let base: [usize; N] = std::array::from_fn(|l| 3 * (p.tab_base as usize + idx[l] as usize));
+    let base: [usize; N] = std::array::from_fn(|l| 3 * (p.tab_base as usize + idx.0[l] as usize));
     // SAFETY: idx ≤ mask = tab_n − 1 and tab.len() ≥ 3 (tab_base + tab_n) (BatchMachine::with_table).
     for q in 0..4 {
         cache.val[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l])[q] }));
@@ -181,11 +177,26 @@ fn stored<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>) -> S
     Stored { kin: ek, pot: wp, mag: em }
 }
 
+/// The piece of the law each lane is in, its coefficients as lane vectors:
+/// a tick nearly always falls in its lane's piece of the tick before, and
+/// then the law is one vector Horner (the values, hence the bits, are those
+/// of the per-lane evaluation). `t1` is the next piece's start (+inf after
+/// the last). CPU only; WGSL's cursor is `k`.
+#[derive(Clone, Copy)]
+struct PieceCell<const N: usize> {
+    k: [u32; N],
+    t0: V<N>,
+    t1: V<N>,
+    inv_h: V<N>,
+    c: [V<N>; 6],
+    dc: [V<N>; 5],
+}
+
 /// The law at `t` (spec §7: evaluated at `t mod T`): θ*, ω* and the piece
-/// (interval) index per lane; `cur` is each lane's piece cursor, moved forward
+/// (interval) index per lane; `cur` holds each lane's piece, moved forward
 /// (ticks come in time order) or back to the first piece at a new cycle.
 #[inline(always)]
-fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, inv_period: V<N>, advance: V<N>, t: V<N>, cur: &mut [u32; N]) -> (V<N>, V<N>, [u32; N]) {
+fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, inv_period: V<N>, advance: V<N>, t: V<N>, cur: &mut PieceCell<N>) -> (V<N>, V<N>, [u32; N]) {
     let cyc = (t * inv_period).floor();
     let mut tm = V::fma::<A>(-cyc, period, t);
     let mut cy = cyc;
@@ -195,37 +206,49 @@ fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, in
     let ge = tm.ge(period);
     tm = V::select(tm, tm - period, ge);
     cy = V::select(cy, cy + V::splat(1.0), ge);
-    let mut th = V::splat(0.0);
-    let mut om = V::splat(0.0);
-    let mut idx = [0u32; N];
-    for l in 0..N {
-        let h = &hd[l];
-        let end = h.first_piece + h.n_pieces;
-        let mut k = cur[l];
-        if tm.0[l] < c.pieces[k as usize].t_start {
-            k = h.first_piece;
+    if !tm.ge(cur.t0).and(tm.lt(cur.t1)).all() {
+        for l in 0..N {
+            let h = &hd[l];
+            let end = h.first_piece + h.n_pieces;
+            let mut k = cur.k[l];
+            if tm.0[l] < c.pieces[k as usize].t_start {
+                k = h.first_piece;
+            }
+            while k + 1 < end && tm.0[l] >= c.pieces[k as usize + 1].t_start {
+                k += 1;
+            }
+            cur.k[l] = k;
+            let pc = &c.pieces[k as usize];
+            cur.t0.0[l] = pc.t_start;
+            cur.t1.0[l] = if k + 1 < end { c.pieces[k as usize + 1].t_start } else { f32::INFINITY };
+            cur.inv_h.0[l] = pc.inv_h;
+            let cf = &pc.c;
+            for q in 0..6 {
+                cur.c[q].0[l] = cf[q];
+            }
+            cur.dc[0].0[l] = cf[1];
+            cur.dc[1].0[l] = 2.0 * cf[2];
+            cur.dc[2].0[l] = 3.0 * cf[3];
+            cur.dc[3].0[l] = 4.0 * cf[4];
+            cur.dc[4].0[l] = 5.0 * cf[5];
         }
-        while k + 1 < end && tm.0[l] >= c.pieces[k as usize + 1].t_start {
-            k += 1;
-        }
-        cur[l] = k;
-        let pc = &c.pieces[k as usize];
-        let u = (tm.0[l] - pc.t_start) * pc.inv_h;
-        let cf = &pc.c;
-        let pos = A::fma(A::fma(A::fma(A::fma(A::fma(cf[5], u, cf[4]), u, cf[3]), u, cf[2]), u, cf[1]), u, cf[0]);
-        let dpos = A::fma(A::fma(A::fma(A::fma(5.0 * cf[5], u, 4.0 * cf[4]), u, 3.0 * cf[3]), u, 2.0 * cf[2]), u, cf[1]);
-        th.0[l] = A::fma(cy.0[l], advance.0[l], pos);
-        om.0[l] = dpos * pc.inv_h;
-        idx[l] = k - h.first_piece;
     }
+    let u = (tm - cur.t0) * cur.inv_h;
+    let cf = &cur.c;
+    let pos = V::fma::<A>(V::fma::<A>(V::fma::<A>(V::fma::<A>(V::fma::<A>(cf[5], u, cf[4]), u, cf[3]), u, cf[2]), u, cf[1]), u, cf[0]);
+    let d = &cur.dc;
+    let dpos = V::fma::<A>(V::fma::<A>(V::fma::<A>(V::fma::<A>(d[4], u, d[3]), u, d[2]), u, d[1]), u, d[0]);
+    let th = V::fma::<A>(cy, advance, pos);
+    let om = dpos * cur.inv_h;
+    let idx = std::array::from_fn(|l| cur.k[l] - hd[l].first_piece);
     (th, om, idx)
 }
 
-/// Exponent bits all ones: inf or NaN.
+/// Exponent bits not all ones (all ones: inf or NaN), per lane.
 #[inline(always)]
-fn is_finite(v: f32) -> bool {
+fn is_finite<const N: usize>(v: V<N>) -> M<N> {
     const EXP: u32 = 0x7F80_0000;
-    v.to_bits() & EXP != EXP
+    v.to_bits().and(EXP).eq(U::splat(EXP)).not()
 }
 
 /// One machine cycle (warm-up and measured, spec §6) for up to `N`
@@ -244,7 +267,8 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
     let period = V(std::array::from_fn(|l| hd[l].period));
     let inv_period = V(std::array::from_fn(|l| hd[l].inv_period));
     let advance = V(std::array::from_fn(|l| hd[l].advance));
-    let mut cur: [u32; N] = std::array::from_fn(|l| hd[l].first_piece);
+    // Each lane at its law's first piece, loaded at the first call (t0 = +inf).
+    let mut cur = PieceCell { k: std::array::from_fn(|l| hd[l].first_piece), t0: V::splat(f32::INFINITY), t1: V::splat(0.0), inv_h: V::splat(0.0), c: [V::splat(0.0); 6], dc: [V::splat(0.0); 5] };
 
     // spec §6: start at rest in static equilibrium at θ*(0).
     let (th0, _, _) = law::<A, N>(c, &hd, period, inv_period, advance, V::splat(0.0), &mut cur);
@@ -282,11 +306,11 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
 
     for k in 0..max_total {
         // Lanes still running: inside their own tick count and not diverged.
-        let run = M(std::array::from_fn(|l| k < total[l] && status[l] == STATUS_OK));
+        let run = M::from_fn(|l| k < total[l] && status[l] == STATUS_OK);
         if !run.any() {
             break;
         }
-        let meas = M(std::array::from_fn(|l| run.0[l] && k >= first_measured[l]));
+        let meas = M::from_fn(|l| run.lane(l) && k >= first_measured[l]);
         let t = V::splat(k as f32) * V::splat(p.t_i);
         let (th_l, om_l, idx) = law::<A, N>(c, &hd, period, inv_period, advance, t, &mut cur);
         let th_ref = th_l * ratio;
@@ -310,7 +334,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
             let ae = err.abs() * V::splat(p.inv_ratio);
             track = V::select(track, track.max(ae), meas);
             for l in 0..N {
-                if meas.0[l] {
+                if meas.lane(l) {
                     let s = &mut ivl[l * mi + idx[l] as usize];
                     s[1] = if ae.0[l] > s[1] { ae.0[l] } else { s[1] };
                 }
@@ -367,20 +391,14 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         let i_sq = V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]);
         // Branch-free over lanes and values (it vectorises); the per-lane
         // decisions only when some lane is out.
-        let mut nonfinite = [false; N];
-        for v in x.iter().chain(std::iter::once(&e_cap_n)) {
-            for l in 0..N {
-                nonfinite[l] |= !is_finite(v.0[l]);
-            }
-        }
+        let finite = x.iter().fold(is_finite(e_cap_n), |a, v| a.and(is_finite(*v)));
         let over = i_sq.gt(V::splat(p.i_lim2));
-        let bad = (0..N).fold(false, |a, l| a | nonfinite[l] | over.0[l]);
-        if bad {
+        if !finite.all() || over.any() {
             for l in 0..N {
-                if !run.0[l] {
+                if !run.lane(l) {
                     continue;
                 }
-                if nonfinite[l] {
+                if !finite.lane(l) {
                     status[l] = STATUS_NONFINITE;
                     tick_out[l] = k;
                 } else if i_sq.0[l] > p.i_lim2 {
@@ -391,7 +409,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         }
         // A lane that diverged at this tick stops here, before its sums (the
         // WGSL invocation breaks out of its loop at the same point).
-        let ok = M(std::array::from_fn(|l| run.0[l] && status[l] == STATUS_OK));
+        let ok = M::from_fn(|l| run.lane(l) && status[l] == STATUS_OK);
         let meas = meas.and(ok);
         for q in 0..8 {
             x[q] = V::select(x_old[q], x[q], run);
@@ -407,7 +425,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         i2 = V::select(i2, i2 + i_sq, meas);
         t2 = V::select(t2, V::fma::<A>(tq, tq, t2), meas);
         for l in 0..N {
-            if meas.0[l] {
+            if meas.lane(l) {
                 let s = &mut ivl[l * mi + idx[l] as usize];
                 s[0] = if tq.0[l] > s[0] { tq.0[l] } else { s[0] };
             }

@@ -119,7 +119,7 @@ pub fn lane_path(width: usize) -> &'static str {
         if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
             return if width == 1 { "scalar (FMA)" } else { "AVX2 + FMA" };
         }
-        return "portable (SSE2, software fma)";
+        return if width == 8 { "portable (SSE2, software fma; lane by lane)" } else { "portable (SSE2, software fma)" };
     }
     #[allow(unreachable_code)]
     if cfg!(target_arch = "aarch64") {
@@ -256,6 +256,14 @@ fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o:
                 } else {
                     chunk_avx2::<Unfused, N>(m, c, ids, o, iv, mi)
                 }
+            }
+            return;
+        }
+        if N == 8 && crate::sim::lanes::X8_INTRINSICS {
+            // `V<8>` is AVX2 + FMA intrinsics on x86-64: a CPU without them
+            // runs the chunk lane by lane (lanes are independent: same bits).
+            for (j, id) in ids.iter().enumerate() {
+                run_chunk::<1>(m, c, std::slice::from_ref(id), &mut o[j..j + 1], &mut iv[j * mi..(j + 1) * mi], mi, fused);
             }
             return;
         }
