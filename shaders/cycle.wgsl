@@ -133,9 +133,14 @@ fn deriv(x: S, vd: f32, vq: f32) -> S {
     let dw = m.z;
     let tm = fma(P.k_rel, id, P.k_lambda) * iq;
     let wc = min(max(w * P.fr_inv_weps, -1.0), 1.0);
-    // spec §1a: the gearbox's own Coulomb term.
-    let wg = min(max(w * P.fr_inv_wepsg, -1.0), 1.0);
-    let mr = fma(P.fr_b, w, fma(P.fr_mg, wg, P.fr_mc * wc));
+    // spec §1a: the gearbox's own Coulomb term. Without one (M_g = 0) it would
+    // add a zero of ω's sign to a term of ω's sign: skipped, the same bits.
+    var mc = P.fr_mc * wc;
+    if (P.fr_mg != 0.0) {
+        let wg = min(max(w * P.fr_inv_wepsg, -1.0), 1.0);
+        mc = fma(P.fr_mg, wg, mc);
+    }
+    let mr = fma(P.fr_b, w, mc);
     var f = (tm - mr) - dw;
     f = fma(-0.5 * dj, w * w, f);
     let dwdt = f * inv_j;

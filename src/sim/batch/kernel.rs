@@ -126,10 +126,15 @@ fn deriv<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>, vd: V
     let [inv_j, dj, dw] = mech::<A, N, 3>(p, tab, th, cell);
     let tm = V::fma::<A>(V::splat(p.k_rel), id, V::splat(p.k_lambda)) * iq;
     let wc = (w * V::splat(p.fr_inv_weps)).max(V::splat(-1.0)).min(V::splat(1.0));
-    // spec §1a: the gearbox's own Coulomb term; with none (M_g = 0) it adds a
-    // zero of ω's sign, which changes no bit of the direct-drive sum.
-    let wg = (w * V::splat(p.fr_inv_wepsg)).max(V::splat(-1.0)).min(V::splat(1.0));
-    let mr = V::fma::<A>(V::splat(p.fr_b), w, V::fma::<A>(V::splat(p.fr_mg), wg, V::splat(p.fr_mc) * wc));
+    // spec §1a: the gearbox's own Coulomb term. Without one (M_g = 0) it would
+    // add a zero of ω's sign to a term of ω's sign: skipped, the same bits
+    // (4 of the ~40 vector operations of a derivative).
+    let mut mc = V::splat(p.fr_mc) * wc;
+    if p.fr_mg != 0.0 {
+        let wg = (w * V::splat(p.fr_inv_wepsg)).max(V::splat(-1.0)).min(V::splat(1.0));
+        mc = V::fma::<A>(V::splat(p.fr_mg), wg, mc);
+    }
+    let mr = V::fma::<A>(V::splat(p.fr_b), w, mc);
     let mut f = (tm - mr) - dw;
     f = V::fma::<A>(V::splat(-0.5) * dj, w * w, f);
     let dwdt = f * inv_j;
