@@ -39,6 +39,13 @@ fn backends(cr: &mut Criterion) {
     // differences then 4 line-search trials (two narrow tail chunks).
     let (c36, c4) = (candidates(&m, 36), candidates(&m, 4));
     g.throughput(Throughput::Elements(40));
+    // The narrow chunks alone: one candidate (as a lone line-search trial) and four.
+    let c1 = candidates(&m, 1);
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("cpu_batch_1_candidate", |b| b.iter(|| run_cpu(&bm, &c1, ArithMode::default()).out[0].energy));
+    g.throughput(Throughput::Elements(4));
+    g.bench_function("cpu_batch_4_candidates", |b| b.iter(|| run_cpu(&bm, &c4, ArithMode::default()).out[0].energy));
+    g.throughput(Throughput::Elements(40));
     g.bench_function("cpu_sqp_iteration_36_plus_4", |b| b.iter(|| run_cpu(&bm, &c36, ArithMode::default()).out[0].energy + run_cpu(&bm, &c4, ArithMode::default()).out[0].energy));
     match Gpu::new() {
         Ok(mut gpu) => {

@@ -191,17 +191,17 @@ fn run_lanes<const N: usize>(ms: &[&BatchMachine], c: &Candidates, mode: ArithMo
 }
 
 /// A chunk of `N` lanes, or, when few of them are live, of the narrowest
-/// width that holds them (1, 4 or 8): lanes are independent and their
-/// operation order does not depend on the width, so the bits are the same,
-/// and the empty lanes (which repeat the last candidate) cost nothing. An SQP
-/// iteration's 36 differences and 4 line-search trials leave two chunks of 8
-/// half empty; on Zen 1, where a 256-bit operation is two 128-bit ones, a
-/// 4-lane chunk takes about half the time of an 8-lane one.
+/// width that runs them fastest: lanes are independent and their operation
+/// order does not depend on the width, so the bits are the same, and the
+/// empty lanes (which repeat the last candidate) cost nothing. Measured
+/// (`cargo bench --bench batch -- candidates`, AMD EPYC Zen 1): one candidate
+/// 2.15 ms scalar, 3.33 ms in 8 lanes; four 3.3-3.8 ms in 8 lanes (a 4-lane
+/// chunk of plain loops ran an SQP iteration's 36 + 4 in 22.9 ms against
+/// 14.1 ms with the tail in 8 lanes of intrinsics).
 fn run_tail_aware<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
     match ids.len() {
         1 if N > 1 => run_chunk::<1>(m, c, ids, o, iv, mi, fused),
-        2..=4 if N > 4 => run_chunk::<4>(m, c, ids, o, iv, mi, fused),
-        5..=8 if N > 8 => run_chunk::<8>(m, c, ids, o, iv, mi, fused),
+        2..=8 if N > 8 => run_chunk::<8>(m, c, ids, o, iv, mi, fused),
         _ => run_chunk::<N>(m, c, ids, o, iv, mi, fused),
     }
 }
