@@ -117,7 +117,11 @@ pub fn lane_path(width: usize) -> &'static str {
             return "AVX-512F";
         }
         if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-            return if width == 1 { "scalar (FMA)" } else { "AVX2 + FMA" };
+            return match width {
+                1 => "scalar (FMA)",
+                16 => "AVX2 + FMA (two 8-lane halves)",
+                _ => "AVX2 + FMA",
+            };
         }
         return if width == 8 { "portable (SSE2, software fma; lane by lane)" } else { "portable (SSE2, software fma)" };
     }
@@ -249,6 +253,16 @@ fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o:
             return;
         }
         if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            if N == 16 {
+                // Without AVX-512 a 16-lane vector is plain loops over two ymm
+                // (22 000 instructions a tick against 2 × 1 980 for two 8-lane
+                // halves of intrinsics, callgrind): run the halves (same bits).
+                for (h, half) in ids.chunks(8).enumerate() {
+                    let n = half.len();
+                    run_chunk::<8>(m, c, half, &mut o[8 * h..8 * h + n], &mut iv[8 * h * mi..8 * (h + 1) * mi], mi, fused);
+                }
+                return;
+            }
             // SAFETY: the features were detected at run time.
             unsafe {
                 if fused {
