@@ -45,8 +45,9 @@ pub fn set_lanes(width: Option<usize>) -> Result<()> {
     Ok(())
 }
 
-/// The lane width for this CPU: 8 with AVX2 + FMA (measured: 16 lanes run 3×
-/// slower there, 1 lane 3.5× slower), 8 (portable code, NEON on aarch64)
+/// The lane width for this CPU: 8 with AVX2 + FMA (16 there are two 8-lane
+/// halves, as fast; 1 lane is 5× slower), 1 on an x86-64 without them (8
+/// lanes would run lane by lane), 8 (portable code, NEON on aarch64)
 /// elsewhere; with AVX-512F, 16 or 8, whichever runs a short calibration
 /// batch faster (once per process). The choice changes no bit, only speed.
 pub fn best_lanes() -> usize {
@@ -55,6 +56,12 @@ pub fn best_lanes() -> usize {
         if is_x86_feature_detected!("avx512f") {
             static BEST: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
             return *BEST.get_or_init(calibrate);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+            return 1;
         }
     }
     8
