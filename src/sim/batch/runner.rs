@@ -283,9 +283,7 @@ fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o:
         if N == 8 && crate::sim::lanes::X8_INTRINSICS {
             // `V<8>` is AVX2 + FMA intrinsics on x86-64: a CPU without them
             // runs the chunk lane by lane (lanes are independent: same bits).
-            for (j, id) in ids.iter().enumerate() {
-                run_chunk::<1>(m, c, std::slice::from_ref(id), &mut o[j..j + 1], &mut iv[j * mi..(j + 1) * mi], mi, fused);
-            }
+            lane_by_lane(m, c, ids, o, iv, mi, fused);
             return;
         }
     }
@@ -293,6 +291,13 @@ fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o:
         kernel::cycle::<Fused, N>(m, c, ids, o, iv, mi)
     } else {
         kernel::cycle::<Unfused, N>(m, c, ids, o, iv, mi)
+    }
+}
+
+/// A chunk's candidates one at a time in the scalar kernel.
+fn lane_by_lane(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
+    for (j, id) in ids.iter().enumerate() {
+        run_chunk::<1>(m, c, std::slice::from_ref(id), &mut o[j..j + 1], &mut iv[j * mi..(j + 1) * mi], mi, fused);
     }
 }
 
@@ -310,6 +315,39 @@ unsafe fn chunk_avx512<A: Arith, const N: usize>(m: &BatchMachine, c: &Candidate
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    /// The fallback of an x86-64 without AVX2 + FMA (and the 16-lane halves)
+    /// give the 8-lane chunk's bits, in both arithmetic modes.
+    #[test]
+    fn lane_by_lane_and_halves_give_the_bits_of_a_whole_chunk() {
+        let m = crate::machine::Machine::reference();
+        let bm = BatchMachine::new(&m);
+        let mut c = Candidates::default();
+        for (k, rpm) in [300.0, 500.0, 700.0, 900.0, 1100.0].iter().enumerate() {
+            let law = crate::law::Profile::reference().with_rpm(*rpm).and_then(|p| p.with_stroke(60.0 + 10.0 * k as f64)).and_then(|p| p.build()).unwrap();
+            c.push(&law, m.drive.t_i).unwrap();
+        }
+        let ids: Vec<usize> = (0..5).collect();
+        let mi = c.max_intervals().max(1);
+        for fused in [true, false] {
+            let run = |f: &dyn Fn(&mut [Out], &mut [[f32; 2]])| {
+                let mut o = vec![Out::zeroed(); 5];
+                let mut iv = vec![[0f32; 2]; 16 * mi];
+                f(&mut o, &mut iv);
+                (o.iter().map(|x| bytemuck::bytes_of(x).to_vec()).collect::<Vec<_>>(), iv[..5 * mi].to_vec())
+            };
+            let whole = run(&|o, iv| run_chunk::<8>(&bm, &c, &ids, o, &mut iv[..8 * mi], mi, fused));
+            let one = run(&|o, iv| lane_by_lane(&bm, &c, &ids, o, iv, mi, fused));
+            let sixteen = run(&|o, iv| run_chunk::<16>(&bm, &c, &ids, o, iv, mi, fused));
+            assert_eq!(whole, one, "lane by lane, fused {fused}");
+            assert_eq!(whole, sixteen, "16 lanes, fused {fused}");
+            assert!(whole.0.iter().all(|b| b[..4] == [0, 0, 0, 0]), "every candidate ran (status ok)");
+            let energy = |b: &[u8]| f32::from_le_bytes([b[8], b[9], b[10], b[11]]);
+            assert!(whole.0.iter().all(|b| energy(b) > 1.0), "energies of a few joules");
+        }
+    }
+
     #[test]
     fn calibration_picks_a_width_the_kernel_has() {
         let w = super::calibrate();
