@@ -228,7 +228,7 @@ impl Report {
         s += &format!("CPU: {} ({} threads), batch kernel {} lanes ({})\n", c.model, c.threads, c.lanes, c.path);
         for w in &c.widths {
             s += &format!(
-                "  --lanes {:<2} {:<14} {:>8.0} cand/s on {} candidates, {}\n",
+                "  --lanes {:<2} {:<30} {:>8.0} cand/s on {} candidates, {}\n",
                 w.lanes,
                 w.path,
                 w.candidates_per_s,
