@@ -5,7 +5,8 @@
 //! both); other widths and other CPUs use plain loops over lanes that the
 //! compiler turns into SIMD of the width the function is compiled for. Why the
 //! intrinsics: on this Zen 1 LLVM's SLP vectoriser split the loops' lanes
-//! into 128-bit pieces, shuffles and spills (measured: the kernel 1.3× faster).
+//! into 128-bit pieces, shuffles and spills (measured: 337 → 287 ms for the
+//! intrinsics alone, `cargo bench --bench batch -- lanes_8`).
 //! Lanes are independent and each does the same operations in the same order
 //! whatever `N`, so every width gives the same bits. The arithmetic mode `A` fixes what `fma` means, so the CPU kernel
 //! can reproduce a GPU whose `fma` is fused (hardware) or not (llvmpipe).
