@@ -319,7 +319,11 @@ pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress
 /// sweep): as `optimize_many`, their population stages share batch calls,
 /// candidates of different machines side by side (`Header::machine`).
 pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
-    let baselines: Vec<Option<f64>> = jobs.iter().map(|(m, p, _)| p.build().and_then(|l| simulate(m, &l, &SimOptions::default())).ok().map(|r| r.energy_j)).collect();
+    // Each point's own f64 baseline (for the levels' savings), side by side.
+    let baselines: Vec<Option<f64>> = {
+        use rayon::prelude::*;
+        jobs.par_iter().map(|(m, p, _)| p.build().and_then(|l| simulate(m, &l, &SimOptions::default())).ok().map(|r| r.energy_j)).collect()
+    };
     let mut best: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
     for level in 0.. {
         // The jobs with a level `level`, at their intervals, started from their last optimum.
