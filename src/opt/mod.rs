@@ -11,6 +11,11 @@ pub mod sqp;
 
 use nalgebra::{DMatrix, DVector};
 
+/// The saving of `energy_j` against `baseline_j` [%] (positive: less energy).
+pub fn saving_pct(energy_j: f64, baseline_j: f64) -> f64 {
+    100.0 * (1.0 - energy_j / baseline_j)
+}
+
 /// Cost and nonlinear constraints at one point: `c[..n_eq] = 0`, `c[n_eq..] ≤ 0`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Eval {

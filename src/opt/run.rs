@@ -191,7 +191,7 @@ impl Level {
         Level {
             intervals: r.intervals,
             energy_j: r.energy_j,
-            saving_pct: baseline_j.map(|b| 100.0 * (1.0 - r.energy_j / b)),
+            saving_pct: baseline_j.map(|b| super::saving_pct(r.energy_j, b)),
             feasible: r.feasible,
             evaluations: r.evaluations,
             seconds: r.seconds,
@@ -334,7 +334,7 @@ pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], progress: &mut
                 Some(Ok(r)) => Some(r),
                 Some(Err(_)) => continue,
             };
-            let saving = |e: f64| baselines[k].map(|b| 100.0 * (1.0 - e / b));
+            let saving = |e: f64| baselines[k].map(|b| super::saving_pct(e, b));
             if let Some(z) = &o.start {
                 // A given start is a finest-level optimum: that level alone.
                 if level == 0 {

@@ -112,7 +112,7 @@ impl<'a> OptimizeReport<'a> {
         OptimizeReport {
             case,
             baseline: Baseline { law: "345", energy_j: base.energy_j, peak_torque_nm: base.peak_torque_nm, max_tracking_error_rad: base.max_tracking_error_rad },
-            results: results.iter().map(|r| OptimumReport { result: r, saving_pct: 100.0 * (1.0 - r.energy_j / base.energy_j), ideal_law_j: None, share_of_reachable_saving_pct: None }).collect(),
+            results: results.iter().map(|r| OptimumReport { result: r, saving_pct: crate::opt::saving_pct(r.energy_j, base.energy_j), ideal_law_j: None, share_of_reachable_saving_pct: None }).collect(),
             limits,
             backend,
             seed,
@@ -157,16 +157,21 @@ pub struct BoundReport<'a> {
     pub bound_brake_j: f64,
 }
 
+/// The share [%] of the saving any law could reach (baseline − bound) that a
+/// law's energy reaches, all on the ideal model.
+fn share_of_reachable(baseline_j: f64, bound_j: f64, law_j: f64) -> f64 {
+    100.0 * (baseline_j - law_j) / (baseline_j - bound_j)
+}
+
 impl<'a> BoundReport<'a> {
     /// The report of a bound, the baseline and optionally a law, all on the ideal model.
     pub fn new(case: &'a str, b: &'a Bound, base: &IdealResult, law: Option<&IdealResult>, limit: f64) -> BoundReport<'a> {
-        let reach = base.energy_j - b.ideal_bound_j;
         BoundReport {
             case,
             ideal_bound_j: b.ideal_bound_j,
             ideal_baseline_j: base.energy_j,
             ideal_law_j: law.map(|l| l.energy_j),
-            share_of_reachable_saving_pct: law.map(|l| 100.0 * (base.energy_j - l.energy_j) / reach),
+            share_of_reachable_saving_pct: law.map(|l| share_of_reachable(base.energy_j, b.ideal_bound_j, l.energy_j)),
             discretisation: &b.discretisation,
             converged_rel_change: b.converged_rel_change,
             bound_peak_torque_nm: b.ideal.peak_torque_nm,
@@ -184,7 +189,7 @@ impl<'a> BoundReport<'a> {
         }
         s += &format!("bound: {:.4} J (last refinement changed it by {:.1e}); its peak torque {:.2} N m", self.ideal_bound_j, self.converged_rel_change, self.bound_peak_torque_nm);
         s += &if self.bound_brake_j > 0.0 { format!("; the bus would clamp: {:.4} J to the brake\n", self.bound_brake_j) } else { "; the DC bus never clamps\n".into() };
-        s += &format!("3-4-5 law on the same model: {:.4} J (the saving any law could reach: {:.2} %)\n", self.ideal_baseline_j, 100.0 * (1.0 - self.ideal_bound_j / self.ideal_baseline_j));
+        s += &format!("3-4-5 law on the same model: {:.4} J (the saving any law could reach: {:.2} %)\n", self.ideal_baseline_j, crate::opt::saving_pct(self.ideal_bound_j, self.ideal_baseline_j));
         if let (Some(l), Some(p)) = (self.ideal_law_j, self.share_of_reachable_saving_pct) {
             s += &format!("given law on the same model: {l:.4} J: it reaches {p:.1} % of the saving any law could reach on this machine\n");
         }
@@ -214,11 +219,10 @@ impl IdealSummary {
     /// The comparison of `results` with the bound `b` and the baseline `base`.
     pub fn new(b: &Bound, base: &IdealResult, results: &[OptResult], m: &crate::machine::Machine) -> crate::Result<IdealSummary> {
         let laws: Vec<f64> = results.iter().map(|r| Ok(crate::sim::ideal::ideal_energy(m, &r.profile.build()?).energy_j)).collect::<crate::Result<_>>()?;
-        let reach = base.energy_j - b.ideal_bound_j;
         Ok(IdealSummary {
             ideal_bound_j: b.ideal_bound_j,
             ideal_baseline_j: base.energy_j,
-            share_of_reachable_saving_pct: laws.iter().map(|l| 100.0 * (base.energy_j - l) / reach).collect(),
+            share_of_reachable_saving_pct: laws.iter().map(|l| share_of_reachable(base.energy_j, b.ideal_bound_j, *l)).collect(),
             ideal_law_j: laws,
             discretisation: b.discretisation.clone(),
             splines: results.iter().map(|r| format!("{} n={}", r.spline, r.intervals)).collect(),
@@ -231,7 +235,7 @@ impl IdealSummary {
             "Ideal-tracking model (law followed exactly): any law >= {:.3} J, the 3-4-5 law {:.3} J ({:.2} % reachable)\n",
             self.ideal_bound_j,
             self.ideal_baseline_j,
-            100.0 * (1.0 - self.ideal_bound_j / self.ideal_baseline_j)
+            crate::opt::saving_pct(self.ideal_bound_j, self.ideal_baseline_j)
         );
         for ((name, l), p) in self.splines.iter().zip(&self.ideal_law_j).zip(&self.share_of_reachable_saving_pct) {
             s += &format!("  optimal {name}: {l:.3} J on that model: it reaches {p:.1} % of the saving any law could reach on this machine\n");

@@ -183,7 +183,7 @@ pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, resul
             r.spline,
             r.intervals,
             r.energy_j,
-            100.0 * (1.0 - r.energy_j / base.energy_j),
+            crate::opt::saving_pct(r.energy_j, base.energy_j),
             r.peak_torque_nm,
             r.max_tracking_error_rad,
             if r.feasible { "yes" } else { "NO" },

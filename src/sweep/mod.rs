@@ -471,7 +471,7 @@ fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], backend: B
                     row.law_checksum = Some(integrity::sha256(&law_text));
                     laws[k] = Some(law_text);
                     row.energy_j = Some(r.energy_j);
-                    row.saving_pct = row.baseline_energy_j.map(|b| 100.0 * (1.0 - r.energy_j / b));
+                    row.saving_pct = row.baseline_energy_j.map(|b| crate::opt::saving_pct(r.energy_j, b));
                     row.peak_torque_nm = Some(r.peak_torque_nm);
                     row.max_tracking_error_rad = Some(r.max_tracking_error_rad);
                     row.rms_torque_nm = Some(r.rms_torque_nm);
