@@ -324,6 +324,14 @@ pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], progress: &mut
         use rayon::prelude::*;
         jobs.par_iter().map(|(m, p, _)| p.build().and_then(|l| simulate(m, &l, &SimOptions::default())).ok().map(|r| r.energy_j)).collect()
     };
+    optimize_designs_from(jobs, &baselines, progress)
+}
+
+/// `optimize_designs` for a caller that has simulated each job's profile on
+/// the f64 reference already (`baselines[k]`: its energy, `None` if it
+/// failed): a sweep's rows need the whole baseline result anyway.
+pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines: &[Option<f64>], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+    assert_eq!(baselines.len(), jobs.len(), "one baseline per job");
     let mut best: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
     for level in 0.. {
         // The jobs with a level `level`, at their intervals, started from their last optimum.

@@ -16,7 +16,7 @@ pub mod plot;
 use crate::error::{Error, Result};
 use crate::law::{Profile, SegmentSpec, SplineDegree};
 use crate::opt::cam::Limits;
-use crate::opt::run::{optimize_designs, OptOptions};
+use crate::opt::run::{optimize_designs_from, OptOptions};
 use crate::report::write_file;
 use crate::sim::{simulate, Backend, SimOptions};
 use serde::{Deserialize, Serialize};
@@ -432,6 +432,7 @@ fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], backend: B
     if sw.action == Action::Optimize {
         stage("optimize");
         let mut jobs = vec![];
+        let mut baselines = vec![];
         let mut which = vec![];
         for (k, (p, prof)) in group.iter().zip(&profiles).enumerate() {
             if let Ok(prof) = prof {
@@ -453,10 +454,11 @@ fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], backend: B
                     rows[k].chained_from = Some(st.from);
                 }
                 jobs.push((machines[k], prof.clone(), oo));
+                baselines.push(rows[k].baseline_energy_j);
                 which.push(k);
             }
         }
-        let res = optimize_designs(&jobs, &mut |s, _| stage(s))?;
+        let res = optimize_designs_from(&jobs, &baselines, &mut |s, _| stage(s))?;
         for (k, r) in which.into_iter().zip(res) {
             let row = &mut rows[k];
             row.evaluations = 0;

@@ -406,7 +406,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
                 if !finite.lane(l) {
                     status[l] = STATUS_NONFINITE;
                     tick_out[l] = k;
-                } else if i_sq.0[l] > p.i_lim2 {
+                } else if over.lane(l) {
                     status[l] = STATUS_OVERCURRENT;
                     tick_out[l] = k;
                 }
