@@ -216,7 +216,7 @@ fn the_default_chain_axis_is_the_last_and_the_shipped_map_chains_its_strokes() {
     assert_eq!(sw.chain.as_ref().unwrap().axis, "rpm");
     assert_eq!(chains(&sw, &sw.points()), vec![vec![0, 2, 4], vec![1, 3, 5]]);
     let map = Sweep::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/map.toml")).unwrap();
-    assert_eq!(map.chain, Some(ChainSpec { axis: "stroke_deg".into(), budget: 0, iterations: 100, infeasible_iterations: 25, seeds: 1, spine: Some(Spine { axis: "rpm".into(), from_last: true }), refine_345: true, broken_start_budget: Some(12000) }));
+    assert_eq!(map.chain, Some(ChainSpec { axis: "stroke_deg".into(), budget: 0, iterations: 100, infeasible_iterations: 25, seeds: 1, spine: Some(Spine { axis: "rpm".into(), from_last: true }), refine_345: true, broken_start_budget: Some(6000) }));
     let points = map.points();
     let ch = chains(&map, &points);
     // One spine: the 20° points from 1000 rpm down.

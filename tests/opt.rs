@@ -40,7 +40,7 @@ impl Problem for Hs {
 /// cam problem): a small difference step, a wide first trust region, tight
 /// tolerances, no KKT stop.
 fn smooth() -> SqpSettings {
-    SqpSettings { max_iter: 100, infeasible_iter: 0, fd_step: 1e-6, trust0: 0.5, xtol: 1e-9, ctol: 1e-9, ftol: 0.0 }
+    SqpSettings { max_iter: 100, infeasible_iter: 0, fd_step: 1e-6, trust0: 0.5, xtol: 1e-9, ctol: 1e-9, ftol: 0.0, hessian_guess: true }
 }
 
 fn check(p: &Hs, x0: &[f64], xs: &[f64], fs: f64) {

@@ -304,3 +304,57 @@ fn a_start_that_breaks_a_limit_gets_the_longer_population_stage() {
     // Generations of 64 while they fit in 640 evaluations.
     assert_eq!(population(45.0), 65 + 8 * 64, "a start over a 45 N m limit");
 }
+
+/// The cam problem's Hessian guess is the Gauss-Newton part of the
+/// ideal-tracking copper energy's Hessian: symmetric positive definite, and
+/// near the full second derivative of that energy (central differences in
+/// f64), whose rest is the torque's own curvature in z.
+#[test]
+fn the_hessian_guess_is_near_the_ideal_copper_energys_second_derivative() {
+    let m = Machine::reference();
+    let p = CamProblem::new(&m, &Profile::reference(), &CamSpec::new(SplineDegree::Cubic), std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
+    let n = p.dim();
+    let z0 = DVector::from_element(n, 0.0);
+    let g = p.hessian_guess(&z0).expect("a guess");
+    assert_eq!(g.nrows(), n);
+    assert!((&g - g.transpose()).amax() <= 1e-12 * g.amax(), "symmetric");
+    assert!(g.clone().cholesky().is_some(), "positive definite");
+    let cu = |z: &DVector<f64>| ecocam::sim::ideal::ideal_energy(&m, &p.law_at(z.as_slice()).unwrap()).copper_j;
+    let h = 1e-3;
+    let mut fd = nalgebra::DMatrix::<f64>::zeros(n, n);
+    for i in 0..n {
+        for j in 0..n {
+            let at = |a: f64, b: f64| {
+                let mut z = z0.clone();
+                z[i] += a;
+                z[j] += b;
+                cu(&z)
+            };
+            fd[(i, j)] = (at(h, h) - at(h, -h) - at(-h, h) + at(-h, -h)) / (4.0 * h * h);
+        }
+    }
+    let rel = (&g - &fd).norm() / fd.norm();
+    eprintln!("|guess − FD Hessian| / |FD Hessian| = {rel:.3e}; largest entry {:.1} J/stroke²", fd.amax());
+    // Measured: 3.7e-3.
+    assert!(rel < 0.02, "{rel}");
+}
+
+/// From the 3-4-5 law, the SQP started from the Hessian guess converges to
+/// the point the one started from a scaled identity reaches in its 40
+/// iterations (or below) with under a third of the evaluations
+/// (`SqpSettings::hessian_guess`; measured: 429 against 1 386, 31.3683 J
+/// against 31.3690 J).
+#[test]
+fn the_hessian_guess_cuts_the_refinement_at_the_same_optimum() {
+    use ecocam::opt::sqp::{sqp, SqpSettings};
+    let m = Machine::reference();
+    let p = CamProblem::new(&m, &Profile::reference(), &CamSpec::new(SplineDegree::Cubic), std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
+    let z0 = vec![vec![0.0; p.dim()]];
+    let with = sqp(&p, &z0, &SqpSettings::default()).pop().unwrap();
+    let without = sqp(&p, &z0, &SqpSettings { hessian_guess: false, ..SqpSettings::default() }).pop().unwrap();
+    eprintln!("guess: {:.6} J, {} evaluations ({:?}); identity: {:.6} J, {} evaluations ({:?})", with.f, with.evaluations, with.status, without.f, without.evaluations, without.status);
+    assert!(with.converged(), "{:?}", with.status);
+    assert!(with.violation <= 1e-6 && without.violation <= 1e-6);
+    assert!(with.f <= without.f * (1.0 + 1e-6), "{} vs {}", with.f, without.f);
+    assert!(3 * with.evaluations < without.evaluations, "{} vs {}", with.evaluations, without.evaluations);
+}

@@ -124,6 +124,31 @@ fn resume_refuses_a_folder_of_another_run_naming_what_differs() {
     assert_eq!(rows(&out), rows(&fresh));
 }
 
+/// Point files of an earlier optimiser (their fingerprint has no `solver`,
+/// or another one) are not continued by this one: the same inputs and seed
+/// would give other optima, and the folder would mix them.
+#[test]
+fn resume_refuses_points_of_another_optimiser() {
+    use ecocam::sweep::{integrity, Row};
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "");
+    let out = d.path().join("o");
+    assert!(sweep(&f, &out, &[]).status.success());
+    let file = out.join("points/000000.json");
+    let mut r: Row = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    assert_eq!(r.fingerprint.as_ref().unwrap().solver.as_deref(), Some(ecocam::opt::SOLVER));
+    // As an earlier version wrote it: no solver field, a valid checksum.
+    r.fingerprint.as_mut().unwrap().solver = None;
+    r.checksum = Some(integrity::row_checksum(&r));
+    let text = serde_json::to_string_pretty(&r).unwrap();
+    assert!(!text.contains("\"solver\""));
+    std::fs::write(&file, text).unwrap();
+    let o = sweep(&f, &out, &["--resume"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("the optimiser differs") && e.contains("an earlier one"), "{e}");
+}
+
 #[test]
 fn altered_point_or_law_files_are_refused_on_resume() {
     let d = tempfile::tempdir().unwrap();

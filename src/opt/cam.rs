@@ -341,6 +341,53 @@ impl CamProblem {
         c
     }
 
+    /// Gauss-Newton Hessian of the ideal-tracking copper energy (`sim::ideal`)
+    /// at `z`: `2 Σ w c ∇M ∇Mᵀ` over Gauss points of the moves, `∇M` by
+    /// forward differences of the inverse-dynamics torque (the law is linear
+    /// in z), plus 1e-3 of its mean diagonal.
+    pub fn copper_gauss_newton(&self, z: &[f64]) -> Option<DMatrix<f64>> {
+        use crate::sim::ideal::{torque, GAUSS4};
+        let n = self.dim();
+        let m = &self.machine;
+        let kt = m.motor.torque_per_iq();
+        let c = 1.5 * m.motor.rs / (kt * kt);
+        let d = 1e-6;
+        let law0 = self.law_at(z).ok()?;
+        let mut laws = vec![law0];
+        for j in 0..n {
+            let mut zj = z.to_vec();
+            zj[j] += d;
+            laws.push(self.law_at(&zj).ok()?);
+        }
+        let mut h = DMatrix::<f64>::zeros(n, n);
+        let mut gr = DVector::<f64>::zeros(n);
+        for mv in &self.moves {
+            let seg = &self.template.segments[mv.segment];
+            let sub = 8 * self.intervals;
+            let dt = seg.dt / sub as f64;
+            for i in 0..sub {
+                for (u, w) in GAUSS4 {
+                    let t = seg.t0 + (i as f64 + u) * dt;
+                    let k0 = laws[0].eval(t);
+                    let t0 = torque(m, k0.pos, k0.vel, k0.acc);
+                    for j in 0..n {
+                        let kj = laws[j + 1].eval(t);
+                        gr[j] = (torque(m, kj.pos, kj.vel, kj.acc) - t0) / d;
+                    }
+                    h.ger(2.0 * c * w * dt, &gr, &gr, 1.0);
+                }
+            }
+        }
+        let mean = h.diagonal().mean();
+        if !(mean.is_finite() && mean > 0.0) {
+            return None;
+        }
+        for j in 0..n {
+            h[(j, j)] += 1e-3 * mean;
+        }
+        Some(h)
+    }
+
     /// Violation of the linear (kinematic) constraints at `z`.
     pub fn lin_violation(&self, z: &DVector<f64>) -> f64 {
         (&self.a * z - &self.b).iter().map(|v| v.max(0.0)).sum()
@@ -379,6 +426,9 @@ impl Problem for CamProblem {
                 Err(e) => Err(e.to_string()),
             })
             .collect()
+    }
+    fn hessian_guess(&self, x: &DVector<f64>) -> Option<DMatrix<f64>> {
+        self.copper_gauss_newton(x.as_slice())
     }
     fn constraint_name(&self, i: usize) -> String {
         let k = self.n_intervals;

@@ -11,6 +11,10 @@ pub mod sqp;
 
 use nalgebra::{DMatrix, DVector};
 
+/// The optimiser's revision, in sweep fingerprints: bumped when the same
+/// inputs and seed lead to other optima (resumed folders must not mix them).
+pub const SOLVER: &str = "cma-es + sqp 2 (quasi-Newton model from the copper Gauss-Newton Hessian)";
+
 /// The saving of `energy_j` against `baseline_j` [%] (positive: less energy).
 pub fn saving_pct(energy_j: f64, baseline_j: f64) -> f64 {
     100.0 * (1.0 - energy_j / baseline_j)
@@ -47,6 +51,11 @@ pub trait Problem: Sync {
     }
     /// Evaluate many points at once; an `Err` marks a point that could not be evaluated.
     fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, String>>;
+    /// A positive definite guess of the cost's Hessian at `x`, to start the
+    /// SQP's quasi-Newton model from. Default `None`: a scaled identity.
+    fn hessian_guess(&self, _x: &DVector<f64>) -> Option<DMatrix<f64>> {
+        None
+    }
     /// Name of nonlinear constraint `i`, for reports.
     fn constraint_name(&self, i: usize) -> String {
         format!("constraint {i}")

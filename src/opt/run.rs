@@ -587,7 +587,21 @@ fn finish(j: Job) -> Result<OptResult> {
     // never ends worse on the f64 reference (f32 ranking can err by ~1e-5).
     let t = Instant::now();
     let mut checked = vec![f64_check(machine, &p, &cands[0].1)?];
-    if start.is_some() && cands[0].1 != z0 {
+    // The f32 peak torque can sit ~1e-3 below the f64 one where the current
+    // saturates: a winner over the limit on f64 by 0.12 % was seen (1000 rpm /
+    // 66.7° of the map) beside feasible runners-up. Those are checked next,
+    // in rank order, up to the first that holds on f64.
+    if !checked[0].feasible {
+        for (_, z) in cands.iter().skip(1).filter(|(k, _)| !k.infeasible) {
+            let c = f64_check(machine, &p, z)?;
+            let ok = c.feasible;
+            checked.push(c);
+            if ok {
+                break;
+            }
+        }
+    }
+    if start.is_some() && checked.iter().all(|c| c.z != z0) {
         checked.push(f64_check(machine, &p, &z0)?);
     }
     stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: checked.len(), seconds: t.elapsed().as_secs_f64() });

@@ -44,11 +44,21 @@ pub struct SqpSettings {
     /// `ftol (1 + |f|)` with the constraints satisfied: first-order
     /// stationarity to that tolerance. Default 1e-7 (≈ 5 µJ on 46 J); 0 turns it off.
     pub ftol: f64,
+    /// Start the quasi-Newton model from the problem's Hessian guess
+    /// (`Problem::hessian_guess`; the cam problem's: the Gauss-Newton Hessian
+    /// of the ideal-tracking copper energy) instead of a scaled identity.
+    /// Default true. Measured (2-core EPYC, `--backend cpu`): the paper's
+    /// Table 2 SQP 1 456 → 498 evaluations (cubic) at the same energy; a
+    /// chained 500 rpm map row 34 501 → 14 526 evaluations, every point at
+    /// its old energy or up to 0.013 % below. From the identity the model
+    /// needs about n iterations to learn the curvature: the seeds crawled
+    /// (0.5 % above their optimum for 25 iterations) whatever their start.
+    pub hessian_guess: bool,
 }
 
 impl Default for SqpSettings {
     fn default() -> Self {
-        SqpSettings { max_iter: 40, infeasible_iter: 0, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6, ftol: 1e-7 }
+        SqpSettings { max_iter: 40, infeasible_iter: 0, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6, ftol: 1e-7, hessian_guess: true }
     }
 }
 
@@ -134,6 +144,9 @@ struct Seed {
     mu: f64,
     /// Lagrangian gradient at x with the last multipliers (for BFGS).
     grad_l: Option<(DVector<f64>, DVector<f64>)>,
+    /// The problem's Hessian guess at the start: the first model, and the
+    /// model again after a rejected step.
+    b0: Option<DMatrix<f64>>,
     lam: DVector<f64>,
     done: Option<SqpStatus>,
     iterations: usize,
@@ -217,6 +230,7 @@ impl Sqp<'_> {
             .into_iter()
             .zip(first)
             .map(|(x, e)| {
+                let b0 = if self.s.hessian_guess { self.p.hessian_guess(&x) } else { None };
                 let ev = eval_or_inf(e, m);
                 let done = (!ev.f.is_finite()).then_some(SqpStatus::StartNotEvaluable);
                 Seed {
@@ -226,6 +240,7 @@ impl Sqp<'_> {
                     trust: self.s.trust0,
                     mu: 1.0,
                     grad_l: None,
+                    b0,
                     lam: DVector::zeros(m),
                     done,
                     iterations: 0,
@@ -406,8 +421,9 @@ impl Sqp<'_> {
 }
 
 /// Damped BFGS update (Powell) of the seed's Hessian model with the step just
-/// taken; at the first iteration B is scaled so that the unconstrained step
-/// has the trust radius.
+/// taken. At the first iteration (and after a rejected step) B is the
+/// problem's Hessian guess, or else an identity scaled so that the
+/// unconstrained step has the trust radius.
 fn bfgs_update(s: &mut Seed, g: &DVector<f64>, jac: &DMatrix<f64>) {
     let n = g.len();
     if let Some((x_old, gl_old)) = s.grad_l.take() {
@@ -427,6 +443,8 @@ fn bfgs_update(s: &mut Seed, g: &DVector<f64>, jac: &DMatrix<f64>) {
                 s.b += &y * y.transpose() / sy - &bs * bs.transpose() / sbs;
             }
         }
+    } else if let Some(b0) = &s.b0 {
+        s.b = b0.clone();
     } else {
         let gn = g.amax().max(1e-12);
         s.b = DMatrix::identity(n, n) * (gn / s.trust);

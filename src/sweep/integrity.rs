@@ -40,6 +40,11 @@ pub struct Fingerprint {
     /// The chain (`ChainSpec::describe`); absent for cold sweeps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub chain: Option<String>,
+    /// The optimiser's revision (`opt::SOLVER`), for `optimize` sweeps: an
+    /// optimiser that finds other optima must not continue another's folder.
+    /// Absent for `simulate` sweeps (and in folders of versions before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver: Option<String>,
 }
 
 impl Fingerprint {
@@ -56,6 +61,7 @@ impl Fingerprint {
             arith: if sw.action == Action::Simulate { "f64 reference".into() } else { arith.to_string() },
             version: env!("CARGO_PKG_VERSION").to_string(),
             chain: sw.chain.as_ref().map(|c| c.describe()),
+            solver: (sw.action == Action::Optimize).then(|| crate::opt::SOLVER.to_string()),
         }
     }
 
@@ -71,6 +77,7 @@ impl Fingerprint {
             ("the arithmetic", self.arith.clone(), want.arith.clone()),
             ("the program version", self.version.clone(), want.version.clone()),
             ("the chain", self.chain.clone().unwrap_or_else(|| "none".into()), want.chain.clone().unwrap_or_else(|| "none".into())),
+            ("the optimiser", self.solver.clone().unwrap_or_else(|| "an earlier one".into()), want.solver.clone().unwrap_or_else(|| "none".into())),
         ];
         fields.into_iter().find(|(_, a, b)| a != b).map(|(name, a, b)| format!("{name} differs (found {a}, this run has {b})"))
     }
