@@ -146,7 +146,18 @@ fn resume_refuses_points_of_another_optimiser() {
     let o = sweep(&f, &out, &["--resume"]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{e}");
-    assert!(e.contains("the optimiser differs") && e.contains("an earlier one"), "{e}");
+    assert!(e.contains("the optimiser differs") && e.contains("none recorded"), "{e}");
+    // A simulate sweep records no optimiser, and resumes.
+    let s = d.path().join("s.toml");
+    std::fs::write(&s, "name = \"s\"\naction = \"simulate\"\n[axes]\nrpm = [300.0, 600.0]\n").unwrap();
+    let so = d.path().join("so");
+    assert!(sweep(&s, &so, &[]).status.success());
+    let whole = rows(&so);
+    assert!(!std::fs::read_to_string(so.join("points/000000.json")).unwrap().contains("\"solver\""));
+    std::fs::remove_file(so.join("points/000001.json")).unwrap();
+    let o = sweep(&s, &so, &["--resume"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(rows(&so), whole);
 }
 
 #[test]

@@ -77,10 +77,15 @@ impl Fingerprint {
             ("the arithmetic", self.arith.clone(), want.arith.clone()),
             ("the program version", self.version.clone(), want.version.clone()),
             ("the chain", self.chain.clone().unwrap_or_else(|| "none".into()), want.chain.clone().unwrap_or_else(|| "none".into())),
-            ("the optimiser", self.solver.clone().unwrap_or_else(|| "an earlier one".into()), want.solver.clone().unwrap_or_else(|| "none".into())),
+            // Absent on both sides (simulate sweeps) is equal.
+            ("the optimiser", solver_label(&self.solver), solver_label(&want.solver)),
         ];
         fields.into_iter().find(|(_, a, b)| a != b).map(|(name, a, b)| format!("{name} differs (found {a}, this run has {b})"))
     }
+}
+
+fn solver_label(s: &Option<String>) -> String {
+    s.clone().unwrap_or_else(|| "none recorded (an earlier version, or a simulate sweep)".into())
 }
 
 fn short(h: &str) -> String {
