@@ -68,6 +68,9 @@ pub struct CpuReport {
     /// Each width on the first candidates: throughput and bit mismatches
     /// against the width that ran.
     pub widths: Vec<WidthReport>,
+    /// With AVX-512F: its 16-lane path's start-up check (same bits as 8
+    /// lanes, and whether it was the faster); null without AVX-512F.
+    pub avx512: Option<crate::sim::batch::Avx512Check>,
 }
 
 /// One lane width in `CpuReport`.
@@ -191,7 +194,7 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
         .iter()
         .map(|(w, o, secs)| WidthReport { lanes: *w, path: lane_path(*w), candidates: k, candidates_per_s: k as f64 / secs, bit_mismatches: o.mismatches(base).0 })
         .collect();
-    let cpu_report = CpuReport { model: cpu_model(), threads: rayon::current_num_threads(), lanes: ran, path: lane_path(ran), widths };
+    let cpu_report = CpuReport { model: cpu_model(), threads: rayon::current_num_threads(), lanes: ran, path: lane_path(ran), widths, avx512: crate::sim::batch::avx512() };
     let (mut gpu_report, mut gpu_error, mut bit_mismatches, mut first_mismatch) = (None, None, None, None);
     progress("GPU");
     match Gpu::new() {
@@ -235,6 +238,11 @@ impl Report {
                 w.candidates,
                 if w.bit_mismatches == 0 { "same bits".to_string() } else { format!("{} DIFFER", w.bit_mismatches) }
             );
+        }
+        match c.avx512 {
+            Some(a) if a.same_bits => s += &format!("  AVX-512F start-up check: same bits as 8 lanes; 16 lanes {} on its calibration batch\n", if a.faster { "faster" } else { "slower" }),
+            Some(_) => s += "  AVX-512F start-up check FAILED: other bits than 8 lanes, 16 lanes run as two 8-lane halves\n",
+            None => {}
         }
         s += &format!("adapters ({}):\n", self.adapters.len());
         for a in &self.adapters {

@@ -313,7 +313,7 @@ fn run_doctor(a: &DoctorArgs) -> Result<()> {
     } else {
         out!("{}", rep.text());
     }
-    if rep.bit_mismatches.is_some_and(|k| k > 0) || rep.cpu.widths.iter().any(|w| w.bit_mismatches > 0) {
+    if rep.bit_mismatches.is_some_and(|k| k > 0) || rep.cpu.widths.iter().any(|w| w.bit_mismatches > 0) || rep.cpu.avx512.is_some_and(|c| !c.same_bits) {
         std::process::exit(5);
     }
     Ok(())

@@ -1,9 +1,9 @@
 //! Lane vectors for the CPU batch kernel: `V<N>` holds one f32 per candidate
 //! of a chunk of `N` (16 on AVX-512F, 8 on AVX2 + FMA, 1 for the scalar path,
 //! chosen at run time by `runner`). On x86-64 every operation of `V<8>` is an
-//! AVX2 + FMA intrinsic (the runner runs 8 lanes there only on CPUs that have
-//! both); other widths and other CPUs use plain loops over lanes that the
-//! compiler turns into SIMD of the width the function is compiled for. Why the
+//! AVX2 + FMA intrinsic and every operation of `V<16>` an AVX-512F one (the
+//! runner runs them only on CPUs that have those); other CPUs use plain loops
+//! over lanes that the compiler turns into SIMD where it can. Why the
 //! intrinsics: on this Zen 1 LLVM's SLP vectoriser split the loops' lanes
 //! into 128-bit pieces, shuffles and spills (measured: 337 → 287 ms for the
 //! intrinsics alone, `cargo bench --bench batch -- lanes_8`).
@@ -15,10 +15,6 @@ use std::ops::{Add, Mul, Neg, Sub};
 
 /// Lane widths the runner can choose (`--lanes`).
 pub const WIDTHS: [usize; 3] = [1, 8, 16];
-
-/// Whether `V<8>` runs on AVX2 + FMA intrinsics (x86-64): the 8-lane kernel
-/// may then only run where the CPU has both (`runner` checks).
-pub const X8_INTRINSICS: bool = cfg!(target_arch = "x86_64");
 
 /// One f32 per candidate of a chunk of `N`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -56,12 +52,18 @@ impl Arith for Unfused {
     }
 }
 
-/// `$x8` (an `x8` function) when `N` is 8 on x86-64, else `$portable`.
-macro_rules! x8_or {
-    ($x8:expr, $portable:expr) => {{
+/// `x8::$f(args)` when `N` is 8 and `x16::$f(args)` when `N` is 16 on
+/// x86-64, else `$portable`.
+macro_rules! simd_or {
+    ($f:ident $(::<$A:ident>)? ($($arg:expr),*), $portable:expr) => {{
         #[cfg(target_arch = "x86_64")]
-        if N == 8 {
-            return $x8;
+        {
+            if N == 8 {
+                return x8::$f $(::<$A, N>)? ($($arg),*);
+            }
+            if N == 16 {
+                return x16::$f $(::<$A, N>)? ($($arg),*);
+            }
         }
         $portable
     }};
@@ -73,7 +75,7 @@ macro_rules! lanewise {
             type Output = V<N>;
             #[inline(always)]
             fn $f(self, o: V<N>) -> V<N> {
-                x8_or!(x8::$f(self, o), {
+                simd_or!($f(self, o), {
                     let mut r = [0.0; N];
                     for l in 0..N {
                         r[l] = self.0[l] $op o.0[l];
@@ -92,7 +94,7 @@ impl<const N: usize> Neg for V<N> {
     type Output = V<N>;
     #[inline(always)]
     fn neg(self) -> V<N> {
-        x8_or!(x8::neg(self), self.map(|x| -x))
+        simd_or!(neg(self), self.map(|x| -x))
     }
 }
 
@@ -115,22 +117,22 @@ impl<const N: usize> M<N> {
     /// Some lane is set.
     #[inline(always)]
     pub fn any(self) -> bool {
-        x8_or!(x8::any(self), self.0.iter().any(|b| *b != 0))
+        simd_or!(any(self), self.0.iter().any(|b| *b != 0))
     }
     /// Every lane is set.
     #[inline(always)]
     pub fn all(self) -> bool {
-        x8_or!(x8::all(self), self.0.iter().all(|b| *b != 0))
+        simd_or!(all(self), self.0.iter().all(|b| *b != 0))
     }
     /// Lane-wise not.
     #[inline(always)]
     pub fn not(self) -> M<N> {
-        x8_or!(x8::not(self), M(self.0.map(|b| !b)))
+        simd_or!(not(self), M(self.0.map(|b| !b)))
     }
     /// Lane-wise or.
     #[inline(always)]
     pub fn or(self, o: M<N>) -> M<N> {
-        x8_or!(x8::or(self, o), {
+        simd_or!(or(self, o), {
             let mut r = [0; N];
             for l in 0..N {
                 r[l] = self.0[l] | o.0[l];
@@ -141,7 +143,7 @@ impl<const N: usize> M<N> {
     /// Lane-wise and.
     #[inline(always)]
     pub fn and(self, o: M<N>) -> M<N> {
-        x8_or!(x8::and(self, o), {
+        simd_or!(and(self, o), {
             let mut r = [0; N];
             for l in 0..N {
                 r[l] = self.0[l] & o.0[l];
@@ -165,12 +167,32 @@ impl<const N: usize> U<N> {
     /// `self & m` per lane.
     #[inline(always)]
     pub fn and(self, m: u32) -> U<N> {
-        x8_or!(x8::uand(self, m), U(self.0.map(|x| x & m)))
+        simd_or!(uand(self, m), U(self.0.map(|x| x & m)))
     }
     /// `self == o` per lane.
     #[inline(always)]
     pub fn eq(self, o: U<N>) -> M<N> {
-        x8_or!(x8::ueq(self, o), M::from_fn(|l| self.0[l] == o.0[l]))
+        simd_or!(ueq(self, o), M::from_fn(|l| self.0[l] == o.0[l]))
+    }
+    /// `self > o` per lane, unsigned.
+    #[inline(always)]
+    pub fn gt(self, o: U<N>) -> M<N> {
+        simd_or!(ugt(self, o), M::from_fn(|l| self.0[l] > o.0[l]))
+    }
+    /// `self − o` per lane, wrapping.
+    #[inline(always)]
+    pub fn wrapping_sub(self, o: U<N>) -> U<N> {
+        simd_or!(usub(self, o), U(std::array::from_fn(|l| self.0[l].wrapping_sub(o.0[l]))))
+    }
+    /// `self >> 1` per lane (logical).
+    #[inline(always)]
+    pub fn shr1(self) -> U<N> {
+        simd_or!(ushr1(self), U(self.0.map(|x| x >> 1)))
+    }
+    /// The floats of these bits (`f32::from_bits`).
+    #[inline(always)]
+    pub fn to_float(self) -> V<N> {
+        V(self.0.map(f32::from_bits))
     }
 }
 
@@ -206,7 +228,7 @@ impl<const N: usize> V<N> {
     /// `a·b + c` per lane in mode `A`.
     #[inline(always)]
     pub fn fma<A: Arith>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
-        x8_or!(if A::FUSED { x8::fma(a, b, c) } else { x8::add(x8::mul(a, b), c) }, {
+        simd_or!(fma_in::<A>(a, b, c), {
             let mut r = [0.0; N];
             for l in 0..N {
                 r[l] = A::fma(a.0[l], b.0[l], c.0[l]);
@@ -218,32 +240,32 @@ impl<const N: usize> V<N> {
     #[inline(always)]
     pub fn min(self, o: V<N>) -> V<N> {
         // x86 `min(a, b)` is `a < b ? a : b`: `min(o, self)` is this rule.
-        x8_or!(x8::min(o, self), self.zip(o, |a, b| if b < a { b } else { a }))
+        simd_or!(min(o, self), self.zip(o, |a, b| if b < a { b } else { a }))
     }
     /// WGSL `max` on non-NaN inputs.
     #[inline(always)]
     pub fn max(self, o: V<N>) -> V<N> {
-        x8_or!(x8::max(o, self), self.zip(o, |a, b| if b > a { b } else { a }))
+        simd_or!(max(o, self), self.zip(o, |a, b| if b > a { b } else { a }))
     }
     /// `|x|` per lane.
     #[inline(always)]
     pub fn abs(self) -> V<N> {
-        x8_or!(x8::abs(self), self.map(f32::abs))
+        simd_or!(abs(self), self.map(f32::abs))
     }
     /// `floor(x)` per lane.
     #[inline(always)]
     pub fn floor(self) -> V<N> {
-        x8_or!(x8::floor(self), self.map(f32::floor))
+        simd_or!(floor(self), self.map(f32::floor))
     }
     /// `self > o` per lane.
     #[inline(always)]
     pub fn gt(self, o: V<N>) -> M<N> {
-        x8_or!(x8::gt(self, o), M::from_fn(|l| self.0[l] > o.0[l]))
+        simd_or!(gt(self, o), M::from_fn(|l| self.0[l] > o.0[l]))
     }
     /// `self ≥ o` per lane.
     #[inline(always)]
     pub fn ge(self, o: V<N>) -> M<N> {
-        x8_or!(x8::ge(self, o), M::from_fn(|l| self.0[l] >= o.0[l]))
+        simd_or!(ge(self, o), M::from_fn(|l| self.0[l] >= o.0[l]))
     }
     /// `self < o` per lane.
     #[inline(always)]
@@ -253,7 +275,7 @@ impl<const N: usize> V<N> {
     /// WGSL `select(f, t, m)`: `t` where `m`, else `f`.
     #[inline(always)]
     pub fn select(f: V<N>, t: V<N>, m: M<N>) -> V<N> {
-        x8_or!(x8::select(f, t, m), {
+        simd_or!(select(f, t, m), {
             let mut r = [0.0; N];
             for l in 0..N {
                 r[l] = if m.0[l] != 0 { t.0[l] } else { f.0[l] };
@@ -268,7 +290,7 @@ impl<const N: usize> V<N> {
 /// Only for `N == 8`; the generic signatures let the callers stay generic.
 #[cfg(target_arch = "x86_64")]
 mod x8 {
-    use super::{M, U, V};
+    use super::{Arith, M, U, V};
     use std::arch::x86_64::*;
 
     #[inline(always)]
@@ -314,6 +336,14 @@ mod x8 {
     #[inline(always)]
     pub fn fma<const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
         unsafe { from(_mm256_fmadd_ps(to(a), to(b), to(c))) }
+    }
+    #[inline(always)]
+    pub fn fma_in<A: Arith, const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
+        if A::FUSED {
+            fma(a, b, c)
+        } else {
+            add(mul(a, b), c)
+        }
     }
     #[inline(always)]
     pub fn neg<const N: usize>(a: V<N>) -> V<N> {
@@ -373,5 +403,270 @@ mod x8 {
     #[inline(always)]
     pub fn and<const N: usize>(a: M<N>, b: M<N>) -> M<N> {
         unsafe { mfrom(_mm256_and_ps(mto(a), mto(b))) }
+    }
+    #[inline(always)]
+    fn ufrom<const N: usize>(v: __m256i) -> U<N> {
+        let mut r = U([0; N]);
+        unsafe { _mm256_storeu_si256(r.0.as_mut_ptr() as *mut __m256i, v) };
+        r
+    }
+    #[inline(always)]
+    pub fn ugt<const N: usize>(a: U<N>, b: U<N>) -> M<N> {
+        // Unsigned `>` as signed `>` of both with the sign bit flipped.
+        unsafe {
+            let s = _mm256_set1_epi32(i32::MIN);
+            mfrom(_mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_xor_si256(uto(a), s), _mm256_xor_si256(uto(b), s))))
+        }
+    }
+    #[inline(always)]
+    pub fn usub<const N: usize>(a: U<N>, b: U<N>) -> U<N> {
+        unsafe { ufrom(_mm256_sub_epi32(uto(a), uto(b))) }
+    }
+    #[inline(always)]
+    pub fn ushr1<const N: usize>(a: U<N>) -> U<N> {
+        unsafe { ufrom(_mm256_srli_epi32::<1>(uto(a))) }
+    }
+}
+
+/// `V<16>` and `M<16>` on AVX-512F, the same operations as `x8` on zmm
+/// registers; compares give a `__mmask16`, widened to all-ones/zero lanes for
+/// `M` (`vpmovm2d`-free: `maskz_mov` of all-ones, AVX-512F only). Each is
+/// IEEE-identical to the portable loop (VMINPS/VMAXPS return the second
+/// operand on ties and NaN like their AVX forms; `roundscale` 0x09 is floor).
+/// Only for `N == 16`, and run only where the runner found AVX-512F and the
+/// start-up check passed (`runner::avx512`): this session's CPU had none, so
+/// these ran first on the CI's and users' machines.
+#[cfg(target_arch = "x86_64")]
+mod x16 {
+    use super::{Arith, M, U, V};
+    use std::arch::x86_64::*;
+
+    #[inline(always)]
+    fn to<const N: usize>(v: V<N>) -> __m512 {
+        debug_assert!(N == 16);
+        // SAFETY: N == 16 (every caller checks), so 64 readable bytes.
+        unsafe { _mm512_loadu_ps(v.0.as_ptr()) }
+    }
+    #[inline(always)]
+    fn from<const N: usize>(v: __m512) -> V<N> {
+        let mut r = V([0.0; N]);
+        // SAFETY: as in `to`.
+        unsafe { _mm512_storeu_ps(r.0.as_mut_ptr(), v) };
+        r
+    }
+    #[inline(always)]
+    fn uto<const N: usize>(u: U<N>) -> __m512i {
+        // SAFETY: as in `to`.
+        unsafe { _mm512_loadu_si512(u.0.as_ptr() as *const __m512i) }
+    }
+    #[inline(always)]
+    fn ufrom<const N: usize>(v: __m512i) -> U<N> {
+        let mut r = U([0; N]);
+        // SAFETY: as in `to`.
+        unsafe { _mm512_storeu_si512(r.0.as_mut_ptr() as *mut __m512i, v) };
+        r
+    }
+    /// The mask register of `m` (a lane is set where it is non-zero).
+    #[inline(always)]
+    fn kto<const N: usize>(m: M<N>) -> __mmask16 {
+        // SAFETY: as in `to`.
+        unsafe {
+            let v = _mm512_loadu_si512(m.0.as_ptr() as *const __m512i);
+            _mm512_test_epi32_mask(v, v)
+        }
+    }
+    /// All-ones lanes where `k` is set, zero elsewhere.
+    #[inline(always)]
+    fn kfrom<const N: usize>(k: __mmask16) -> M<N> {
+        let mut r = M([0; N]);
+        // SAFETY: as in `to`.
+        unsafe { _mm512_storeu_si512(r.0.as_mut_ptr() as *mut __m512i, _mm512_maskz_mov_epi32(k, _mm512_set1_epi32(-1))) };
+        r
+    }
+    macro_rules! bin {
+        ($f:ident, $i:ident) => {
+            #[inline(always)]
+            pub fn $f<const N: usize>(a: V<N>, b: V<N>) -> V<N> {
+                // SAFETY: the 16-lane kernel runs on AVX-512F CPUs only (runner).
+                unsafe { from($i(to(a), to(b))) }
+            }
+        };
+    }
+    bin!(add, _mm512_add_ps);
+    bin!(sub, _mm512_sub_ps);
+    bin!(mul, _mm512_mul_ps);
+    bin!(min, _mm512_min_ps);
+    bin!(max, _mm512_max_ps);
+    // SAFETY (all below): as in `bin!`.
+    #[inline(always)]
+    pub fn fma<const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
+        unsafe { from(_mm512_fmadd_ps(to(a), to(b), to(c))) }
+    }
+    #[inline(always)]
+    pub fn fma_in<A: Arith, const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
+        if A::FUSED {
+            fma(a, b, c)
+        } else {
+            add(mul(a, b), c)
+        }
+    }
+    #[inline(always)]
+    fn bits(a: __m512) -> __m512i {
+        unsafe { _mm512_castps_si512(a) }
+    }
+    #[inline(always)]
+    fn float(a: __m512i) -> __m512 {
+        unsafe { _mm512_castsi512_ps(a) }
+    }
+    #[inline(always)]
+    pub fn neg<const N: usize>(a: V<N>) -> V<N> {
+        unsafe { from(float(_mm512_xor_si512(bits(to(a)), _mm512_set1_epi32(i32::MIN)))) }
+    }
+    #[inline(always)]
+    pub fn abs<const N: usize>(a: V<N>) -> V<N> {
+        unsafe { from(float(_mm512_andnot_si512(_mm512_set1_epi32(i32::MIN), bits(to(a))))) }
+    }
+    #[inline(always)]
+    pub fn floor<const N: usize>(a: V<N>) -> V<N> {
+        // imm 0x09: round toward −∞, no precision exception, scale 0.
+        unsafe { from(_mm512_roundscale_ps::<0x09>(to(a))) }
+    }
+    #[inline(always)]
+    pub fn gt<const N: usize>(a: V<N>, b: V<N>) -> M<N> {
+        unsafe { kfrom(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(to(a), to(b))) }
+    }
+    #[inline(always)]
+    pub fn ge<const N: usize>(a: V<N>, b: V<N>) -> M<N> {
+        unsafe { kfrom(_mm512_cmp_ps_mask::<_CMP_GE_OQ>(to(a), to(b))) }
+    }
+    #[inline(always)]
+    pub fn select<const N: usize>(f: V<N>, t: V<N>, m: M<N>) -> V<N> {
+        // `mask_blend(k, a, b)` takes `b` where `k` is set.
+        unsafe { from(_mm512_mask_blend_ps(kto(m), to(f), to(t))) }
+    }
+    #[inline(always)]
+    pub fn any<const N: usize>(m: M<N>) -> bool {
+        kto(m) != 0
+    }
+    #[inline(always)]
+    pub fn all<const N: usize>(m: M<N>) -> bool {
+        kto(m) == 0xFFFF
+    }
+    #[inline(always)]
+    fn mto<const N: usize>(m: M<N>) -> __m512i {
+        uto(U(m.0))
+    }
+    #[inline(always)]
+    fn mfrom<const N: usize>(v: __m512i) -> M<N> {
+        M(ufrom::<N>(v).0)
+    }
+    #[inline(always)]
+    pub fn not<const N: usize>(m: M<N>) -> M<N> {
+        unsafe { mfrom(_mm512_xor_si512(mto(m), _mm512_set1_epi32(-1))) }
+    }
+    #[inline(always)]
+    pub fn or<const N: usize>(a: M<N>, b: M<N>) -> M<N> {
+        unsafe { mfrom(_mm512_or_si512(mto(a), mto(b))) }
+    }
+    #[inline(always)]
+    pub fn and<const N: usize>(a: M<N>, b: M<N>) -> M<N> {
+        unsafe { mfrom(_mm512_and_si512(mto(a), mto(b))) }
+    }
+    #[inline(always)]
+    pub fn uand<const N: usize>(a: U<N>, m: u32) -> U<N> {
+        unsafe { ufrom(_mm512_and_si512(uto(a), _mm512_set1_epi32(m as i32))) }
+    }
+    #[inline(always)]
+    pub fn ueq<const N: usize>(a: U<N>, b: U<N>) -> M<N> {
+        unsafe { kfrom(_mm512_cmpeq_epi32_mask(uto(a), uto(b))) }
+    }
+    #[inline(always)]
+    pub fn ugt<const N: usize>(a: U<N>, b: U<N>) -> M<N> {
+        unsafe { kfrom(_mm512_cmpgt_epu32_mask(uto(a), uto(b))) }
+    }
+    #[inline(always)]
+    pub fn usub<const N: usize>(a: U<N>, b: U<N>) -> U<N> {
+        unsafe { ufrom(_mm512_sub_epi32(uto(a), uto(b))) }
+    }
+    #[inline(always)]
+    pub fn ushr1<const N: usize>(a: U<N>) -> U<N> {
+        unsafe { ufrom(_mm512_srli_epi32::<1>(uto(a))) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Signed zeros, ties of `floor`, denormals, extremes and infinities.
+    const VALUES: [f32; 16] = [0.0, -0.0, 1.5, -1.5, 2.5, -2.5, 1e-40, -1e-40, f32::MAX, f32::MIN_POSITIVE, f32::INFINITY, f32::NEG_INFINITY, 0.499_999_97, -0.499_999_97, 8_388_609.0, -3.0];
+
+    fn bits<const N: usize>(v: V<N>) -> [u32; N] {
+        v.0.map(f32::to_bits)
+    }
+
+    /// Every operation of `V<N>` against the scalar rule it stands for, bit
+    /// for bit, on every pair of `VALUES` (rotated): the rules the portable
+    /// loops spell out, so the intrinsics of `x8`/`x16` are tested where they run.
+    fn ops_follow_the_scalar_rules<const N: usize>() {
+        for off in 0..16 / N {
+            let a = V::<N>(std::array::from_fn(|l| VALUES[off * N + l]));
+            for k in 0..16 {
+                let b = V::<N>(std::array::from_fn(|l| VALUES[(off * N + l + k) % 16]));
+                let c = V::<N>(std::array::from_fn(|l| VALUES[(off * N + l + 2 * k + 1) % 16]));
+                let lane = |f: &dyn Fn(f32, f32, f32) -> f32| -> [u32; N] { std::array::from_fn(|l| f(a.0[l], b.0[l], c.0[l]).to_bits()) };
+                assert_eq!(bits(a + b), lane(&|x, y, _| x + y), "add {a:?} {b:?}");
+                assert_eq!(bits(a - b), lane(&|x, y, _| x - y), "sub");
+                assert_eq!(bits(a * b), lane(&|x, y, _| x * y), "mul");
+                assert_eq!(bits(V::fma::<Fused>(a, b, c)), lane(&|x, y, z| x.mul_add(y, z)), "fused fma");
+                assert_eq!(bits(V::fma::<Unfused>(a, b, c)), lane(&|x, y, z| x * y + z), "unfused fma");
+                assert_eq!(bits(a.min(b)), lane(&|x, y, _| if y < x { y } else { x }), "min");
+                assert_eq!(bits(a.max(b)), lane(&|x, y, _| if y > x { y } else { x }), "max");
+                let gt = a.gt(b);
+                let ge = a.ge(b);
+                assert_eq!(gt, M::from_fn(|l| a.0[l] > b.0[l]), "gt");
+                assert_eq!(ge, M::from_fn(|l| a.0[l] >= b.0[l]), "ge");
+                assert_eq!(bits(V::select(b, c, gt)), std::array::from_fn(|l| if gt.lane(l) { c.0[l] } else { b.0[l] }.to_bits()), "select");
+                assert_eq!(gt.not(), M::from_fn(|l| !gt.lane(l)), "not");
+                assert_eq!(gt.or(ge.not()), M::from_fn(|l| gt.lane(l) || !ge.lane(l)), "or");
+                assert_eq!(gt.and(ge), M::from_fn(|l| gt.lane(l) && ge.lane(l)), "and");
+                assert_eq!(gt.any(), (0..N).any(|l| gt.lane(l)), "any");
+                assert_eq!(ge.all(), (0..N).all(|l| ge.lane(l)), "all");
+                assert_eq!(a.to_bits().and(0x7F).eq(b.to_bits().and(0x7F)), M::from_fn(|l| a.0[l].to_bits() & 0x7F == b.0[l].to_bits() & 0x7F), "integer and, eq");
+                let (ua, ub) = (a.to_bits(), b.to_bits());
+                assert_eq!(ua.gt(ub), M::from_fn(|l| ua.0[l] > ub.0[l]), "unsigned gt");
+                assert_eq!(ua.wrapping_sub(ub).0, std::array::from_fn(|l| ua.0[l].wrapping_sub(ub.0[l])), "wrapping sub");
+            }
+            assert_eq!(bits(-a), a.0.map(|x| (-x).to_bits()), "neg");
+            assert_eq!(bits(a.abs()), a.0.map(|x| x.abs().to_bits()), "abs");
+            assert_eq!(bits(a.floor()), a.0.map(|x| x.floor().to_bits()), "floor");
+            assert_eq!(a.to_bits().shr1().0, a.0.map(|x| x.to_bits() >> 1), "shift");
+            assert_eq!(bits(a.to_bits().to_float()), bits(a), "bits round trip");
+            let nan = V::<N>::splat(f32::NAN);
+            assert!(!a.gt(nan).any() && !nan.ge(a).any(), "ordered compares are false on NaN");
+        }
+    }
+
+    #[test]
+    fn every_lane_width_follows_the_scalar_rules() {
+        ops_follow_the_scalar_rules::<1>();
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                ops_follow_the_scalar_rules::<8>();
+            } else {
+                eprintln!("no AVX2 + FMA here: the 8-lane intrinsics were not run");
+            }
+            if is_x86_feature_detected!("avx512f") {
+                ops_follow_the_scalar_rules::<16>();
+            } else {
+                eprintln!("no AVX-512F here: the 16-lane intrinsics were not run");
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            ops_follow_the_scalar_rules::<8>();
+            ops_follow_the_scalar_rules::<16>();
+        }
     }
 }

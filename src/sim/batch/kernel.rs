@@ -27,10 +27,7 @@ fn rsqrt_step<A: Arith, const N: usize>(x: V<N>, y: V<N>) -> V<N> {
 /// `1/sqrt(x)` for positive normal `x`: integer seed and three Newton steps.
 #[inline(always)]
 fn rsqrt<A: Arith, const N: usize>(x: V<N>) -> V<N> {
-    let mut y = V([0.0; N]);
-    for l in 0..N {
-        y.0[l] = f32::from_bits(0x5F37_59DFu32.wrapping_sub(x.0[l].to_bits() >> 1));
-    }
+    let y = U::splat(0x5F37_59DF).wrapping_sub(x.to_bits().shr1()).to_float();
     rsqrt_step::<A, N>(x, rsqrt_step::<A, N>(x, rsqrt_step::<A, N>(x, y)))
 }
 
@@ -190,6 +187,8 @@ fn stored<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>) -> S
 #[derive(Clone, Copy)]
 struct PieceCell<const N: usize> {
     k: [u32; N],
+    /// `k` − the law's first piece: the interval index.
+    idx: U<N>,
     t0: V<N>,
     t1: V<N>,
     inv_h: V<N>,
@@ -201,7 +200,7 @@ struct PieceCell<const N: usize> {
 /// (interval) index per lane; `cur` holds each lane's piece, moved forward
 /// (ticks come in time order) or back to the first piece at a new cycle.
 #[inline(always)]
-fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, inv_period: V<N>, advance: V<N>, t: V<N>, cur: &mut PieceCell<N>) -> (V<N>, V<N>, [u32; N]) {
+fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, inv_period: V<N>, advance: V<N>, t: V<N>, cur: &mut PieceCell<N>) -> (V<N>, V<N>, U<N>) {
     let cyc = (t * inv_period).floor();
     let mut tm = V::fma::<A>(-cyc, period, t);
     let mut cy = cyc;
@@ -223,6 +222,7 @@ fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, in
                 k += 1;
             }
             cur.k[l] = k;
+            cur.idx.0[l] = k - h.first_piece;
             let pc = &c.pieces[k as usize];
             cur.t0.0[l] = pc.t_start;
             cur.t1.0[l] = if k + 1 < end { c.pieces[k as usize + 1].t_start } else { f32::INFINITY };
@@ -245,8 +245,7 @@ fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, in
     let dpos = V::fma::<A>(V::fma::<A>(V::fma::<A>(V::fma::<A>(d[4], u, d[3]), u, d[2]), u, d[1]), u, d[0]);
     let th = V::fma::<A>(cy, advance, pos);
     let om = dpos * cur.inv_h;
-    let idx = std::array::from_fn(|l| cur.k[l] - hd[l].first_piece);
-    (th, om, idx)
+    (th, om, cur.idx)
 }
 
 /// Exponent bits not all ones (all ones: inf or NaN), per lane.
@@ -265,15 +264,15 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
     let live = ids.len();
     // Per-lane candidate data; unused lanes repeat the last candidate.
     let hd: Vec<Header> = (0..N).map(|l| c.headers[ids[l.min(live - 1)]]).collect();
-    let n_ticks: Vec<u32> = hd.iter().map(|h| h.n_ticks).collect();
-    let total: Vec<u32> = n_ticks.iter().map(|n| n * (p.warmup + 1)).collect();
-    let first_measured: Vec<u32> = n_ticks.iter().map(|n| n * p.warmup).collect();
-    let max_total = *total.iter().max().unwrap();
+    // Tick counts as lane vectors: the per-tick masks are vector compares.
+    let total = U::<N>(std::array::from_fn(|l| hd[l].n_ticks * (p.warmup + 1)));
+    let first_measured = U::<N>(std::array::from_fn(|l| hd[l].n_ticks * p.warmup));
+    let max_total = *total.0.iter().max().unwrap();
     let period = V(std::array::from_fn(|l| hd[l].period));
     let inv_period = V(std::array::from_fn(|l| hd[l].inv_period));
     let advance = V(std::array::from_fn(|l| hd[l].advance));
     // Each lane at its law's first piece, loaded at the first call (t0 = +inf).
-    let mut cur = PieceCell { k: std::array::from_fn(|l| hd[l].first_piece), t0: V::splat(f32::INFINITY), t1: V::splat(0.0), inv_h: V::splat(0.0), c: [V::splat(0.0); 6], dc: [V::splat(0.0); 5] };
+    let mut cur = PieceCell { k: std::array::from_fn(|l| hd[l].first_piece), idx: U::splat(0), t0: V::splat(f32::INFINITY), t1: V::splat(0.0), inv_h: V::splat(0.0), c: [V::splat(0.0); 6], dc: [V::splat(0.0); 5] };
 
     // spec §6: start at rest in static equilibrium at θ*(0).
     let (th0, _, _) = law::<A, N>(c, &hd, period, inv_period, advance, V::splat(0.0), &mut cur);
@@ -303,6 +302,8 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
     let mut start = Stored { kin: z, pot: z, mag: z };
     let mut start_cap = z;
     let mut status = [STATUS_OK; N];
+    // Lanes whose status is still ok.
+    let mut alive = M::<N>::from_fn(|_| true);
     let mut tick_out = [0u32; N];
     let mut ivl = vec![[0f32; 2]; N * mi];
     let mut cell = Cell::default();
@@ -311,19 +312,20 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
 
     for k in 0..max_total {
         // Lanes still running: inside their own tick count and not diverged.
-        let run = M::from_fn(|l| k < total[l] && status[l] == STATUS_OK);
+        let kk = U::splat(k);
+        let run = total.gt(kk).and(alive);
         if !run.any() {
             break;
         }
-        let meas = M::from_fn(|l| run.lane(l) && k >= first_measured[l]);
+        let meas = run.and(first_measured.gt(kk).not());
         let t = V::splat(k as f32) * V::splat(p.t_i);
         let (th_l, om_l, idx) = law::<A, N>(c, &hd, period, inv_period, advance, t, &mut cur);
         let th_ref = th_l * ratio;
         let om_ref = om_l * ratio;
-        if (0..N).any(|l| k == first_measured[l]) {
+        if first_measured.eq(kk).any() {
             let st = stored::<A, N>(p, tab, &x);
             for l in 0..N {
-                if k == first_measured[l] {
+                if k == first_measured.0[l] {
                     start.kin.0[l] = st.kin.0[l];
                     start.pot.0[l] = st.pot.0[l];
                     start.mag.0[l] = st.mag.0[l];
@@ -340,7 +342,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
             track = V::select(track, track.max(ae), meas);
             for l in 0..N {
                 if meas.lane(l) {
-                    let s = &mut ivl[l * mi + idx[l] as usize];
+                    let s = &mut ivl[l * mi + idx.0[l] as usize];
                     s[1] = if ae.0[l] > s[1] { ae.0[l] } else { s[1] };
                 }
             }
@@ -411,10 +413,11 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
                     tick_out[l] = k;
                 }
             }
+            alive = M::from_fn(|l| status[l] == STATUS_OK);
         }
         // A lane that diverged at this tick stops here, before its sums (the
         // WGSL invocation breaks out of its loop at the same point).
-        let ok = M::from_fn(|l| run.lane(l) && status[l] == STATUS_OK);
+        let ok = run.and(alive);
         let meas = meas.and(ok);
         for q in 0..8 {
             x[q] = V::select(x_old[q], x[q], run);
@@ -431,7 +434,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         t2 = V::select(t2, V::fma::<A>(tq, tq, t2), meas);
         for l in 0..N {
             if meas.lane(l) {
-                let s = &mut ivl[l * mi + idx[l] as usize];
+                let s = &mut ivl[l * mi + idx.0[l] as usize];
                 s[0] = if tq.0[l] > s[0] { tq.0[l] } else { s[0] };
             }
         }

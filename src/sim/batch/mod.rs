@@ -31,4 +31,4 @@ pub mod runner;
 pub use decode::BatchOut;
 pub use layout::{Header, Loop, Out, Params, Piece, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 pub use prepare::{BatchMachine, Candidates, TABLE_NODES};
-pub use runner::{best_lanes, lane_path, lanes, run_cpu, run_cpu_on, run_cpu_width, set_lanes, ArithMode};
+pub use runner::{avx512, best_lanes, Avx512Check, lane_path, lanes, run_cpu, run_cpu_on, run_cpu_width, set_lanes, ArithMode};

@@ -49,17 +49,14 @@ pub fn set_lanes(width: Option<usize>) -> Result<()> {
 /// halves, as fast; 1 lane is 5× slower), 1 on an x86-64 without them (8
 /// lanes would run lane by lane), 8 (portable code, NEON on aarch64)
 /// elsewhere; with AVX-512F, 16 or 8, whichever runs a short calibration
-/// batch faster (once per process). The choice changes no bit, only speed.
+/// batch faster (once per process), 16 only when its start-up check passed.
+/// The choice changes no bit, only speed.
 pub fn best_lanes() -> usize {
     #[cfg(target_arch = "x86_64")]
     {
-        if is_x86_feature_detected!("avx512f") {
-            static BEST: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
-            return *BEST.get_or_init(calibrate);
+        if let Some(c) = avx512() {
+            return if c.same_bits && c.faster { 16 } else { 8 };
         }
-    }
-    #[cfg(target_arch = "x86_64")]
-    {
         if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
             return 1;
         }
@@ -67,45 +64,91 @@ pub fn best_lanes() -> usize {
     8
 }
 
-/// Time 16 candidates of a short reference cycle at 8 and at 16 lanes on this
-/// thread (best of two each); the faster width wins (16 on a tie).
-#[allow(dead_code)]
-fn calibrate() -> usize {
-    let m = crate::machine::Machine::reference();
-    let Ok(law) = crate::law::Profile::reference().with_rpm(1000.0).and_then(|p| p.build()) else { return 8 };
-    let bm = BatchMachine::new(&m);
-    let mut c = Candidates::default();
-    for _ in 0..16 {
-        if c.push(&law, m.drive.t_i).is_err() {
-            return 8;
+/// What the start-up check of the AVX-512F path found (`avx512`).
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct Avx512Check {
+    /// 16 calibration candidates, both arithmetic modes, gave the 8-lane
+    /// path's bits in every output and interval record.
+    pub same_bits: bool,
+    /// The 16-lane path ran them at least as fast as 8 lanes (best of two).
+    pub faster: bool,
+}
+
+/// The AVX-512F path's start-up check, once per process; `None` on a CPU
+/// without AVX-512F. The 16-lane intrinsics (`lanes::x16`) were written on a
+/// machine without AVX-512: should they ever disagree with the 8-lane path,
+/// 16 lanes run as two 8-lane halves (same bits as 8 lanes) and a warning says
+/// so, rather than results that differ by width.
+pub fn avx512() -> Option<Avx512Check> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            static CHECK: std::sync::OnceLock<Avx512Check> = std::sync::OnceLock::new();
+            return Some(*CHECK.get_or_init(|| {
+                let c = calibrate();
+                if !c.same_bits {
+                    eprintln!("ecocam: warning: the AVX-512F kernel gave other bits than the 8-lane kernel in its start-up check; 16 lanes run as two 8-lane halves (please report this CPU: {})", crate::doctor::cpu_model());
+                }
+                c
+            }));
         }
     }
+    None
+}
+
+#[cfg(target_arch = "x86_64")]
+/// The calibration laws: 16 lanes of different speeds and strokes (short
+/// cycles), so that lanes take different branches of every select.
+fn calibration_batch(m: &crate::machine::Machine) -> Option<Candidates> {
+    let mut c = Candidates::default();
+    for k in 0..16 {
+        let rpm = 600.0 + 50.0 * k as f64;
+        let stroke = 40.0 + 8.0 * k as f64;
+        let law = crate::law::Profile::reference().with_rpm(rpm).and_then(|p| p.with_stroke(stroke)).and_then(|p| p.build()).ok()?;
+        c.push(&law, m.drive.t_i).ok()?;
+    }
+    Some(c)
+}
+
+/// Run the calibration batch at 16 lanes (AVX-512F intrinsics) and at 8, in
+/// both arithmetic modes, comparing every bit; time fused runs (best of two).
+#[cfg(target_arch = "x86_64")]
+fn calibrate() -> Avx512Check {
+    let fail = Avx512Check { same_bits: false, faster: false };
+    let m = crate::machine::Machine::reference();
+    let Some(c) = calibration_batch(&m) else { return fail };
+    let bm = BatchMachine::new(&m);
     let ids: Vec<usize> = (0..16).collect();
     let mi = c.max_intervals().max(1);
-    let time = |w: usize| {
-        (0..2)
-            .map(|_| {
-                let mut o = vec![Out::zeroed(); 16];
-                let mut iv = vec![[0f32; 2]; 16 * mi];
-                let t = std::time::Instant::now();
-                for ch in ids.chunks(w) {
-                    let n = ch.len();
-                    if w == 16 {
-                        run_chunk::<16>(&bm, &c, ch, &mut o[..n], &mut iv, mi, true);
-                    } else {
-                        run_chunk::<8>(&bm, &c, ch, &mut o[..n], &mut iv[..8 * mi], mi, true);
-                    }
+    let run = |w: usize, fused: bool| {
+        let mut o = vec![Out::zeroed(); 16];
+        let mut iv = vec![[0f32; 2]; 16 * mi];
+        let t = std::time::Instant::now();
+        if w == 16 {
+            // SAFETY: `avx512` calls this only where AVX-512F, AVX2 and FMA were detected.
+            unsafe {
+                if fused {
+                    chunk_avx512::<Fused, 16>(&bm, &c, &ids, &mut o, &mut iv, mi)
+                } else {
+                    chunk_avx512::<Unfused, 16>(&bm, &c, &ids, &mut o, &mut iv, mi)
                 }
-                t.elapsed()
-            })
-            .min()
-            .unwrap_or_default()
+            }
+        } else {
+            for (h, half) in ids.chunks(8).enumerate() {
+                run_chunk::<8>(&bm, &c, half, &mut o[8 * h..8 * h + 8], &mut iv[8 * h * mi..8 * (h + 1) * mi], mi, fused);
+            }
+        }
+        let secs = t.elapsed();
+        (bytemuck::cast_slice::<Out, u8>(&o).to_vec(), iv, secs)
     };
-    if time(16) <= time(8) {
-        16
-    } else {
-        8
+    let mut same_bits = true;
+    for fused in [true, false] {
+        let (o16, iv16, _) = run(16, fused);
+        let (o8, iv8, _) = run(8, fused);
+        same_bits &= o16 == o8 && iv16.iter().flatten().map(|x| x.to_bits()).eq(iv8.iter().flatten().map(|x| x.to_bits()));
     }
+    let time = |w: usize| (0..2).map(|_| run(w, true).2).min().unwrap_or_default();
+    Avx512Check { same_bits, faster: same_bits && time(16) <= time(8) }
 }
 
 /// The lane width the CPU kernel runs now: the forced one, else `best_lanes`.
@@ -120,8 +163,12 @@ pub fn lanes() -> usize {
 pub fn lane_path(width: usize) -> &'static str {
     #[cfg(target_arch = "x86_64")]
     {
-        if width == 16 && is_x86_feature_detected!("avx512f") {
-            return "AVX-512F";
+        if width == 16 {
+            match avx512() {
+                Some(c) if c.same_bits => return "AVX-512F",
+                Some(_) => return "AVX2 + FMA (two 8-lane halves: the AVX-512F path failed its start-up check)",
+                None => {}
+            }
         }
         if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
             return match width {
@@ -248,8 +295,8 @@ impl Drop for FtzGuard {
 fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
     #[cfg(target_arch = "x86_64")]
     {
-        if N == 16 && is_x86_feature_detected!("avx512f") {
-            // SAFETY: the features were detected at run time.
+        if N == 16 && avx512().is_some_and(|c| c.same_bits) {
+            // SAFETY: the features were detected at run time (`avx512`).
             unsafe {
                 if fused {
                     chunk_avx512::<Fused, N>(m, c, ids, o, iv, mi)
@@ -280,9 +327,10 @@ fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o:
             }
             return;
         }
-        if N == 8 && crate::sim::lanes::X8_INTRINSICS {
-            // `V<8>` is AVX2 + FMA intrinsics on x86-64: a CPU without them
-            // runs the chunk lane by lane (lanes are independent: same bits).
+        if N >= 8 {
+            // `V<8>` and `V<16>` are AVX2 + FMA and AVX-512F intrinsics on
+            // x86-64: a CPU without them runs the chunk lane by lane (lanes
+            // are independent: same bits).
             lane_by_lane(m, c, ids, o, iv, mi, fused);
             return;
         }
@@ -348,9 +396,26 @@ mod tests {
         }
     }
 
+    /// Where the CPU has AVX-512F, its 16-lane intrinsics pass the start-up
+    /// check (the same bits as 8 lanes on 16 different laws, both modes),
+    /// so the 16-lane path really runs, and 16 lanes are chosen only then.
+    /// Elsewhere there is no check and the width is 8 or 1.
     #[test]
-    fn calibration_picks_a_width_the_kernel_has() {
-        let w = super::calibrate();
-        assert!(w == 8 || w == 16, "{w}");
+    fn the_avx512_path_gives_the_bits_of_8_lanes_where_the_cpu_has_it() {
+        match avx512() {
+            Some(c) => {
+                assert!(c.same_bits, "the AVX-512F kernel differs from the 8-lane kernel: {c:?}");
+                assert_eq!(lane_path(16), "AVX-512F");
+                assert!(best_lanes() == 16 || best_lanes() == 8);
+                assert_eq!(best_lanes() == 16, c.faster);
+            }
+            None => {
+                #[cfg(target_arch = "x86_64")]
+                assert!(!is_x86_feature_detected!("avx512f") || !is_x86_feature_detected!("avx2"));
+                assert!(best_lanes() == 8 || best_lanes() == 1);
+                assert_ne!(lane_path(16), "AVX-512F");
+                eprintln!("no AVX-512F here: the 16-lane intrinsics were not run");
+            }
+        }
     }
 }
