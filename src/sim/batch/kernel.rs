@@ -75,6 +75,9 @@ fn mech<A: Arith, const N: usize, const Q: usize>(p: &Params, tab: &[[f32; 4]], 
     cache.idx = idx;
     let base: [usize; N] = std::array::from_fn(|l| 3 * (p.tab_base as usize + idx.0[l] as usize));
     // SAFETY: idx ≤ mask = tab_n − 1 and tab.len() ≥ 3 (tab_base + tab_n) (BatchMachine::with_table).
+    // Per-lane loads, not gathers: `vgatherdps` (AVX2) made the 8-lane
+    // kernel 2-3 % slower on Zen 1 (measured), and Intel's Downfall
+    // microcode slows gathers further.
     for q in 0..4 {
         cache.val[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l])[q] }));
         cache.del[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l] + 1)[q] }));
@@ -307,6 +310,18 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
     let mut tick_out = [0u32; N];
     let mut ivl = vec![[0f32; 2]; N * mi];
     let mut cell = Cell::default();
+    // The maxima of each lane's current interval (`[1]` tracking, `[0]`
+    // torque), merged into `ivl` when the lane leaves it: they are maxima of
+    // non-negative, finite values, which no merge order changes, so `ivl`
+    // holds the bits of WGSL's per-tick update. CPU only.
+    let mut at = U::<N>::splat(0);
+    let mut at_track = z;
+    let mut at_torque = z;
+    let merge = |ivl: &mut [[f32; 2]], at: U<N>, tr: V<N>, tq: V<N>, l: usize| {
+        let s = &mut ivl[l * mi + at.0[l] as usize];
+        s[0] = if tq.0[l] > s[0] { tq.0[l] } else { s[0] };
+        s[1] = if tr.0[l] > s[1] { tr.0[l] } else { s[1] };
+    };
     let h = V::splat(p.h);
     let hh = V::splat(p.h_half);
 
@@ -320,6 +335,17 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         let meas = run.and(first_measured.gt(kk).not());
         let t = V::splat(k as f32) * V::splat(p.t_i);
         let (th_l, om_l, idx) = law::<A, N>(c, &hd, period, inv_period, advance, t, &mut cur);
+        let same = idx.eq(at);
+        if !same.all() {
+            for l in 0..N {
+                if !same.lane(l) {
+                    merge(&mut ivl, at, at_track, at_torque, l);
+                }
+            }
+            at_track = V::select(z, at_track, same);
+            at_torque = V::select(z, at_torque, same);
+            at = idx;
+        }
         let th_ref = th_l * ratio;
         let om_ref = om_l * ratio;
         if first_measured.eq(kk).any() {
@@ -340,12 +366,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
             // spec §1a: reported mechanism-side, |θ*_m − θ_m| / i.
             let ae = err.abs() * V::splat(p.inv_ratio);
             track = V::select(track, track.max(ae), meas);
-            for l in 0..N {
-                if meas.lane(l) {
-                    let s = &mut ivl[l * mi + idx.0[l] as usize];
-                    s[1] = if ae.0[l] > s[1] { ae.0[l] } else { s[1] };
-                }
-            }
+            at_track = V::select(at_track, at_track.max(ae), meas);
         }
         // spec §3 step 2: velocity loop, conditional integration
         if k % p.vel_every == 0 {
@@ -432,12 +453,10 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         peak = V::select(peak, peak.max(tq), meas);
         i2 = V::select(i2, i2 + i_sq, meas);
         t2 = V::select(t2, V::fma::<A>(tq, tq, t2), meas);
-        for l in 0..N {
-            if meas.lane(l) {
-                let s = &mut ivl[l * mi + idx.0[l] as usize];
-                s[0] = if tq.0[l] > s[0] { tq.0[l] } else { s[0] };
-            }
-        }
+        at_torque = V::select(at_torque, at_torque.max(tq), meas);
+    }
+    for l in 0..N {
+        merge(&mut ivl, at, at_track, at_torque, l);
     }
     let st = stored::<A, N>(p, tab, &x);
     for l in 0..live {
