@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One prepared check on a machine with a real GPU (see README, "Real GPU hardware").
-# Expects the release binary and benches built on the development machine and
-# carried along (target/release/ecocam, target/release/deps/batch-*), and the
+# Expects the release binary, benches and library tests built on the development
+# machine and carried along (target/release/ecocam, target/release/deps/batch-*,
+# target/release/deps/ecocam-*), and the
 # Vulkan loader packages in .gl/ when the machine has none. Writes everything
 # it measures under ${OUT:-./device-out}.
 set -uo pipefail
@@ -44,7 +45,19 @@ sed -e 's/^rpm = .*/rpm = [900.0]/' -e 's/^stroke_deg = .*/stroke_deg = { from =
 { /usr/bin/time -f "gpu chained map row %e s" "$bin" sweep "$out/map-row.toml" --backend gpu --out "$out/row-gpu" --quiet
   /usr/bin/time -f "cpu chained map row %e s" "$bin" sweep "$out/map-row.toml" --backend cpu --out "$out/row-cpu" --quiet
 } >>"$out/sweep.txt" 2>&1
-# 5. The CPU kernel's lane widths on this machine's CPU (AVX-512 where present).
-"$bin" doctor --candidates 512 --json 2>/dev/null | python3 -c 'import json,sys; d=json.load(sys.stdin)["cpu"]; print(d["model"], d["lanes"], d["path"]); [print(w) for w in d["widths"]]' >"$out/lanes.txt" 2>&1
-cat "$out/gpu.txt" "$out/doctor.txt" "$out/doctor-chunked.txt" "$out/doctor-wgsl.txt" "$out/sweep.txt" "$out/lanes.txt"
+# 5. The CPU kernel's lane widths on this machine's CPU (AVX-512 where present):
+#    the lane operations of every width and the AVX-512F start-up check, from
+#    the library's unit-test binary (`cargo test --release --lib --no-run`),
+#    then doctor's widths.
+grep -m1 -o 'avx512[a-z]*' /proc/cpuinfo | head -1 >"$out/lanes-tests.txt" 2>&1
+for t in target/release/deps/ecocam-*; do
+  case "$t" in *.d) continue ;; esac
+  if [ -x "$t" ] && "$t" --list 2>/dev/null | grep -q every_lane_width; then
+    "$t" --nocapture lanes::tests runner::tests >>"$out/lanes-tests.txt" 2>&1
+    break
+  fi
+done
+"$bin" doctor --candidates 512 --json 2>/dev/null | python3 -c 'import json,sys; d=json.load(sys.stdin)["cpu"]; print(d["model"], d["lanes"], d["path"], "avx512 check:", d["avx512"]); [print(w) for w in d["widths"]]' >"$out/lanes.txt" 2>&1
+"$bin" doctor --candidates 512 --lanes 16 >>"$out/lanes.txt" 2>&1
+cat "$out/gpu.txt" "$out/doctor.txt" "$out/doctor-chunked.txt" "$out/doctor-wgsl.txt" "$out/sweep.txt" "$out/lanes.txt" "$out/lanes-tests.txt"
 grep -E "time:|thrpt:|candidates/" "$out/bench.txt" 2>/dev/null
