@@ -9,7 +9,9 @@
 //   whether this adapter fuses it and runs the CPU kernel in the same mode;
 // - no division, sqrt or transcendental: host-side constants, a mechanism
 //   table (with 1/J), 1/|v| by Newton steps from an integer seed;
-// - reductions in tick order, one invocation per candidate;
+// - reductions in tick order, one invocation per candidate; θ, ω and the
+//   cycle's sums by compensated (Kahan) summation, which needs every float
+//   operation exact (the host's SPIR-V marks them NoContraction);
 // - min/max only on non-NaN values; no float->int conversion (bit tricks).
 //
 // A dispatch advances every candidate by at most P.slice ticks and keeps the
@@ -69,7 +71,9 @@ struct Loop {
     iq_ref: f32, e_cap: f32, e_grid: f32, copper: f32,
     friction: f32, brake: f32, peak: f32, track: f32,
     i2: f32, start_kin: f32, start_pot: f32, start_mag: f32,
-    start_cap: f32, t2: f32, pad1: f32, pad2: f32,
+    start_cap: f32, t2: f32, c_th: f32, c_w: f32,
+    c_e_grid: f32, c_copper: f32, c_friction: f32, c_brake: f32,
+    c_i2: f32, c_t2: f32,
     k_next: u32, cur: u32, status: u32, tick_out: u32,
     pad3: u32, pad4: u32, pad5: u32, pad6: u32,
 }
@@ -163,6 +167,22 @@ fn rk4_combine(x: f32, k1: f32, k2: f32, k3: f32, k4: f32) -> f32 {
     return fma(P.h_sixth, s, x);
 }
 
+// spec §4: the RK4 increment h/6 (k1 + 2 k2 + 2 k3 + k4) alone, for the slow
+// states θ and ω, which kahan_add adds to their state.
+fn rk4_increment(k1: f32, k2: f32, k3: f32, k4: f32) -> f32 {
+    let s = fma(2.0, k2 + k3, k1 + k4);
+    return P.h_sixth * s;
+}
+
+// Compensated (Kahan) summation: (s + inc, the new carry). Needs exact float
+// semantics: the SPIR-V path marks every operation NoContraction, so no
+// compiler folds (t - s) - y to zero.
+fn kahan_add(s: f32, c: f32, inc: f32) -> vec2<f32> {
+    let y = inc - c;
+    let t = s + y;
+    return vec2<f32>(t, (t - s) - y);
+}
+
 // Stored energies of a state (spec §6): kinetic, potential, magnetic.
 struct Stored { kin: f32, pot: f32, mag: f32 }
 
@@ -236,7 +256,8 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
         let dw0 = mech(th0).z;
         let iq0 = dw0 * P.inv_k_lambda;
         L = Loop(th0, 0.0, 0.0, iq0, iq0, 0.0, P.rs * iq0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0u, l0.cur, STATUS_OK, 0u, 0u, 0u, 0u, 0u);
+                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                 0u, l0.cur, STATUS_OK, 0u, 0u, 0u, 0u, 0u);
     } else if (L.k_next >= total || L.status != STATUS_OK) {
         return;
     }
@@ -255,6 +276,15 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     var track = L.track;
     var i2 = L.i2;
     var t2 = L.t2;
+    // The carries of kahan_add: θ, ω and the six sums.
+    var c_th = L.c_th;
+    var c_w = L.c_w;
+    var c_e_grid = L.c_e_grid;
+    var c_copper = L.c_copper;
+    var c_friction = L.c_friction;
+    var c_brake = L.c_brake;
+    var c_i2 = L.c_i2;
+    var c_t2 = L.c_t2;
     var start = Stored(L.start_kin, L.start_pot, L.start_mag);
     var start_cap = L.start_cap;
     var status = L.status;
@@ -321,8 +351,12 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
             let k2 = deriv(axpy(x, k1, hh), vd, vq);
             let k3 = deriv(axpy(x, k2, hh), vd, vq);
             let k4 = deriv(axpy(x, k3, h), vd, vq);
-            x = S(rk4_combine(x.th, k1.th, k2.th, k3.th, k4.th),
-                  rk4_combine(x.w, k1.w, k2.w, k3.w, k4.w),
+            let th_n = kahan_add(x.th, c_th, rk4_increment(k1.th, k2.th, k3.th, k4.th));
+            let w_n = kahan_add(x.w, c_w, rk4_increment(k1.w, k2.w, k3.w, k4.w));
+            c_th = th_n.y;
+            c_w = w_n.y;
+            x = S(th_n.x,
+                  w_n.x,
                   rk4_combine(x.id, k1.id, k2.id, k3.id, k4.id),
                   rk4_combine(x.iq, k1.iq, k2.iq, k3.iq, k4.iq),
                   rk4_combine(x.qd, k1.qd, k2.qd, k3.qd, k4.qd),
@@ -358,13 +392,25 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
         // spec §6-7: sums and maxima over the measured cycle
         let tq = abs(fma(P.k_rel, x.id, P.k_lambda) * x.iq);
         if (meas) {
-            e_grid = e_grid + grid;
-            copper = fma(P.k15r, x.cu, copper);
-            friction = friction + x.fr;
-            brake = brake + br;
+            let eg = kahan_add(e_grid, c_e_grid, grid);
+            e_grid = eg.x;
+            c_e_grid = eg.y;
+            let cp = kahan_add(copper, c_copper, P.k15r * x.cu);
+            copper = cp.x;
+            c_copper = cp.y;
+            let fr = kahan_add(friction, c_friction, x.fr);
+            friction = fr.x;
+            c_friction = fr.y;
+            let bk = kahan_add(brake, c_brake, br);
+            brake = bk.x;
+            c_brake = bk.y;
             peak = max(peak, tq);
-            i2 = i2 + i_sq;
-            t2 = fma(tq, tq, t2);
+            let ii = kahan_add(i2, c_i2, i_sq);
+            i2 = ii.x;
+            c_i2 = ii.y;
+            let tt = kahan_add(t2, c_t2, tq * tq);
+            t2 = tt.x;
+            c_t2 = tt.y;
             var s = ivs[ivb + idx];
             s.x = select(s.x, tq, tq > s.x);
             ivs[ivb + idx] = s;
@@ -373,7 +419,8 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     if (status == STATUS_OK && k < total) {
         // Slice done, cycle not: keep the state for the next dispatch.
         states[ci] = Loop(x.th, x.w, x.id, x.iq, i_v, i_d_int, i_q_int, w_ref, iq_ref, e_cap, e_grid, copper,
-                          friction, brake, peak, track, i2, start.kin, start.pot, start.mag, start_cap, t2, 0.0, 0.0,
+                          friction, brake, peak, track, i2, start.kin, start.pot, start.mag, start_cap, t2, c_th, c_w,
+                          c_e_grid, c_copper, c_friction, c_brake, c_i2, c_t2,
                           k, cur, status, tick_out, 0u, 0u, 0u, 0u);
         return;
     }

@@ -75,10 +75,10 @@ fn shared_struct_layouts_match_the_shader() {
     assert_eq!(offset_of!(Out, energy), 8);
     assert_eq!(offset_of!(Out, capacitor), 48);
     // The dispatch-to-dispatch state: the host sizes its buffer from the Rust twin.
-    assert_eq!(size_of::<Loop>(), 128);
+    assert_eq!(size_of::<Loop>(), 152);
     let lp = wgsl_fields(src, "Loop");
-    assert_eq!(lp.len(), 32);
-    for (name, off) in [("th", offset_of!(Loop, th)), ("i2", offset_of!(Loop, i2)), ("start_kin", offset_of!(Loop, start_kin)), ("start_cap", offset_of!(Loop, start_cap)), ("t2", offset_of!(Loop, t2)), ("k_next", offset_of!(Loop, k_next)), ("tick_out", offset_of!(Loop, tick_out))] {
+    assert_eq!(lp.len(), 38);
+    for (name, off) in [("th", offset_of!(Loop, th)), ("i2", offset_of!(Loop, i2)), ("start_kin", offset_of!(Loop, start_kin)), ("start_cap", offset_of!(Loop, start_cap)), ("t2", offset_of!(Loop, t2)), ("c_th", offset_of!(Loop, c_th)), ("c_t2", offset_of!(Loop, c_t2)), ("k_next", offset_of!(Loop, k_next)), ("tick_out", offset_of!(Loop, tick_out))] {
         let i = lp.iter().position(|f| f == name).unwrap_or_else(|| panic!("WGSL Loop lacks {name}"));
         assert_eq!(4 * i, off, "Loop.{name}");
     }
@@ -112,7 +112,7 @@ fn cpu_batch_reference_energy_is_the_documented_bits() {
     let (bm, c) = batch(&m, std::slice::from_ref(&law));
     let o = run_cpu(&bm, &c, ArithMode::default());
     // `ecocam simulate --backend cpu` on the reference case (f32, canonical fused mode).
-    assert_eq!(o.out[0].energy.to_bits(), 46.457279205322266f32.to_bits(), "{}", o.out[0].energy);
+    assert_eq!(o.out[0].energy.to_bits(), 46.45714569091797f32.to_bits(), "{}", o.out[0].energy);
 }
 
 /// f32 batch against the f64 reference. Tolerances: candidates inside the
@@ -167,6 +167,42 @@ fn f32_batch_agrees_with_the_f64_reference() {
             "{mode:?}: max relative difference vs f64 (energy, peak torque, tracking): inside the torque limit {:.1e} {:.1e} {:.1e}, saturated {:.1e} {:.1e} {:.1e}; interval maxima beyond 1e-4: {iv_loose}/{iv_total}",
             worst[0], worst[1], worst[2], worst_sat[0], worst_sat[1], worst_sat[2]
         );
+    }
+}
+
+/// Slow master speeds: long cycles (66 667 to 2 000 000 ticks) of sub-step
+/// increments far below the states' own ulp. The kernel adds θ's and ω's
+/// increments and the cycle's sums with compensated summation; plain f32 was
+/// off by −0.28 % in energy at 10 rpm and −0.53 % at 1 rpm, with a ledger
+/// residual of 1.4e-3 of its terms at 10 rpm (measured).
+#[test]
+fn f32_batch_holds_its_accuracy_at_slow_master_speeds() {
+    let m = Machine::reference();
+    for rpm in [30.0, 10.0, 1.0] {
+        let law = Profile::reference().with_rpm(rpm).unwrap().build().unwrap();
+        let r = simulate(&m, &law, &SimOptions::default()).unwrap();
+        let (bm, c) = batch(&m, std::slice::from_ref(&law));
+        for mode in [ArithMode::default(), ArithMode { fused_fma: false, flush_denormals: false }] {
+            let b = run_cpu(&bm, &c, mode).result(0, &c).unwrap();
+            let rel = |x: f64, y: f64| (x - y).abs() / y.abs();
+            let terms = b.ledger.copper_j.abs() + b.ledger.friction_j.abs() + b.ledger.brake_j.abs() + b.ledger.kinetic_j.abs() + b.ledger.potential_j.abs() + b.ledger.magnetic_j.abs() + b.ledger.capacitor_j.abs();
+            eprintln!(
+                "{rpm} rpm {mode:?}: energy {:.1e}, copper {:.1e}, peak torque {:.1e}, tracking {:.1e}, RMS current {:.1e}, ledger residual {:.1e} of its terms",
+                rel(b.energy_j, r.energy_j),
+                rel(b.ledger.copper_j, r.ledger.copper_j),
+                rel(b.peak_torque_nm, r.peak_torque_nm),
+                rel(b.max_tracking_error_rad, r.max_tracking_error_rad),
+                rel(b.rms_current_a, r.rms_current_a),
+                b.ledger_residual_j.abs() / terms
+            );
+            assert!(rel(b.energy_j, r.energy_j) < 2e-5, "{rpm} rpm: energy {} vs {}", b.energy_j, r.energy_j);
+            assert!(rel(b.ledger.copper_j, r.ledger.copper_j) < 2e-5, "{rpm} rpm: copper {} vs {}", b.ledger.copper_j, r.ledger.copper_j);
+            assert!(rel(b.rms_current_a, r.rms_current_a) < 2e-5, "{rpm} rpm: RMS current {} vs {}", b.rms_current_a, r.rms_current_a);
+            // The torque floor of `f32_batch_agrees_with_the_f64_reference` (one
+            // f32 ulp of θ is ≈ 6e-4 N m of torque reference): measured 4.8e-4 N m at 30 rpm.
+            assert!(((b.peak_torque_nm - r.peak_torque_nm).abs() - 2e-3).max(0.0) < 1e-4 * r.peak_torque_nm, "{rpm} rpm: peak torque {} vs {}", b.peak_torque_nm, r.peak_torque_nm);
+            assert!(b.ledger_residual_j.abs() < 2e-5 * terms, "{rpm} rpm: ledger residual {} of {terms} J", b.ledger_residual_j);
+        }
     }
 }
 

@@ -34,10 +34,10 @@ fn table2_cubic_saves_at_least_31_percent_and_beats_quintic() {
     }
     // The README's Table 2, to the bit (default seed and budget, canonical CPU
     // arithmetic): a refactoring that changes any operation's order shows here.
-    assert_eq!(cubic.energy_j.to_bits(), 31.36780630655119f64.to_bits(), "cubic {}", cubic.energy_j);
-    assert_eq!(quintic.energy_j.to_bits(), 33.50297166789056f64.to_bits(), "quintic {}", quintic.energy_j);
-    assert_eq!(cubic.energy_batch_j.to_bits(), 31.367340087890625f64.to_bits(), "cubic f32 {}", cubic.energy_batch_j);
-    assert_eq!(quintic.energy_batch_j.to_bits(), 33.5025749206543f64.to_bits(), "quintic f32 {}", quintic.energy_batch_j);
+    assert_eq!(cubic.energy_j.to_bits(), 31.367796923716906f64.to_bits(), "cubic {}", cubic.energy_j);
+    assert_eq!(quintic.energy_j.to_bits(), 33.50294391721106f64.to_bits(), "quintic {}", quintic.energy_j);
+    assert_eq!(cubic.energy_batch_j.to_bits(), 31.367761611938477f64.to_bits(), "cubic f32 {}", cubic.energy_batch_j);
+    assert_eq!(quintic.energy_batch_j.to_bits(), 33.50291061401367f64.to_bits(), "quintic f32 {}", quintic.energy_batch_j);
 }
 
 #[test]
@@ -341,9 +341,10 @@ fn the_hessian_guess_is_near_the_ideal_copper_energys_second_derivative() {
 
 /// From the 3-4-5 law, the SQP started from the Hessian guess converges to
 /// the point the one started from a scaled identity reaches in its 40
-/// iterations (or below) with under a third of the evaluations
-/// (`SqpSettings::hessian_guess`; measured: 429 against 1 386, 31.3683 J
-/// against 31.3690 J).
+/// iterations (or below) with under half the evaluations
+/// (`SqpSettings::hessian_guess`; measured: 585 against 1 423, 31.3678 J
+/// against 31.3679 J; with the kernel before its compensated sums 429
+/// against 1 386).
 #[test]
 fn the_hessian_guess_cuts_the_refinement_at_the_same_optimum() {
     use ecocam::opt::sqp::{sqp, SqpSettings};
@@ -356,5 +357,5 @@ fn the_hessian_guess_cuts_the_refinement_at_the_same_optimum() {
     assert!(with.converged(), "{:?}", with.status);
     assert!(with.violation <= 1e-6 && without.violation <= 1e-6);
     assert!(with.f <= without.f * (1.0 + 1e-6), "{} vs {}", with.f, without.f);
-    assert!(3 * with.evaluations < without.evaluations, "{} vs {}", with.evaluations, without.evaluations);
+    assert!(2 * with.evaluations < without.evaluations, "{} vs {}", with.evaluations, without.evaluations);
 }

@@ -240,10 +240,22 @@ pub struct Loop {
     pub start_cap: f32,
     /// Σ M_m² so far [N² m²].
     pub t2: f32,
-    /// Padding.
-    pub pad1: f32,
-    /// Padding.
-    pub pad2: f32,
+    /// Carry of θ's compensated update (`kahan_add`) [rad].
+    pub c_th: f32,
+    /// Carry of ω's compensated update [rad/s].
+    pub c_w: f32,
+    /// Carry of the mains energy sum [J].
+    pub c_e_grid: f32,
+    /// Carry of the copper energy sum [J].
+    pub c_copper: f32,
+    /// Carry of the friction energy sum [J].
+    pub c_friction: f32,
+    /// Carry of the brake energy sum [J].
+    pub c_brake: f32,
+    /// Carry of Σ(i_d² + i_q²) [A²].
+    pub c_i2: f32,
+    /// Carry of Σ M_m² [N² m²].
+    pub c_t2: f32,
     /// Next tick to run (0: not started).
     pub k_next: u32,
     /// Piece cursor of the law.
