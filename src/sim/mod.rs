@@ -30,6 +30,13 @@ pub const MAX_TICKS: f64 = 1e8;
 /// (measured on the reference case: 8e-11 J on 46 J, i.e. 2e-12).
 pub const LEDGER_REL_TOL: f64 = 1e-6;
 
+/// An f32 batch result's ledger must close to `F32_LEDGER_REL_TOL ·
+/// Σ|entries| + 1e-6 J`, or the candidate is reported as not resolved, not as
+/// a result. Measured with the compensated kernel: 4 096 random candidates
+/// (100-1000 rpm) at most 2.4e-6 (median 1.4e-7), the reference law at 1-1000
+/// rpm at most 2e-6; plain f32 sums reached 7e-4 at 10 rpm.
+pub const F32_LEDGER_REL_TOL: f64 = 1e-4;
+
 /// Refuse a law the machine cannot meaningfully run: a move shorter than
 /// `MIN_POSITION_TICKS_PER_MOVE` position ticks, or a cycle of more than
 /// `MAX_TICKS` ticks.

@@ -4,7 +4,7 @@
 use super::layout::{Out, STATUS_NONFINITE, STATUS_OK};
 use super::prepare::Candidates;
 use crate::error::{Error, Result};
-use crate::sim::{IntervalMax, Ledger, SimResult};
+use crate::sim::{IntervalMax, Ledger, SimResult, F32_LEDGER_REL_TOL};
 
 
 /// Output of a batch: one `Out` per candidate and `max_intervals` pairs
@@ -71,6 +71,15 @@ impl BatchOut {
             magnetic_j: o.magnetic as f64,
             capacitor_j: o.capacitor as f64,
         };
+        // spec §6: the ledger closes, or this is not a result (as in f64).
+        let residual = o.energy as f64 - ledger.total();
+        let scale = [ledger.copper_j, ledger.friction_j, ledger.brake_j, ledger.kinetic_j, ledger.potential_j, ledger.magnetic_j, ledger.capacitor_j, o.energy as f64].iter().map(|v| v.abs()).sum::<f64>();
+        if !(residual.abs() <= F32_LEDGER_REL_TOL * scale + 1e-6) {
+            return Err(Error::Diverged(format!(
+                "candidate {shown}: the f32 energy ledger does not close: mains {:.6e} J − (copper {:.6e} + friction {:.6e} + brake {:.6e} + Δkinetic {:.6e} + Δpotential {:.6e} + Δmagnetic {:.6e} + Δcapacitor {:.6e}) = residual {residual:.3e} J, beyond {F32_LEDGER_REL_TOL:e} of the terms: the f32 kernel does not resolve this cycle of {} ticks (`--backend reference` simulates it in f64)",
+                o.energy, ledger.copper_j, ledger.friction_j, ledger.brake_j, ledger.kinetic_j, ledger.potential_j, ledger.magnetic_j, ledger.capacitor_j, h.n_ticks
+            )));
+        }
         let iv = &self.intervals[i * self.max_intervals..];
         let intervals = cands.intervals[i]
             .iter()
@@ -98,5 +107,34 @@ impl BatchOut {
             intervals,
             trace: None,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bytemuck::Zeroable;
+
+    /// A batch result whose ledger does not close is an error naming the
+    /// candidate, the residual and the rule; one that closes is a result.
+    #[test]
+    fn a_batch_result_whose_ledger_does_not_close_is_not_a_result() {
+        let m = crate::machine::Machine::reference();
+        let law = crate::law::Profile::reference().build().unwrap();
+        let mut c = Candidates::default();
+        c.push(&law, m.drive.t_i).unwrap();
+        let mut o = Out::zeroed();
+        o.status = STATUS_OK;
+        o.energy = 10.0;
+        o.copper = 9.0;
+        o.friction = 1.0;
+        let mut b = BatchOut { out: vec![o], intervals: vec![[0.0; 2]; c.max_intervals().max(1)], max_intervals: c.max_intervals().max(1) };
+        let r = b.result_as(0, &c, 7).expect("closes: 10 = 9 + 1");
+        assert_eq!(r.ledger_residual_j, 0.0);
+        b.out[0].friction = 0.99;
+        let e = b.result_as(0, &c, 7).unwrap_err().to_string();
+        assert!(e.contains("candidate 7") && e.contains("ledger does not close") && e.contains("1e-4") && e.contains("residual 1.000e-2 J"), "{e}");
+        b.out[0].energy = f32::NAN;
+        assert!(b.result_as(0, &c, 7).is_err(), "a NaN energy is no result");
     }
 }
