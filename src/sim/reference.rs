@@ -218,7 +218,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
     led.capacitor_j = e_cap - start.3;
     // spec §6: the ledger must close; a run whose does not is not a result.
     let residual = e_grid - led.total();
-    let scale = [led.copper_j, led.friction_j, led.brake_j, led.kinetic_j, led.potential_j, led.magnetic_j, led.capacitor_j, e_grid].iter().map(|v| v.abs()).sum::<f64>();
+    let scale = led.magnitude(e_grid);
     if !(residual.abs() <= LEDGER_REL_TOL * scale + 1e-9) {
         return Err(Error::Diverged(format!(
             "the energy ledger does not close: mains {e_grid:.6e} J − (copper {:.6e} + friction {:.6e} + brake {:.6e} + Δkinetic {:.6e} + Δpotential {:.6e} + Δmagnetic {:.6e} + Δcapacitor {:.6e}) = residual {residual:.3e} J, beyond {LEDGER_REL_TOL:e} of the terms: the integration is not resolving this machine (step too coarse for its dynamics)",

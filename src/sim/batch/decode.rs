@@ -73,7 +73,7 @@ impl BatchOut {
         };
         // spec §6: the ledger closes, or this is not a result (as in f64).
         let residual = o.energy as f64 - ledger.total();
-        let scale = [ledger.copper_j, ledger.friction_j, ledger.brake_j, ledger.kinetic_j, ledger.potential_j, ledger.magnetic_j, ledger.capacitor_j, o.energy as f64].iter().map(|v| v.abs()).sum::<f64>();
+        let scale = ledger.magnitude(o.energy as f64);
         if !(residual.abs() <= F32_LEDGER_REL_TOL * scale + 1e-6) {
             return Err(Error::Diverged(format!(
                 "candidate {shown}: the f32 energy ledger does not close: mains {:.6e} J − (copper {:.6e} + friction {:.6e} + brake {:.6e} + Δkinetic {:.6e} + Δpotential {:.6e} + Δmagnetic {:.6e} + Δcapacitor {:.6e}) = residual {residual:.3e} J, beyond {F32_LEDGER_REL_TOL:e} of the terms: the f32 kernel does not resolve this cycle of {} ticks (`--backend reference` simulates it in f64)",
