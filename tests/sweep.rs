@@ -125,8 +125,8 @@ fn resume_refuses_a_folder_of_another_run_naming_what_differs() {
 }
 
 /// Point files of an earlier optimiser (their fingerprint has no `solver`,
-/// or another one) are not continued by this one: the same inputs and seed
-/// would give other optima, and the folder would mix them.
+/// or another one) or of an earlier kernel are not continued by this one: the
+/// same inputs and seed would give other optima, and the folder would mix them.
 #[test]
 fn resume_refuses_points_of_another_optimiser() {
     use ecocam::sweep::{integrity, Row};
@@ -147,6 +147,18 @@ fn resume_refuses_points_of_another_optimiser() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{e}");
     assert!(e.contains("the optimiser differs") && e.contains("none recorded"), "{e}");
+    // Points of the kernel before its compensated sums (other bits): refused.
+    let mut r: Row = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    let fp = r.fingerprint.as_mut().unwrap();
+    fp.solver = Some(ecocam::opt::SOLVER.into());
+    assert_eq!(fp.arith, format!("f32 fused, kernel {}", ecocam::sim::batch::KERNEL_REVISION));
+    fp.arith = "f32 fused".into();
+    r.checksum = Some(integrity::row_checksum(&r));
+    std::fs::write(&file, serde_json::to_string_pretty(&r).unwrap()).unwrap();
+    let o = sweep(&f, &out, &["--resume"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("the arithmetic differs (found f32 fused, this run has f32 fused, kernel 2)"), "{e}");
     // A simulate sweep records no optimiser, and resumes.
     let s = d.path().join("s.toml");
     std::fs::write(&s, "name = \"s\"\naction = \"simulate\"\n[axes]\nrpm = [300.0, 600.0]\n").unwrap();

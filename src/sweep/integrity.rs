@@ -33,7 +33,8 @@ pub struct Fingerprint {
     /// SHA-256 of the limits.
     pub limits: String,
     /// The arithmetic of the evaluations: `f64 reference`, or the f32 batch's
-    /// `fused`/`unfused` fma, `+ftz` when denormals are flushed.
+    /// `fused`/`unfused` fma, `+ftz` when denormals are flushed, and its
+    /// `kernel` revision (`sim::batch::KERNEL_REVISION`).
     pub arith: String,
     /// The program version that computed it.
     pub version: String,

@@ -227,7 +227,7 @@ pub fn arith_of(sw: &Sweep, backend: Backend) -> Result<String> {
     }
     let ev = crate::sim::Evaluator::new(backend)?;
     let m = ev.cpu_mode;
-    Ok(format!("f32 {}{}", if m.fused_fma { "fused" } else { "unfused" }, if m.flush_denormals { "+ftz" } else { "" }))
+    Ok(format!("f32 {}{}, kernel {}", if m.fused_fma { "fused" } else { "unfused" }, if m.flush_denormals { "+ftz" } else { "" }, crate::sim::batch::KERNEL_REVISION))
 }
 
 /// The profile of a point: base profile at its speed, stroke and dwell.

@@ -22,6 +22,12 @@
 //! - denormals: the kernel does not rely on them; the probe reports whether the
 //!   GPU flushes them, and the CPU kernel then sets FTZ/DAZ to match.
 
+/// The kernels' revision (both twins): bumped whenever a result's bits change
+/// for the same inputs, and part of a sweep's f32 arithmetic in its
+/// fingerprint, so that a folder is not continued by a kernel that gives
+/// other bits. 2: θ, ω and the cycle's sums by compensated summation.
+pub const KERNEL_REVISION: u32 = 2;
+
 pub mod decode;
 mod kernel;
 pub mod layout;
