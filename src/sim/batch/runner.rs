@@ -134,9 +134,7 @@ fn calibrate() -> Avx512Check {
                 }
             }
         } else {
-            for (h, half) in ids.chunks(8).enumerate() {
-                run_chunk::<8>(&bm, &c, half, &mut o[8 * h..8 * h + 8], &mut iv[8 * h * mi..8 * (h + 1) * mi], mi, fused);
-            }
+            run_halves(&bm, &c, &ids, &mut o, &mut iv, mi, fused);
         }
         let secs = t.elapsed();
         (bytemuck::cast_slice::<Out, u8>(&o).to_vec(), iv, secs)
@@ -311,10 +309,7 @@ fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o:
                 // Without AVX-512 a 16-lane vector is plain loops over two ymm
                 // (22 000 instructions a tick against 2 × 1 980 for two 8-lane
                 // halves of intrinsics, callgrind): run the halves (same bits).
-                for (h, half) in ids.chunks(8).enumerate() {
-                    let n = half.len();
-                    run_chunk::<8>(m, c, half, &mut o[8 * h..8 * h + n], &mut iv[8 * h * mi..8 * (h + 1) * mi], mi, fused);
-                }
+                run_halves(m, c, ids, o, iv, mi, fused);
                 return;
             }
             // SAFETY: the features were detected at run time.
@@ -339,6 +334,14 @@ fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o:
         kernel::cycle::<Fused, N>(m, c, ids, o, iv, mi)
     } else {
         kernel::cycle::<Unfused, N>(m, c, ids, o, iv, mi)
+    }
+}
+
+/// A chunk of up to 16 candidates as 8-lane chunks (the bits of 16 lanes).
+fn run_halves(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
+    for (h, half) in ids.chunks(8).enumerate() {
+        let n = half.len();
+        run_chunk::<8>(m, c, half, &mut o[8 * h..8 * h + n], &mut iv[8 * h * mi..8 * (h + 1) * mi], mi, fused);
     }
 }
 
