@@ -25,7 +25,12 @@ fn main() {
         c.push(&law, m.drive.t_i).unwrap();
     }
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let out = pool.install(|| run_cpu_width(&[&bm], &c, ArithMode::default(), width));
+    // An optional second argument repeats the chunk (for `perf record`).
+    let repeat: usize = std::env::args().nth(2).and_then(|a| a.parse().ok()).unwrap_or(1);
+    let mut out = pool.install(|| run_cpu_width(&[&bm], &c, ArithMode::default(), width));
+    for _ in 1..repeat {
+        out = pool.install(|| run_cpu_width(&[&bm], &c, ArithMode::default(), width));
+    }
     let ticks = c.headers[0].n_ticks * (bm.params.warmup + 1);
     println!("width {width}: {ticks} ticks per lane, energy {} J", out.out[0].energy);
 }
