@@ -18,7 +18,8 @@
 
 #![recursion_limit = "256"]
 
-use ecocam::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
+use ecocam::doctor::perturbed_spline;
+use ecocam::law::{MotionLaw, Profile, SplineDegree};
 use ecocam::machine::Machine;
 use ecocam::rng::Rng;
 use ecocam::sim::batch::{run_cpu, ArithMode, BatchMachine, Candidates};
@@ -27,23 +28,8 @@ use std::io::Write;
 
 fn laws(n: usize) -> Vec<MotionLaw> {
     let mut rng = Rng::new(17);
-    let basis = SplineBasis::new(SplineDegree::Cubic, 12).unwrap();
-    (0..n)
-        .map(|i| {
-            let mut p = Profile::reference();
-            let stroke = 100.0;
-            let mut at = p.start_deg;
-            for seg in &mut p.segments {
-                if let SegmentSpec::Move { to_deg, law } = &mut seg.spec {
-                    let amp = if i == 0 { 0.0 } else { 0.03 * stroke };
-                    let free = basis.from_345(at, *to_deg).iter().map(|q| q + amp * (2.0 * rng.uniform() - 1.0)).collect();
-                    *law = LawSpec::Spline { degree: SplineDegree::Cubic, intervals: 12, free_deg: Some(free) };
-                    at = *to_deg;
-                }
-            }
-            p.build().unwrap()
-        })
-        .collect()
+    // 3 % of the reference stroke (100°); candidate 0 unperturbed.
+    (0..n).map(|i| perturbed_spline(Profile::reference(), SplineDegree::Cubic, 12, if i == 0 { 0.0 } else { 3.0 }, &mut rng)).collect()
 }
 
 fn write_f32(path: &std::path::Path, v: impl IntoIterator<Item = f32>) -> std::io::Result<()> {
@@ -79,7 +65,7 @@ fn main() -> std::io::Result<()> {
         "ki_vel_tv": p.ki_vel_tv, "kp_cur": p.kp_cur, "ki_cur_ti": p.ki_cur_ti, "t_i": p.t_i,
         "h": p.h, "v_lim": p.v_lim, "v_lim2": p.v_lim2, "e_max": p.e_max, "warmup": p.warmup,
         "n_candidates": n, "n_pieces": h.n_pieces, "n_ticks": h.n_ticks, "period": h.period,
-        "inv_period": h.inv_period, "cpu": ecocam::doctor::cpu_model(),
+        "inv_period": h.inv_period, "ratio": p.ratio, "fr_mg": p.fr_mg, "cpu": ecocam::doctor::cpu_model(),
     });
     std::fs::write(dir.join("params.json"), serde_json::to_string_pretty(&params).unwrap())?;
     write_f32(&dir.join("table.f32"), bm.table.iter().flatten().copied())?;

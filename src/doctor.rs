@@ -283,6 +283,21 @@ impl Report {
     }
 }
 
+/// `p` with every move a spline of `degree` and `intervals` through the 3-4-5
+/// law's via-points, each moved by a uniform draw in ±`amp_deg`.
+pub fn perturbed_spline(mut p: Profile, degree: SplineDegree, intervals: usize, amp_deg: f64, rng: &mut Rng) -> MotionLaw {
+    let basis = SplineBasis::new(degree, intervals).unwrap();
+    let mut at = p.start_deg;
+    for seg in &mut p.segments {
+        if let SegmentSpec::Move { to_deg, law } = &mut seg.spec {
+            let free = basis.from_345(at, *to_deg).iter().map(|q| q + amp_deg * (2.0 * rng.uniform() - 1.0)).collect();
+            *law = LawSpec::Spline { degree, intervals, free_deg: Some(free) };
+            at = *to_deg;
+        }
+    }
+    p.build().unwrap()
+}
+
 /// The doctor's random candidates (the batch tests draw theirs here too): the
 /// reference cycle at a master speed in [100, 1000] rpm, a stroke in
 /// [20, 160]°, cubic or quintic splines with 6 to 16 intervals, via-points
@@ -296,18 +311,9 @@ pub fn random_laws(n: usize, seed: u64) -> Vec<MotionLaw> {
             let stroke = rng.range(20.0, 160.0);
             let degree = if rng.uniform() < 0.5 { SplineDegree::Cubic } else { SplineDegree::Quintic };
             let intervals = 6 + rng.below(11);
-            let basis = SplineBasis::new(degree, intervals).unwrap();
-            let mut p = Profile::reference().with_rpm(rpm).unwrap().with_stroke(stroke).unwrap();
-            let mut at = p.start_deg;
-            for seg in &mut p.segments {
-                if let SegmentSpec::Move { to_deg, law } = &mut seg.spec {
-                    // Via-points perturbed by up to 3 % of the stroke.
-                    let free = basis.from_345(at, *to_deg).iter().map(|q| q + 0.03 * stroke * (2.0 * rng.uniform() - 1.0)).collect();
-                    *law = LawSpec::Spline { degree, intervals, free_deg: Some(free) };
-                    at = *to_deg;
-                }
-            }
-            p.build().unwrap()
+            let p = Profile::reference().with_rpm(rpm).unwrap().with_stroke(stroke).unwrap();
+            // Via-points perturbed by up to 3 % of the stroke.
+            perturbed_spline(p, degree, intervals, 0.03 * stroke, &mut rng)
         })
         .collect()
 }

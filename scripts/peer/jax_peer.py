@@ -59,6 +59,8 @@ def make_cycle(p, tab):
     assert pos_every % vel_every == 0
     n_ticks, warmup = p["n_ticks"], p["warmup"]
     assert n_ticks % pos_every == 0
+    # Direct drive only: the gearbox terms of spec 1a are not written here.
+    assert p["ratio"] == 1.0 and p["fr_mg"] == 0.0, "the peer runs direct-drive machines only"
     h, hh, t_i = f("h"), f("h") * 0.5, f("t_i")
     period, inv_period = f("period"), f("inv_period")
 
@@ -95,7 +97,7 @@ def make_cycle(p, tab):
             k3 = deriv(x + hh * k2, vd, vq)
             k4 = deriv(x + h * k3, vd, vq)
             return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-        return lax.fori_loop(0, n_sub, rk4, x, unroll=int(os.environ.get("UNROLL", 1)))
+        return lax.fori_loop(0, n_sub, rk4, x)
 
     def law(pc, t):
         # pc: [B, P, 8]; the piece whose start is the last <= t mod T.
