@@ -230,8 +230,135 @@ fn is_finite(v: f32) -> bool {
     return (bitcast<u32>(v) & 0x7F800000u) != 0x7F800000u;
 }
 
+// spec §3 step 1, the position loop: (ω_ref, tracking error |θ*_m − θ_m| / i),
+// the error reported mechanism-side (spec §1a).
+fn position_loop(th_ref: f32, om_ref: f32, th: f32) -> vec2<f32> {
+    let err = th_ref - th;
+    let w_ref = fma(P.kp_pos, err, P.kff_pos * om_ref);
+    return vec2<f32>(w_ref, abs(err) * P.inv_ratio);
+}
+
+// spec §3 step 2, the velocity loop with conditional integration: (i_q*, I_v),
+// the integrator held while the reference saturates at i_max.
+fn velocity_loop(w_ref: f32, w: f32, i_v: f32) -> vec2<f32> {
+    let e = w_ref - w;
+    let u = fma(P.kp_vel, e, i_v);
+    let sat = abs(u) > P.i_max;
+    let lim = select(-P.i_max, P.i_max, u > 0.0);
+    return vec2<f32>(select(u, lim, sat), select(fma(P.ki_vel_tv, e, i_v), i_v, sat));
+}
+
+struct Volts { vd: f32, vq: f32, i_d_int: f32, i_q_int: f32 }
+
+// spec §3 step 3, the current loops with the voltage limit: both voltages
+// scaled onto the circle v_lim (1/|v| by Newton steps) and neither integrator
+// moving while they are.
+fn current_loop(iq_ref: f32, x: S, i_d_int: f32, i_q_int: f32) -> Volts {
+    let ed = -x.id;
+    let eq = iq_ref - x.iq;
+    let vd = fma(P.kp_cur, ed, i_d_int);
+    let vq = fma(P.kp_cur, eq, i_q_int);
+    let v2 = fma(vd, vd, vq * vq);
+    let over = v2 > P.v_lim2;
+    let sc = P.v_lim * rsqrt(select(1.0, v2, over));
+    return Volts(select(vd, vd * sc, over), select(vq, vq * sc, over),
+                 select(fma(P.ki_cur_ti, ed, i_d_int), i_d_int, over),
+                 select(fma(P.ki_cur_ti, eq, i_q_int), i_q_int, over));
+}
+
+struct Plant { x: S, c_th: f32, c_w: f32 }
+
+// spec §3 step 4 and §4, the plant step: RK4 over one current period in n_sub
+// steps with the voltages held, the tick's integrals restarted, θ and ω by
+// compensated sums (their carries c_th, c_w).
+fn plant_step(x0: S, c_th0: f32, c_w0: f32, vd: f32, vq: f32) -> Plant {
+    var x = x0;
+    var c_th = c_th0;
+    var c_w = c_w0;
+    x.qd = 0.0;
+    x.qq = 0.0;
+    x.cu = 0.0;
+    x.fr = 0.0;
+    let h = P.h;
+    let hh = P.h_half;
+    for (var sub = 0u; sub < P.n_sub; sub++) {
+        let k1 = deriv(x, vd, vq);
+        let k2 = deriv(axpy(x, k1, hh), vd, vq);
+        let k3 = deriv(axpy(x, k2, hh), vd, vq);
+        let k4 = deriv(axpy(x, k3, h), vd, vq);
+        let th_n = kahan_add(x.th, c_th, rk4_increment(k1.th, k2.th, k3.th, k4.th));
+        let w_n = kahan_add(x.w, c_w, rk4_increment(k1.w, k2.w, k3.w, k4.w));
+        c_th = th_n.y;
+        c_w = w_n.y;
+        x = S(th_n.x,
+              w_n.x,
+              rk4_combine(x.id, k1.id, k2.id, k3.id, k4.id),
+              rk4_combine(x.iq, k1.iq, k2.iq, k3.iq, k4.iq),
+              rk4_combine(x.qd, k1.qd, k2.qd, k3.qd, k4.qd),
+              rk4_combine(x.qq, k1.qq, k2.qq, k3.qq, k4.qq),
+              rk4_combine(x.cu, k1.cu, k2.cu, k3.cu, k4.cu),
+              rk4_combine(x.fr, k1.fr, k2.fr, k3.fr, k4.fr));
+    }
+    return Plant(x, c_th, c_w);
+}
+
+// spec §4: the energy into the inverter over the tick, 3/2 (v_d ∫i_d + v_q ∫i_q).
+fn inverter_energy(vd: f32, vq: f32, x: S) -> f32 {
+    return 1.5 * fma(vd, x.qd, vq * x.qq);
+}
+
+// spec §5, the DC bus in energy form: (capacitor energy after the tick, mains
+// energy taken, brake energy burnt).
+fn bus(e_cap: f32, e_in: f32) -> vec3<f32> {
+    let pos_in = e_in > 0.0;
+    let take = min(e_cap, e_in);
+    let grid = select(0.0, e_in - take, pos_in);
+    let e_cap_n = select(e_cap - e_in, e_cap - take, pos_in);
+    let br_on = e_cap_n > P.e_max;
+    let br = select(0.0, e_cap_n - P.e_max, br_on);
+    return vec3<f32>(select(e_cap_n, P.e_max, br_on), grid, br);
+}
+
+// The divergence check: a non-finite state (or bus), or |i|² beyond (10 i_max)².
+fn diverged(x: S, e_cap: f32) -> u32 {
+    let finite = is_finite(x.th) && is_finite(x.w) && is_finite(x.id) && is_finite(x.iq) && is_finite(x.qd)
+        && is_finite(x.qq) && is_finite(x.cu) && is_finite(x.fr) && is_finite(e_cap);
+    if (!finite) {
+        return STATUS_NONFINITE;
+    }
+    if (fma(x.id, x.id, x.iq * x.iq) > P.i_lim2) {
+        return STATUS_OVERCURRENT;
+    }
+    return STATUS_OK;
+}
+
+// |M_m| of a state (spec §2).
+fn torque(x: S) -> f32 {
+    return abs(fma(P.k_rel, x.id, P.k_lambda) * x.iq);
+}
+
+// The sums and maxima of the measured cycle with the carries of their
+// compensated sums.
+struct Sums {
+    e_grid: f32, copper: f32, friction: f32, brake: f32, i2: f32, t2: f32, peak: f32,
+    c_e_grid: f32, c_copper: f32, c_friction: f32, c_brake: f32, c_i2: f32, c_t2: f32,
+}
+
+// spec §6-7, the per-tick accumulation: mains, copper, friction and brake
+// energy, Σ(i_d² + i_q²), Σ M_m² and the peak torque (measured ticks only).
+fn accumulate(s: Sums, grid: f32, br: f32, x: S, tq: f32) -> Sums {
+    let eg = kahan_add(s.e_grid, s.c_e_grid, grid);
+    let cp = kahan_add(s.copper, s.c_copper, P.k15r * x.cu);
+    let fr = kahan_add(s.friction, s.c_friction, x.fr);
+    let bk = kahan_add(s.brake, s.c_brake, br);
+    let ii = kahan_add(s.i2, s.c_i2, fma(x.id, x.id, x.iq * x.iq));
+    let tt = kahan_add(s.t2, s.c_t2, tq * tq);
+    return Sums(eg.x, cp.x, fr.x, bk.x, ii.x, tt.x, max(s.peak, tq), eg.y, cp.y, fr.y, bk.y, ii.y, tt.y);
+}
+
 // One machine cycle (warm-up and measured, spec §6) of candidate ci, one
-// slice of ticks per dispatch.
+// slice of ticks per dispatch: each tick is the steps above, in the order of
+// spec §3-7.
 @compute @workgroup_size(64)
 fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let ci = gid.x + gid.y * nwg.x * 64u;
@@ -268,30 +395,17 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     var w_ref = L.w_ref;
     var iq_ref = L.iq_ref;
     var e_cap = L.e_cap;
-    var e_grid = L.e_grid;
-    var copper = L.copper;
-    var friction = L.friction;
-    var brake = L.brake;
-    var peak = L.peak;
-    var track = L.track;
-    var i2 = L.i2;
-    var t2 = L.t2;
-    // The carries of kahan_add: θ, ω and the six sums.
+    // The carries of θ's and ω's compensated sums.
     var c_th = L.c_th;
     var c_w = L.c_w;
-    var c_e_grid = L.c_e_grid;
-    var c_copper = L.c_copper;
-    var c_friction = L.c_friction;
-    var c_brake = L.c_brake;
-    var c_i2 = L.c_i2;
-    var c_t2 = L.c_t2;
+    var sums = Sums(L.e_grid, L.copper, L.friction, L.brake, L.i2, L.t2, L.peak,
+                    L.c_e_grid, L.c_copper, L.c_friction, L.c_brake, L.c_i2, L.c_t2);
+    var track = L.track;
     var start = Stored(L.start_kin, L.start_pot, L.start_mag);
     var start_cap = L.start_cap;
     var status = L.status;
     var tick_out = L.tick_out;
     var cur = L.cur;
-    let h = P.h;
-    let hh = P.h_half;
     let k_end = min(total, L.k_next + P.slice);
     var k = L.k_next;
 
@@ -300,19 +414,17 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
         let t = f32(k) * P.t_i;
         let lw = law(hd, t, cur);
         cur = lw.cur;
+        let idx = lw.idx;
         let th_ref = lw.th * P.ratio;
         let om_ref = lw.om * P.ratio;
-        let idx = lw.idx;
         if (k == first_measured) {
             start = stored(x);
             start_cap = e_cap;
         }
-        // spec §3 step 1: position loop
         if (k % P.pos_every == 0u) {
-            let err = th_ref - x.th;
-            w_ref = fma(P.kp_pos, err, P.kff_pos * om_ref);
-            // spec §1a: reported mechanism-side, |θ*_m − θ_m| / i.
-            let ae = abs(err) * P.inv_ratio;
+            let pl = position_loop(th_ref, om_ref, x.th);
+            w_ref = pl.x;
+            let ae = pl.y;
             track = select(track, max(track, ae), meas);
             if (meas) {
                 var s = ivs[ivb + idx];
@@ -320,97 +432,30 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
                 ivs[ivb + idx] = s;
             }
         }
-        // spec §3 step 2: velocity loop, conditional integration
         if (k % P.vel_every == 0u) {
-            let e = w_ref - x.w;
-            let u = fma(P.kp_vel, e, i_v);
-            let sat = abs(u) > P.i_max;
-            let lim = select(-P.i_max, P.i_max, u > 0.0);
-            iq_ref = select(u, lim, sat);
-            i_v = select(fma(P.ki_vel_tv, e, i_v), i_v, sat);
+            let vl = velocity_loop(w_ref, x.w, i_v);
+            iq_ref = vl.x;
+            i_v = vl.y;
         }
-        // spec §3 step 3: current loops and the voltage circle
-        let ed = -x.id;
-        let eq = iq_ref - x.iq;
-        var vd = fma(P.kp_cur, ed, i_d_int);
-        var vq = fma(P.kp_cur, eq, i_q_int);
-        let v2 = fma(vd, vd, vq * vq);
-        let over = v2 > P.v_lim2;
-        let sc = P.v_lim * rsqrt(select(1.0, v2, over));
-        vd = select(vd, vd * sc, over);
-        vq = select(vq, vq * sc, over);
-        i_d_int = select(fma(P.ki_cur_ti, ed, i_d_int), i_d_int, over);
-        i_q_int = select(fma(P.ki_cur_ti, eq, i_q_int), i_q_int, over);
-        // spec §3 step 4 and §4: the plant by RK4, n_sub steps, voltages held
-        x.qd = 0.0;
-        x.qq = 0.0;
-        x.cu = 0.0;
-        x.fr = 0.0;
-        for (var sub = 0u; sub < P.n_sub; sub++) {
-            let k1 = deriv(x, vd, vq);
-            let k2 = deriv(axpy(x, k1, hh), vd, vq);
-            let k3 = deriv(axpy(x, k2, hh), vd, vq);
-            let k4 = deriv(axpy(x, k3, h), vd, vq);
-            let th_n = kahan_add(x.th, c_th, rk4_increment(k1.th, k2.th, k3.th, k4.th));
-            let w_n = kahan_add(x.w, c_w, rk4_increment(k1.w, k2.w, k3.w, k4.w));
-            c_th = th_n.y;
-            c_w = w_n.y;
-            x = S(th_n.x,
-                  w_n.x,
-                  rk4_combine(x.id, k1.id, k2.id, k3.id, k4.id),
-                  rk4_combine(x.iq, k1.iq, k2.iq, k3.iq, k4.iq),
-                  rk4_combine(x.qd, k1.qd, k2.qd, k3.qd, k4.qd),
-                  rk4_combine(x.qq, k1.qq, k2.qq, k3.qq, k4.qq),
-                  rk4_combine(x.cu, k1.cu, k2.cu, k3.cu, k4.cu),
-                  rk4_combine(x.fr, k1.fr, k2.fr, k3.fr, k4.fr));
-        }
-        // spec §4: energy into the inverter over the tick
-        let e_in = 1.5 * fma(vd, x.qd, vq * x.qq);
-        // spec §5: DC bus in energy form
-        let pos_in = e_in > 0.0;
-        let take = min(e_cap, e_in);
-        let e_cap_a = e_cap - take;
-        let grid = select(0.0, e_in - take, pos_in);
-        var e_cap_n = select(e_cap - e_in, e_cap_a, pos_in);
-        let br_on = e_cap_n > P.e_max;
-        let br = select(0.0, e_cap_n - P.e_max, br_on);
-        e_cap_n = select(e_cap_n, P.e_max, br_on);
-        // Divergence: a non-finite state or |i|² beyond (10 i_max)².
-        let i_sq = fma(x.id, x.id, x.iq * x.iq);
-        let finite = is_finite(x.th) && is_finite(x.w) && is_finite(x.id) && is_finite(x.iq) && is_finite(x.qd)
-            && is_finite(x.qq) && is_finite(x.cu) && is_finite(x.fr) && is_finite(e_cap_n);
-        if (!finite) {
-            status = STATUS_NONFINITE;
-            tick_out = k;
-            break;
-        } else if (i_sq > P.i_lim2) {
-            status = STATUS_OVERCURRENT;
+        let v = current_loop(iq_ref, x, i_d_int, i_q_int);
+        i_d_int = v.i_d_int;
+        i_q_int = v.i_q_int;
+        let ps = plant_step(x, c_th, c_w, v.vd, v.vq);
+        x = ps.x;
+        c_th = ps.c_th;
+        c_w = ps.c_w;
+        let e_in = inverter_energy(v.vd, v.vq, x);
+        let b = bus(e_cap, e_in);
+        let dv = diverged(x, b.x);
+        if (dv != STATUS_OK) {
+            status = dv;
             tick_out = k;
             break;
         }
-        e_cap = e_cap_n;
-        // spec §6-7: sums and maxima over the measured cycle
-        let tq = abs(fma(P.k_rel, x.id, P.k_lambda) * x.iq);
+        e_cap = b.x;
+        let tq = torque(x);
         if (meas) {
-            let eg = kahan_add(e_grid, c_e_grid, grid);
-            e_grid = eg.x;
-            c_e_grid = eg.y;
-            let cp = kahan_add(copper, c_copper, P.k15r * x.cu);
-            copper = cp.x;
-            c_copper = cp.y;
-            let fr = kahan_add(friction, c_friction, x.fr);
-            friction = fr.x;
-            c_friction = fr.y;
-            let bk = kahan_add(brake, c_brake, br);
-            brake = bk.x;
-            c_brake = bk.y;
-            peak = max(peak, tq);
-            let ii = kahan_add(i2, c_i2, i_sq);
-            i2 = ii.x;
-            c_i2 = ii.y;
-            let tt = kahan_add(t2, c_t2, tq * tq);
-            t2 = tt.x;
-            c_t2 = tt.y;
+            sums = accumulate(sums, b.y, b.z, x, tq);
             var s = ivs[ivb + idx];
             s.x = select(s.x, tq, tq > s.x);
             ivs[ivb + idx] = s;
@@ -418,10 +463,10 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     }
     if (status == STATUS_OK && k < total) {
         // Slice done, cycle not: keep the state for the next dispatch.
-        states[ci] = Loop(x.th, x.w, x.id, x.iq, i_v, i_d_int, i_q_int, w_ref, iq_ref, e_cap, e_grid, copper,
-                          friction, brake, peak, track, i2, start.kin, start.pot, start.mag, start_cap, t2, c_th, c_w,
-                          c_e_grid, c_copper, c_friction, c_brake, c_i2, c_t2,
-                          k, cur, status, tick_out, 0u, 0u, 0u, 0u);
+        states[ci] = Loop(x.th, x.w, x.id, x.iq, i_v, i_d_int, i_q_int, w_ref, iq_ref, e_cap, sums.e_grid, sums.copper,
+                          sums.friction, sums.brake, sums.peak, track, sums.i2, start.kin, start.pot, start.mag, start_cap,
+                          sums.t2, c_th, c_w, sums.c_e_grid, sums.c_copper, sums.c_friction, sums.c_brake, sums.c_i2,
+                          sums.c_t2, k, cur, status, tick_out, 0u, 0u, 0u, 0u);
         return;
     }
     // Finished (or diverged): mark done for later dispatches, write the result.
@@ -429,15 +474,15 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     states[ci].status = status;
     let st = stored(x);
     // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
-    let ms = i2 * hd.inv_2n;
+    let ms = sums.i2 * hd.inv_2n;
     let rms = select(0.0, ms * rsqrt(select(1.0, ms, ms > 0.0)), ms > 0.0);
     // RMS motor torque, sqrt(mean(M_m²)) = sqrt(2 Σ M² · 1/(2N)).
-    let mt = (t2 + t2) * hd.inv_2n;
+    let mt = (sums.t2 + sums.t2) * hd.inv_2n;
     let rmst = select(0.0, mt * rsqrt(select(1.0, mt, mt > 0.0)), mt > 0.0);
     if (status != STATUS_OK) {
         outs[ci] = Out(status, tick_out, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         return;
     }
-    outs[ci] = Out(status, tick_out, e_grid, peak, track, rms, copper, friction, brake,
+    outs[ci] = Out(status, tick_out, sums.e_grid, sums.peak, track, rms, sums.copper, sums.friction, sums.brake,
                    st.kin - start.kin, st.pot - start.pot, st.mag - start.mag, e_cap - start_cap, rmst, 0.0, 0.0);
 }

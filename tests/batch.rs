@@ -7,7 +7,7 @@ use ecocam::machine::Machine;
 use ecocam::doctor::random_laws;
 use ecocam::sim::batch::*;
 use ecocam::sim::{simulate, SimOptions};
-use std::mem::{offset_of, size_of};
+use std::mem::size_of;
 
 fn batch(m: &Machine, laws: &[ecocam::law::MotionLaw]) -> (BatchMachine, Candidates) {
     let bm = BatchMachine::new(m);
@@ -18,70 +18,39 @@ fn batch(m: &Machine, laws: &[ecocam::law::MotionLaw]) -> (BatchMachine, Candida
     (bm, c)
 }
 
-/// Field names of a WGSL struct, in order.
-fn wgsl_fields(src: &str, name: &str) -> Vec<String> {
-    let start = src.find(&format!("struct {name} {{")).unwrap_or_else(|| panic!("struct {name}"));
-    let body = &src[start..src[start..].find('}').unwrap() + start];
-    let body = &body[body.find('{').unwrap() + 1..];
-    // Fields are `name: type`; a comma inside `array<f32, 6>` starts no field.
-    body.split(',').filter(|f| f.contains(':')).filter_map(|f| f.split(':').next()).map(|s| s.trim().to_string()).collect()
+/// Every member of a WGSL struct as naga lays it out: (name, offset, size),
+/// and the struct's size.
+fn wgsl_layout(module: &naga::Module, layouter: &naga::proc::Layouter, name: &str) -> (Vec<(String, usize, usize)>, usize) {
+    let (h, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap_or_else(|| panic!("WGSL has no struct {name}"));
+    let naga::TypeInner::Struct { members, span } = &ty.inner else { panic!("{name} is not a struct") };
+    let fields = members.iter().map(|m| (m.name.clone().unwrap_or_default(), m.offset as usize, layouter[m.ty].size as usize)).collect();
+    assert_eq!(layouter[h].size, *span);
+    (fields, *span as usize)
 }
 
+/// Every field of every struct the host shares with the shader (`Params`,
+/// `Header`, `Piece`, `Out`, `Loop`) has the same name, offset and size on
+/// both sides, the WGSL side as naga lays it out; the structs' sizes agree.
 #[test]
 fn shared_struct_layouts_match_the_shader() {
-    let src = include_str!("../shaders/cycle.wgsl");
-    assert_eq!(size_of::<Params>(), 192);
-    assert_eq!(size_of::<Params>() % 16, 0, "uniform buffers bind in 16-byte units");
-    assert_eq!(size_of::<Header>(), 32);
-    assert_eq!(size_of::<Piece>(), 32);
-    assert_eq!(size_of::<Out>(), 64);
-    let params = wgsl_fields(src, "Params");
-    assert_eq!(params.len(), 48);
-    // Every Rust field sits at 4 × its index in the WGSL struct.
-    let rust = [
-        ("tab_n", offset_of!(Params, tab_n)),
-        ("tab_scale", offset_of!(Params, tab_scale)),
-        ("k_lambda", offset_of!(Params, k_lambda)),
-        ("p_lq", offset_of!(Params, p_lq)),
-        ("k15r", offset_of!(Params, k15r)),
-        ("i_lim2", offset_of!(Params, i_lim2)),
-        ("t_i", offset_of!(Params, t_i)),
-        ("h_sixth", offset_of!(Params, h_sixth)),
-        ("v_lim2", offset_of!(Params, v_lim2)),
-        ("e_max", offset_of!(Params, e_max)),
-        ("warmup", offset_of!(Params, warmup)),
-        ("n_candidates", offset_of!(Params, n_candidates)),
-        ("max_intervals", offset_of!(Params, max_intervals)),
-        ("slice", offset_of!(Params, slice)),
-        ("tab_base", offset_of!(Params, tab_base)),
-        ("ratio", offset_of!(Params, ratio)),
-        ("inv_ratio", offset_of!(Params, inv_ratio)),
-        ("fr_mg", offset_of!(Params, fr_mg)),
-        ("fr_inv_wepsg", offset_of!(Params, fr_inv_wepsg)),
+    let module = naga::front::wgsl::parse_str(include_str!("../shaders/cycle.wgsl")).expect("the shader parses");
+    let mut layouter = naga::proc::Layouter::default();
+    layouter.update(module.to_ctx()).expect("layout");
+    let rust: [(&str, &[(&str, usize, usize)], usize); 5] = [
+        ("Params", Params::FIELDS, size_of::<Params>()),
+        ("Header", Header::FIELDS, size_of::<Header>()),
+        ("Piece", Piece::FIELDS, size_of::<Piece>()),
+        ("Out", Out::FIELDS, size_of::<Out>()),
+        ("Loop", Loop::FIELDS, size_of::<Loop>()),
     ];
-    for (name, off) in rust {
-        let i = params.iter().position(|f| f == name).unwrap_or_else(|| panic!("WGSL Params lacks {name}"));
-        assert_eq!(4 * i, off, "Params.{name}");
+    for (name, fields, size) in rust {
+        let (wgsl, wsize) = wgsl_layout(&module, &layouter, name);
+        let rust: Vec<(String, usize, usize)> = fields.iter().map(|(n, o, s)| (n.to_string(), *o, *s)).collect();
+        assert_eq!(rust, wgsl, "struct {name}: Rust fields (name, offset, size) against the shader's");
+        assert_eq!(size, wsize, "struct {name}: size");
     }
-    let header = wgsl_fields(src, "Header");
-    assert_eq!(header, ["first_piece", "n_pieces", "n_ticks", "machine", "period", "inv_period", "advance", "inv_2n"]);
-    assert_eq!(offset_of!(Header, period), 16);
-    assert_eq!(offset_of!(Header, advance), 24);
-    assert_eq!(wgsl_fields(src, "Piece"), ["c", "t_start", "inv_h"]);
-    assert_eq!(offset_of!(Piece, t_start), 24);
-    let out = wgsl_fields(src, "Out");
-    assert_eq!(&out[..14], ["status", "tick", "energy", "peak_torque", "max_track", "rms_current", "copper", "friction", "brake", "kinetic", "potential", "magnetic", "capacitor", "rms_torque"]);
-    assert_eq!(offset_of!(Out, rms_torque), 52);
-    assert_eq!(offset_of!(Out, energy), 8);
-    assert_eq!(offset_of!(Out, capacitor), 48);
-    // The dispatch-to-dispatch state: the host sizes its buffer from the Rust twin.
-    assert_eq!(size_of::<Loop>(), 152);
-    let lp = wgsl_fields(src, "Loop");
-    assert_eq!(lp.len(), 38);
-    for (name, off) in [("th", offset_of!(Loop, th)), ("i2", offset_of!(Loop, i2)), ("start_kin", offset_of!(Loop, start_kin)), ("start_cap", offset_of!(Loop, start_cap)), ("t2", offset_of!(Loop, t2)), ("c_th", offset_of!(Loop, c_th)), ("c_t2", offset_of!(Loop, c_t2)), ("k_next", offset_of!(Loop, k_next)), ("tick_out", offset_of!(Loop, tick_out))] {
-        let i = lp.iter().position(|f| f == name).unwrap_or_else(|| panic!("WGSL Loop lacks {name}"));
-        assert_eq!(4 * i, off, "Loop.{name}");
-    }
+    assert_eq!(size_of::<Params>() % 16, 0, "storage arrays of Params stride in 16-byte units");
+    assert_eq!(Params::FIELDS.len(), 48, "every Params field is listed");
 }
 
 /// Function names of a source, in order (`fn name(` or `fn name<`).
@@ -96,13 +65,48 @@ fn fn_names(src: &str) -> Vec<String> {
         .collect()
 }
 
+/// The body of `fn cycle` in a source: from its signature to the end of the file.
+fn cycle_body(src: &str) -> &str {
+    let at = src.find("fn cycle").expect("fn cycle");
+    &src[at..]
+}
+
+/// The named steps of one tick (spec §3-7), in the order both kernels call them.
+const STEPS: [&str; 9] = ["position_loop", "velocity_loop", "current_loop", "plant_step", "inverter_energy", "bus", "diverged", "torque", "accumulate"];
+
+/// Calls of the tick's steps inside `cycle`, in textual order.
+fn step_calls(body: &str) -> Vec<&'static str> {
+    let mut calls = vec![];
+    let b = body.as_bytes();
+    for (i, _) in body.char_indices() {
+        for s in STEPS {
+            let after = &body[i..];
+            let starts_word = i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_');
+            if starts_word && after.starts_with(s) && (after[s.len()..].starts_with('(') || after[s.len()..].starts_with("::<")) {
+                calls.push(s);
+            }
+        }
+    }
+    calls
+}
+
+/// The CPU kernel and the shader define the same functions in the same
+/// order, the tick's named steps among them, and `cycle` calls the steps in
+/// the same order on both sides.
 #[test]
 fn cpu_kernel_mirrors_the_shader_function_for_function() {
-    let wgsl = fn_names(include_str!("../shaders/cycle.wgsl"));
+    let wgsl_src = include_str!("../shaders/cycle.wgsl");
+    let rust_src = include_str!("../src/sim/batch/kernel.rs");
+    let wgsl = fn_names(wgsl_src);
     // `default` is the CPU-only table-cell cache's constructor.
-    let rust: Vec<String> = fn_names(include_str!("../src/sim/batch/kernel.rs")).into_iter().filter(|n| n != "default").collect();
+    let rust: Vec<String> = fn_names(rust_src).into_iter().filter(|n| n != "default").collect();
     assert_eq!(rust, wgsl, "src/sim/batch/kernel.rs and shaders/cycle.wgsl must have the same functions in the same order");
     assert_eq!(wgsl.last().map(String::as_str), Some("cycle"));
+    let at = |n: &str| wgsl.iter().position(|f| f == n).unwrap_or_else(|| panic!("no step {n}"));
+    assert!(STEPS.windows(2).all(|w| at(w[0]) < at(w[1])), "the steps are defined in the spec's order: {wgsl:?}");
+    let (wc, rc) = (step_calls(cycle_body(wgsl_src)), step_calls(cycle_body(rust_src)));
+    assert_eq!(wc, STEPS, "the shader's tick calls each step once, in order");
+    assert_eq!(rc, wc, "the CPU kernel's tick calls the steps as the shader's does");
 }
 
 #[test]

@@ -279,8 +279,154 @@ fn is_finite<const N: usize>(v: V<N>) -> M<N> {
     v.to_bits().and(EXP).eq(U::splat(EXP)).not()
 }
 
+/// spec §3 step 1, the position loop: `ω_ref` and the tracking error
+/// `|θ*_m − θ_m| / i`, reported mechanism-side (spec §1a).
+#[inline(always)]
+fn position_loop<A: Arith, const N: usize>(p: &Params, th_ref: V<N>, om_ref: V<N>, th: V<N>) -> (V<N>, V<N>) {
+    let err = th_ref - th;
+    let w_ref = V::fma::<A>(V::splat(p.kp_pos), err, V::splat(p.kff_pos) * om_ref);
+    (w_ref, err.abs() * V::splat(p.inv_ratio))
+}
+
+/// spec §3 step 2, the velocity loop with conditional integration: `i_q*`
+/// and the integrator `I_v`, held while the reference saturates at `i_max`.
+#[inline(always)]
+fn velocity_loop<A: Arith, const N: usize>(p: &Params, w_ref: V<N>, w: V<N>, i_v: V<N>) -> (V<N>, V<N>) {
+    let e = w_ref - w;
+    let u = V::fma::<A>(V::splat(p.kp_vel), e, i_v);
+    let sat = u.abs().gt(V::splat(p.i_max));
+    let lim = V::select(V::splat(-p.i_max), V::splat(p.i_max), u.gt(V::splat(0.0)));
+    (V::select(u, lim, sat), V::select(V::fma::<A>(V::splat(p.ki_vel_tv), e, i_v), i_v, sat))
+}
+
+/// What the current loops give the plant and keep (WGSL `struct Volts`).
+#[derive(Clone, Copy)]
+struct Volts<const N: usize> {
+    vd: V<N>,
+    vq: V<N>,
+    i_d_int: V<N>,
+    i_q_int: V<N>,
+}
+
+/// spec §3 step 3, the current loops with the voltage limit: both voltages
+/// scaled onto the circle `v_lim` (`1/|v|` by Newton steps) and neither
+/// integrator moving while they are.
+#[inline(always)]
+fn current_loop<A: Arith, const N: usize>(p: &Params, iq_ref: V<N>, x: &S<N>, i_d_int: V<N>, i_q_int: V<N>) -> Volts<N> {
+    let ed = -x[ID];
+    let eq = iq_ref - x[IQ];
+    let vd = V::fma::<A>(V::splat(p.kp_cur), ed, i_d_int);
+    let vq = V::fma::<A>(V::splat(p.kp_cur), eq, i_q_int);
+    let v2 = V::fma::<A>(vd, vd, vq * vq);
+    let over = v2.gt(V::splat(p.v_lim2));
+    let sc = V::splat(p.v_lim) * rsqrt::<A, N>(V::select(V::splat(1.0), v2, over));
+    Volts {
+        vd: V::select(vd, vd * sc, over),
+        vq: V::select(vq, vq * sc, over),
+        i_d_int: V::select(V::fma::<A>(V::splat(p.ki_cur_ti), ed, i_d_int), i_d_int, over),
+        i_q_int: V::select(V::fma::<A>(V::splat(p.ki_cur_ti), eq, i_q_int), i_q_int, over),
+    }
+}
+
+/// spec §3 step 4 and §4, the plant step: RK4 over one current period in
+/// `n_sub` steps with the voltages held, the tick's integrals restarted, θ and
+/// ω by compensated sums (their carries `c_th`, `c_w`).
+#[inline(always)]
+fn plant_step<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &mut S<N>, c_th: &mut V<N>, c_w: &mut V<N>, vd: V<N>, vq: V<N>, cell: &mut Cell<N>) {
+    let z = V::splat(0.0);
+    x[QD] = z;
+    x[QQ] = z;
+    x[CU] = z;
+    x[FR] = z;
+    let h = V::splat(p.h);
+    let hh = V::splat(p.h_half);
+    for _ in 0..p.n_sub {
+        let k1 = deriv::<A, N>(p, tab, x, vd, vq, cell);
+        let k2 = deriv::<A, N>(p, tab, &axpy::<A, N>(x, &k1, hh), vd, vq, cell);
+        let k3 = deriv::<A, N>(p, tab, &axpy::<A, N>(x, &k2, hh), vd, vq, cell);
+        let k4 = deriv::<A, N>(p, tab, &axpy::<A, N>(x, &k3, h), vd, vq, cell);
+        (x[TH], *c_th) = kahan_add(x[TH], *c_th, rk4_increment::<A, N>(p, k1[TH], k2[TH], k3[TH], k4[TH]));
+        (x[W], *c_w) = kahan_add(x[W], *c_w, rk4_increment::<A, N>(p, k1[W], k2[W], k3[W], k4[W]));
+        for q in ID..8 {
+            x[q] = rk4_combine::<A, N>(p, x[q], k1[q], k2[q], k3[q], k4[q]);
+        }
+    }
+}
+
+/// spec §4: the energy into the inverter over the tick, `3/2 (v_d ∫i_d + v_q ∫i_q)`.
+#[inline(always)]
+fn inverter_energy<A: Arith, const N: usize>(vd: V<N>, vq: V<N>, x: &S<N>) -> V<N> {
+    V::splat(1.5) * V::fma::<A>(vd, x[QD], vq * x[QQ])
+}
+
+/// spec §5, the DC bus in energy form: the capacitor energy after the tick,
+/// the mains energy it took and the brake energy it burnt.
+#[inline(always)]
+fn bus<const N: usize>(p: &Params, e_cap: V<N>, e_in: V<N>) -> (V<N>, V<N>, V<N>) {
+    let z = V::splat(0.0);
+    let pos_in = e_in.gt(z);
+    let take = e_cap.min(e_in);
+    let grid = V::select(z, e_in - take, pos_in);
+    let e_cap_n = V::select(e_cap - e_in, e_cap - take, pos_in);
+    let br_on = e_cap_n.gt(V::splat(p.e_max));
+    let br = V::select(z, e_cap_n - V::splat(p.e_max), br_on);
+    (V::select(e_cap_n, V::splat(p.e_max), br_on), grid, br)
+}
+
+/// The divergence check: per lane, a finite state (and bus), and whether
+/// `|i|²` passed `(10 i_max)²`. WGSL returns the status code itself.
+#[inline(always)]
+fn diverged<A: Arith, const N: usize>(p: &Params, x: &S<N>, e_cap: V<N>) -> (M<N>, M<N>) {
+    // Branch-free over lanes and values (it vectorises).
+    let finite = x.iter().fold(is_finite(e_cap), |a, v| a.and(is_finite(*v)));
+    (finite, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]).gt(V::splat(p.i_lim2)))
+}
+
+/// `|M_m|` of a state (spec §2).
+#[inline(always)]
+fn torque<A: Arith, const N: usize>(p: &Params, x: &S<N>) -> V<N> {
+    (V::fma::<A>(V::splat(p.k_rel), x[ID], V::splat(p.k_lambda)) * x[IQ]).abs()
+}
+
+/// The sums and maxima of the measured cycle with the carries of their
+/// compensated sums (WGSL `struct Sums`).
+#[derive(Clone, Copy)]
+struct Sums<const N: usize> {
+    e_grid: V<N>,
+    copper: V<N>,
+    friction: V<N>,
+    brake: V<N>,
+    i2: V<N>,
+    t2: V<N>,
+    peak: V<N>,
+    c_e_grid: V<N>,
+    c_copper: V<N>,
+    c_friction: V<N>,
+    c_brake: V<N>,
+    c_i2: V<N>,
+    c_t2: V<N>,
+}
+
+/// spec §6-7, the per-tick accumulation: mains, copper, friction and brake
+/// energy, `Σ(i_d² + i_q²)`, `Σ M_m²` and the peak torque, in lanes `meas`.
+#[inline(always)]
+fn accumulate<A: Arith, const N: usize>(p: &Params, s: &Sums<N>, meas: M<N>, grid: V<N>, br: V<N>, x: &S<N>, tq: V<N>) -> Sums<N> {
+    let add = |v: V<N>, c: V<N>, inc: V<N>| {
+        let (a, b) = kahan_add(v, c, inc);
+        (V::select(v, a, meas), V::select(c, b, meas))
+    };
+    let (e_grid, c_e_grid) = add(s.e_grid, s.c_e_grid, grid);
+    let (copper, c_copper) = add(s.copper, s.c_copper, V::splat(p.k15r) * x[CU]);
+    let (friction, c_friction) = add(s.friction, s.c_friction, x[FR]);
+    let (brake, c_brake) = add(s.brake, s.c_brake, br);
+    let (i2, c_i2) = add(s.i2, s.c_i2, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]));
+    let (t2, c_t2) = add(s.t2, s.c_t2, tq * tq);
+    Sums { e_grid, copper, friction, brake, i2, t2, peak: V::select(s.peak, s.peak.max(tq), meas), c_e_grid, c_copper, c_friction, c_brake, c_i2, c_t2 }
+}
+
 /// One machine cycle (warm-up and measured, spec §6) for up to `N`
-/// candidates `ids` of one machine `bm` (WGSL `cycle`, one invocation per lane).
+/// candidates `ids` of one machine `bm` (WGSL `cycle`, one invocation per
+/// lane): each tick is the steps above, in the order of spec §3-7.
 #[inline(always)]
 pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
     let p = &bm.params;
@@ -315,17 +461,10 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
     let mut w_ref = z;
     let mut iq_ref = iq0;
     let mut e_cap = z;
-    let mut e_grid = z;
-    let mut copper = z;
-    let mut friction = z;
-    let mut brake = z;
-    // The carries of `kahan_add`: θ, ω and the six sums.
+    // The carries of θ's and ω's compensated sums.
     let (mut c_th, mut c_w) = (z, z);
-    let (mut c_e_grid, mut c_copper, mut c_friction, mut c_brake, mut c_i2, mut c_t2) = (z, z, z, z, z, z);
-    let mut peak = z;
+    let mut sums = Sums { e_grid: z, copper: z, friction: z, brake: z, i2: z, t2: z, peak: z, c_e_grid: z, c_copper: z, c_friction: z, c_brake: z, c_i2: z, c_t2: z };
     let mut track = z;
-    let mut i2 = z;
-    let mut t2 = z;
     let mut start = Stored { kin: z, pot: z, mag: z };
     let mut start_cap = z;
     let mut status = [STATUS_OK; N];
@@ -346,8 +485,6 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         s[0] = if tq.0[l] > s[0] { tq.0[l] } else { s[0] };
         s[1] = if tr.0[l] > s[1] { tr.0[l] } else { s[1] };
     };
-    let h = V::splat(p.h);
-    let hh = V::splat(p.h_half);
 
     for k in 0..max_total {
         // Lanes still running: inside their own tick count and not diverged.
@@ -383,70 +520,23 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
                 }
             }
         }
-        // spec §3 step 1: position loop
         if k % p.pos_every == 0 {
-            let err = th_ref - x[TH];
-            w_ref = V::fma::<A>(V::splat(p.kp_pos), err, V::splat(p.kff_pos) * om_ref);
-            // spec §1a: reported mechanism-side, |θ*_m − θ_m| / i.
-            let ae = err.abs() * V::splat(p.inv_ratio);
+            let (w, ae) = position_loop::<A, N>(p, th_ref, om_ref, x[TH]);
+            w_ref = w;
             track = V::select(track, track.max(ae), meas);
             at_track = V::select(at_track, at_track.max(ae), meas);
         }
-        // spec §3 step 2: velocity loop, conditional integration
         if k % p.vel_every == 0 {
-            let e = w_ref - x[W];
-            let u = V::fma::<A>(V::splat(p.kp_vel), e, i_v);
-            let sat = u.abs().gt(V::splat(p.i_max));
-            let lim = V::select(V::splat(-p.i_max), V::splat(p.i_max), u.gt(V::splat(0.0)));
-            iq_ref = V::select(u, lim, sat);
-            i_v = V::select(V::fma::<A>(V::splat(p.ki_vel_tv), e, i_v), i_v, sat);
+            (iq_ref, i_v) = velocity_loop::<A, N>(p, w_ref, x[W], i_v);
         }
-        // spec §3 step 3: current loops and the voltage circle
-        let ed = -x[ID];
-        let eq = iq_ref - x[IQ];
-        let mut vd = V::fma::<A>(V::splat(p.kp_cur), ed, i_d_int);
-        let mut vq = V::fma::<A>(V::splat(p.kp_cur), eq, i_q_int);
-        let v2 = V::fma::<A>(vd, vd, vq * vq);
-        let over = v2.gt(V::splat(p.v_lim2));
-        let sc = V::splat(p.v_lim) * rsqrt::<A, N>(V::select(V::splat(1.0), v2, over));
-        vd = V::select(vd, vd * sc, over);
-        vq = V::select(vq, vq * sc, over);
-        i_d_int = V::select(V::fma::<A>(V::splat(p.ki_cur_ti), ed, i_d_int), i_d_int, over);
-        i_q_int = V::select(V::fma::<A>(V::splat(p.ki_cur_ti), eq, i_q_int), i_q_int, over);
-        // spec §3 step 4 and §4: the plant by RK4, n_sub steps, voltages held
+        let v = current_loop::<A, N>(p, iq_ref, &x, i_d_int, i_q_int);
+        (i_d_int, i_q_int) = (v.i_d_int, v.i_q_int);
         let x_old = x;
-        x[QD] = z;
-        x[QQ] = z;
-        x[CU] = z;
-        x[FR] = z;
-        for _ in 0..p.n_sub {
-            let k1 = deriv::<A, N>(p, tab, &x, vd, vq, &mut cell);
-            let k2 = deriv::<A, N>(p, tab, &axpy::<A, N>(&x, &k1, hh), vd, vq, &mut cell);
-            let k3 = deriv::<A, N>(p, tab, &axpy::<A, N>(&x, &k2, hh), vd, vq, &mut cell);
-            let k4 = deriv::<A, N>(p, tab, &axpy::<A, N>(&x, &k3, h), vd, vq, &mut cell);
-            (x[TH], c_th) = kahan_add(x[TH], c_th, rk4_increment::<A, N>(p, k1[TH], k2[TH], k3[TH], k4[TH]));
-            (x[W], c_w) = kahan_add(x[W], c_w, rk4_increment::<A, N>(p, k1[W], k2[W], k3[W], k4[W]));
-            for q in ID..8 {
-                x[q] = rk4_combine::<A, N>(p, x[q], k1[q], k2[q], k3[q], k4[q]);
-            }
-        }
-        // spec §4: energy into the inverter over the tick
-        let e_in = V::splat(1.5) * V::fma::<A>(vd, x[QD], vq * x[QQ]);
-        // spec §5: DC bus in energy form
-        let pos_in = e_in.gt(z);
-        let take = e_cap.min(e_in);
-        let e_cap_a = e_cap - take;
-        let grid = V::select(z, e_in - take, pos_in);
-        let mut e_cap_n = V::select(e_cap - e_in, e_cap_a, pos_in);
-        let br_on = e_cap_n.gt(V::splat(p.e_max));
-        let br = V::select(z, e_cap_n - V::splat(p.e_max), br_on);
-        e_cap_n = V::select(e_cap_n, V::splat(p.e_max), br_on);
-        // Divergence: a non-finite state or |i|² beyond (10 i_max)².
-        let i_sq = V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]);
-        // Branch-free over lanes and values (it vectorises); the per-lane
-        // decisions only when some lane is out.
-        let finite = x.iter().fold(is_finite(e_cap_n), |a, v| a.and(is_finite(*v)));
-        let over = i_sq.gt(V::splat(p.i_lim2));
+        plant_step::<A, N>(p, tab, &mut x, &mut c_th, &mut c_w, v.vd, v.vq, &mut cell);
+        let e_in = inverter_energy::<A, N>(v.vd, v.vq, &x);
+        let (e_cap_n, grid, br) = bus(p, e_cap, e_in);
+        let (finite, over) = diverged::<A, N>(p, &x, e_cap_n);
+        // The per-lane decisions only when some lane is out.
         if !finite.all() || over.any() {
             for l in 0..N {
                 if !run.lane(l) {
@@ -472,21 +562,8 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         // (The carries of a lane that stopped run on unseen: its state is
         // restored every tick, so they reach no output.)
         e_cap = V::select(e_cap, e_cap_n, ok);
-        // spec §6-7: sums and maxima over the measured cycle
-        let tq = (V::fma::<A>(V::splat(p.k_rel), x[ID], V::splat(p.k_lambda)) * x[IQ]).abs();
-        let (s, c) = kahan_add(e_grid, c_e_grid, grid);
-        (e_grid, c_e_grid) = (V::select(e_grid, s, meas), V::select(c_e_grid, c, meas));
-        let (s, c) = kahan_add(copper, c_copper, V::splat(p.k15r) * x[CU]);
-        (copper, c_copper) = (V::select(copper, s, meas), V::select(c_copper, c, meas));
-        let (s, c) = kahan_add(friction, c_friction, x[FR]);
-        (friction, c_friction) = (V::select(friction, s, meas), V::select(c_friction, c, meas));
-        let (s, c) = kahan_add(brake, c_brake, br);
-        (brake, c_brake) = (V::select(brake, s, meas), V::select(c_brake, c, meas));
-        let (s, c) = kahan_add(i2, c_i2, i_sq);
-        (i2, c_i2) = (V::select(i2, s, meas), V::select(c_i2, c, meas));
-        let (s, c) = kahan_add(t2, c_t2, tq * tq);
-        (t2, c_t2) = (V::select(t2, s, meas), V::select(c_t2, c, meas));
-        peak = V::select(peak, peak.max(tq), meas);
+        let tq = torque::<A, N>(p, &x);
+        sums = accumulate::<A, N>(p, &sums, meas, grid, br, &x, tq);
         at_torque = V::select(at_torque, at_torque.max(tq), meas);
     }
     for l in 0..N {
@@ -495,10 +572,10 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
     let st = stored::<A, N>(p, tab, &x);
     for l in 0..live {
         // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
-        let ms = i2.0[l] * hd[l].inv_2n;
+        let ms = sums.i2.0[l] * hd[l].inv_2n;
         let rms = if ms > 0.0 { ms * rsqrt::<A, N>(V::splat(ms)).0[0] } else { 0.0 };
         // RMS motor torque, sqrt(mean(M_m²)) = sqrt(2 Σ M² · 1/(2N)).
-        let mt = (t2.0[l] + t2.0[l]) * hd[l].inv_2n;
+        let mt = (sums.t2.0[l] + sums.t2.0[l]) * hd[l].inv_2n;
         let rmst = if mt > 0.0 { mt * rsqrt::<A, N>(V::splat(mt)).0[0] } else { 0.0 };
         o[l] = if status[l] != STATUS_OK {
             Out { status: status[l], tick: tick_out[l], ..Out::zeroed() }
@@ -506,19 +583,20 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
             Out {
                 status: status[l],
                 tick: tick_out[l],
-                energy: e_grid.0[l],
-                peak_torque: peak.0[l],
+                energy: sums.e_grid.0[l],
+                peak_torque: sums.peak.0[l],
                 max_track: track.0[l],
                 rms_current: rms,
-                copper: copper.0[l],
-                friction: friction.0[l],
-                brake: brake.0[l],
+                copper: sums.copper.0[l],
+                friction: sums.friction.0[l],
+                brake: sums.brake.0[l],
                 kinetic: st.kin.0[l] - start.kin.0[l],
                 potential: st.pot.0[l] - start.pot.0[l],
                 magnetic: st.mag.0[l] - start.mag.0[l],
                 capacitor: e_cap.0[l] - start_cap.0[l],
                 rms_torque: rmst,
-                _pad: [0.0; 2],
+                pad1: 0.0,
+                pad2: 0.0,
             }
         };
         iv[l * mi..(l + 1) * mi].copy_from_slice(&ivl[l * mi..(l + 1) * mi]);

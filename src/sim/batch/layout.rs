@@ -1,10 +1,26 @@
 //! The layout shared by the host, the CPU kernel and `shaders/cycle.wgsl`:
 //! `#[repr(C)]` + bytemuck structs whose WGSL twins have the same field names
-//! in the same order (`tests/batch.rs` checks sizes and offsets against the
-//! shader's text), the status codes, and the bindings of the GPU kernel.
+//! in the same order (`tests/batch.rs` checks every field's offset and size
+//! against the layout naga computes from the shader), the status codes, and
+//! the bindings of the GPU kernel.
 
 use bytemuck::{Pod, Zeroable};
 
+/// Defines a struct shared with WGSL and its `FIELDS` (name, offset, size
+/// in bytes, in declaration order), which `tests/batch.rs` compares with
+/// the layout naga computes for the shader's struct of the same name.
+macro_rules! shared {
+    ($(#[$m:meta])* pub struct $name:ident { $($(#[$fm:meta])* pub $f:ident : $t:ty,)* }) => {
+        $(#[$m])*
+        pub struct $name { $($(#[$fm])* pub $f: $t,)* }
+        impl $name {
+            /// Every field: name, byte offset, byte size.
+            pub const FIELDS: &'static [(&'static str, usize, usize)] = &[$((stringify!($f), std::mem::offset_of!($name, $f), std::mem::size_of::<$t>()),)*];
+        }
+    };
+}
+
+shared! {
 /// Machine constants of the kernel, all derived on the host in f64 and rounded
 /// once (`BatchMachine::with_table`). WGSL `struct Params`; the GPU holds one
 /// per machine of a batch (`machines[header.machine]`). Symbols as in the
@@ -109,9 +125,11 @@ pub struct Params {
     /// `1/ω_εg` [s/rad]: inverse regularisation speed of the gearbox's Coulomb term.
     pub fr_inv_wepsg: f32,
     /// Pads the struct to 16-byte units.
-    pub _pad: u32,
+    pub pad1: u32,
+}
 }
 
+shared! {
 /// One candidate's cycle. WGSL `struct Header`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
@@ -133,7 +151,9 @@ pub struct Header {
     /// `1/(2N)`, for the RMS current.
     pub inv_2n: f32,
 }
+}
 
+shared! {
 /// One polynomial piece (one interval of the law): `θ = Σ c_k u^k` [rad],
 /// `u = (t − t_start)·inv_h`. WGSL `struct Piece`.
 #[repr(C)]
@@ -146,6 +166,7 @@ pub struct Piece {
     /// `1/duration` [1/s].
     pub inv_h: f32,
 }
+}
 
 /// A candidate that ran its cycle to the end.
 pub const STATUS_OK: u32 = 0;
@@ -154,6 +175,7 @@ pub const STATUS_NONFINITE: u32 = 1;
 /// `|i|` beyond 10 `i_max`.
 pub const STATUS_OVERCURRENT: u32 = 2;
 
+shared! {
 /// What the kernel writes per candidate (f32, SI). WGSL `struct Out`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
@@ -187,9 +209,13 @@ pub struct Out {
     /// RMS motor torque over the measured cycle [N m].
     pub rms_torque: f32,
     /// Padding to 64 bytes.
-    pub _pad: [f32; 2],
+    pub pad1: f32,
+    /// Padding.
+    pub pad2: f32,
+}
 }
 
+shared! {
 /// Everything the tick loop carries from one GPU dispatch to the next
 /// (WGSL `struct Loop`): the host sizes the `states` buffer from this twin.
 /// The CPU kernel runs one long loop and keeps these in registers.
@@ -272,6 +298,7 @@ pub struct Loop {
     pub pad5: u32,
     /// Padding.
     pub pad6: u32,
+}
 }
 
 /// The bindings of `shaders/cycle.wgsl` (`@group(0) @binding(N)`), their one home

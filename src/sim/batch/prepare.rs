@@ -111,7 +111,7 @@ impl BatchMachine {
             inv_ratio: (1.0 / i) as f32,
             fr_mg: m.gear.friction.mc as f32,
             fr_inv_wepsg: (1.0 / m.gear.friction.w_eps) as f32,
-            _pad: 0,
+            pad1: 0,
         };
         assert_eq!(table.len(), 3 * params.tab_n as usize);
         BatchMachine { params, table, t_i: d.t_i }
