@@ -32,7 +32,7 @@ fn backends(cr: &mut Criterion) {
     g.bench_function("cpu_batch_all_cores", |b| b.iter(|| run_cpu(&bm, &c, ArithMode::default()).out[0].energy));
     // Each lane width (`--lanes`), the same bits; the CPU model names the figure.
     eprintln!("CPU: {}", ecocam::doctor::cpu_model());
-    for w in ecocam::sim::lanes::WIDTHS {
+    for w in ecocam::sim::batch::WIDTHS {
         g.bench_function(format!("cpu_batch_lanes_{w} [{}]", lane_path(w)), |b| b.iter(|| run_cpu_width(&[&bm], &c, ArithMode::default(), w).out[0].energy));
     }
     // One SQP iteration of one seed on a cubic n = 12 law: 36 central

@@ -181,7 +181,7 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
         head.push(l, m.drive.t_i).expect("random laws are polynomial");
     }
     let ran = lanes();
-    let runs: Vec<(usize, BatchOut, f64)> = crate::sim::lanes::WIDTHS
+    let runs: Vec<(usize, BatchOut, f64)> = crate::sim::batch::WIDTHS
         .iter()
         .map(|&w| {
             let t = Instant::now();

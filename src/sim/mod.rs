@@ -5,7 +5,6 @@ pub mod backend;
 pub mod batch;
 pub mod gpu;
 pub mod ideal;
-pub mod lanes;
 pub mod reference;
 mod spirv;
 

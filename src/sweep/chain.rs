@@ -141,3 +141,12 @@ pub fn spines(sw: &Sweep, points: &[Point], chains: &[Vec<usize>]) -> Vec<Vec<us
     }
     out
 }
+
+/// Where a chained point starts: its neighbour's optimum.
+#[derive(Clone)]
+pub(crate) struct Chained {
+    /// The point whose optimum it is.
+    pub(crate) from: usize,
+    /// That optimum's variables.
+    pub(crate) z: Vec<f64>,
+}

@@ -1,20 +1,16 @@
-//! The CPU batch kernel: `shaders/cycle.wgsl` written for lane vectors.
-//!
-//! This file holds only the functions mirrored in the WGSL, in the same order
-//! and with the same names: `rsqrt_step`, `rsqrt`, `table_index`, `mech`,
-//! `potential`, `S`, `deriv`, `axpy`, `rk4_combine`, `rk4_increment`,
-//! `kahan_add`, `stored`, `law`, `is_finite`, and the entry point `cycle`. A WGSL invocation is one lane
-//! here; where WGSL writes `if (c) { … }` for its one candidate, this kernel
-//! writes a per-lane `select` or a loop over lanes. Differences that change no
-//! value: the table cell cache of `mech` (consecutive RK4 stages reuse their
-//! cell's loads) and one long tick loop instead of dispatch slices.
-//!
-//! Spec tags (`spec §N`) name the section of `../shared/spec/virtual-prototype.md`
-//! that each step implements.
+//! The CPU batch kernel: `shaders/cycle.wgsl` written for lane vectors,
+//! function for function in the same order and with the same names (tested).
+//! A WGSL invocation is one lane here; where WGSL writes `if (c) { … }` for
+//! its one candidate, this kernel writes a per-lane `select` or a loop over
+//! lanes. The differences that change no value (one long tick loop instead of
+//! dispatch slices, lane masks, the caches of `cache.rs`) are listed in
+//! `docs/kernel.md`; `spec §N` tags name the section of `docs/model.md` that
+//! each step implements.
 
 use super::layout::{Header, Out, Params, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 use super::prepare::{BatchMachine, Candidates};
-use crate::sim::lanes::{Arith, M, U, V};
+use super::cache::{Cell, IntervalMaxima, PieceCell};
+use super::lanes::{Arith, Simd, M, U, V};
 use bytemuck::Zeroable;
 
 /// One Newton step of `1/sqrt(x)` from `y`.
@@ -40,22 +36,6 @@ fn table_index(fl: f32, mask: u32) -> usize {
     ((fl + 12_582_912.0).to_bits() & mask) as usize
 }
 
-/// The table cell each lane used last, as lane vectors: consecutive RK4
-/// stages nearly always fall in the same cell, and reusing its values skips
-/// the per-lane loads (the values, hence the bits, are the same). CPU only.
-#[derive(Clone, Copy)]
-struct Cell<const N: usize> {
-    idx: U<N>,
-    val: [V<N>; 4],
-    del: [V<N>; 4],
-}
-
-impl<const N: usize> Default for Cell<N> {
-    fn default() -> Self {
-        Cell { idx: U::splat(u32::MAX), val: [V::splat(0.0); 4], del: [V::splat(0.0); 4] }
-    }
-}
-
 /// spec §1 (tabulated): the first `Q` of `[1/J, J', dW/dθ, J]` at `th`,
 /// linearly interpolated (three table entries per node).
 #[inline(always)]
@@ -63,24 +43,10 @@ fn mech<A: Arith, const N: usize, const Q: usize>(p: &Params, tab: &[[f32; 4]], 
     let x = th * V::splat(p.tab_scale);
     let fl = x.floor();
     let u = x - fl;
-    let mask = p.tab_n - 1;
-    debug_assert!(tab.len() >= 3 * (p.tab_base + p.tab_n) as usize);
     // `table_index` of every lane at once.
-    let idx = (fl + V::splat(12_582_912.0)).to_bits().and(mask);
-    if idx.eq(cache.idx).all() {
-        return std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]));
-    }
-    // Rebuild every lane's cell as whole vectors: per-lane stores into a
-    // vector that is then loaded whole stall store forwarding (measured).
-    cache.idx = idx;
-    let base: [usize; N] = std::array::from_fn(|l| 3 * (p.tab_base as usize + idx.0[l] as usize));
-    // SAFETY: idx ≤ mask = tab_n − 1 and tab.len() ≥ 3 (tab_base + tab_n) (BatchMachine::with_table).
-    // Per-lane loads, not gathers: `vgatherdps` (AVX2) made the 8-lane
-    // kernel 2-3 % slower on Zen 1 (measured), and Intel's Downfall
-    // microcode slows gathers further.
-    for q in 0..4 {
-        cache.val[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l])[q] }));
-        cache.del[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l] + 1)[q] }));
+    let idx = (fl + V::splat(12_582_912.0)).to_bits().and(p.tab_n - 1);
+    if !idx.eq(cache.idx).all() {
+        cache.load(p, tab, idx);
     }
     std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]))
 }
@@ -203,23 +169,6 @@ fn stored<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>) -> S
     Stored { kin: ek, pot: wp, mag: em }
 }
 
-/// The piece of the law each lane is in, its coefficients as lane vectors:
-/// a tick nearly always falls in its lane's piece of the tick before, and
-/// then the law is one vector Horner (the values, hence the bits, are those
-/// of the per-lane evaluation). `t1` is the next piece's start (+inf after
-/// the last). CPU only; WGSL's cursor is `k`.
-#[derive(Clone, Copy)]
-struct PieceCell<const N: usize> {
-    k: [u32; N],
-    /// `k` − the law's first piece: the interval index.
-    idx: U<N>,
-    t0: V<N>,
-    t1: V<N>,
-    inv_h: V<N>,
-    c: [V<N>; 6],
-    dc: [V<N>; 5],
-}
-
 /// The law at `t` (spec §7: evaluated at `t mod T`): θ*, ω* and the piece
 /// (interval) index per lane; `cur` holds each lane's piece, moved forward
 /// (ticks come in time order) or back to the first piece at a new cycle.
@@ -235,32 +184,7 @@ fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, in
     tm = V::select(tm, tm - period, ge);
     cy = V::select(cy, cy + V::splat(1.0), ge);
     if !tm.ge(cur.t0).and(tm.lt(cur.t1)).all() {
-        for l in 0..N {
-            let h = &hd[l];
-            let end = h.first_piece + h.n_pieces;
-            let mut k = cur.k[l];
-            if tm.0[l] < c.pieces[k as usize].t_start {
-                k = h.first_piece;
-            }
-            while k + 1 < end && tm.0[l] >= c.pieces[k as usize + 1].t_start {
-                k += 1;
-            }
-            cur.k[l] = k;
-            cur.idx.0[l] = k - h.first_piece;
-            let pc = &c.pieces[k as usize];
-            cur.t0.0[l] = pc.t_start;
-            cur.t1.0[l] = if k + 1 < end { c.pieces[k as usize + 1].t_start } else { f32::INFINITY };
-            cur.inv_h.0[l] = pc.inv_h;
-            let cf = &pc.c;
-            for q in 0..6 {
-                cur.c[q].0[l] = cf[q];
-            }
-            cur.dc[0].0[l] = cf[1];
-            cur.dc[1].0[l] = 2.0 * cf[2];
-            cur.dc[2].0[l] = 3.0 * cf[3];
-            cur.dc[3].0[l] = 4.0 * cf[4];
-            cur.dc[4].0[l] = 5.0 * cf[5];
-        }
+        cur.seek(c, hd, tm);
     }
     let u = (tm - cur.t0) * cur.inv_h;
     let cf = &cur.c;
@@ -426,9 +350,10 @@ fn accumulate<A: Arith, const N: usize>(p: &Params, s: &Sums<N>, meas: M<N>, gri
 
 /// One machine cycle (warm-up and measured, spec §6) for up to `N`
 /// candidates `ids` of one machine `bm` (WGSL `cycle`, one invocation per
-/// lane): each tick is the steps above, in the order of spec §3-7.
+/// lane): each tick is the steps above, in the order of spec §3-7. `Simd`
+/// proves that this CPU runs `N` lanes.
 #[inline(always)]
-pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
     let p = &bm.params;
     let tab = &bm.table[..];
     let live = ids.len();
@@ -441,8 +366,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
     let period = V(std::array::from_fn(|l| hd[l].period));
     let inv_period = V(std::array::from_fn(|l| hd[l].inv_period));
     let advance = V(std::array::from_fn(|l| hd[l].advance));
-    // Each lane at its law's first piece, loaded at the first call (t0 = +inf).
-    let mut cur = PieceCell { k: std::array::from_fn(|l| hd[l].first_piece), idx: U::splat(0), t0: V::splat(f32::INFINITY), t1: V::splat(0.0), inv_h: V::splat(0.0), c: [V::splat(0.0); 6], dc: [V::splat(0.0); 5] };
+    let mut cur = PieceCell::at_start(&hd);
 
     // spec §6: start at rest in static equilibrium at θ*(0).
     let (th0, _, _) = law::<A, N>(c, &hd, period, inv_period, advance, V::splat(0.0), &mut cur);
@@ -471,20 +395,8 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
     // Lanes whose status is still ok.
     let mut alive = M::<N>::from_fn(|_| true);
     let mut tick_out = [0u32; N];
-    let mut ivl = vec![[0f32; 2]; N * mi];
     let mut cell = Cell::default();
-    // The maxima of each lane's current interval (`[1]` tracking, `[0]`
-    // torque), merged into `ivl` when the lane leaves it: they are maxima of
-    // non-negative, finite values, which no merge order changes, so `ivl`
-    // holds the bits of WGSL's per-tick update. CPU only.
-    let mut at = U::<N>::splat(0);
-    let mut at_track = z;
-    let mut at_torque = z;
-    let merge = |ivl: &mut [[f32; 2]], at: U<N>, tr: V<N>, tq: V<N>, l: usize| {
-        let s = &mut ivl[l * mi + at.0[l] as usize];
-        s[0] = if tq.0[l] > s[0] { tq.0[l] } else { s[0] };
-        s[1] = if tr.0[l] > s[1] { tr.0[l] } else { s[1] };
-    };
+    let mut ivm = IntervalMaxima::<N>::new(mi);
 
     for k in 0..max_total {
         // Lanes still running: inside their own tick count and not diverged.
@@ -496,17 +408,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         let meas = run.and(first_measured.gt(kk).not());
         let t = V::splat(k as f32) * V::splat(p.t_i);
         let (th_l, om_l, idx) = law::<A, N>(c, &hd, period, inv_period, advance, t, &mut cur);
-        let same = idx.eq(at);
-        if !same.all() {
-            for l in 0..N {
-                if !same.lane(l) {
-                    merge(&mut ivl, at, at_track, at_torque, l);
-                }
-            }
-            at_track = V::select(z, at_track, same);
-            at_torque = V::select(z, at_torque, same);
-            at = idx;
-        }
+        ivm.enter(idx);
         let th_ref = th_l * ratio;
         let om_ref = om_l * ratio;
         if first_measured.eq(kk).any() {
@@ -524,7 +426,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
             let (w, ae) = position_loop::<A, N>(p, th_ref, om_ref, x[TH]);
             w_ref = w;
             track = V::select(track, track.max(ae), meas);
-            at_track = V::select(at_track, at_track.max(ae), meas);
+            ivm.track(ae, meas);
         }
         if k % p.vel_every == 0 {
             (iq_ref, i_v) = velocity_loop::<A, N>(p, w_ref, x[W], i_v);
@@ -564,11 +466,9 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         e_cap = V::select(e_cap, e_cap_n, ok);
         let tq = torque::<A, N>(p, &x);
         sums = accumulate::<A, N>(p, &sums, meas, grid, br, &x, tq);
-        at_torque = V::select(at_torque, at_torque.max(tq), meas);
+        ivm.torque(tq, meas);
     }
-    for l in 0..N {
-        merge(&mut ivl, at, at_track, at_torque, l);
-    }
+    let ivl = ivm.finish();
     let st = stored::<A, N>(p, tab, &x);
     for l in 0..live {
         // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
@@ -580,24 +480,15 @@ pub(super) fn cycle<A: Arith, const N: usize>(bm: &BatchMachine, c: &Candidates,
         o[l] = if status[l] != STATUS_OK {
             Out { status: status[l], tick: tick_out[l], ..Out::zeroed() }
         } else {
-            Out {
-                status: status[l],
-                tick: tick_out[l],
-                energy: sums.e_grid.0[l],
-                peak_torque: sums.peak.0[l],
-                max_track: track.0[l],
-                rms_current: rms,
-                copper: sums.copper.0[l],
-                friction: sums.friction.0[l],
-                brake: sums.brake.0[l],
-                kinetic: st.kin.0[l] - start.kin.0[l],
-                potential: st.pot.0[l] - start.pot.0[l],
-                magnetic: st.mag.0[l] - start.mag.0[l],
-                capacitor: e_cap.0[l] - start_cap.0[l],
-                rms_torque: rmst,
-                pad1: 0.0,
-                pad2: 0.0,
-            }
+            #[rustfmt::skip]
+            let out = Out {
+                status: status[l], tick: tick_out[l], energy: sums.e_grid.0[l], peak_torque: sums.peak.0[l],
+                max_track: track.0[l], rms_current: rms, copper: sums.copper.0[l], friction: sums.friction.0[l],
+                brake: sums.brake.0[l], kinetic: st.kin.0[l] - start.kin.0[l], potential: st.pot.0[l] - start.pot.0[l],
+                magnetic: st.mag.0[l] - start.mag.0[l], capacitor: e_cap.0[l] - start_cap.0[l], rms_torque: rmst,
+                pad1: 0.0, pad2: 0.0,
+            };
+            out
         };
         iv[l * mi..(l + 1) * mi].copy_from_slice(&ivl[l * mi..(l + 1) * mi]);
     }

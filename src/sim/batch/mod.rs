@@ -29,12 +29,15 @@
 pub const KERNEL_REVISION: u32 = 2;
 
 pub mod decode;
+mod cache;
 mod kernel;
+mod lanes;
 pub mod layout;
 pub mod prepare;
 pub mod runner;
 
 pub use decode::BatchOut;
 pub use layout::{Header, Loop, Out, Params, Piece, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
+pub use lanes::WIDTHS;
 pub use prepare::{BatchMachine, Candidates, TABLE_NODES};
 pub use runner::{avx512, best_lanes, Avx512Check, lane_path, lanes, run_cpu, run_cpu_on, run_cpu_width, set_lanes, ArithMode};

@@ -8,7 +8,7 @@ use super::kernel;
 use super::layout::Out;
 use super::prepare::{BatchMachine, Candidates};
 use crate::error::{Error, Result};
-use crate::sim::lanes::{Arith, Fused, Unfused, WIDTHS};
+use super::lanes::{Arith, Fused, Unfused, Simd, WIDTHS};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use bytemuck::Zeroable;
 use rayon::prelude::*;
@@ -57,7 +57,7 @@ pub fn best_lanes() -> usize {
         if let Some(c) = avx512() {
             return if c.same_bits && c.faster { 16 } else { 8 };
         }
-        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+        if Simd::<8>::detect().is_none() {
             return 1;
         }
     }
@@ -82,7 +82,7 @@ pub struct Avx512Check {
 pub fn avx512() -> Option<Avx512Check> {
     #[cfg(target_arch = "x86_64")]
     {
-        if is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+        if Simd::<16>::detect().is_some() {
             static CHECK: std::sync::OnceLock<Avx512Check> = std::sync::OnceLock::new();
             return Some(*CHECK.get_or_init(|| {
                 let c = calibrate();
@@ -124,13 +124,13 @@ fn calibrate() -> Avx512Check {
         let mut o = vec![Out::zeroed(); 16];
         let mut iv = vec![[0f32; 2]; 16 * mi];
         let t = std::time::Instant::now();
-        if w == 16 {
-            // SAFETY: `avx512` calls this only where AVX-512F, AVX2 and FMA were detected.
+        if let (16, Some(t)) = (w, Simd::<16>::detect()) {
+            // SAFETY: `t` proves AVX-512F, AVX2 and FMA.
             unsafe {
                 if fused {
-                    chunk_avx512::<Fused, 16>(&bm, &c, &ids, &mut o, &mut iv, mi)
+                    chunk_avx512::<Fused, 16>(t, &bm, &c, &ids, &mut o, &mut iv, mi)
                 } else {
-                    chunk_avx512::<Unfused, 16>(&bm, &c, &ids, &mut o, &mut iv, mi)
+                    chunk_avx512::<Unfused, 16>(t, &bm, &c, &ids, &mut o, &mut iv, mi)
                 }
             }
         } else {
@@ -168,7 +168,7 @@ pub fn lane_path(width: usize) -> &'static str {
                 None => {}
             }
         }
-        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+        if Simd::<8>::detect().is_some() {
             return match width {
                 1 => "scalar (FMA)",
                 16 => "AVX2 + FMA (two 8-lane halves)",
@@ -290,50 +290,54 @@ impl Drop for FtzGuard {
 
 /// One chunk of `N` lanes with the best target features this CPU has:
 /// `mul_add` is a hardware FMA only when the function is compiled for it.
+/// Every path runs the kernel with a `Simd` proof of the lanes it uses.
 fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
     #[cfg(target_arch = "x86_64")]
     {
-        if N == 16 && avx512().is_some_and(|c| c.same_bits) {
-            // SAFETY: the features were detected at run time (`avx512`).
-            unsafe {
-                if fused {
-                    chunk_avx512::<Fused, N>(m, c, ids, o, iv, mi)
-                } else {
-                    chunk_avx512::<Unfused, N>(m, c, ids, o, iv, mi)
+        let avx2 = Simd::<8>::detect();
+        if N == 16 {
+            match (Simd::<N>::detect(), avx512()) {
+                (Some(t), Some(check)) if check.same_bits => {
+                    // SAFETY: `t` proves AVX-512F, AVX2 and FMA, the features the function enables.
+                    unsafe {
+                        if fused {
+                            chunk_avx512::<Fused, N>(t, m, c, ids, o, iv, mi)
+                        } else {
+                            chunk_avx512::<Unfused, N>(t, m, c, ids, o, iv, mi)
+                        }
+                    }
                 }
-            }
-            return;
-        }
-        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-            if N == 16 {
                 // Without AVX-512 a 16-lane vector is plain loops over two ymm
                 // (22 000 instructions a tick against 2 × 1 980 for two 8-lane
                 // halves of intrinsics, callgrind): run the halves (same bits).
-                run_halves(m, c, ids, o, iv, mi, fused);
+                _ if avx2.is_some() => run_halves(m, c, ids, o, iv, mi, fused),
+                _ => lane_by_lane(m, c, ids, o, iv, mi, fused),
+            }
+            return;
+        }
+        match (Simd::<N>::detect(), avx2) {
+            (Some(t), Some(a)) => {
+                // SAFETY: `a` proves AVX2 and FMA, the features the function enables.
+                unsafe {
+                    if fused {
+                        chunk_avx2::<Fused, N>(t, a, m, c, ids, o, iv, mi)
+                    } else {
+                        chunk_avx2::<Unfused, N>(t, a, m, c, ids, o, iv, mi)
+                    }
+                }
                 return;
             }
-            // SAFETY: the features were detected at run time.
-            unsafe {
-                if fused {
-                    chunk_avx2::<Fused, N>(m, c, ids, o, iv, mi)
-                } else {
-                    chunk_avx2::<Unfused, N>(m, c, ids, o, iv, mi)
-                }
-            }
-            return;
-        }
-        if N >= 8 {
-            // `V<8>` and `V<16>` are AVX2 + FMA and AVX-512F intrinsics on
-            // x86-64: a CPU without them runs the chunk lane by lane (lanes
-            // are independent: same bits).
-            lane_by_lane(m, c, ids, o, iv, mi, fused);
-            return;
+            // `V<8>` is AVX2 + FMA intrinsics on x86-64: a CPU without them
+            // runs the chunk lane by lane (lanes are independent: same bits).
+            (None, _) => return lane_by_lane(m, c, ids, o, iv, mi, fused),
+            (Some(_), None) => {}
         }
     }
+    let t = Simd::<N>::detect().expect("plain lanes run on every CPU");
     if fused {
-        kernel::cycle::<Fused, N>(m, c, ids, o, iv, mi)
+        kernel::cycle::<Fused, N>(t, m, c, ids, o, iv, mi)
     } else {
-        kernel::cycle::<Unfused, N>(m, c, ids, o, iv, mi)
+        kernel::cycle::<Unfused, N>(t, m, c, ids, o, iv, mi)
     }
 }
 
@@ -352,16 +356,19 @@ fn lane_by_lane(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], 
     }
 }
 
+/// The kernel compiled for AVX2 + FMA; `_avx2` proves the CPU has them.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn chunk_avx2<A: Arith, const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
-    kernel::cycle::<A, N>(m, c, ids, o, iv, mi)
+#[allow(clippy::too_many_arguments)]
+unsafe fn chunk_avx2<A: Arith, const N: usize>(t: Simd<N>, _avx2: Simd<8>, m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+    kernel::cycle::<A, N>(t, m, c, ids, o, iv, mi)
 }
 
+/// The kernel compiled for AVX-512F; `t` proves the CPU has it.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn chunk_avx512<A: Arith, const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
-    kernel::cycle::<A, N>(m, c, ids, o, iv, mi)
+unsafe fn chunk_avx512<A: Arith, const N: usize>(t: Simd<N>, m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+    kernel::cycle::<A, N>(t, m, c, ids, o, iv, mi)
 }
 
 #[cfg(test)]

@@ -8,13 +8,38 @@
 //! into 128-bit pieces, shuffles and spills (measured: 337 → 287 ms for the
 //! intrinsics alone, `cargo bench --bench batch -- lanes_8`).
 //! Lanes are independent and each does the same operations in the same order
-//! whatever `N`, so every width gives the same bits. The arithmetic mode `A` fixes what `fma` means, so the CPU kernel
-//! can reproduce a GPU whose `fma` is fused (hardware) or not (llvmpipe).
+//! whatever `N`, so every width gives the same bits. The arithmetic mode `A`
+//! fixes what `fma` means, so the CPU kernel can reproduce a GPU whose `fma`
+//! is fused (hardware) or not (llvmpipe).
+//!
+//! Safety by construction: this module is private to `sim::batch`, and the
+//! kernel's entry takes a `Simd<N>`, the proof (made only by `Simd::detect`)
+//! that this CPU has the instructions `V<N>`'s operations are made of.
 
 use std::ops::{Add, Mul, Neg, Sub};
 
 /// Lane widths the runner can choose (`--lanes`).
 pub const WIDTHS: [usize; 3] = [1, 8, 16];
+
+/// Proof that this CPU runs the operations of `V<N>` (as `pulp`'s tokens):
+/// AVX2 + FMA for 8 lanes and AVX-512F (with AVX2 + FMA) for 16 on x86-64,
+/// nothing for 1 lane or elsewhere (plain loops). Only `detect` makes one.
+#[derive(Clone, Copy, Debug)]
+pub struct Simd<const N: usize>(());
+
+impl<const N: usize> Simd<N> {
+    /// The proof, where this CPU has the instructions.
+    pub fn detect() -> Option<Simd<N>> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+            if (N == 8 && !avx2) || (N == 16 && !(avx2 && is_x86_feature_detected!("avx512f"))) {
+                return None;
+            }
+        }
+        Some(Simd(()))
+    }
+}
 
 /// One f32 per candidate of a chunk of `N`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -128,17 +153,6 @@ impl<const N: usize> M<N> {
     #[inline(always)]
     pub fn not(self) -> M<N> {
         simd_or!(not(self), M(self.0.map(|b| !b)))
-    }
-    /// Lane-wise or.
-    #[inline(always)]
-    pub fn or(self, o: M<N>) -> M<N> {
-        simd_or!(or(self, o), {
-            let mut r = [0; N];
-            for l in 0..N {
-                r[l] = self.0[l] | o.0[l];
-            }
-            M(r)
-        })
     }
     /// Lane-wise and.
     #[inline(always)]
@@ -285,314 +299,10 @@ impl<const N: usize> V<N> {
     }
 }
 
-/// `V<8>` and `M<8>` on AVX2 + FMA. Each function is IEEE-identical to the
-/// portable loop it replaces (same rounding, same NaN and signed-zero rules).
-/// Only for `N == 8`; the generic signatures let the callers stay generic.
 #[cfg(target_arch = "x86_64")]
-mod x8 {
-    use super::{Arith, M, U, V};
-    use std::arch::x86_64::*;
-
-    #[inline(always)]
-    fn to<const N: usize>(v: V<N>) -> __m256 {
-        debug_assert!(N == 8);
-        // SAFETY: N == 8 (every caller checks), so 32 readable bytes.
-        unsafe { _mm256_loadu_ps(v.0.as_ptr()) }
-    }
-    #[inline(always)]
-    fn from<const N: usize>(v: __m256) -> V<N> {
-        let mut r = V([0.0; N]);
-        // SAFETY: as in `to`.
-        unsafe { _mm256_storeu_ps(r.0.as_mut_ptr(), v) };
-        r
-    }
-    #[inline(always)]
-    fn mto<const N: usize>(m: M<N>) -> __m256 {
-        // SAFETY: as in `to`.
-        unsafe { _mm256_loadu_ps(m.0.as_ptr() as *const f32) }
-    }
-    #[inline(always)]
-    fn mfrom<const N: usize>(v: __m256) -> M<N> {
-        let mut r = M([0; N]);
-        // SAFETY: as in `to`.
-        unsafe { _mm256_storeu_ps(r.0.as_mut_ptr() as *mut f32, v) };
-        r
-    }
-    macro_rules! bin {
-        ($f:ident, $i:ident) => {
-            #[inline(always)]
-            pub fn $f<const N: usize>(a: V<N>, b: V<N>) -> V<N> {
-                // SAFETY: the 8-lane kernel runs only on AVX2 + FMA CPUs (runner).
-                unsafe { from($i(to(a), to(b))) }
-            }
-        };
-    }
-    bin!(add, _mm256_add_ps);
-    bin!(sub, _mm256_sub_ps);
-    bin!(mul, _mm256_mul_ps);
-    bin!(min, _mm256_min_ps);
-    bin!(max, _mm256_max_ps);
-    // SAFETY (all below): as in `bin!`.
-    #[inline(always)]
-    pub fn fma<const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
-        unsafe { from(_mm256_fmadd_ps(to(a), to(b), to(c))) }
-    }
-    #[inline(always)]
-    pub fn fma_in<A: Arith, const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
-        if A::FUSED {
-            fma(a, b, c)
-        } else {
-            add(mul(a, b), c)
-        }
-    }
-    #[inline(always)]
-    pub fn neg<const N: usize>(a: V<N>) -> V<N> {
-        unsafe { from(_mm256_xor_ps(to(a), _mm256_set1_ps(-0.0))) }
-    }
-    #[inline(always)]
-    pub fn abs<const N: usize>(a: V<N>) -> V<N> {
-        unsafe { from(_mm256_andnot_ps(_mm256_set1_ps(-0.0), to(a))) }
-    }
-    #[inline(always)]
-    pub fn floor<const N: usize>(a: V<N>) -> V<N> {
-        unsafe { from(_mm256_floor_ps(to(a))) }
-    }
-    #[inline(always)]
-    pub fn gt<const N: usize>(a: V<N>, b: V<N>) -> M<N> {
-        unsafe { mfrom(_mm256_cmp_ps::<_CMP_GT_OQ>(to(a), to(b))) }
-    }
-    #[inline(always)]
-    pub fn ge<const N: usize>(a: V<N>, b: V<N>) -> M<N> {
-        unsafe { mfrom(_mm256_cmp_ps::<_CMP_GE_OQ>(to(a), to(b))) }
-    }
-    #[inline(always)]
-    pub fn select<const N: usize>(f: V<N>, t: V<N>, m: M<N>) -> V<N> {
-        unsafe { from(_mm256_blendv_ps(to(f), to(t), mto(m))) }
-    }
-    #[inline(always)]
-    pub fn any<const N: usize>(m: M<N>) -> bool {
-        unsafe { _mm256_movemask_ps(mto(m)) != 0 }
-    }
-    #[inline(always)]
-    pub fn not<const N: usize>(m: M<N>) -> M<N> {
-        unsafe { mfrom(_mm256_xor_ps(mto(m), _mm256_castsi256_ps(_mm256_set1_epi32(-1)))) }
-    }
-    #[inline(always)]
-    pub fn all<const N: usize>(m: M<N>) -> bool {
-        unsafe { _mm256_movemask_ps(mto(m)) == 0xFF }
-    }
-    #[inline(always)]
-    pub fn or<const N: usize>(a: M<N>, b: M<N>) -> M<N> {
-        unsafe { mfrom(_mm256_or_ps(mto(a), mto(b))) }
-    }
-    #[inline(always)]
-    fn uto<const N: usize>(u: U<N>) -> __m256i {
-        // SAFETY: as in `to`.
-        unsafe { _mm256_loadu_si256(u.0.as_ptr() as *const __m256i) }
-    }
-    #[inline(always)]
-    pub fn uand<const N: usize>(a: U<N>, m: u32) -> U<N> {
-        let mut r = U([0; N]);
-        unsafe { _mm256_storeu_si256(r.0.as_mut_ptr() as *mut __m256i, _mm256_and_si256(uto(a), _mm256_set1_epi32(m as i32))) };
-        r
-    }
-    #[inline(always)]
-    pub fn ueq<const N: usize>(a: U<N>, b: U<N>) -> M<N> {
-        unsafe { mfrom(_mm256_castsi256_ps(_mm256_cmpeq_epi32(uto(a), uto(b)))) }
-    }
-    #[inline(always)]
-    pub fn and<const N: usize>(a: M<N>, b: M<N>) -> M<N> {
-        unsafe { mfrom(_mm256_and_ps(mto(a), mto(b))) }
-    }
-    #[inline(always)]
-    fn ufrom<const N: usize>(v: __m256i) -> U<N> {
-        let mut r = U([0; N]);
-        unsafe { _mm256_storeu_si256(r.0.as_mut_ptr() as *mut __m256i, v) };
-        r
-    }
-    #[inline(always)]
-    pub fn ugt<const N: usize>(a: U<N>, b: U<N>) -> M<N> {
-        // Unsigned `>` as signed `>` of both with the sign bit flipped.
-        unsafe {
-            let s = _mm256_set1_epi32(i32::MIN);
-            mfrom(_mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_xor_si256(uto(a), s), _mm256_xor_si256(uto(b), s))))
-        }
-    }
-    #[inline(always)]
-    pub fn usub<const N: usize>(a: U<N>, b: U<N>) -> U<N> {
-        unsafe { ufrom(_mm256_sub_epi32(uto(a), uto(b))) }
-    }
-    #[inline(always)]
-    pub fn ushr1<const N: usize>(a: U<N>) -> U<N> {
-        unsafe { ufrom(_mm256_srli_epi32::<1>(uto(a))) }
-    }
-}
-
-/// `V<16>` and `M<16>` on AVX-512F, the same operations as `x8` on zmm
-/// registers; compares give a `__mmask16`, widened to all-ones/zero lanes for
-/// `M` (`vpmovm2d`-free: `maskz_mov` of all-ones, AVX-512F only). Each is
-/// IEEE-identical to the portable loop (VMINPS/VMAXPS return the second
-/// operand on ties and NaN like their AVX forms; `roundscale` 0x09 is floor).
-/// Only for `N == 16`, and run only where the runner found AVX-512F and the
-/// start-up check passed (`runner::avx512`): this session's CPU had none, so
-/// these ran first on the CI's and users' machines.
+mod x8;
 #[cfg(target_arch = "x86_64")]
-mod x16 {
-    use super::{Arith, M, U, V};
-    use std::arch::x86_64::*;
-
-    #[inline(always)]
-    fn to<const N: usize>(v: V<N>) -> __m512 {
-        debug_assert!(N == 16);
-        // SAFETY: N == 16 (every caller checks), so 64 readable bytes.
-        unsafe { _mm512_loadu_ps(v.0.as_ptr()) }
-    }
-    #[inline(always)]
-    fn from<const N: usize>(v: __m512) -> V<N> {
-        let mut r = V([0.0; N]);
-        // SAFETY: as in `to`.
-        unsafe { _mm512_storeu_ps(r.0.as_mut_ptr(), v) };
-        r
-    }
-    #[inline(always)]
-    fn uto<const N: usize>(u: U<N>) -> __m512i {
-        // SAFETY: as in `to`.
-        unsafe { _mm512_loadu_si512(u.0.as_ptr() as *const __m512i) }
-    }
-    #[inline(always)]
-    fn ufrom<const N: usize>(v: __m512i) -> U<N> {
-        let mut r = U([0; N]);
-        // SAFETY: as in `to`.
-        unsafe { _mm512_storeu_si512(r.0.as_mut_ptr() as *mut __m512i, v) };
-        r
-    }
-    /// The mask register of `m` (a lane is set where it is non-zero).
-    #[inline(always)]
-    fn kto<const N: usize>(m: M<N>) -> __mmask16 {
-        // SAFETY: as in `to`.
-        unsafe {
-            let v = _mm512_loadu_si512(m.0.as_ptr() as *const __m512i);
-            _mm512_test_epi32_mask(v, v)
-        }
-    }
-    /// All-ones lanes where `k` is set, zero elsewhere.
-    #[inline(always)]
-    fn kfrom<const N: usize>(k: __mmask16) -> M<N> {
-        let mut r = M([0; N]);
-        // SAFETY: as in `to`.
-        unsafe { _mm512_storeu_si512(r.0.as_mut_ptr() as *mut __m512i, _mm512_maskz_mov_epi32(k, _mm512_set1_epi32(-1))) };
-        r
-    }
-    macro_rules! bin {
-        ($f:ident, $i:ident) => {
-            #[inline(always)]
-            pub fn $f<const N: usize>(a: V<N>, b: V<N>) -> V<N> {
-                // SAFETY: the 16-lane kernel runs on AVX-512F CPUs only (runner).
-                unsafe { from($i(to(a), to(b))) }
-            }
-        };
-    }
-    bin!(add, _mm512_add_ps);
-    bin!(sub, _mm512_sub_ps);
-    bin!(mul, _mm512_mul_ps);
-    bin!(min, _mm512_min_ps);
-    bin!(max, _mm512_max_ps);
-    // SAFETY (all below): as in `bin!`.
-    #[inline(always)]
-    pub fn fma<const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
-        unsafe { from(_mm512_fmadd_ps(to(a), to(b), to(c))) }
-    }
-    #[inline(always)]
-    pub fn fma_in<A: Arith, const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
-        if A::FUSED {
-            fma(a, b, c)
-        } else {
-            add(mul(a, b), c)
-        }
-    }
-    #[inline(always)]
-    fn bits(a: __m512) -> __m512i {
-        unsafe { _mm512_castps_si512(a) }
-    }
-    #[inline(always)]
-    fn float(a: __m512i) -> __m512 {
-        unsafe { _mm512_castsi512_ps(a) }
-    }
-    #[inline(always)]
-    pub fn neg<const N: usize>(a: V<N>) -> V<N> {
-        unsafe { from(float(_mm512_xor_si512(bits(to(a)), _mm512_set1_epi32(i32::MIN)))) }
-    }
-    #[inline(always)]
-    pub fn abs<const N: usize>(a: V<N>) -> V<N> {
-        unsafe { from(float(_mm512_andnot_si512(_mm512_set1_epi32(i32::MIN), bits(to(a))))) }
-    }
-    #[inline(always)]
-    pub fn floor<const N: usize>(a: V<N>) -> V<N> {
-        // imm 0x09: round toward −∞, no precision exception, scale 0.
-        unsafe { from(_mm512_roundscale_ps::<0x09>(to(a))) }
-    }
-    #[inline(always)]
-    pub fn gt<const N: usize>(a: V<N>, b: V<N>) -> M<N> {
-        unsafe { kfrom(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(to(a), to(b))) }
-    }
-    #[inline(always)]
-    pub fn ge<const N: usize>(a: V<N>, b: V<N>) -> M<N> {
-        unsafe { kfrom(_mm512_cmp_ps_mask::<_CMP_GE_OQ>(to(a), to(b))) }
-    }
-    #[inline(always)]
-    pub fn select<const N: usize>(f: V<N>, t: V<N>, m: M<N>) -> V<N> {
-        // `mask_blend(k, a, b)` takes `b` where `k` is set.
-        unsafe { from(_mm512_mask_blend_ps(kto(m), to(f), to(t))) }
-    }
-    #[inline(always)]
-    pub fn any<const N: usize>(m: M<N>) -> bool {
-        kto(m) != 0
-    }
-    #[inline(always)]
-    pub fn all<const N: usize>(m: M<N>) -> bool {
-        kto(m) == 0xFFFF
-    }
-    #[inline(always)]
-    fn mto<const N: usize>(m: M<N>) -> __m512i {
-        uto(U(m.0))
-    }
-    #[inline(always)]
-    fn mfrom<const N: usize>(v: __m512i) -> M<N> {
-        M(ufrom::<N>(v).0)
-    }
-    #[inline(always)]
-    pub fn not<const N: usize>(m: M<N>) -> M<N> {
-        unsafe { mfrom(_mm512_xor_si512(mto(m), _mm512_set1_epi32(-1))) }
-    }
-    #[inline(always)]
-    pub fn or<const N: usize>(a: M<N>, b: M<N>) -> M<N> {
-        unsafe { mfrom(_mm512_or_si512(mto(a), mto(b))) }
-    }
-    #[inline(always)]
-    pub fn and<const N: usize>(a: M<N>, b: M<N>) -> M<N> {
-        unsafe { mfrom(_mm512_and_si512(mto(a), mto(b))) }
-    }
-    #[inline(always)]
-    pub fn uand<const N: usize>(a: U<N>, m: u32) -> U<N> {
-        unsafe { ufrom(_mm512_and_si512(uto(a), _mm512_set1_epi32(m as i32))) }
-    }
-    #[inline(always)]
-    pub fn ueq<const N: usize>(a: U<N>, b: U<N>) -> M<N> {
-        unsafe { kfrom(_mm512_cmpeq_epi32_mask(uto(a), uto(b))) }
-    }
-    #[inline(always)]
-    pub fn ugt<const N: usize>(a: U<N>, b: U<N>) -> M<N> {
-        unsafe { kfrom(_mm512_cmpgt_epu32_mask(uto(a), uto(b))) }
-    }
-    #[inline(always)]
-    pub fn usub<const N: usize>(a: U<N>, b: U<N>) -> U<N> {
-        unsafe { ufrom(_mm512_sub_epi32(uto(a), uto(b))) }
-    }
-    #[inline(always)]
-    pub fn ushr1<const N: usize>(a: U<N>) -> U<N> {
-        unsafe { ufrom(_mm512_srli_epi32::<1>(uto(a))) }
-    }
-}
+mod x16;
 
 #[cfg(test)]
 mod tests {
@@ -628,7 +338,6 @@ mod tests {
                 assert_eq!(ge, M::from_fn(|l| a.0[l] >= b.0[l]), "ge");
                 assert_eq!(bits(V::select(b, c, gt)), std::array::from_fn(|l| if gt.lane(l) { c.0[l] } else { b.0[l] }.to_bits()), "select");
                 assert_eq!(gt.not(), M::from_fn(|l| !gt.lane(l)), "not");
-                assert_eq!(gt.or(ge.not()), M::from_fn(|l| gt.lane(l) || !ge.lane(l)), "or");
                 assert_eq!(gt.and(ge), M::from_fn(|l| gt.lane(l) && ge.lane(l)), "and");
                 assert_eq!(gt.any(), (0..N).any(|l| gt.lane(l)), "any");
                 assert_eq!(ge.all(), (0..N).all(|l| ge.lane(l)), "all");

@@ -1,0 +1,194 @@
+//! What one optimisation is given: the solvers' settings (every default
+//! written once, beside its reason), the resolution schedule's start, and
+//! what it returns (`OptResult`, its stages and levels).
+
+use super::Levels;
+use crate::law::{Profile, SplineDegree};
+use crate::opt::cam::CamSpec;
+use crate::opt::cmaes::CmaesSettings;
+use crate::opt::sqp::SqpSettings;
+use crate::sim::batch::ArithMode;
+use crate::sim::Backend;
+
+/// Settings of the pipeline's solvers. Every default is written once, in
+/// `CmaesSettings`, `SqpSettings` and here.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct OptSettings {
+    /// The population stage.
+    pub cmaes: CmaesSettings,
+    /// The refinement.
+    pub sqp: SqpSettings,
+    /// Distinct points of the population stage handed to SQP (beside the
+    /// start). Default 3: on the reference case the winner came from the best
+    /// or second-best point; more seeds cost one batch share each.
+    pub seeds: usize,
+    /// Seed of the population stage's random stream: same seed, same bits. Default 1.
+    pub seed: u64,
+    /// Population-stage evaluations at every level after the first, around the
+    /// prolonged coarser optimum. Default `REFINE_BUDGET`.
+    pub refine_budget: usize,
+    /// SQP iterations per seed at every level after the first. Default
+    /// `REFINE_ITERATIONS`.
+    pub refine_iterations: usize,
+    /// With a start (`OptOptions::start` or a coarser optimum), also refine
+    /// from the 3-4-5 law (z = 0), as a cold run does. Default false. Measured
+    /// on map.toml (README's chained-map table): it brings chained points back
+    /// to the cold run's basin where the chain followed a worse branch, for
+    /// about twice the refinement's evaluations.
+    pub refine_345: bool,
+}
+
+/// Default `refine_budget`: 0, the SQP alone from the prolonged optimum (one
+/// generation still evaluates the start). Measured on the reference case,
+/// cubic 12, 24, 48: see the README's resolution table.
+pub const REFINE_BUDGET: usize = 0;
+
+/// Default `refine_iterations`: 200. Measured on the reference case, cubic
+/// 12, 24, 48: 40 iterations (the first level's) stopped at 27.99 J at n = 48,
+/// 1.2 % above the 27.66 J that 200 reach; the SQP then stops by itself (153).
+pub const REFINE_ITERATIONS: usize = 200;
+
+impl Default for OptSettings {
+    fn default() -> Self {
+        OptSettings { cmaes: CmaesSettings::default(), sqp: SqpSettings::default(), seeds: 3, seed: 1, refine_budget: REFINE_BUDGET, refine_iterations: REFINE_ITERATIONS, refine_345: false }
+    }
+}
+
+/// Where the evaluations run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Execution {
+    /// Backend of the batch evaluations. Default `auto`.
+    pub backend: Backend,
+    /// Arithmetic of the CPU batch. Default `None`: canonical (fused), or the
+    /// GPU's when one runs.
+    pub arith: Option<ArithMode>,
+}
+
+impl Default for Execution {
+    fn default() -> Self {
+        Execution { backend: Backend::Auto, arith: None }
+    }
+}
+
+/// One optimisation: the problem, the solver settings, the execution.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OptOptions {
+    /// What is optimised (`problem.intervals`: the finest level, or the first for `Levels::Auto`).
+    pub problem: CamSpec,
+    /// The resolution schedule.
+    pub levels: Levels,
+    /// How.
+    pub settings: OptSettings,
+    /// Where.
+    pub exec: Execution,
+    /// Variables to start from (`OptResult::z` of a neighbouring point: z is
+    /// stroke-relative, so it carries over to another stroke, speed or
+    /// machine). Default `None`: the 3-4-5 law. With a start only the finest
+    /// level runs (the start is already a finest-level optimum), and the start
+    /// competes on the f64 check, so the result is never worse than it.
+    pub start: Option<Vec<f64>>,
+}
+
+impl OptOptions {
+    /// The defaults for moves of the given spline degree.
+    pub fn new(degree: SplineDegree) -> OptOptions {
+        OptOptions { problem: CamSpec::new(degree), levels: Levels::Halving, settings: OptSettings::default(), exec: Execution::default(), start: None }
+    }
+}
+
+/// Where a level's search starts.
+#[derive(Clone, Debug)]
+pub(super) enum Start {
+    /// The 3-4-5 samples, `z = 0`.
+    Law345,
+    /// A coarser level's optimum, prolonged exactly.
+    Prolonged(Profile),
+    /// Given variables.
+    Variables(Vec<f64>),
+}
+
+/// Iterations, evaluations and time of one stage.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Stage {
+    /// `cma-es`, `sqp` or `f64 check`.
+    pub name: String,
+    /// Generations or iterations.
+    pub iterations: usize,
+    /// Points evaluated.
+    pub evaluations: usize,
+    /// Wall time [s].
+    pub seconds: f64,
+}
+
+/// The optimal law of one spline degree and what it measured.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct OptResult {
+    /// `cubic` or `quintic`.
+    pub spline: String,
+    /// Intervals per move.
+    pub intervals: usize,
+    /// Mains energy of the optimum on the f64 reference [J].
+    pub energy_j: f64,
+    /// The same on the backend that optimised (f32).
+    pub energy_batch_j: f64,
+    /// Peak |M_m| on the f64 reference [N m].
+    pub peak_torque_nm: f64,
+    /// Max tracking error on the f64 reference [rad].
+    pub max_tracking_error_rad: f64,
+    /// RMS phase current on the f64 reference [A].
+    pub rms_current_a: f64,
+    /// RMS motor torque on the f64 reference [N m].
+    pub rms_torque_nm: f64,
+    /// Every limit holds on the f64 reference.
+    pub feasible: bool,
+    /// The most violated constraint, when infeasible.
+    pub violated: Option<String>,
+    /// Points evaluated in all.
+    pub evaluations: usize,
+    /// Wall time [s].
+    pub seconds: f64,
+    /// Knots q_0 … q_n of each move [deg].
+    pub points: Vec<Vec<f64>>,
+    /// The optimum's variables (free via-points as `(q − q_345)/stroke`): a
+    /// start for a neighbouring point (`OptOptions::start`).
+    #[serde(skip)]
+    pub z: Vec<f64>,
+    /// The stages in order.
+    pub stages: Vec<Stage>,
+    /// The optimal law as a profile.
+    #[serde(skip)]
+    pub profile: Profile,
+    /// Every resolution level, coarse to fine (the last is this result).
+    pub levels: Vec<Level>,
+}
+
+/// One resolution level of a nested optimisation.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Level {
+    /// Intervals per move.
+    pub intervals: usize,
+    /// Mains energy of the level's optimum on the f64 reference [J].
+    pub energy_j: f64,
+    /// Saving against the profile's own law [%] (absent if it does not simulate).
+    pub saving_pct: Option<f64>,
+    /// Every limit holds.
+    pub feasible: bool,
+    /// Points evaluated at this level.
+    pub evaluations: usize,
+    /// Wall time of this level [s].
+    pub seconds: f64,
+}
+
+impl Level {
+    pub(super) fn of(r: &OptResult, baseline_j: Option<f64>) -> Level {
+        Level {
+            intervals: r.intervals,
+            energy_j: r.energy_j,
+            saving_pct: baseline_j.map(|b| crate::opt::saving_pct(r.energy_j, b)),
+            feasible: r.feasible,
+            evaluations: r.evaluations,
+            seconds: r.seconds,
+        }
+    }
+}
+

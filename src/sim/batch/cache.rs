@@ -1,0 +1,164 @@
+//! What the CPU kernel keeps that its WGSL twin does not need: a WGSL
+//! invocation loads the table cell, the law's piece and the interval record
+//! it uses, while the CPU kernel runs `N` lanes at once and keeps each of
+//! these as lane vectors, rebuilt only when a lane moves on. Each holds the
+//! values the per-lane loads would give, so no bit changes (`docs/kernel.md`
+//! lists these differences).
+
+use super::layout::{Header, Params};
+use super::lanes::{M, U, V};
+use super::prepare::Candidates;
+
+/// The table cell each lane used last, as lane vectors: consecutive RK4
+/// stages nearly always fall in the same cell, and reusing its values skips
+/// the per-lane loads.
+#[derive(Clone, Copy)]
+pub(super) struct Cell<const N: usize> {
+    pub(super) idx: U<N>,
+    pub(super) val: [V<N>; 4],
+    pub(super) del: [V<N>; 4],
+}
+
+impl<const N: usize> Default for Cell<N> {
+    fn default() -> Self {
+        Cell { idx: U::splat(u32::MAX), val: [V::splat(0.0); 4], del: [V::splat(0.0); 4] }
+    }
+}
+
+impl<const N: usize> Cell<N> {
+    /// Load every lane's cell `idx` (table node index) as whole vectors:
+    /// per-lane stores into a vector that is then loaded whole stall store
+    /// forwarding (measured).
+    #[inline(always)]
+    pub(super) fn load(&mut self, p: &Params, tab: &[[f32; 4]], idx: U<N>) {
+        assert!(tab.len() >= 3 * (p.tab_base + p.tab_n) as usize);
+        self.idx = idx;
+        let base: [usize; N] = std::array::from_fn(|l| 3 * (p.tab_base as usize + (idx.0[l] & (p.tab_n - 1)) as usize));
+        // Per-lane loads, not gathers: `vgatherdps` (AVX2) made the 8-lane
+        // kernel 2-3 % slower on Zen 1 (measured), and Intel's Downfall
+        // microcode slows gathers further.
+        for q in 0..4 {
+            // SAFETY: base[l] + 1 < 3 (tab_base + tab_n) ≤ tab.len() (masked index, assert above).
+            self.val[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l])[q] }));
+            self.del[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l] + 1)[q] }));
+        }
+    }
+}
+
+/// The piece of the law each lane is in, its coefficients as lane vectors:
+/// a tick nearly always falls in its lane's piece of the tick before, and
+/// then the law is one vector Horner. `t1` is the next piece's start (+inf
+/// after the last). WGSL's cursor is the piece index `k` alone.
+#[derive(Clone, Copy)]
+pub(super) struct PieceCell<const N: usize> {
+    k: [u32; N],
+    /// `k` − the law's first piece: the interval index.
+    pub(super) idx: U<N>,
+    pub(super) t0: V<N>,
+    pub(super) t1: V<N>,
+    pub(super) inv_h: V<N>,
+    pub(super) c: [V<N>; 6],
+    pub(super) dc: [V<N>; 5],
+}
+
+impl<const N: usize> PieceCell<N> {
+    /// Each lane at its law's first piece, loaded at the first `seek` (t0 = +inf).
+    pub(super) fn at_start(hd: &[Header]) -> Self {
+        PieceCell { k: std::array::from_fn(|l| hd[l].first_piece), idx: U::splat(0), t0: V::splat(f32::INFINITY), t1: V::splat(0.0), inv_h: V::splat(0.0), c: [V::splat(0.0); 6], dc: [V::splat(0.0); 5] }
+    }
+
+    /// Move each lane to the piece holding its `tm`: forward (ticks come in
+    /// time order), or back to the first piece at a new cycle.
+    #[inline(always)]
+    pub(super) fn seek(&mut self, c: &Candidates, hd: &[Header], tm: V<N>) {
+        for l in 0..N {
+            let h = &hd[l];
+            let end = h.first_piece + h.n_pieces;
+            let mut k = self.k[l];
+            if tm.0[l] < c.pieces[k as usize].t_start {
+                k = h.first_piece;
+            }
+            while k + 1 < end && tm.0[l] >= c.pieces[k as usize + 1].t_start {
+                k += 1;
+            }
+            self.k[l] = k;
+            self.idx.0[l] = k - h.first_piece;
+            let pc = &c.pieces[k as usize];
+            self.t0.0[l] = pc.t_start;
+            self.t1.0[l] = if k + 1 < end { c.pieces[k as usize + 1].t_start } else { f32::INFINITY };
+            self.inv_h.0[l] = pc.inv_h;
+            let cf = &pc.c;
+            for q in 0..6 {
+                self.c[q].0[l] = cf[q];
+            }
+            // The derivative's coefficients, as WGSL's `law` forms them.
+            self.dc[0].0[l] = cf[1];
+            self.dc[1].0[l] = 2.0 * cf[2];
+            self.dc[2].0[l] = 3.0 * cf[3];
+            self.dc[3].0[l] = 4.0 * cf[4];
+            self.dc[4].0[l] = 5.0 * cf[5];
+        }
+    }
+}
+
+/// The per-interval maxima (`[0]` torque, `[1]` tracking) of `N` lanes, `mi`
+/// intervals each: the maxima of each lane's current interval run as lane
+/// vectors and are merged into the record when the lane leaves it. They are
+/// maxima of non-negative, finite values, which no merge order changes, so
+/// the record holds the bits of WGSL's per-tick update.
+pub(super) struct IntervalMaxima<const N: usize> {
+    mi: usize,
+    record: Vec<[f32; 2]>,
+    at: U<N>,
+    track: V<N>,
+    torque: V<N>,
+}
+
+impl<const N: usize> IntervalMaxima<N> {
+    pub(super) fn new(mi: usize) -> Self {
+        IntervalMaxima { mi, record: vec![[0f32; 2]; N * mi], at: U::splat(0), track: V::splat(0.0), torque: V::splat(0.0) }
+    }
+
+    fn merge(&mut self, l: usize) {
+        let s = &mut self.record[l * self.mi + self.at.0[l] as usize];
+        s[0] = if self.torque.0[l] > s[0] { self.torque.0[l] } else { s[0] };
+        s[1] = if self.track.0[l] > s[1] { self.track.0[l] } else { s[1] };
+    }
+
+    /// The lanes are in intervals `idx` at this tick.
+    #[inline(always)]
+    pub(super) fn enter(&mut self, idx: U<N>) {
+        let same = idx.eq(self.at);
+        if !same.all() {
+            for l in 0..N {
+                if !same.lane(l) {
+                    self.merge(l);
+                }
+            }
+            let z = V::splat(0.0);
+            self.track = V::select(z, self.track, same);
+            self.torque = V::select(z, self.torque, same);
+            self.at = idx;
+        }
+    }
+
+    /// A tracking error in lanes `meas`.
+    #[inline(always)]
+    pub(super) fn track(&mut self, ae: V<N>, meas: M<N>) {
+        self.track = V::select(self.track, self.track.max(ae), meas);
+    }
+
+    /// A torque in lanes `meas`.
+    #[inline(always)]
+    pub(super) fn torque(&mut self, tq: V<N>, meas: M<N>) {
+        self.torque = V::select(self.torque, self.torque.max(tq), meas);
+    }
+
+    /// The record, every lane's last interval merged: `mi` pairs per lane.
+    pub(super) fn finish(mut self) -> Vec<[f32; 2]> {
+        for l in 0..N {
+            self.merge(l);
+        }
+        self.record
+    }
+}

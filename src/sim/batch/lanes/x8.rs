@@ -1,0 +1,136 @@
+//! `V<8>` and `M<8>` on AVX2 + FMA. Each function is IEEE-identical to the
+//! portable loop it replaces (same rounding, same NaN and signed-zero rules).
+//! Only for `N == 8`; the generic signatures let the callers stay generic.
+
+use super::{Arith, M, U, V};
+use std::arch::x86_64::*;
+
+#[inline(always)]
+fn to<const N: usize>(v: V<N>) -> __m256 {
+    debug_assert!(N == 8);
+    // SAFETY: N == 8 (every caller checks), so 32 readable bytes.
+    unsafe { _mm256_loadu_ps(v.0.as_ptr()) }
+}
+#[inline(always)]
+fn from<const N: usize>(v: __m256) -> V<N> {
+    let mut r = V([0.0; N]);
+    // SAFETY: as in `to`.
+    unsafe { _mm256_storeu_ps(r.0.as_mut_ptr(), v) };
+    r
+}
+#[inline(always)]
+fn mto<const N: usize>(m: M<N>) -> __m256 {
+    // SAFETY: as in `to`.
+    unsafe { _mm256_loadu_ps(m.0.as_ptr() as *const f32) }
+}
+#[inline(always)]
+fn mfrom<const N: usize>(v: __m256) -> M<N> {
+    let mut r = M([0; N]);
+    // SAFETY: as in `to`.
+    unsafe { _mm256_storeu_ps(r.0.as_mut_ptr() as *mut f32, v) };
+    r
+}
+macro_rules! bin {
+    ($f:ident, $i:ident) => {
+        #[inline(always)]
+        pub fn $f<const N: usize>(a: V<N>, b: V<N>) -> V<N> {
+            // SAFETY: the 8-lane kernel runs only on AVX2 + FMA CPUs (runner).
+            unsafe { from($i(to(a), to(b))) }
+        }
+    };
+}
+bin!(add, _mm256_add_ps);
+bin!(sub, _mm256_sub_ps);
+bin!(mul, _mm256_mul_ps);
+bin!(min, _mm256_min_ps);
+bin!(max, _mm256_max_ps);
+// SAFETY (all below): as in `bin!`.
+#[inline(always)]
+pub fn fma<const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
+    unsafe { from(_mm256_fmadd_ps(to(a), to(b), to(c))) }
+}
+#[inline(always)]
+pub fn fma_in<A: Arith, const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
+    if A::FUSED {
+        fma(a, b, c)
+    } else {
+        add(mul(a, b), c)
+    }
+}
+#[inline(always)]
+pub fn neg<const N: usize>(a: V<N>) -> V<N> {
+    unsafe { from(_mm256_xor_ps(to(a), _mm256_set1_ps(-0.0))) }
+}
+#[inline(always)]
+pub fn abs<const N: usize>(a: V<N>) -> V<N> {
+    unsafe { from(_mm256_andnot_ps(_mm256_set1_ps(-0.0), to(a))) }
+}
+#[inline(always)]
+pub fn floor<const N: usize>(a: V<N>) -> V<N> {
+    unsafe { from(_mm256_floor_ps(to(a))) }
+}
+#[inline(always)]
+pub fn gt<const N: usize>(a: V<N>, b: V<N>) -> M<N> {
+    unsafe { mfrom(_mm256_cmp_ps::<_CMP_GT_OQ>(to(a), to(b))) }
+}
+#[inline(always)]
+pub fn ge<const N: usize>(a: V<N>, b: V<N>) -> M<N> {
+    unsafe { mfrom(_mm256_cmp_ps::<_CMP_GE_OQ>(to(a), to(b))) }
+}
+#[inline(always)]
+pub fn select<const N: usize>(f: V<N>, t: V<N>, m: M<N>) -> V<N> {
+    unsafe { from(_mm256_blendv_ps(to(f), to(t), mto(m))) }
+}
+#[inline(always)]
+pub fn any<const N: usize>(m: M<N>) -> bool {
+    unsafe { _mm256_movemask_ps(mto(m)) != 0 }
+}
+#[inline(always)]
+pub fn not<const N: usize>(m: M<N>) -> M<N> {
+    unsafe { mfrom(_mm256_xor_ps(mto(m), _mm256_castsi256_ps(_mm256_set1_epi32(-1)))) }
+}
+#[inline(always)]
+pub fn all<const N: usize>(m: M<N>) -> bool {
+    unsafe { _mm256_movemask_ps(mto(m)) == 0xFF }
+}
+#[inline(always)]
+fn uto<const N: usize>(u: U<N>) -> __m256i {
+    // SAFETY: as in `to`.
+    unsafe { _mm256_loadu_si256(u.0.as_ptr() as *const __m256i) }
+}
+#[inline(always)]
+pub fn uand<const N: usize>(a: U<N>, m: u32) -> U<N> {
+    let mut r = U([0; N]);
+    unsafe { _mm256_storeu_si256(r.0.as_mut_ptr() as *mut __m256i, _mm256_and_si256(uto(a), _mm256_set1_epi32(m as i32))) };
+    r
+}
+#[inline(always)]
+pub fn ueq<const N: usize>(a: U<N>, b: U<N>) -> M<N> {
+    unsafe { mfrom(_mm256_castsi256_ps(_mm256_cmpeq_epi32(uto(a), uto(b)))) }
+}
+#[inline(always)]
+pub fn and<const N: usize>(a: M<N>, b: M<N>) -> M<N> {
+    unsafe { mfrom(_mm256_and_ps(mto(a), mto(b))) }
+}
+#[inline(always)]
+fn ufrom<const N: usize>(v: __m256i) -> U<N> {
+    let mut r = U([0; N]);
+    unsafe { _mm256_storeu_si256(r.0.as_mut_ptr() as *mut __m256i, v) };
+    r
+}
+#[inline(always)]
+pub fn ugt<const N: usize>(a: U<N>, b: U<N>) -> M<N> {
+    // Unsigned `>` as signed `>` of both with the sign bit flipped.
+    unsafe {
+        let s = _mm256_set1_epi32(i32::MIN);
+        mfrom(_mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_xor_si256(uto(a), s), _mm256_xor_si256(uto(b), s))))
+    }
+}
+#[inline(always)]
+pub fn usub<const N: usize>(a: U<N>, b: U<N>) -> U<N> {
+    unsafe { ufrom(_mm256_sub_epi32(uto(a), uto(b))) }
+}
+#[inline(always)]
+pub fn ushr1<const N: usize>(a: U<N>) -> U<N> {
+    unsafe { ufrom(_mm256_srli_epi32::<1>(uto(a))) }
+}

@@ -1,0 +1,255 @@
+//! GPU host side of the batched evaluator (wgpu): adapter selection, the
+//! arithmetic probe, buffers reused across calls, batches split to fit the
+//! device's limits, and errors turned into `Error::Device` for the caller's
+//! fallback.
+
+mod stream;
+
+pub use stream::ChunkSource;
+
+use super::batch::layout::binding;
+use super::batch::ArithMode;
+use crate::error::{Error, Result};
+use stream::Buffers;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use wgpu::util::DeviceExt;
+
+const KERNEL: &str = include_str!("../../../shaders/cycle.wgsl");
+const PROBE: &str = include_str!("../../../shaders/probe.wgsl");
+/// `@workgroup_size` of the kernel's entry point.
+const WORKGROUP: u32 = 64;
+/// Entry points of the two shaders.
+const KERNEL_ENTRY: &str = "cycle";
+const PROBE_ENTRY: &str = "main";
+
+/// What `ecocam doctor` lists of an adapter.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AdapterSummary {
+    /// Adapter name.
+    pub name: String,
+    /// Graphics API (Vulkan, Metal, DX12).
+    pub backend: String,
+    /// Discrete, integrated, virtual or CPU (software).
+    pub device_type: String,
+    /// Driver and its version.
+    pub driver: String,
+}
+
+impl From<&wgpu::AdapterInfo> for AdapterSummary {
+    fn from(i: &wgpu::AdapterInfo) -> Self {
+        AdapterSummary {
+            name: i.name.clone(),
+            backend: format!("{:?}", i.backend),
+            device_type: format!("{:?}", i.device_type),
+            driver: format!("{} {}", i.driver, i.driver_info).trim().to_string(),
+        }
+    }
+}
+
+fn instance() -> wgpu::Instance {
+    wgpu::Instance::new(wgpu::InstanceDescriptor { backends: wgpu::Backends::PRIMARY, ..wgpu::InstanceDescriptor::new_without_display_handle() })
+}
+
+/// Hardware first; llvmpipe and other software adapters last.
+fn rank(i: &wgpu::AdapterInfo) -> u32 {
+    match i.device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+/// All adapters of the primary backends (Vulkan, Metal, DX12), best first.
+pub fn adapters() -> Vec<AdapterSummary> {
+    let mut a = pollster::block_on(instance().enumerate_adapters(wgpu::Backends::PRIMARY));
+    a.sort_by_key(|x| rank(&x.get_info()));
+    a.iter().map(|x| AdapterSummary::from(&x.get_info())).collect()
+}
+
+/// Candidates per chunk when a batch is split to overlap host and GPU work
+/// (`ECOCAM_GPU_CHUNK` sets it). Chunks run one after another, so one chunk
+/// must fill the device by itself: 2^18 threads is about an H100's 132 SMs x
+/// 2 048 resident threads. The batches of an optimisation (tens to a few
+/// thousand candidates) stay one chunk each; on llvmpipe, chunks of 64
+/// candidates (one workgroup, one thread) made 256 laws 1.9x slower.
+pub const DEFAULT_CHUNK: usize = 1 << 18;
+
+/// A GPU ready to evaluate batches.
+pub struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pipeline: wgpu::ComputePipeline,
+    /// The adapter.
+    pub info: AdapterSummary,
+    /// What this adapter's `fma` and denormals do (probed at start).
+    pub arith: ArithMode,
+    /// Two buffer sets, used by turns.
+    bufs: [Option<Buffers>; 2],
+    /// The machines' tables, end to end, as last uploaded.
+    table: Option<(wgpu::Buffer, Vec<[f32; 4]>)>,
+    /// Candidates per chunk when a batch is split to overlap host work with
+    /// the GPU's (`DEFAULT_CHUNK`, or `ECOCAM_GPU_CHUNK`); at least 1.
+    pub chunk: usize,
+    max_binding: u64,
+    lost: Arc<AtomicBool>,
+    /// Shaders loaded as SPIR-V with every float operation `NoContraction`.
+    pub exact: bool,
+}
+
+/// Storage bindings of the probe: (binding, read-only).
+const PROBE_BINDINGS: [(u32, bool); 2] = [(0, true), (1, false)];
+
+/// A compute pipeline with an explicit layout (passthrough modules carry no
+/// reflection), from decorated SPIR-V when `exact`, else from WGSL.
+fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, entry: &'static str, storage: &[(u32, bool)], exact: bool) -> Result<wgpu::ComputePipeline> {
+    let mut entries: Vec<wgpu::BindGroupLayoutEntry> = storage
+        .iter()
+        .map(|&(binding, read_only)| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only }, has_dynamic_offset: false, min_binding_size: None },
+            count: None,
+        })
+        .collect();
+    if !storage.iter().any(|s| s.0 == binding::PARAMS) {
+        entries.insert(
+            0,
+            wgpu::BindGroupLayoutEntry {
+                binding: binding::PARAMS,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
+                count: None,
+            },
+        );
+    }
+    let bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(name), entries: &entries });
+    let layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some(name), bind_group_layouts: &[Some(&bgl)], immediate_size: 0 });
+    let module = if exact {
+        let words = super::spirv::compile(wgsl, name)?;
+        let desc = wgpu::ShaderModuleDescriptorPassthrough {
+            label: Some(name),
+            spirv: Some(std::borrow::Cow::Owned(words)),
+            entry_points: std::borrow::Cow::Owned(vec![wgpu::PassthroughShaderEntryPoint { name: std::borrow::Cow::Borrowed(entry), workgroup_size: (0, 0, 0) }]),
+            ..Default::default()
+        };
+        // SAFETY: the SPIR-V comes from naga's validated module with bounds
+        // checks; only NoContraction decorations were added.
+        unsafe { d.create_shader_module_passthrough(desc) }
+    } else {
+        d.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(name), source: wgpu::ShaderSource::Wgsl(wgsl.into()) })
+    };
+    Ok(d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(name),
+        layout: Some(&layout),
+        module: &module,
+        entry_point: Some(entry),
+        compilation_options: Default::default(),
+        cache: None,
+    }))
+}
+
+fn device_err(what: &str, e: impl std::fmt::Display) -> Error {
+    Error::Device(format!("{what}: {e}"))
+}
+
+impl Gpu {
+    /// Open the best adapter (or the first whose name contains `ECOCAM_ADAPTER`).
+    pub fn new() -> Result<Gpu> {
+        let inst = instance();
+        let mut all = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::PRIMARY));
+        all.sort_by_key(|x| rank(&x.get_info()));
+        if let Ok(want) = std::env::var("ECOCAM_ADAPTER") {
+            all.retain(|a| a.get_info().name.to_lowercase().contains(&want.to_lowercase()));
+        }
+        let adapter = all.into_iter().next().ok_or_else(|| Error::Device("no GPU adapter found (Vulkan, Metal or DX12)".into()))?;
+        let info = adapter.get_info();
+        let al = adapter.limits();
+        let limits = wgpu::Limits {
+            max_storage_buffer_binding_size: al.max_storage_buffer_binding_size,
+            max_buffer_size: al.max_buffer_size,
+            max_compute_workgroups_per_dimension: al.max_compute_workgroups_per_dimension,
+            ..wgpu::Limits::default()
+        };
+        let exact = adapter.features().contains(wgpu::Features::PASSTHROUGH_SHADERS) && std::env::var("ECOCAM_NO_PASSTHROUGH").is_err();
+        let required_features = if exact { wgpu::Features::PASSTHROUGH_SHADERS } else { wgpu::Features::empty() };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("ecocam"),
+            required_limits: limits.clone(),
+            required_features,
+            ..Default::default()
+        }))
+        .map_err(|e| device_err("request_device", e))?;
+        let lost = Arc::new(AtomicBool::new(false));
+        let l2 = lost.clone();
+        device.set_device_lost_callback(move |_, _| l2.store(true, Ordering::SeqCst));
+        device.on_uncaptured_error(Arc::new(|e| eprintln!("ecocam: GPU error: {e}")));
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let pipeline = make_pipeline(&device, KERNEL, "cycle.wgsl", KERNEL_ENTRY, &binding::STORAGE, exact)?;
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(device_err("shader", e));
+        }
+        let max_binding = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        let mut g = Gpu { device, queue, pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: [None, None], table: None, chunk: default_chunk(), max_binding, lost, exact };
+        g.arith = g.probe()?;
+        Ok(g)
+    }
+
+    /// Run `shaders/probe.wgsl`: is `fma` fused, are denormals flushed?
+    fn probe(&self) -> Result<ArithMode> {
+        let d = &self.device;
+        let a = 1.0f32 + 2f32.powi(-12);
+        // fma(a, a, -1) keeps 2^-24 only when fused; 2^-70 squared is denormal.
+        let inp: [f32; 4] = [a, -1.0, 2f32.powi(-70), 0.0];
+        let p = make_pipeline(d, PROBE, "probe.wgsl", PROBE_ENTRY, &PROBE_BINDINGS, self.exact)?;
+        let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: bytemuck::cast_slice(&inp), usage: wgpu::BufferUsages::STORAGE });
+        let ob = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false });
+        let rb = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
+        let bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &p.get_bind_group_layout(0),
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: ib.as_entire_binding() }, wgpu::BindGroupEntry { binding: 1, resource: ob.as_entire_binding() }],
+        });
+        let mut enc = d.create_command_encoder(&Default::default());
+        {
+            let mut cp = enc.begin_compute_pass(&Default::default());
+            cp.set_pipeline(&p);
+            cp.set_bind_group(0, &bg, &[]);
+            cp.dispatch_workgroups(1, 1, 1);
+        }
+        enc.copy_buffer_to_buffer(&ob, 0, &rb, 0, 16);
+        self.queue.submit([enc.finish()]);
+        let out: Vec<f32> = self.read_prefix(&rb, 16)?;
+        let fused = out[0].to_bits() == a.mul_add(a, -1.0).to_bits();
+        let unfused = out[0].to_bits() == (a * a - 1.0).to_bits();
+        if !fused && !unfused {
+            return Err(Error::Device(format!("fma probe gave {:e}: neither fused nor unfused IEEE arithmetic", out[0])));
+        }
+        Ok(ArithMode { fused_fma: fused, flush_denormals: out[1] == 0.0 })
+    }
+
+}
+
+/// `ECOCAM_GPU_CHUNK` if set to a positive number, else `DEFAULT_CHUNK`
+/// (said on stderr when the variable is set to something else).
+fn default_chunk() -> usize {
+    let Ok(v) = std::env::var("ECOCAM_GPU_CHUNK") else { return DEFAULT_CHUNK };
+    match v.trim().parse::<usize>() {
+        Ok(n) if n > 0 => n,
+        _ => {
+            eprintln!("ecocam: ECOCAM_GPU_CHUNK = {v:?} is not a positive whole number of candidates; using {DEFAULT_CHUNK}");
+            DEFAULT_CHUNK
+        }
+    }
+}
+
+fn storage_buffer(d: &wgpu::Device, label: &str, size: u64) -> wgpu::Buffer {
+    d.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}

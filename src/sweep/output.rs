@@ -1,0 +1,97 @@
+//! The assembled results of a sweep folder: `results.jsonl`, `results.csv`
+//! (with the design columns of a design sweep), the plots and the designs'
+//! ranking and Pareto front.
+
+use super::{designs, plot, Row, Sweep};
+use crate::error::Result;
+use crate::report::write_file;
+use std::path::{Path, PathBuf};
+
+/// Header of `results.csv`.
+pub const CSV_HEADER: &str = "index,rpm,stroke_deg,dwell_deg,spline,intervals,baseline_energy_j,baseline_peak_torque_nm,baseline_feasible,energy_j,saving_pct,peak_torque_nm,max_tracking_error_rad,feasible,reason,evaluations,seconds,law_file";
+
+fn opt<T: std::fmt::Display>(v: &Option<T>) -> String {
+    v.as_ref().map_or(String::new(), |x| x.to_string())
+}
+
+/// The rows as `results.csv`.
+pub fn csv(rows: &[Row]) -> String {
+    let mut s = format!("{CSV_HEADER}\n");
+    for r in rows {
+        s += &format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\",{},{:.3},{}\n",
+            r.index,
+            r.rpm,
+            opt(&r.stroke_deg),
+            opt(&r.dwell_deg),
+            r.spline,
+            r.intervals,
+            opt(&r.baseline_energy_j),
+            opt(&r.baseline_peak_torque_nm),
+            opt(&r.baseline_feasible),
+            opt(&r.energy_j),
+            opt(&r.saving_pct),
+            opt(&r.peak_torque_nm),
+            opt(&r.max_tracking_error_rad),
+            r.feasible,
+            r.reason.as_deref().unwrap_or("").replace('"', "'"),
+            r.evaluations,
+            r.seconds,
+            r.law_file.as_deref().unwrap_or("")
+        );
+    }
+    s
+}
+
+/// The files `write_results` writes.
+pub const RESULT_FILES: [&str; 4] = ["results.jsonl", "results.csv", "saving_map.svg", "energy_vs_speed.svg"];
+
+/// The files `write_results` adds for a sweep with design axes.
+pub const DESIGN_FILES: [&str; 3] = ["designs.csv", "pareto.csv", "pareto.svg"];
+
+/// The result files of this sweep.
+pub fn result_files(sw: &Sweep) -> Vec<&'static str> {
+    let mut v = RESULT_FILES.to_vec();
+    if sw.designs.is_some() {
+        v.extend(DESIGN_FILES);
+    }
+    v
+}
+
+/// `results.csv` of a design sweep: the columns of `csv`, then the RMS
+/// torque and one column per design axis.
+pub fn design_csv(sw: &Sweep, rows: &[Row]) -> String {
+    let axes: Vec<String> = sw.designs.as_ref().map_or(vec![], |d| d.axes.iter().map(|a| a.name().to_string()).collect());
+    let base = csv(rows);
+    let mut lines = base.lines();
+    let mut s = format!("{},rms_torque_nm{}\n", lines.next().unwrap_or(CSV_HEADER), axes.iter().map(|a| format!(",{a}")).collect::<String>());
+    for (line, r) in lines.zip(rows) {
+        let cells: String = axes.iter().map(|a| format!(",{}", r.design.get(a).map_or(String::new(), |v| v.as_str().map_or_else(|| v.to_string(), str::to_string)))).collect();
+        s += &format!("{line},{}{cells}\n", opt(&r.rms_torque_nm));
+    }
+    s
+}
+
+/// Write `results.jsonl`, `results.csv` and the plots for the rows at hand.
+pub fn write_results(out: &Path, sw: &Sweep, rows: &[Row]) -> Result<Vec<PathBuf>> {
+    let jsonl: String = rows.iter().map(|r| serde_json::to_string(r).expect("json") + "\n").collect();
+    let mut files = vec![];
+    for (name, text) in [
+        ("results.jsonl".to_string(), jsonl),
+        ("results.csv".to_string(), if sw.designs.is_some() { design_csv(sw, rows) } else { csv(rows) }),
+        ("saving_map.svg".to_string(), plot::saving_map(&sw.name, rows)),
+        ("energy_vs_speed.svg".to_string(), plot::energy_vs_speed(&sw.name, rows)),
+    ] {
+        let p = out.join(name);
+        write_file(&p, &text)?;
+        files.push(p);
+    }
+    if sw.designs.is_some() {
+        for (name, text) in [("designs.csv", designs::designs_csv(sw, rows)), ("pareto.csv", designs::pareto_csv(sw, rows)), ("pareto.svg", designs::pareto_svg(sw, rows))] {
+            let p = out.join(name);
+            write_file(&p, &text)?;
+            files.push(p);
+        }
+    }
+    Ok(files)
+}
