@@ -31,7 +31,7 @@ fn backends(cr: &mut Criterion) {
     g.throughput(Throughput::Elements(n as u64));
     g.bench_function("cpu_batch_all_cores", |b| b.iter(|| run_cpu(&bm, &c, ArithMode::default()).out[0].energy));
     // Each lane width (`--lanes`), the same bits; the CPU model names the figure.
-    eprintln!("CPU: {}", ecocam::doctor::cpu_model());
+    eprintln!("CPU: {}", ecocam::sim::batch::cpu_model());
     for w in ecocam::sim::batch::WIDTHS {
         g.bench_function(format!("cpu_batch_lanes_{w} [{}]", lane_path(w)), |b| b.iter(|| run_cpu_width(&[&bm], &c, ArithMode::default(), w).out[0].energy));
     }
@@ -87,7 +87,8 @@ fn gpu_host(cr: &mut Criterion) {
         ev.evaluate_prepared(&m, Some(&bm), &laws);
         g.bench_function(format!("{n}_laws_{chunks}_chunks [{name}]"), |b| b.iter(|| ev.evaluate_prepared(&m, Some(&bm), &laws).len()));
     }
-    assert!(ev.notice.is_none(), "the GPU fell back: {:?}", ev.notice);
+    let n = ev.take_notices();
+    assert!(n.is_empty(), "the GPU fell back: {n:?}");
     g.finish();
 }
 

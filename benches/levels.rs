@@ -18,7 +18,7 @@ fn bench(c: &mut Criterion) {
     o.levels = Levels::List(vec![12, 24, 48]);
     let mut g = c.benchmark_group("levels");
     g.sample_size(10).measurement_time(Duration::from_secs(60)).warm_up_time(Duration::from_secs(1));
-    g.bench_function("cubic_12_24_48_cpu", |b| b.iter(|| optimize(&m, &p, &o, &mut |_, _| {}).unwrap().energy_j));
+    g.bench_function("cubic_12_24_48_cpu", |b| b.iter(|| optimize(&m, &p, &o, &mut ecocam::observe::Quiet).unwrap().energy_j));
     g.finish();
     let mut g = c.benchmark_group("bound");
     g.sample_size(20);

@@ -65,7 +65,7 @@ fn main() -> std::io::Result<()> {
         "ki_vel_tv": p.ki_vel_tv, "kp_cur": p.kp_cur, "ki_cur_ti": p.ki_cur_ti, "t_i": p.t_i,
         "h": p.h, "v_lim": p.v_lim, "v_lim2": p.v_lim2, "e_max": p.e_max, "warmup": p.warmup,
         "n_candidates": n, "n_pieces": h.n_pieces, "n_ticks": h.n_ticks, "period": h.period,
-        "inv_period": h.inv_period, "ratio": p.ratio, "fr_mg": p.fr_mg, "cpu": ecocam::doctor::cpu_model(),
+        "inv_period": h.inv_period, "ratio": p.ratio, "fr_mg": p.fr_mg, "cpu": ecocam::sim::batch::cpu_model(),
     });
     std::fs::write(dir.join("params.json"), serde_json::to_string_pretty(&params).unwrap())?;
     write_f32(&dir.join("table.f32"), bm.table.iter().flatten().copied())?;

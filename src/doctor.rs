@@ -4,8 +4,10 @@
 use crate::machine::Machine;
 use crate::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
 use crate::rng::Rng;
-use crate::sim::batch::{lane_path, lanes, run_cpu, run_cpu_width, ArithMode, BatchMachine, BatchOut, Candidates};
+use crate::observe::Observer;
+use crate::sim::batch::{cpu_model, lane_path, run_cpu, run_cpu_width, ArithMode, BatchMachine, BatchOut, Candidates};
 use crate::sim::gpu::{adapters, AdapterSummary, Gpu};
+use crate::sim::Execution;
 use crate::sim::{simulate, SimOptions, SimResult};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -88,14 +90,6 @@ pub struct WidthReport {
     pub bit_mismatches: usize,
 }
 
-/// The CPU's model name, or the architecture when the OS does not say.
-pub fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
-}
-
 /// What `ecocam doctor` found.
 #[derive(Debug, Serialize)]
 pub struct Report {
@@ -149,8 +143,10 @@ fn batch_report(out: &BatchOut, c: &Candidates, reference: &[SimResult], secs: f
     }
 }
 
-/// Run the checks on `n` random candidates (seeded: the same on every machine).
-pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
+/// Run the checks on `n` random candidates (seeded: the same on every
+/// machine), the CPU kernel at `exec`'s lane width, the GPU opened with its
+/// settings.
+pub fn run(n: usize, exec: &Execution, obs: &mut dyn Observer) -> Report {
     let m = Machine::reference();
     let laws = random_laws(n, 20261213);
     let bm = BatchMachine::new(&m);
@@ -159,7 +155,7 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
         c.push(l, m.drive.t_i).expect("random laws are polynomial");
     }
     let mut backends = std::collections::BTreeMap::new();
-    progress("f64 reference");
+    obs.progress("f64 reference", 0.0);
     let t = Instant::now();
     let reference: Vec<SimResult> = laws.par_iter().map(|l| simulate(&m, l, &SimOptions::default()).expect("random laws simulate")).collect();
     let secs = t.elapsed().as_secs_f64();
@@ -167,20 +163,20 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
         "reference".into(),
         BackendReport { candidates_per_s: n as f64 / secs, seconds: secs, max_rel_diff_vs_reference: None, rel_diff_vs_reference: None, rel_diff_inside_torque_limit: None, arith: None },
     );
-    progress("CPU batch");
+    obs.progress("CPU batch", 0.25);
+    let ran = exec.lane_width();
     let canonical = ArithMode::default();
     let t = Instant::now();
-    let cpu = run_cpu(&bm, &c, canonical);
+    let cpu = run_cpu_width(&[&bm], &c, canonical, ran);
     let secs = t.elapsed().as_secs_f64();
     backends.insert("cpu".into(), batch_report(&cpu, &c, &reference, secs, m.motor.m_max, canonical));
     // Every lane width on the first candidates: the same bits, their speeds.
-    progress("CPU lane widths");
+    obs.progress("CPU lane widths", 0.5);
     let k = n.min(128);
     let mut head = Candidates::default();
     for l in &laws[..k] {
         head.push(l, m.drive.t_i).expect("random laws are polynomial");
     }
-    let ran = lanes();
     let runs: Vec<(usize, BatchOut, f64)> = crate::sim::batch::WIDTHS
         .iter()
         .map(|&w| {
@@ -196,8 +192,8 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
         .collect();
     let cpu_report = CpuReport { model: cpu_model(), threads: rayon::current_num_threads(), lanes: ran, path: lane_path(ran), widths, avx512: crate::sim::batch::avx512() };
     let (mut gpu_report, mut gpu_error, mut bit_mismatches, mut first_mismatch) = (None, None, None, None);
-    progress("GPU");
-    match Gpu::new() {
+    obs.progress("GPU", 0.75);
+    match Gpu::open(&exec.gpu) {
         Err(e) => gpu_error = Some(e.to_string()),
         Ok(mut g) => {
             // Warm-up call: pipeline compilation and buffer allocation are not throughput.
@@ -224,6 +220,22 @@ pub fn run(n: usize, progress: &mut dyn FnMut(&str)) -> Report {
 }
 
 impl Report {
+    /// What disagrees, if anything does: CPU against GPU bits, a lane width
+    /// against the one that ran, or the AVX-512F start-up check.
+    pub fn disagreement(&self) -> Option<String> {
+        let mut why = vec![];
+        if let Some(k) = self.bit_mismatches.filter(|k| *k > 0) {
+            why.push(format!("CPU and GPU differ on {k} of {} candidates (first: {})", self.candidates, self.first_mismatch.as_deref().unwrap_or("?")));
+        }
+        for w in self.cpu.widths.iter().filter(|w| w.bit_mismatches > 0) {
+            why.push(format!("{} lanes differ from {} lanes on {} candidates", w.lanes, self.cpu.lanes, w.bit_mismatches));
+        }
+        if self.cpu.avx512.is_some_and(|c| !c.same_bits) {
+            why.push("the AVX-512F start-up check failed".into());
+        }
+        (!why.is_empty()).then(|| why.join("; "))
+    }
+
     /// The report as text.
     pub fn text(&self) -> String {
         let mut s = String::new();

@@ -6,16 +6,19 @@
 //! Modules follow the domain and the data flow, each using only those before
 //! it: `machine` (mechanism, motor, drive, bus, files) → `law` (cam laws,
 //! splines, profiles, limits) → `sim` (the virtual prototype: f64 reference,
-//! f32 batch on CPU and GPU) → `opt` (the cam problem, CMA-ES, SQP) → `sweep`
-//! (design points, resume, shards) → `report` (tables, JSON, CSV, SVG, cam
-//! tables); `doctor` checks the backends. All quantities are SI inside; degrees
-//! and rpm only at the edges.
+//! f32 batch on CPU and GPU) → `opt` (the cam problem, CMA-ES, SQP) →
+//! `report` (tables, JSON, CSV, SVG, cam tables) → `sweep` (design points,
+//! resume, shards); `doctor` checks the backends. `observe` carries progress
+//! and notices back to the caller: the library prints nothing. All
+//! quantities are SI inside; degrees and rpm only at the edges. The model is
+//! defined in `docs/model.md`.
 
 pub mod config;
 pub mod doctor;
 pub mod error;
 pub mod law;
 pub mod machine;
+pub mod observe;
 pub mod opt;
 pub mod report;
 pub mod rng;

@@ -81,7 +81,7 @@ fn step_calls(body: &str) -> Vec<&'static str> {
     for (i, _) in body.char_indices() {
         for s in STEPS {
             let after = &body[i..];
-            let starts_word = i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_');
+            let starts_word = i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_' || b[i - 1] == b'.');
             if starts_word && after.starts_with(s) && (after[s.len()..].starts_with('(') || after[s.len()..].starts_with("::<")) {
                 calls.push(s);
             }
@@ -319,12 +319,13 @@ fn every_lane_width_gives_the_same_bits() {
             assert_eq!(o.mismatches(&w8), (0, None), "{w} lanes against 8, {mode:?}");
         }
     }
-    // The width in force follows --lanes.
-    set_lanes(Some(1)).unwrap();
-    assert_eq!(lanes(), 1);
-    set_lanes(None).unwrap();
-    assert_eq!(lanes(), best_lanes());
-    assert!(set_lanes(Some(4)).unwrap_err().to_string().contains("1, 8 or 16"));
+    // The width in force follows the execution settings (`--lanes`).
+    use ecocam::sim::{Backend, Evaluator, Execution};
+    let one = Execution { lanes: Some(1), ..Execution::on(Backend::Cpu) };
+    assert_eq!(Evaluator::open(&one).unwrap().lanes, 1);
+    assert_eq!(Evaluator::open(&Execution::on(Backend::Cpu)).unwrap().lanes, best_lanes());
+    let four = Execution { lanes: Some(4), ..Execution::on(Backend::Cpu) };
+    assert!(Evaluator::open(&four).err().unwrap().to_string().contains("1, 8 or 16"));
 }
 
 /// A chunk with few live lanes runs at the narrowest width that holds them

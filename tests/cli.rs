@@ -56,15 +56,22 @@ fn doctor_json_reports_backends() {
 }
 
 /// `ECOCAM_GPU_CHUNK` splits doctor's batch into double-buffered chunks with
-/// the bits of one call; a value that is not a positive number is said and
-/// the default kept. Skips without an adapter unless ECOCAM_REQUIRE_GPU=1.
+/// the bits of one call; a value that is not a positive whole number is an
+/// input error naming the variable, before any work. Skips without an
+/// adapter unless ECOCAM_REQUIRE_GPU=1.
 #[test]
 fn doctor_checks_the_chunked_gpu_path_and_names_a_bad_chunk_setting() {
     let doctor = |chunk: &str| {
         let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_GPU_CHUNK", chunk).args(["doctor", "--candidates", "24", "--json"]).output().unwrap();
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
         (o.status.code().unwrap(), v, String::from_utf8_lossy(&o.stderr).to_string())
     };
+    for bad in ["lots", "-1", "1e7", "0"] {
+        let (code, v, err) = doctor(bad);
+        assert_eq!(code, 2, "ECOCAM_GPU_CHUNK={bad}: {err}");
+        assert!(v.is_null(), "no report for a refused setting");
+        assert!(err.contains(&format!("ECOCAM_GPU_CHUNK = \"{bad}\": must be a positive whole number")), "{err}");
+    }
     let (code, v, err) = doctor("10");
     if v["gpu"].is_null() {
         assert!(std::env::var("ECOCAM_REQUIRE_GPU").map_or(true, |v| v != "1"), "ECOCAM_REQUIRE_GPU=1 but no GPU: {err}");
@@ -73,10 +80,6 @@ fn doctor_checks_the_chunked_gpu_path_and_names_a_bad_chunk_setting() {
     assert_eq!(code, 0, "{err}");
     assert_eq!((v["gpu"]["chunk"].as_u64(), v["gpu"]["chunks"].as_u64()), (Some(10), Some(3)));
     assert_eq!(v["bit_mismatches"], 0, "chunked GPU and CPU differ: {}", v["first_mismatch"]);
-    let (code, v, err) = doctor("lots");
-    assert_eq!(code, 0, "{err}");
-    assert!(err.contains("ECOCAM_GPU_CHUNK = \"lots\" is not a positive whole number of candidates; using 262144"), "{err}");
-    assert_eq!((v["gpu"]["chunk"].as_u64(), v["gpu"]["chunks"].as_u64()), (Some(262_144), Some(1)));
 }
 
 #[test]

@@ -294,7 +294,7 @@ fn optimize_holds_the_rated_torque_as_an_rms_limit() {
     let mut o = OptOptions::new(SplineDegree::Cubic);
     o.settings.cmaes.budget = 640;
     o.exec.backend = ecocam::sim::Backend::Cpu;
-    let r = optimize(&m, &p, &o, &mut |_, _| {}).unwrap();
+    let r = optimize(&m, &p, &o, &mut ecocam::observe::Quiet).unwrap();
     let rated = m.motor.rated_torque.unwrap();
     if r.feasible {
         assert!(r.rms_torque_nm <= rated * (1.0 + 1e-6), "RMS {} N m above the rating {rated}", r.rms_torque_nm);
@@ -303,7 +303,7 @@ fn optimize_holds_the_rated_torque_as_an_rms_limit() {
     }
     // And an impossible rating is never reported feasible.
     m.motor.rated_torque = Some(1.0);
-    let r = optimize(&m, &p, &o, &mut |_, _| {}).unwrap();
+    let r = optimize(&m, &p, &o, &mut ecocam::observe::Quiet).unwrap();
     assert!(!r.feasible && r.violated.as_deref().unwrap_or("").contains("RMS torque <= rated torque 1 N m"), "{:?}", r.violated);
 }
 
@@ -347,7 +347,8 @@ fn gpu_chunks_in_flight_two_at_a_time_give_the_bits_of_one_call() {
     let on: Vec<(&Machine, Option<&BatchMachine>)> = ms.iter().zip(&bms).map(|(m, b)| (m, Some(b))).collect();
     let g = ev.evaluate_on(&on, &list);
     let cp = cpu.evaluate_on(&on, &list);
-    assert!(ev.notice.is_none(), "the GPU fell back: {:?}", ev.notice);
+    let n = ev.take_notices();
+    assert!(n.is_empty(), "the GPU fell back: {n:?}");
     assert_eq!(ev.active(), "gpu");
     assert_eq!(g.len(), list.len());
     for (k, (a, b)) in g.iter().zip(&cp).enumerate() {

@@ -48,7 +48,7 @@ fn nested(rpm: Option<f64>, stroke: Option<f64>, feasible: bool) {
     o.settings.refine_iterations = 30;
     o.problem.intervals = 24;
     o.levels = Levels::List(vec![12, 24]);
-    let r = optimize(&Machine::reference(), &p, &o, &mut |_, _| {}).unwrap();
+    let r = optimize(&Machine::reference(), &p, &o, &mut ecocam::observe::Quiet).unwrap();
     assert_eq!(r.levels.len(), 2);
     assert_eq!(r.intervals, 24);
     let (a, b) = (r.levels[0].energy_j, r.levels[1].energy_j);

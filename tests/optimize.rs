@@ -10,7 +10,7 @@ use ecocam::sim::{Backend, Evaluator};
 use nalgebra::DVector;
 
 fn run(o: &OptOptions) -> OptResult {
-    optimize(&Machine::reference(), &Profile::reference(), o, &mut |_, _| {}).unwrap()
+    optimize(&Machine::reference(), &Profile::reference(), o, &mut ecocam::observe::Quiet).unwrap()
 }
 
 #[test]
@@ -176,9 +176,9 @@ fn lockstep_refinement_on_a_gpu_changes_no_bit() {
     o.settings.sqp.max_iter = 3;
     o.exec.backend = Backend::Gpu;
     let jobs: Vec<(Profile, OptOptions)> = [60.0, 100.0, 140.0].iter().map(|&s| (Profile::reference().with_stroke(s).unwrap(), o.clone())).collect();
-    let together = optimize_many(&m, &jobs, &mut |_, _| {}).unwrap();
+    let together = optimize_many(&m, &jobs, &mut ecocam::observe::Quiet).unwrap();
     for (k, job) in jobs.iter().enumerate() {
-        let alone = optimize_many(&m, std::slice::from_ref(job), &mut |_, _| {}).unwrap().pop().unwrap().unwrap();
+        let alone = optimize_many(&m, std::slice::from_ref(job), &mut ecocam::observe::Quiet).unwrap().pop().unwrap().unwrap();
         let t = together[k].as_ref().unwrap();
         assert_eq!(t.energy_batch_j.to_bits(), alone.energy_batch_j.to_bits(), "stroke point {k}");
         assert_eq!(t.points, alone.points, "stroke point {k}");
@@ -247,11 +247,11 @@ fn a_start_point_is_refined_never_lost_and_checked() {
     assert!(r.evaluations < first.evaluations / 2, "{} vs {}", r.evaluations, first.evaluations);
     let mut bad = again.clone();
     bad.start = Some(vec![0.0; 17]);
-    let e = optimize(&Machine::reference(), &Profile::reference(), &bad, &mut |_, _| {}).unwrap_err().to_string();
+    let e = optimize(&Machine::reference(), &Profile::reference(), &bad, &mut ecocam::observe::Quiet).unwrap_err().to_string();
     assert!(e.contains("17 variables") && e.contains("18"), "{e}");
     bad.start = Some(first.z.clone());
     bad.levels = ecocam::opt::run::Levels::AUTO;
-    let e = optimize(&Machine::reference(), &Profile::reference(), &bad, &mut |_, _| {}).unwrap_err().to_string();
+    let e = optimize(&Machine::reference(), &Profile::reference(), &bad, &mut ecocam::observe::Quiet).unwrap_err().to_string();
     assert!(e.contains("auto"), "{e}");
 }
 

@@ -397,11 +397,6 @@ impl CamProblem {
     pub fn batch_machine(&self) -> &BatchMachine {
         &self.bm
     }
-
-    /// The evaluator's notice, if the GPU failed and the CPU took over.
-    pub fn notice(&self) -> Option<String> {
-        self.evaluator.lock().ok().and_then(|e| e.notice.clone())
-    }
 }
 
 impl Problem for CamProblem {

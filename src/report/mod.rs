@@ -157,7 +157,7 @@ pub fn write_simulation(dir: &Path, m: &Machine, law: &MotionLaw, r: &SimResult,
     Ok(out)
 }
 
-pub mod progress;
+
 
 /// The paper's Table 2, side by side with this run.
 pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, results: &[crate::opt::run::OptResult]) -> String {

@@ -2,8 +2,8 @@
 //! CPU batch), `gpu`, `cpu` (the f32 batch kernel on rayon) and `reference`
 //! (the f64 simulator, one law per rayon task).
 
-use super::batch::{run_cpu, run_cpu_on, ArithMode, BatchMachine, BatchOut, Candidates};
-use super::gpu::{ChunkSource, Gpu};
+use super::batch::{avx512, best_lanes, check_lanes, run_cpu_width, ArithMode, BatchMachine, BatchOut, Candidates};
+use super::gpu::{ChunkSource, Gpu, GpuSettings};
 use super::{simulate, SimOptions, SimResult};
 use crate::error::{Error, Result};
 use crate::law::MotionLaw;
@@ -22,6 +22,40 @@ pub enum Backend {
     Cpu,
     /// The f64 reference simulator, one law per rayon task.
     Reference,
+}
+
+/// Where and how simulations run: set once by the caller (the command line,
+/// from its flags, with the environment variables named below as fallbacks)
+/// and handed down; nothing in the library reads the environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Execution {
+    /// Backend of the batch evaluations. Default `auto`.
+    pub backend: Backend,
+    /// Arithmetic of the CPU batch. Default `None`: canonical (fused), or
+    /// the GPU's when one runs.
+    pub arith: Option<ArithMode>,
+    /// Lane width of the CPU batch kernel, 1, 8 or 16 (`--lanes`). Default
+    /// `None`: `best_lanes()` for this CPU. Every width gives the same bits.
+    pub lanes: Option<usize>,
+    /// How a GPU is opened.
+    pub gpu: GpuSettings,
+}
+
+impl Default for Execution {
+    fn default() -> Self {
+        Execution { backend: Backend::Auto, arith: None, lanes: None, gpu: GpuSettings::default() }
+    }
+}
+
+impl Execution {
+    /// The defaults on `backend`.
+    pub fn on(backend: Backend) -> Execution {
+        Execution { backend, ..Execution::default() }
+    }
+    /// The CPU kernel's lane width: `lanes`, else the CPU's best.
+    pub fn lane_width(&self) -> usize {
+        self.lanes.unwrap_or_else(best_lanes)
+    }
 }
 
 /// Evaluate the items that were built and put each failure back in its place:
@@ -107,23 +141,33 @@ pub struct Evaluator {
     /// Arithmetic of the CPU batch kernel: the canonical mode, or the GPU's
     /// so that a fallback reproduces the GPU's bits.
     pub cpu_mode: ArithMode,
-    /// Said once when the GPU fails and the CPU takes over.
-    pub notice: Option<String>,
+    /// Lane width of the CPU batch kernel.
+    pub lanes: usize,
+    notices: Vec<String>,
 }
 
 impl Evaluator {
-    /// Open the backend (`gpu` fails without an adapter; `auto` falls back silently).
+    /// Open `backend` with the default execution settings.
     pub fn new(backend: Backend) -> Result<Evaluator> {
-        let mut e = Evaluator { backend, gpu: None, cpu_mode: ArithMode::default(), notice: None };
-        match backend {
+        Self::open(&Execution::on(backend))
+    }
+
+    /// Open the execution's backend (`gpu` fails without an adapter; `auto`
+    /// falls back to the CPU silently) with its lanes and arithmetic.
+    pub fn open(x: &Execution) -> Result<Evaluator> {
+        if let Some(w) = x.lanes {
+            check_lanes(w)?;
+        }
+        let mut e = Evaluator { backend: x.backend, gpu: None, cpu_mode: ArithMode::default(), lanes: x.lane_width(), notices: vec![] };
+        match x.backend {
             Backend::Gpu => {
-                let g = Gpu::new()?;
+                let g = Gpu::open(&x.gpu)?;
                 e.cpu_mode = g.arith;
                 e.gpu = Some(g);
             }
             Backend::Auto => {
                 // A software adapter (llvmpipe) is slower than the CPU kernel: auto skips it.
-                if let Ok(g) = Gpu::new() {
+                if let Ok(g) = Gpu::open(&x.gpu) {
                     if g.info.device_type != "Cpu" {
                         e.cpu_mode = g.arith;
                         e.gpu = Some(g);
@@ -132,7 +176,26 @@ impl Evaluator {
             }
             Backend::Cpu | Backend::Reference => {}
         }
+        if let Some(a) = x.arith {
+            e.cpu_mode = a;
+        }
+        if e.lanes == 16 && x.backend != Backend::Reference && avx512().is_some_and(|c| !c.same_bits) {
+            e.notices.push(format!(
+                "the AVX-512F kernel gave other bits than the 8-lane kernel in its start-up check; 16 lanes run as two 8-lane halves (please report this CPU: {})",
+                super::batch::cpu_model()
+            ));
+        }
         Ok(e)
+    }
+
+    /// What happened that the user should know (a GPU that failed and the
+    /// CPU took over, a start-up check that failed), taken once.
+    pub fn take_notices(&mut self) -> Vec<String> {
+        let mut n = std::mem::take(&mut self.notices);
+        if let Some(g) = self.gpu.as_ref() {
+            n.extend(g.take_errors().into_iter().map(|e| format!("GPU error: {e}")));
+        }
+        n
     }
 
     /// The backend that actually runs: `auto` resolved.
@@ -149,11 +212,9 @@ impl Evaluator {
         self.gpu.as_ref().map(|g| g.info.name.as_str())
     }
 
-    /// The GPU failed: say so once and continue on the CPU in its arithmetic.
+    /// The GPU failed: note it and continue on the CPU in its arithmetic.
     fn gpu_failed(&mut self, e: Error) {
-        let msg = format!("ecocam: {e}; continuing on the CPU with the GPU's arithmetic ({:?})", self.cpu_mode);
-        eprintln!("{msg}");
-        self.notice = Some(msg);
+        self.notices.push(format!("{e}; continuing on the CPU with the GPU's arithmetic ({:?})", self.cpu_mode));
         self.gpu = None;
     }
 
@@ -203,13 +264,13 @@ impl Evaluator {
                 Err(e) => self.gpu_failed(e),
             }
         }
-        batch_in_order_on(ms, laws, |c| run_cpu_on(bms, c, self.cpu_mode))
+        batch_in_order_on(ms, laws, |c| run_cpu_width(bms, c, self.cpu_mode, self.lanes))
     }
 
     /// Without a GPU the evaluator holds no state: callers may then evaluate
     /// concurrently through `CpuEvaluator` instead of taking turns.
     pub fn cpu_only(&self) -> Option<CpuEvaluator> {
-        self.gpu.is_none().then_some(CpuEvaluator { reference: self.backend == Backend::Reference, mode: self.cpu_mode })
+        self.gpu.is_none().then_some(CpuEvaluator { reference: self.backend == Backend::Reference, mode: self.cpu_mode, lanes: self.lanes })
     }
 }
 
@@ -220,6 +281,8 @@ pub struct CpuEvaluator {
     pub reference: bool,
     /// Arithmetic of the batch kernel.
     pub mode: ArithMode,
+    /// Lane width of the batch kernel.
+    pub lanes: usize,
 }
 
 impl CpuEvaluator {
@@ -228,7 +291,7 @@ impl CpuEvaluator {
         if self.reference {
             return reference_all(m, laws);
         }
-        batch_in_order(m, laws, |c| run_cpu(bm, c, self.mode))
+        batch_in_order(m, laws, |c| run_cpu_width(&[bm], c, self.mode, self.lanes))
     }
 }
 

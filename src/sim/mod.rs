@@ -8,7 +8,7 @@ pub mod ideal;
 pub mod reference;
 mod spirv;
 
-pub use backend::{Backend, Evaluator};
+pub use backend::{Backend, Evaluator, Execution};
 pub use reference::simulate;
 
 use crate::error::{Error, Result};

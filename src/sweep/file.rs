@@ -99,14 +99,9 @@ struct ChainFile {
 }
 
 /// Default cap on the points of one sweep: a million points is about a year
-/// of optimisations at the shipped map's pace on 2 cores; `ECOCAM_MAX_POINTS`
-/// raises it.
+/// of optimisations at the shipped map's pace on 2 cores (the command line's
+/// `ECOCAM_MAX_POINTS` raises it: `Sweep::from_file_capped`).
 pub const MAX_POINTS: usize = 1_000_000;
-
-/// The cap in force: `ECOCAM_MAX_POINTS` if set to a number, else `MAX_POINTS`.
-pub fn max_points() -> usize {
-    std::env::var("ECOCAM_MAX_POINTS").ok().and_then(|v| v.trim().parse().ok()).unwrap_or(MAX_POINTS)
-}
 
 /// A loaded sweep.
 #[derive(Clone, Debug)]
@@ -148,15 +143,26 @@ pub struct Sweep {
 }
 
 impl Sweep {
-    /// Load a sweep file; its machine and profile paths are relative to it.
+    /// Load a sweep file of at most `MAX_POINTS` points; its machine and
+    /// profile paths are relative to it.
     pub fn from_file(path: &Path) -> Result<Sweep> {
-        let text = read(path)?;
-        let name = path.display().to_string();
-        Sweep::from_toml(Source { file: &name, text: &text }, path.parent())
+        Self::from_file_capped(path, MAX_POINTS)
     }
 
-    /// Parse a sweep from TOML; relative paths from `dir`.
+    /// Load a sweep file of at most `max_points` points.
+    pub fn from_file_capped(path: &Path, max_points: usize) -> Result<Sweep> {
+        let text = read(path)?;
+        let name = path.display().to_string();
+        Sweep::from_toml_capped(Source { file: &name, text: &text }, path.parent(), max_points)
+    }
+
+    /// Parse a sweep of at most `MAX_POINTS` points from TOML; relative paths from `dir`.
     pub fn from_toml(src: Source, dir: Option<&Path>) -> Result<Sweep> {
+        Self::from_toml_capped(src, dir, MAX_POINTS)
+    }
+
+    /// Parse a sweep of at most `max_points` points from TOML.
+    pub fn from_toml_capped(src: Source, dir: Option<&Path>, max_points: usize) -> Result<Sweep> {
         let f: SweepFile = src.parse()?;
         super::integrity::check_name(src.file, &f.name)?;
         let rel = |p: &str| dir.map_or_else(|| Path::new(p).to_path_buf(), |d| d.join(p));
@@ -189,8 +195,8 @@ impl Sweep {
                     if *steps < 1 {
                         return Err(src.err(&format!("axes.{name}"), "steps must be >= 1"));
                     }
-                    if *steps > max_points() {
-                        return Err(src.err(&format!("axes.{name}"), format!("steps = {steps} is above the cap of {} points per sweep (ECOCAM_MAX_POINTS raises it)", max_points())));
+                    if *steps > max_points {
+                        return Err(src.err(&format!("axes.{name}"), format!("steps = {steps} is above the cap of {} points per sweep (ECOCAM_MAX_POINTS raises it)", max_points)));
                     }
                     if *steps == 1 {
                         vec![*from]
@@ -325,8 +331,8 @@ impl Sweep {
         };
         let n_designs = designs.as_ref().map_or(1, |d| d.count());
         let count = [rpm.len(), stroke_deg.len(), dwell_deg.len(), spline.len(), intervals.len(), n_designs].iter().fold(1usize, |a, b| a.saturating_mul(*b));
-        if count > max_points() {
-            return Err(src.err("axes", format!("the axes make {count} points, above the cap of {} per sweep (ECOCAM_MAX_POINTS raises it)", max_points())));
+        if count > max_points {
+            return Err(src.err("axes", format!("the axes make {count} points, above the cap of {} per sweep (ECOCAM_MAX_POINTS raises it)", max_points)));
         }
         let backend = match f.backend.as_deref() {
             None | Some("auto") => Backend::Auto,

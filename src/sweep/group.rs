@@ -9,14 +9,15 @@ use crate::error::{Error, Result};
 use crate::law::{Profile, SegmentSpec};
 use crate::opt::cam::Limits;
 use crate::opt::run::{optimize_designs_from, OptOptions};
-use crate::sim::{simulate, Backend, SimOptions};
+use crate::observe::Observer;
+use crate::sim::{simulate, Backend, Execution, SimOptions};
 
 /// The arithmetic the sweep's evaluations will run in, for the fingerprint.
-pub fn arith_of(sw: &Sweep, backend: Backend) -> Result<String> {
-    if sw.action == Action::Simulate || backend == Backend::Reference {
+pub fn arith_of(sw: &Sweep, exec: &Execution) -> Result<String> {
+    if sw.action == Action::Simulate || exec.backend == Backend::Reference {
         return Ok("f64 reference".into());
     }
-    let ev = crate::sim::Evaluator::new(backend)?;
+    let ev = crate::sim::Evaluator::open(exec)?;
     let m = ev.cpu_mode;
     Ok(format!("f32 {}{}, kernel {}", if m.fused_fma { "fused" } else { "unfused" }, if m.flush_denormals { "+ftz" } else { "" }, crate::sim::batch::KERNEL_REVISION))
 }
@@ -44,7 +45,7 @@ pub fn point_profile(base: &Profile, p: &Point) -> Result<Profile> {
 /// assembled results; returns the rows of this run's points (finished earlier or now).
 
 /// Baselines and optima of a group of points; each row with its law file's text.
-pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], backend: Backend, stage: &mut dyn FnMut(&str)) -> Result<Vec<(Row, Option<String>)>> {
+pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], exec: &Execution, obs: &mut dyn Observer) -> Result<Vec<(Row, Option<String>)>> {
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
     let machines: Vec<&crate::machine::Machine> = group.iter().map(|p| sw.machine_of(p)).collect();
@@ -101,7 +102,7 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>],
         .collect();
     let mut laws: Vec<Option<String>> = vec![None; group.len()];
     if sw.action == Action::Optimize {
-        stage("optimize");
+        obs.progress("optimize", 0.0);
         let mut jobs = vec![];
         let mut baselines = vec![];
         let mut which = vec![];
@@ -110,7 +111,7 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>],
                 let mut oo = OptOptions::new(p.spline);
                 oo.problem.intervals = p.intervals;
                 oo.problem.limits = Some(limits[k]);
-                oo.exec.backend = backend;
+                oo.exec = exec.clone();
                 oo.settings.cmaes.budget = sw.budget;
                 // Each point its own stream: results do not depend on grouping or shards.
                 oo.settings.seed = sw.seed.wrapping_mul(1_000_003).wrapping_add(p.index as u64);
@@ -129,7 +130,7 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>],
                 which.push(k);
             }
         }
-        let res = optimize_designs_from(&jobs, &baselines, &mut |s, _| stage(s))?;
+        let res = optimize_designs_from(&jobs, &baselines, obs)?;
         for (k, r) in which.into_iter().zip(res) {
             let row = &mut rows[k];
             row.evaluations = 0;

@@ -19,7 +19,8 @@ mod store;
 use crate::error::{Error, Result};
 use crate::law::SplineDegree;
 use crate::report::write_file;
-use crate::sim::Backend;
+use crate::observe::Observer;
+use crate::sim::{Backend, Execution};
 use chain::Chained;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -174,10 +175,11 @@ pub struct RunOptions {
     pub resume: bool,
     /// Run only this shard's points (whole chains in a chained sweep).
     pub shard: Option<Shard>,
-    /// No progress output.
-    pub quiet: bool,
     /// Override the sweep file's backend.
     pub backend: Option<Backend>,
+    /// Lanes, arithmetic and GPU settings of the evaluations; the backend is
+    /// `backend` if given, else the sweep file's.
+    pub exec: Execution,
     /// Points whose population stages share batch calls (in a chained sweep:
     /// chains stepping side by side).
     pub group: usize,
@@ -188,7 +190,7 @@ pub struct RunOptions {
 
 /// Run a sweep under the output folder's lock, write its point files and
 /// assembled results; returns the rows of this run's points (finished earlier or now).
-pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usize)) -> Result<Vec<Row>> {
+pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row>> {
     let all = sw.points();
     // A shard takes whole chains (without a chain, every point is one).
     let every = chain::chains(sw, &all);
@@ -210,16 +212,16 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
     std::fs::create_dir_all(o.out.join("points")).map_err(|e| Error::io(&o.out, e))?;
     let lock = integrity::Lock::take(&o.out, &o.shard.map_or("all".to_string(), |s| format!("shard-{}-of-{}", s.k, s.n)))?;
     if let Some(n) = &lock.notice {
-        eprintln!("ecocam: {n}");
+        obs.notice(n);
     }
-    let backend = o.backend.unwrap_or(sw.backend);
-    let want = Fingerprint::of(sw, &arith_of(sw, backend)?);
+    let exec = Execution { backend: o.backend.unwrap_or(sw.backend), ..o.exec.clone() };
+    let want = Fingerprint::of(sw, &arith_of(sw, &exec)?);
     let mut done: Vec<Option<Row>> = vec![None; all.len()];
     let mut notes = vec![];
     for p in &points {
         let found = finished(&o.out, p, &want, o.recompute && o.resume, &mut notes)?;
         for n in notes.drain(..) {
-            eprintln!("ecocam: {n}");
+            obs.notice(&n);
         }
         match found {
             Some(r) if o.resume => done[p.index] = Some(r),
@@ -256,15 +258,16 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
             if todo.is_empty() {
                 continue;
             }
-            progress("baseline", count(&done), total);
-            let mut new = group::run_group(sw, &todo, &starts, backend, &mut |stage| progress(stage, count(&done), total))?;
+            let mut at = Points { obs: &mut *obs, done: count(&done), total };
+            at.progress("baseline", 0.0);
+            let mut new = group::run_group(sw, &todo, &starts, &exec, &mut at)?;
             // A chained point that ends infeasible is run cold too, and the
             // better result kept: a neighbour's optimum can lead the short
             // refinement astray where a limit becomes active.
             let retry: Vec<usize> = (0..todo.len()).filter(|&k| new[k].0.chained_from.is_some() && !new[k].0.feasible).collect();
             if !retry.is_empty() {
                 let pts: Vec<Point> = retry.iter().map(|&k| todo[k].clone()).collect();
-                let cold = group::run_group(sw, &pts, &vec![None; pts.len()], backend, &mut |stage| progress(stage, count(&done), total))?;
+                let cold = group::run_group(sw, &pts, &vec![None; pts.len()], &exec, &mut at)?;
                 for (k, c) in retry.into_iter().zip(cold) {
                     let chained = &new[k].0;
                     let better = |a: &Row, b: &Row| (a.feasible && !b.feasible) || (a.feasible == b.feasible && a.energy_j.unwrap_or(f64::INFINITY) < b.energy_j.unwrap_or(f64::INFINITY));
@@ -294,7 +297,7 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
             }
         }
     }
-    progress("done", count(&done), total);
+    Points { obs: &mut *obs, done: count(&done), total }.progress("done", 0.0);
     let rows: Vec<Row> = points.iter().filter_map(|p| done[p.index].clone()).collect();
     // The assembled results are written under the lock too.
     write_results(&o.out, sw, &rows)?;
@@ -302,3 +305,19 @@ pub fn run(sw: &Sweep, o: &RunOptions, progress: &mut dyn FnMut(&str, usize, usi
     Ok(rows)
 }
 
+/// A sweep's observer seen by one group of points: each stage named with the
+/// points finished so far, the fraction that of the points.
+struct Points<'a> {
+    obs: &'a mut dyn Observer,
+    done: usize,
+    total: usize,
+}
+
+impl Observer for Points<'_> {
+    fn progress(&mut self, stage: &str, _fraction: f64) {
+        self.obs.progress(&format!("{stage} ({}/{} points)", self.done, self.total), self.done as f64 / self.total.max(1) as f64);
+    }
+    fn notice(&mut self, text: &str) {
+        self.obs.notice(text);
+    }
+}

@@ -11,6 +11,7 @@ use crate::opt::cmaes::{Cmaes, RankKey};
 use crate::opt::sqp::{sqp, violation};
 use crate::opt::Problem;
 use crate::sim::backend::in_order;
+use crate::observe::Observer;
 use crate::sim::{Evaluator, SimResult};
 use nalgebra::DVector;
 use std::sync::atomic::Ordering;
@@ -40,12 +41,9 @@ struct Job {
 /// One resolution level of many design points: each job at its intervals,
 /// started from the 3-4-5 samples or from a coarser optimum (a profile whose
 /// spline moves are prolonged exactly to the job's intervals).
-pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], obs: &mut dyn Observer) -> Result<Vec<Result<OptResult>>> {
     let Some((_, _, _, o0, _)) = jobs.first() else { return Ok(vec![]) };
-    let mut ev = Evaluator::new(o0.exec.backend)?;
-    if let Some(a) = o0.exec.arith {
-        ev.cpu_mode = a;
-    }
+    let ev = Evaluator::open(&o0.exec)?;
     let ev = Arc::new(Mutex::new(ev));
     let mut out: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
     let mut js: Vec<(usize, Job)> = vec![];
@@ -146,11 +144,11 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
         }
         let done: usize = js.iter().map(|(_, j)| j.used).sum();
         let total_budget: usize = js.iter().map(|(_, j)| budget(j)).sum::<usize>().max(1);
-        progress("population (CMA-ES)", done as f64 / total_budget as f64);
+        obs.progress("population (CMA-ES)", done as f64 / total_budget as f64);
     }
     // Refinement and the f64 check: points side by side on rayon (on a GPU
     // their batch calls take turns). Each result depends on its point only.
-    progress("refinement (SQP)", 0.0);
+    obs.progress("refinement (SQP)", 0.0);
     let gpu = ev.lock().expect("evaluator").cpu_only().is_none();
     // (On the CPU the lockstep changed nothing: map.toml chained, 25 iterations, 150.1 s with
     // it, 150.2 s without, same bits; rayon keeps both cores busy already.)
@@ -180,6 +178,9 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
     };
     for (k, r) in done {
         out[k] = Some(r);
+    }
+    for n in ev.lock().expect("evaluator").take_notices() {
+        obs.notice(&n);
     }
     Ok(out.into_iter().map(|r| r.expect("every job has a result")).collect())
 }
@@ -239,9 +240,6 @@ fn finish(j: Job) -> Result<OptResult> {
     let zv = DVector::from_column_slice(&z);
     let batch = p.simulate(std::slice::from_ref(&zv)).pop().expect("one")?;
     let points = p.points_deg(&z)?;
-    if let Some(n) = p.notice() {
-        eprintln!("{n}");
-    }
     Ok(OptResult {
         spline: o.problem.degree.name().into(),
         intervals: o.problem.intervals,

@@ -13,39 +13,40 @@ pub use options::*;
 use crate::error::Result;
 use crate::law::Profile;
 use crate::machine::Machine;
+use crate::observe::Observer;
 use crate::sim::{simulate, SimOptions};
 use level::optimize_level;
 
 /// Optimise every move of `profile` as a spline of the given degree.
-pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, progress: &mut dyn FnMut(&str, f64)) -> Result<OptResult> {
-    optimize_many(machine, &[(profile.clone(), o.clone())], progress)?.pop().expect("one job")
+pub fn optimize(machine: &Machine, profile: &Profile, o: &OptOptions, obs: &mut dyn Observer) -> Result<OptResult> {
+    optimize_many(machine, &[(profile.clone(), o.clone())], obs)?.pop().expect("one job")
 }
 
 /// Optimise many design points of one machine. Their population stages run in
 /// lockstep: each generation of every point goes into ONE batch call, so a GPU
 /// is kept full; each point's result depends only on its own inputs and seed.
 /// All jobs use the first job's backend and arithmetic.
-pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+pub fn optimize_many(machine: &Machine, jobs: &[(Profile, OptOptions)], obs: &mut dyn Observer) -> Result<Vec<Result<OptResult>>> {
     let with: Vec<(&Machine, Profile, OptOptions)> = jobs.iter().map(|(p, o)| (machine, p.clone(), o.clone())).collect();
-    optimize_designs(&with, progress)
+    optimize_designs(&with, obs)
 }
 
 /// Optimise design points that may each have their own machine (a design
 /// sweep): as `optimize_many`, their population stages share batch calls,
 /// candidates of different machines side by side (`Header::machine`).
-pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], obs: &mut dyn Observer) -> Result<Vec<Result<OptResult>>> {
     // Each point's own f64 baseline (for the levels' savings), side by side.
     let baselines: Vec<Option<f64>> = {
         use rayon::prelude::*;
         jobs.par_iter().map(|(m, p, _)| p.build().and_then(|l| simulate(m, &l, &SimOptions::default())).ok().map(|r| r.energy_j)).collect()
     };
-    optimize_designs_from(jobs, &baselines, progress)
+    optimize_designs_from(jobs, &baselines, obs)
 }
 
 /// `optimize_designs` for a caller that has simulated each job's profile on
 /// the f64 reference already (`baselines[k]`: its energy, `None` if it
 /// failed): a sweep's rows need the whole baseline result anyway.
-pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines: &[Option<f64>], progress: &mut dyn FnMut(&str, f64)) -> Result<Vec<Result<OptResult>>> {
+pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines: &[Option<f64>], obs: &mut dyn Observer) -> Result<Vec<Result<OptResult>>> {
     assert_eq!(baselines.len(), jobs.len(), "one baseline per job");
     let mut best: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
     for level in 0.. {
@@ -82,7 +83,7 @@ pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines
         if run.is_empty() {
             break;
         }
-        let res = optimize_level(&run, progress)?;
+        let res = optimize_level(&run, obs)?;
         for ((k, ..), r) in run.iter().zip(res) {
             let k = *k;
             best[k] = Some(match (best[k].take(), r) {

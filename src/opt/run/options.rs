@@ -7,8 +7,7 @@ use crate::law::{Profile, SplineDegree};
 use crate::opt::cam::CamSpec;
 use crate::opt::cmaes::CmaesSettings;
 use crate::opt::sqp::SqpSettings;
-use crate::sim::batch::ArithMode;
-use crate::sim::Backend;
+use crate::sim::Execution;
 
 /// Settings of the pipeline's solvers. Every default is written once, in
 /// `CmaesSettings`, `SqpSettings` and here.
@@ -51,22 +50,6 @@ pub const REFINE_ITERATIONS: usize = 200;
 impl Default for OptSettings {
     fn default() -> Self {
         OptSettings { cmaes: CmaesSettings::default(), sqp: SqpSettings::default(), seeds: 3, seed: 1, refine_budget: REFINE_BUDGET, refine_iterations: REFINE_ITERATIONS, refine_345: false }
-    }
-}
-
-/// Where the evaluations run.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Execution {
-    /// Backend of the batch evaluations. Default `auto`.
-    pub backend: Backend,
-    /// Arithmetic of the CPU batch. Default `None`: canonical (fused), or the
-    /// GPU's when one runs.
-    pub arith: Option<ArithMode>,
-}
-
-impl Default for Execution {
-    fn default() -> Self {
-        Execution { backend: Backend::Auto, arith: None }
     }
 }
 

@@ -9,7 +9,6 @@ use super::layout::Out;
 use super::prepare::{BatchMachine, Candidates};
 use crate::error::{Error, Result};
 use super::lanes::{Arith, Fused, Unfused, Simd, WIDTHS};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use bytemuck::Zeroable;
 use rayon::prelude::*;
 
@@ -31,18 +30,22 @@ impl Default for ArithMode {
     }
 }
 
-/// The lane width forced by `set_lanes` (0: chosen from the CPU's features).
-static LANES_FORCED: AtomicUsize = AtomicUsize::new(0);
-
-/// Force the CPU kernel's lane width (`--lanes 1|8|16`), or `None` for the
-/// CPU's best. Every width gives the same bits; only the speed differs.
-pub fn set_lanes(width: Option<usize>) -> Result<()> {
-    match width {
-        None => LANES_FORCED.store(0, Ordering::Relaxed),
-        Some(w) if WIDTHS.contains(&w) => LANES_FORCED.store(w, Ordering::Relaxed),
-        Some(w) => return Err(Error::input(format!("--lanes {w}: the CPU kernel runs 1, 8 or 16 lanes"))),
+/// Refuse a lane width the kernel does not run (`--lanes`).
+pub fn check_lanes(width: usize) -> Result<()> {
+    if WIDTHS.contains(&width) {
+        Ok(())
+    } else {
+        Err(Error::input(format!("--lanes {width}: the CPU kernel runs 1, 8 or 16 lanes")))
     }
-    Ok(())
+}
+
+/// The CPU's model name, or the architecture when the OS does not say
+/// (named beside every throughput figure).
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
 }
 
 /// The lane width for this CPU: 8 with AVX2 + FMA (16 there are two 8-lane
@@ -77,20 +80,14 @@ pub struct Avx512Check {
 /// The AVX-512F path's start-up check, once per process; `None` on a CPU
 /// without AVX-512F. The 16-lane intrinsics (`lanes::x16`) were written on a
 /// machine without AVX-512: should they ever disagree with the 8-lane path,
-/// 16 lanes run as two 8-lane halves (same bits as 8 lanes) and a warning says
-/// so, rather than results that differ by width.
+/// 16 lanes run as two 8-lane halves (same bits as 8 lanes) and the evaluator
+/// notes it (`Evaluator::take_notices`), rather than results that differ by width.
 pub fn avx512() -> Option<Avx512Check> {
     #[cfg(target_arch = "x86_64")]
     {
         if Simd::<16>::detect().is_some() {
             static CHECK: std::sync::OnceLock<Avx512Check> = std::sync::OnceLock::new();
-            return Some(*CHECK.get_or_init(|| {
-                let c = calibrate();
-                if !c.same_bits {
-                    eprintln!("ecocam: warning: the AVX-512F kernel gave other bits than the 8-lane kernel in its start-up check; 16 lanes run as two 8-lane halves (please report this CPU: {})", crate::doctor::cpu_model());
-                }
-                c
-            }));
+            return Some(*CHECK.get_or_init(calibrate));
         }
     }
     None
@@ -149,14 +146,6 @@ fn calibrate() -> Avx512Check {
     Avx512Check { same_bits, faster: same_bits && time(16) <= time(8) }
 }
 
-/// The lane width the CPU kernel runs now: the forced one, else `best_lanes`.
-pub fn lanes() -> usize {
-    match LANES_FORCED.load(Ordering::Relaxed) {
-        0 => best_lanes(),
-        w => w,
-    }
-}
-
 /// The instruction set a width runs with on this CPU, in words.
 pub fn lane_path(width: usize) -> &'static str {
     #[cfg(target_arch = "x86_64")]
@@ -195,11 +184,12 @@ pub fn run_cpu(m: &BatchMachine, c: &Candidates, mode: ArithMode) -> BatchOut {
 }
 
 /// Run a batch on the CPU whose candidates name their machine in `ms` by
-/// `Header::machine`. Lanes of one chunk share a machine: the candidates of
-/// each machine are taken in order, `LANES` at a time. Lanes are independent,
-/// so which candidates share a chunk changes no bit of any result.
+/// `Header::machine`, at the CPU's best lane width. Lanes of one chunk share
+/// a machine: the candidates of each machine are taken in order, `LANES` at a
+/// time. Lanes are independent, so which candidates share a chunk changes no
+/// bit of any result.
 pub fn run_cpu_on(ms: &[&BatchMachine], c: &Candidates, mode: ArithMode) -> BatchOut {
-    run_cpu_width(ms, c, mode, lanes())
+    run_cpu_width(ms, c, mode, best_lanes())
 }
 
 /// `run_cpu_on` with `width` lanes (1, 8 or 16; another width runs as 8).

@@ -12,7 +12,7 @@ use super::batch::ArithMode;
 use crate::error::{Error, Result};
 use stream::Buffers;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
 
 const KERNEL: &str = include_str!("../../../shaders/cycle.wgsl");
@@ -77,6 +77,26 @@ pub fn adapters() -> Vec<AdapterSummary> {
 /// candidates (one workgroup, one thread) made 256 laws 1.9x slower.
 pub const DEFAULT_CHUNK: usize = 1 << 18;
 
+/// How a GPU is opened (part of `sim::Execution`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GpuSettings {
+    /// Open the first adapter whose name contains this, ignoring case
+    /// (`ECOCAM_ADAPTER`). Default `None`: the best-ranked adapter.
+    pub adapter: Option<String>,
+    /// Load the kernel as SPIR-V with every float operation `NoContraction`
+    /// where the adapter allows it. Default true (`ECOCAM_NO_PASSTHROUGH`
+    /// clears it, to compare with the driver's own WGSL compilation).
+    pub passthrough: bool,
+    /// Candidates per chunk of a batch (`ECOCAM_GPU_CHUNK`). Default `DEFAULT_CHUNK`.
+    pub chunk: usize,
+}
+
+impl Default for GpuSettings {
+    fn default() -> Self {
+        GpuSettings { adapter: None, passthrough: true, chunk: DEFAULT_CHUNK }
+    }
+}
+
 /// A GPU ready to evaluate batches.
 pub struct Gpu {
     device: wgpu::Device,
@@ -91,10 +111,12 @@ pub struct Gpu {
     /// The machines' tables, end to end, as last uploaded.
     table: Option<(wgpu::Buffer, Vec<[f32; 4]>)>,
     /// Candidates per chunk when a batch is split to overlap host work with
-    /// the GPU's (`DEFAULT_CHUNK`, or `ECOCAM_GPU_CHUNK`); at least 1.
+    /// the GPU's (`GpuSettings::chunk`); at least 1.
     pub chunk: usize,
     max_binding: u64,
     lost: Arc<AtomicBool>,
+    /// Errors the device reported outside a call (wgpu's uncaptured errors).
+    errors: Arc<Mutex<Vec<String>>>,
     /// Shaders loaded as SPIR-V with every float operation `NoContraction`.
     pub exact: bool,
 }
@@ -156,12 +178,17 @@ fn device_err(what: &str, e: impl std::fmt::Display) -> Error {
 }
 
 impl Gpu {
-    /// Open the best adapter (or the first whose name contains `ECOCAM_ADAPTER`).
+    /// Open the best adapter with the default settings.
     pub fn new() -> Result<Gpu> {
+        Self::open(&GpuSettings::default())
+    }
+
+    /// Open the best adapter, or the first whose name contains `s.adapter`.
+    pub fn open(s: &GpuSettings) -> Result<Gpu> {
         let inst = instance();
         let mut all = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::PRIMARY));
         all.sort_by_key(|x| rank(&x.get_info()));
-        if let Ok(want) = std::env::var("ECOCAM_ADAPTER") {
+        if let Some(want) = &s.adapter {
             all.retain(|a| a.get_info().name.to_lowercase().contains(&want.to_lowercase()));
         }
         let adapter = all.into_iter().next().ok_or_else(|| Error::Device("no GPU adapter found (Vulkan, Metal or DX12)".into()))?;
@@ -173,7 +200,7 @@ impl Gpu {
             max_compute_workgroups_per_dimension: al.max_compute_workgroups_per_dimension,
             ..wgpu::Limits::default()
         };
-        let exact = adapter.features().contains(wgpu::Features::PASSTHROUGH_SHADERS) && std::env::var("ECOCAM_NO_PASSTHROUGH").is_err();
+        let exact = adapter.features().contains(wgpu::Features::PASSTHROUGH_SHADERS) && s.passthrough;
         let required_features = if exact { wgpu::Features::PASSTHROUGH_SHADERS } else { wgpu::Features::empty() };
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("ecocam"),
@@ -185,16 +212,23 @@ impl Gpu {
         let lost = Arc::new(AtomicBool::new(false));
         let l2 = lost.clone();
         device.set_device_lost_callback(move |_, _| l2.store(true, Ordering::SeqCst));
-        device.on_uncaptured_error(Arc::new(|e| eprintln!("ecocam: GPU error: {e}")));
+        let errors = Arc::new(Mutex::new(vec![]));
+        let e2 = errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e| e2.lock().expect("gpu errors").push(e.to_string())));
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let pipeline = make_pipeline(&device, KERNEL, "cycle.wgsl", KERNEL_ENTRY, &binding::STORAGE, exact)?;
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(device_err("shader", e));
         }
         let max_binding = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
-        let mut g = Gpu { device, queue, pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: [None, None], table: None, chunk: default_chunk(), max_binding, lost, exact };
+        let mut g = Gpu { device, queue, pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: [None, None], table: None, chunk: s.chunk.max(1), max_binding, lost, errors, exact };
         g.arith = g.probe()?;
         Ok(g)
+    }
+
+    /// The errors the device reported outside a call since the last take.
+    pub fn take_errors(&self) -> Vec<String> {
+        std::mem::take(&mut *self.errors.lock().expect("gpu errors"))
     }
 
     /// Run `shaders/probe.wgsl`: is `fma` fused, are denormals flushed?
@@ -230,19 +264,6 @@ impl Gpu {
         Ok(ArithMode { fused_fma: fused, flush_denormals: out[1] == 0.0 })
     }
 
-}
-
-/// `ECOCAM_GPU_CHUNK` if set to a positive number, else `DEFAULT_CHUNK`
-/// (said on stderr when the variable is set to something else).
-fn default_chunk() -> usize {
-    let Ok(v) = std::env::var("ECOCAM_GPU_CHUNK") else { return DEFAULT_CHUNK };
-    match v.trim().parse::<usize>() {
-        Ok(n) if n > 0 => n,
-        _ => {
-            eprintln!("ecocam: ECOCAM_GPU_CHUNK = {v:?} is not a positive whole number of candidates; using {DEFAULT_CHUNK}");
-            DEFAULT_CHUNK
-        }
-    }
 }
 
 fn storage_buffer(d: &wgpu::Device, label: &str, size: u64) -> wgpu::Buffer {

@@ -34,9 +34,17 @@ impl Bar {
         } else if self.plain {
             let mut last = self.last_stage.lock().expect("progress");
             if *last != stage {
-                eprintln!("{}: {stage}", self.name);
+                super::out::diag_line(&format!("{}: {stage}", self.name));
                 *last = stage.to_string();
             }
+        }
+    }
+
+    /// Run `f` (which writes to standard error) with the bar hidden.
+    pub fn suspend(&self, f: impl FnOnce()) {
+        match &self.bar {
+            Some(b) => b.suspend(f),
+            None => f(),
         }
     }
 
