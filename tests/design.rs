@@ -174,7 +174,7 @@ fn designs_are_ranked_and_the_pareto_front_is_non_dominated() {
         assert_eq!(r[rank] != "-", r[feasible] == "true");
         n_feasible += (r[feasible] == "true") as usize;
         if r[feasible] != "true" {
-            assert!(r.join(",").contains("exceeds"), "an excluded design names its limit: {r:?}");
+            assert!(r.join(",").contains("exceeded by"), "an excluded design names its limit: {r:?}");
         }
         assert!(["1.0", "2.0", "3.0", "4.0"].contains(&r[ratio].as_str()) && r[motor].starts_with("R-"));
     }

@@ -140,7 +140,7 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
     }
     let baseline_law = case.profile.build()?;
     let baseline = simulate(&case.machine, &baseline_law, &SimOptions { trace: a.out.is_some() })?;
-    if let Some(u) = limits.untracked(&baseline_law, &baseline) {
+    if let Some(u) = limits.verdict(&baseline_law, &baseline).violated() {
         diag!("ecocam: the baseline law already breaks a limit: {u}");
     }
     // The limit beside the result: the least ideal-tracking energy of any law.

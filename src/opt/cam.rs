@@ -10,7 +10,8 @@ use super::{Eval, Problem};
 use crate::error::{Error, Result};
 use crate::law::limits::spline_limits;
 use crate::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
-use crate::machine::{Machine, Motor};
+use crate::machine::Machine;
+pub use super::limits::{default_tracking_rad, Limits, DEFAULT_TRACKING_FRACTION};
 use crate::sim::backend::in_order;
 use crate::sim::batch::BatchMachine;
 use crate::sim::{Evaluator, SimResult};
@@ -44,54 +45,6 @@ impl MoveVar {
         let stroke = self.stroke_deg();
         self.base_deg.iter().enumerate().map(|(j, q)| q + stroke * z[self.offset + j]).collect()
     }
-}
-
-/// Limits of the optimisation beyond the kinematic ones of the profile.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct Limits {
-    /// Per-interval peak |M_m| [N m] (default: the motor's M_max).
-    pub torque_nm: f64,
-    /// Per-interval max tracking error [rad] (default: none).
-    pub tracking_rad: Option<f64>,
-    /// RMS phase current [A] (default: none).
-    pub rms_current_a: Option<f64>,
-    /// RMS motor torque [N m] (default: the motor's rated torque, if given).
-    pub rms_torque_nm: Option<f64>,
-}
-
-impl Limits {
-    /// The default limits of a motor: its torque limit `M_max`, nothing else.
-    pub fn of_motor(motor: &Motor) -> Limits {
-        Limits { torque_nm: motor.m_max, tracking_rad: None, rms_current_a: None, rms_torque_nm: motor.rated_torque }
-    }
-
-    /// The tracking error a result may show: the limit given, else
-    /// `DEFAULT_TRACKING_FRACTION` of the smallest stroke of `law`'s moves.
-    pub fn tracking_check_rad(&self, law: &MotionLaw) -> f64 {
-        self.tracking_rad.unwrap_or_else(|| default_tracking_rad(law))
-    }
-
-    /// Why `r` cannot count as a result the machine follows, if it cannot:
-    /// its max tracking error beyond `tracking_check_rad`.
-    pub fn untracked(&self, law: &MotionLaw, r: &SimResult) -> Option<String> {
-        let lim = self.tracking_check_rad(law);
-        (r.max_tracking_error_rad > lim).then(|| {
-            let whose = if self.tracking_rad.is_some() { "the tracking limit" } else { "the default tracking limit (25 % of the smallest stroke)" };
-            format!("tracking error {:.4} rad exceeds {whose} {lim:.4} rad: the machine does not follow this law", r.max_tracking_error_rad)
-        })
-    }
-}
-
-/// The default tracking limit as a fraction of the smallest stroke: the
-/// reference 3-4-5 law lags by 6 % of its stroke and the optimised laws by 5 %;
-/// a result beyond 25 % is a law the drive does not follow (one reported
-/// "feasible" before lagged by 4.4 rad on a 2.5 rad stroke).
-pub const DEFAULT_TRACKING_FRACTION: f64 = 0.25;
-
-/// `DEFAULT_TRACKING_FRACTION` of the smallest stroke of `law`'s moves [rad].
-pub fn default_tracking_rad(law: &MotionLaw) -> f64 {
-    let s = law.segments.iter().filter(|s| s.is_move()).map(|s| (s.theta1 - s.theta0).abs()).fold(f64::INFINITY, f64::min);
-    DEFAULT_TRACKING_FRACTION * s
 }
 
 /// Relative back-off of the peak-torque constraints in the search (see
@@ -305,21 +258,10 @@ impl CamProblem {
         Ok(self.moves.iter().map(|mv| basis.points(mv.from_deg, mv.to_deg, &mv.free_deg(z))).collect())
     }
 
-    /// Constraint values of a simulation result (≤ 0 where satisfied): peak
-    /// torque per interval, then tracking error per interval and the RMS
-    /// current where limited, each relative to its limit.
+    /// Constraint values of a simulation result (≤ 0 where satisfied):
+    /// `Limits::values`.
     pub fn constraints_of(&self, r: &SimResult) -> Vec<f64> {
-        let mut c: Vec<f64> = r.intervals.iter().map(|i| i.peak_torque_nm / self.limits.torque_nm - 1.0).collect();
-        if let Some(t) = self.limits.tracking_rad {
-            c.extend(r.intervals.iter().map(|i| i.max_tracking_error_rad / t - 1.0));
-        }
-        if let Some(i) = self.limits.rms_current_a {
-            c.push(r.rms_current_a / i - 1.0);
-        }
-        if let Some(t) = self.limits.rms_torque_nm {
-            c.push(r.rms_torque_nm / t - 1.0);
-        }
-        c
+        self.limits.values(r)
     }
 
     /// The constraints the search works with (`constraints_of` otherwise):
@@ -404,7 +346,7 @@ impl Problem for CamProblem {
         self.a.ncols()
     }
     fn n_ineq(&self) -> usize {
-        self.n_intervals * (1 + self.limits.tracking_rad.is_some() as usize) + self.limits.rms_current_a.is_some() as usize + self.limits.rms_torque_nm.is_some() as usize
+        self.limits.count(self.n_intervals)
     }
     fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
         (vec![-1.0; self.dim()], vec![1.0; self.dim()])
@@ -426,15 +368,6 @@ impl Problem for CamProblem {
         self.copper_gauss_newton(x.as_slice())
     }
     fn constraint_name(&self, i: usize) -> String {
-        let k = self.n_intervals;
-        if i < k {
-            format!("peak torque of interval {} <= {} N m", i + 1, self.limits.torque_nm)
-        } else if self.limits.tracking_rad.is_some() && i < 2 * k {
-            format!("tracking error of interval {} <= {} rad", i - k + 1, self.limits.tracking_rad.unwrap())
-        } else if self.limits.rms_current_a.is_some() && i == k * (1 + self.limits.tracking_rad.is_some() as usize) {
-            format!("RMS current <= {} A", self.limits.rms_current_a.unwrap_or(0.0))
-        } else {
-            format!("RMS torque <= rated torque {} N m", self.limits.rms_torque_nm.unwrap_or(0.0))
-        }
+        self.limits.name(i, self.n_intervals)
     }
 }

@@ -4,6 +4,7 @@
 pub mod bound;
 pub mod cam;
 pub mod cmaes;
+pub mod limits;
 pub mod lockstep;
 pub mod qp;
 pub mod run;

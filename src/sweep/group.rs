@@ -62,11 +62,12 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>],
             let limit = &limits[k];
             let (be, bp, bf, reason) = match (b, &profiles[k]) {
                 (Ok(b), Ok(prof)) => {
-                    let untracked = prof.build().ok().and_then(|l| limit.untracked(&l, b));
-                    let torque_ok = b.intervals.iter().all(|i| i.peak_torque_nm <= limit.torque_nm);
-                    let rms = limit.rms_torque_nm.filter(|r| b.rms_torque_nm > *r).map(|r| format!("3-4-5 law: RMS torque {:.3} N m exceeds the rated torque {r} N m", b.rms_torque_nm));
-                    let why = untracked.map(|u| format!("3-4-5 law: {u}")).or(rms);
-                    (Some(b.energy_j), Some(b.peak_torque_nm), Some(torque_ok && why.is_none()), why)
+                    let v = prof.build().map(|l| limit.verdict(&l, b));
+                    let why = match &v {
+                        Ok(v) => v.violated().map(|u| format!("3-4-5 law: {u}")),
+                        Err(e) => Some(format!("baseline: {e}")),
+                    };
+                    (Some(b.energy_j), Some(b.peak_torque_nm), Some(why.is_none()), why)
                 }
                 (Err(e), _) | (_, Err(e)) => (None, None, None, Some(format!("baseline: {e}"))),
             };
@@ -88,7 +89,7 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>],
                 max_tracking_error_rad: None,
                 rms_torque_nm: b.as_ref().ok().map(|b| b.rms_torque_nm),
                 feasible: bf.unwrap_or(false),
-                reason: reason.or_else(|| (bf == Some(false)).then(|| format!("3-4-5 law exceeds the torque limit {} N m", limit.torque_nm))),
+                reason,
                 evaluations: 1,
                 law_file: None,
                 chained_from: None,

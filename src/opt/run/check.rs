@@ -6,7 +6,6 @@ use crate::law::Profile;
 use crate::machine::Machine;
 use crate::opt::cam::CamProblem;
 use crate::opt::cmaes::RankKey;
-use crate::opt::Problem;
 use crate::sim::{simulate, SimOptions, SimResult};
 use nalgebra::DVector;
 
@@ -42,23 +41,8 @@ pub(super) fn f64_check(machine: &Machine, p: &CamProblem, z: &[f64]) -> Result<
     let prof = p.profile_at(z);
     let law = prof.build()?;
     let r = simulate(machine, &law, &SimOptions::default())?;
-    let c = p.constraints_of(&r);
-    let worst = c.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, v)| (i, *v));
-    let lin = p.lin_violation(&DVector::from_column_slice(z));
-    let mut feasible = worst.is_none_or(|(_, v)| v <= 1e-6) && lin <= 1e-9;
-    let mut violated = if feasible {
-        None
-    } else {
-        Some(match worst {
-            Some((i, v)) if v > 1e-6 => format!("{} (exceeded by {:.3} %)", p.constraint_name(i), 100.0 * v),
-            _ => format!("the profile's kinematic limits or position bounds (violated by {lin:.3e})"),
-        })
-    };
-    // A law the machine does not follow is no result, whatever its energy.
-    if let Some(why) = p.limits.untracked(&law, &r) {
-        feasible = false;
-        violated.get_or_insert(why);
-    }
+    let v = p.limits.verdict_with(&law, &r, p.lin_violation(&DVector::from_column_slice(z)));
+    let (feasible, violated) = (v.feasible, v.violated());
     Ok(F64Check { z: z.to_vec(), prof, r, feasible, violated })
 }
 
