@@ -1,10 +1,11 @@
 // One machine cycle per invocation: the f32 batch kernel of ecocam.
 // Mirror of src/sim/batch/kernel.rs, function for function in the same order
 // and with the same names (the Rust kernel runs LANES candidates at once; here
-// one invocation is one lane). Structs: src/sim/batch/layout.rs. Spec tags
-// (`spec §N`) name the section of virtual-prototype.md each step implements.
+// one invocation is one lane). Structs: src/sim/batch/layout.rs. Tags
+// (`model §N`) name the section of docs/model.md each step implements; the
+// differences from the CPU twin are listed in docs/kernel.md.
 //
-// Bit-for-bit rules (see src/sim/batch/mod.rs):
+// Bit-for-bit rules (docs/kernel.md):
 // - every multiply that feeds an add is an explicit fma(); the host probes
 //   whether this adapter fuses it and runs the CPU kernel in the same mode;
 // - no division, sqrt or transcendental: host-side constants, a mechanism
@@ -97,7 +98,7 @@ fn table_index(fl: f32, mask: u32) -> u32 {
     return bitcast<u32>(fl + 12582912.0) & mask;
 }
 
-// spec §1 (tabulated): [1/J, J', dW/dθ, J] at th, linearly interpolated
+// model §1 (tabulated): [1/J, J', dW/dθ, J] at th, linearly interpolated
 // (three vec4 per node).
 fn mech(th: f32) -> vec4<f32> {
     let x = th * P.tab_scale;
@@ -110,7 +111,7 @@ fn mech(th: f32) -> vec4<f32> {
     return vec4<f32>(fma(u, del.x, val.x), fma(u, del.y, val.y), fma(u, del.z, val.z), fma(u, del.w, val.w));
 }
 
-// spec §1: W at th.
+// model §1: W at th.
 fn potential(th: f32) -> f32 {
     let x = th * P.tab_scale;
     let fl = floor(x);
@@ -119,13 +120,13 @@ fn potential(th: f32) -> f32 {
     return fma(u, w.y, w.x);
 }
 
-// Plant state (spec §4): θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²), friction energy.
+// Plant state (model §4): θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²), friction energy.
 struct S {
     th: f32, w: f32, id: f32, iq: f32, qd: f32, qq: f32, cu: f32, fr: f32,
 }
 
-// Right-hand side: spec §1 eq. 1 (mechanism with friction), spec §2 (d-q
-// currents), plus the integrands of spec §4.
+// Right-hand side: model §1 eq. 1 (mechanism with friction), model §2 (d-q
+// currents), plus the integrands of model §4.
 fn deriv(x: S, vd: f32, vq: f32) -> S {
     let th = x.th;
     let w = x.w;
@@ -137,7 +138,7 @@ fn deriv(x: S, vd: f32, vq: f32) -> S {
     let dw = m.z;
     let tm = fma(P.k_rel, id, P.k_lambda) * iq;
     let wc = min(max(w * P.fr_inv_weps, -1.0), 1.0);
-    // spec §1a: the gearbox's own Coulomb term. Without one (M_g = 0) it would
+    // model §1a: the gearbox's own Coulomb term. Without one (M_g = 0) it would
     // add a zero of ω's sign to a term of ω's sign: skipped, the same bits.
     var mc = P.fr_mc * wc;
     if (P.fr_mg != 0.0) {
@@ -161,13 +162,13 @@ fn axpy(x: S, k: S, h: f32) -> S {
              fma(k.qd, h, x.qd), fma(k.qq, h, x.qq), fma(k.cu, h, x.cu), fma(k.fr, h, x.fr));
 }
 
-// spec §4: the RK4 update x + h/6 (k1 + 2 k2 + 2 k3 + k4).
+// model §4: the RK4 update x + h/6 (k1 + 2 k2 + 2 k3 + k4).
 fn rk4_combine(x: f32, k1: f32, k2: f32, k3: f32, k4: f32) -> f32 {
     let s = fma(2.0, k2 + k3, k1 + k4);
     return fma(P.h_sixth, s, x);
 }
 
-// spec §4: the RK4 increment h/6 (k1 + 2 k2 + 2 k3 + k4) alone, for the slow
+// model §4: the RK4 increment h/6 (k1 + 2 k2 + 2 k3 + k4) alone, for the slow
 // states θ and ω, which kahan_add adds to their state.
 fn rk4_increment(k1: f32, k2: f32, k3: f32, k4: f32) -> f32 {
     let s = fma(2.0, k2 + k3, k1 + k4);
@@ -183,7 +184,7 @@ fn kahan_add(s: f32, c: f32, inc: f32) -> vec2<f32> {
     return vec2<f32>(t, (t - s) - y);
 }
 
-// Stored energies of a state (spec §6): kinetic, potential, magnetic.
+// Stored energies of a state (model §6): kinetic, potential, magnetic.
 struct Stored { kin: f32, pot: f32, mag: f32 }
 
 fn stored(x: S) -> Stored {
@@ -197,7 +198,7 @@ fn stored(x: S) -> Stored {
 
 struct LawOut { th: f32, om: f32, idx: u32, cur: u32 }
 
-// The law at t (spec §7: evaluated at t mod T): θ*, ω*, the piece index and
+// The law at t (model §7: evaluated at t mod T): θ*, ω*, the piece index and
 // the moved piece cursor.
 fn law(hd: Header, t: f32, cur_in: u32) -> LawOut {
     let cyc = floor(t * hd.inv_period);
@@ -230,15 +231,15 @@ fn is_finite(v: f32) -> bool {
     return (bitcast<u32>(v) & 0x7F800000u) != 0x7F800000u;
 }
 
-// spec §3 step 1, the position loop: (ω_ref, tracking error |θ*_m − θ_m| / i),
-// the error reported mechanism-side (spec §1a).
+// model §3 step 1, the position loop: (ω_ref, tracking error |θ*_m − θ_m| / i),
+// the error reported mechanism-side (model §1a).
 fn position_loop(th_ref: f32, om_ref: f32, th: f32) -> vec2<f32> {
     let err = th_ref - th;
     let w_ref = fma(P.kp_pos, err, P.kff_pos * om_ref);
     return vec2<f32>(w_ref, abs(err) * P.inv_ratio);
 }
 
-// spec §3 step 2, the velocity loop with conditional integration: (i_q*, I_v),
+// model §3 step 2, the velocity loop with conditional integration: (i_q*, I_v),
 // the integrator held while the reference saturates at i_max.
 fn velocity_loop(w_ref: f32, w: f32, i_v: f32) -> vec2<f32> {
     let e = w_ref - w;
@@ -250,7 +251,7 @@ fn velocity_loop(w_ref: f32, w: f32, i_v: f32) -> vec2<f32> {
 
 struct Volts { vd: f32, vq: f32, i_d_int: f32, i_q_int: f32 }
 
-// spec §3 step 3, the current loops with the voltage limit: both voltages
+// model §3 step 3, the current loops with the voltage limit: both voltages
 // scaled onto the circle v_lim (1/|v| by Newton steps) and neither integrator
 // moving while they are.
 fn current_loop(iq_ref: f32, x: S, i_d_int: f32, i_q_int: f32) -> Volts {
@@ -268,7 +269,7 @@ fn current_loop(iq_ref: f32, x: S, i_d_int: f32, i_q_int: f32) -> Volts {
 
 struct Plant { x: S, c_th: f32, c_w: f32 }
 
-// spec §3 step 4 and §4, the plant step: RK4 over one current period in n_sub
+// model §3 step 4 and §4, the plant step: RK4 over one current period in n_sub
 // steps with the voltages held, the tick's integrals restarted, θ and ω by
 // compensated sums (their carries c_th, c_w).
 fn plant_step(x0: S, c_th0: f32, c_w0: f32, vd: f32, vq: f32) -> Plant {
@@ -302,12 +303,12 @@ fn plant_step(x0: S, c_th0: f32, c_w0: f32, vd: f32, vq: f32) -> Plant {
     return Plant(x, c_th, c_w);
 }
 
-// spec §4: the energy into the inverter over the tick, 3/2 (v_d ∫i_d + v_q ∫i_q).
+// model §4: the energy into the inverter over the tick, 3/2 (v_d ∫i_d + v_q ∫i_q).
 fn inverter_energy(vd: f32, vq: f32, x: S) -> f32 {
     return 1.5 * fma(vd, x.qd, vq * x.qq);
 }
 
-// spec §5, the DC bus in energy form: (capacitor energy after the tick, mains
+// model §5, the DC bus in energy form: (capacitor energy after the tick, mains
 // energy taken, brake energy burnt).
 fn bus(e_cap: f32, e_in: f32) -> vec3<f32> {
     let pos_in = e_in > 0.0;
@@ -332,7 +333,7 @@ fn diverged(x: S, e_cap: f32) -> u32 {
     return STATUS_OK;
 }
 
-// |M_m| of a state (spec §2).
+// |M_m| of a state (model §2).
 fn torque(x: S) -> f32 {
     return abs(fma(P.k_rel, x.id, P.k_lambda) * x.iq);
 }
@@ -344,7 +345,7 @@ struct Sums {
     c_e_grid: f32, c_copper: f32, c_friction: f32, c_brake: f32, c_i2: f32, c_t2: f32,
 }
 
-// spec §6-7, the per-tick accumulation: mains, copper, friction and brake
+// model §6-7, the per-tick accumulation: mains, copper, friction and brake
 // energy, Σ(i_d² + i_q²), Σ M_m² and the peak torque (measured ticks only).
 fn accumulate(s: Sums, grid: f32, br: f32, x: S, tq: f32) -> Sums {
     let eg = kahan_add(s.e_grid, s.c_e_grid, grid);
@@ -356,9 +357,9 @@ fn accumulate(s: Sums, grid: f32, br: f32, x: S, tq: f32) -> Sums {
     return Sums(eg.x, cp.x, fr.x, bk.x, ii.x, tt.x, max(s.peak, tq), eg.y, cp.y, fr.y, bk.y, ii.y, tt.y);
 }
 
-// One machine cycle (warm-up and measured, spec §6) of candidate ci, one
+// One machine cycle (warm-up and measured, model §6) of candidate ci, one
 // slice of ticks per dispatch: each tick is the steps above, in the order of
-// spec §3-7.
+// model §3-7.
 @compute @workgroup_size(64)
 fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let ci = gid.x + gid.y * nwg.x * 64u;
@@ -373,12 +374,12 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     let first_measured = hd.n_ticks * P.warmup;
     var L = states[ci];
     if (L.k_next == 0u) {
-        // First slice. spec §6: start at rest in static equilibrium at θ*(0).
+        // First slice. model §6: start at rest in static equilibrium at θ*(0).
         for (var q = 0u; q < mi; q++) {
             ivs[ivb + q] = vec2<f32>(0.0, 0.0);
         }
         let l0 = law(hd, 0.0, hd.first_piece);
-        // spec §1a: the law is mechanism-side; the controller works on the motor shaft.
+        // model §1a: the law is mechanism-side; the controller works on the motor shaft.
         let th0 = l0.th * P.ratio;
         let dw0 = mech(th0).z;
         let iq0 = dw0 * P.inv_k_lambda;
@@ -473,7 +474,7 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     states[ci].k_next = total;
     states[ci].status = status;
     let st = stored(x);
-    // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
+    // model §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
     let ms = sums.i2 * hd.inv_2n;
     let rms = select(0.0, ms * rsqrt(select(1.0, ms, ms > 0.0)), ms > 0.0);
     // RMS motor torque, sqrt(mean(M_m²)) = sqrt(2 Σ M² · 1/(2N)).

@@ -71,7 +71,7 @@ fn cycle_body(src: &str) -> &str {
     &src[at..]
 }
 
-/// The named steps of one tick (spec §3-7), in the order both kernels call them.
+/// The named steps of one tick (model §3-7), in the order both kernels call them.
 const STEPS: [&str; 9] = ["position_loop", "velocity_loop", "current_loop", "plant_step", "inverter_energy", "bus", "diverged", "torque", "accumulate"];
 
 /// Calls of the tick's steps inside `cycle`, in textual order.

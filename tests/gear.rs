@@ -1,4 +1,4 @@
-//! The gearbox of spec §1a in all three backends: exact equivalence with the
+//! The gearbox of model §1a in all three backends: exact equivalence with the
 //! direct drive it reduces to, the inertia-matching ratio, the ledger, the
 //! RMS torque, direct-drive bits unchanged, and CPU/GPU bit equality for
 //! batches that mix machines.

@@ -79,7 +79,7 @@ impl Segment {
     }
 }
 
-/// One interval of the law, for per-interval maxima (spec §7).
+/// One interval of the law, for per-interval maxima (model §7).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Interval {
     /// Segment index.

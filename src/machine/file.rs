@@ -233,7 +233,7 @@ impl Machine {
                     friction: Friction {
                         b: src.num(s, "viscous_nms_per_rad", &g.viscous_nms_per_rad, Rule::NonNegative, Some(0.0))?,
                         mc: src.num(s, "coulomb_nm", &g.coulomb_nm, Rule::NonNegative, Some(0.0))?,
-                        // spec §1a: ω_εg defaults to the mechanism's ω_ε.
+                        // model §1a: ω_εg defaults to the mechanism's ω_ε.
                         w_eps: src.quantity(
                             s,
                             &[("coulomb_smoothing_rad_s", &g.coulomb_smoothing_rad_s, 1.0), ("coulomb_smoothing_rpm", &g.coulomb_smoothing_rpm, RPM)],

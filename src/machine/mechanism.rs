@@ -1,5 +1,5 @@
 //! Mechanisms by reduced inertia: `J(θ)`, `J'(θ)`, `W(θ)`, `dW/dθ` at the motor shaft
-//! (spec §1). The slider-crank uses its closed-form kinematics; any other 1-DOF
+//! (model §1). The slider-crank uses its closed-form kinematics; any other 1-DOF
 //! mechanism is a table over one turn.
 
 use std::f64::consts::TAU;
@@ -149,7 +149,7 @@ impl MechTable {
     }
 }
 
-/// A 1-DOF mechanism by its reduced inertia (spec §1).
+/// A 1-DOF mechanism by its reduced inertia (model §1).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Mechanism {
     /// Slider-crank, closed-form kinematics.

@@ -18,14 +18,14 @@ pub struct Friction {
 }
 
 impl Friction {
-    /// `M_r(ω) = b ω + M_c clamp(ω/ω_ε, −1, 1)` [N m] at `w` [rad/s] (spec §1).
+    /// `M_r(ω) = b ω + M_c clamp(ω/ω_ε, −1, 1)` [N m] at `w` [rad/s] (model §1).
     #[inline]
     pub fn torque(&self, w: f64) -> f64 {
         self.b * w + self.mc * (w / self.w_eps).clamp(-1.0, 1.0)
     }
 
     /// This (mechanism-side) friction as the motor sees it behind ratio `i`
-    /// (spec §1a): `b/i²`, `M_c/i`, smoothing `i ω_ε`. Exact for `i = 1`.
+    /// (model §1a): `b/i²`, `M_c/i`, smoothing `i ω_ε`. Exact for `i = 1`.
     pub fn behind(&self, i: f64) -> Friction {
         Friction { b: self.b / (i * i), mc: self.mc / i, w_eps: i * self.w_eps }
     }
@@ -40,7 +40,7 @@ impl Friction {
     }
 }
 
-/// Gearbox between motor and mechanism (spec §1a): `θ_m = i θ_L`. Its
+/// Gearbox between motor and mechanism (model §1a): `θ_m = i θ_L`. Its
 /// inertia and losses are on the motor shaft.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Gear {
@@ -60,7 +60,7 @@ impl Gear {
     }
 }
 
-/// Permanent-magnet synchronous motor in the d-q frame (spec §2).
+/// Permanent-magnet synchronous motor in the d-q frame (model §2).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Motor {
     /// Pole pairs `p`.
@@ -75,7 +75,7 @@ pub struct Motor {
     pub kt: f64,
     /// Torque limit `M_max` [N m].
     pub m_max: f64,
-    /// Rotor inertia `J_rotor` [kg m²] (spec §1a; 0 when folded into the
+    /// Rotor inertia `J_rotor` [kg m²] (model §1a; 0 when folded into the
     /// mechanism's crank-side inertia, as in the reference case).
     pub rotor_inertia: f64,
     /// Rated (continuous) torque [N m]: when given, the RMS motor torque over
@@ -100,14 +100,14 @@ impl Motor {
     pub fn i_max(&self) -> f64 {
         self.m_max / self.torque_per_iq()
     }
-    /// `M_m = 3/2 p (λ_m i_q + (L_d − L_q) i_d i_q)` [N m] (spec §2).
+    /// `M_m = 3/2 p (λ_m i_q + (L_d − L_q) i_d i_q)` [N m] (model §2).
     #[inline]
     pub fn torque(&self, id: f64, iq: f64) -> f64 {
         1.5 * self.p() * (self.lambda() * iq + (self.ld - self.lq) * id * iq)
     }
 }
 
-/// Sampled P / PI / PI cascade (spec §3).
+/// Sampled P / PI / PI cascade (model §3).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Drive {
     /// Position gain `K_P^p` [1/s].
@@ -143,7 +143,7 @@ impl Drive {
     }
 }
 
-/// Rectifier + DC-bus capacitor + brake chopper (spec §5).
+/// Rectifier + DC-bus capacitor + brake chopper (model §5).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Bus {
     /// Capacitance `C` [F].
@@ -173,17 +173,17 @@ impl Bus {
 /// The whole machine of one virtual prototype.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Machine {
-    /// The mechanism (spec §1).
+    /// The mechanism (model §1).
     pub mechanism: Mechanism,
-    /// Friction at the motor shaft (spec §1).
+    /// Friction at the motor shaft (model §1).
     pub friction: Friction,
-    /// The PMSM (spec §2).
+    /// The PMSM (model §2).
     pub motor: Motor,
-    /// The sampled cascade (spec §3).
+    /// The sampled cascade (model §3).
     pub drive: Drive,
-    /// Rectifier, capacitor and brake (spec §5).
+    /// Rectifier, capacitor and brake (model §5).
     pub bus: Bus,
-    /// Gearbox (spec §1a); `Gear::direct()` for direct drive.
+    /// Gearbox (model §1a); `Gear::direct()` for direct drive.
     pub gear: Gear,
     /// Warm-up cycles before the measured one.
     pub warmup_cycles: u32,
@@ -241,7 +241,7 @@ impl Machine {
         MechPoint { j: (self.motor.rotor_inertia + self.gear.inertia) + mp.j / (i * i), dj: mp.dj / (i * i * i), w: mp.w, dw: mp.dw / i }
     }
 
-    /// Friction torque on the motor shaft at `w_m` [rad/s] (spec §1a): the
+    /// Friction torque on the motor shaft at `w_m` [rad/s] (model §1a): the
     /// mechanism's behind the ratio plus the gearbox's own.
     #[inline]
     pub fn shaft_friction(&self, w_m: f64) -> f64 {

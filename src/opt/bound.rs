@@ -222,7 +222,7 @@ fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec
         let mut hm = DMatrix::zeros(if want { nv } else { 0 }, if want { nv } else { 0 });
         for ((_, _, w), r) in pts.iter().zip(&rows) {
             let (th, om, al) = (r[0].dot(&q), r[1].dot(&q), r[2].dot(&q));
-            // The drive train referred to the mechanism; the motor torque is the load torque over i (spec §1a).
+            // The drive train referred to the mechanism; the motor torque is the load torque over i (model §1a).
             let mp = m.load_point(th);
             let tq = (mp.j * al + 0.5 * mp.dj * om * om + mp.dw + m.load_friction(om)) / ratio;
             let over = (tq.abs() - torque_limit).max(0.0);

@@ -171,7 +171,7 @@ impl CamProblem {
     /// the torque limit: a via-point moved by σ·stroke over knots h apart changes
     /// the acceleration by about 2σ·stroke/h², the torque by J times that.
     pub fn suggested_sigma(&self) -> f64 {
-        // Motor torque per mechanism acceleration: J_L + i²(J_rotor + J_g) over i (spec §1a).
+        // Motor torque per mechanism acceleration: J_L + i²(J_rotor + J_g) over i (model §1a).
         let m = &self.machine;
         let j = (0..64).map(|k| m.load_point(k as f64 * std::f64::consts::TAU / 64.0).j).sum::<f64>() / 64.0 / m.ratio();
         self.moves

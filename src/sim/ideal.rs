@@ -1,5 +1,5 @@
 //! The ideal-tracking model: the motor follows the law θ(t) exactly, its
-//! torque is the inverse dynamics of spec §1, `i_d = 0` and `i_q = M/k_T`, so
+//! torque is the inverse dynamics of model §1, `i_d = 0` and `i_q = M/k_T`, so
 //! the inverter delivers copper `3/2 R_s i_q²` plus the shaft power `M ω`. Over
 //! a periodic cycle the stored energies return, and with a DC bus that never
 //! clamps the mains energy is copper + friction; `brake_j` says what the brake
@@ -36,7 +36,7 @@ pub struct IdealResult {
     pub peak_torque_nm: f64,
 }
 
-/// Motor torque of the inverse dynamics at the mechanism's (θ, ω, α) (spec §1
+/// Motor torque of the inverse dynamics at the mechanism's (θ, ω, α) (model §1
 /// eq. 1 solved for `M_m`, behind the gearbox of §1a).
 #[inline]
 pub fn torque(m: &Machine, th: f64, w: f64, a: f64) -> f64 {

@@ -1,4 +1,4 @@
-//! Simulation of one machine cycle (spec virtual-prototype.md): the f64
+//! Simulation of one machine cycle (`docs/model.md`): the f64
 //! reference (the truth the batch backends are checked against).
 
 pub mod backend;
@@ -95,7 +95,7 @@ impl Ledger {
     }
 }
 
-/// Maxima over one interval of the law (spec §7).
+/// Maxima over one interval of the law (model §7).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct IntervalMax {
     /// Segment of the law.

@@ -1,4 +1,5 @@
-//! The f64 scalar reference simulator: spec §1-7 statement by statement.
+//! The f64 scalar reference simulator: `docs/model.md` §1-7 statement by
+//! statement (`model §N` tags).
 
 use super::*;
 use crate::error::{Error, Result};
@@ -16,13 +17,13 @@ struct Plant<'a> {
 }
 
 impl Plant<'_> {
-    /// Right-hand side: spec §1 eq. 1 (mechanism with friction), spec §2
-    /// (d-q currents), and the integrands of spec §4.
+    /// Right-hand side: model §1 eq. 1 (mechanism with friction), model §2
+    /// (d-q currents), and the integrands of model §4.
     #[inline]
     fn deriv(&self, x: &State, vd: f64, vq: f64) -> State {
         let mo = &self.m.motor;
         let [th, w, id, iq, ..] = *x;
-        // spec §1a: the mechanism and the gearbox as the motor shaft sees them.
+        // model §1a: the mechanism and the gearbox as the motor shaft sees them.
         let mp = self.m.shaft(th);
         let tm = mo.torque(id, iq);
         let mr = self.m.shaft_friction(w);
@@ -32,7 +33,7 @@ impl Plant<'_> {
         [w, dw, did, diq, id, iq, 1.5 * mo.rs * (id * id + iq * iq), mr * w]
     }
 
-    /// spec §4: classical RK4 over one current period in `n_sub` steps, voltages held.
+    /// model §4: classical RK4 over one current period in `n_sub` steps, voltages held.
     fn step(&self, x: &mut State, vd: f64, vq: f64) {
         let n = self.m.drive.n_sub;
         let h = self.m.drive.t_i / n as f64;
@@ -47,7 +48,7 @@ impl Plant<'_> {
         }
     }
 
-    /// Stored energies (spec §6): kinetic, potential, magnetic.
+    /// Stored energies (model §6): kinetic, potential, magnetic.
     fn stored(&self, x: &State) -> (f64, f64, f64) {
         let mp = self.m.shaft(x[0]);
         let mo = &self.m.motor;
@@ -64,7 +65,7 @@ fn add(x: &State, k: &State, h: f64) -> State {
     y
 }
 
-/// Ticks per cycle, `N = round(T / T_i)` (spec §7).
+/// Ticks per cycle, `N = round(T / T_i)` (model §7).
 pub fn ticks_per_cycle(m: &Machine, law: &MotionLaw) -> usize {
     (law.period / m.drive.t_i).round().max(1.0) as usize
 }
@@ -83,9 +84,9 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
     let e_max = m.bus.e_max();
     let (t_i, t_v) = (d.t_i, d.t_v());
 
-    // spec §1a: the law is mechanism-side; the controller works on the motor shaft.
+    // model §1a: the law is mechanism-side; the controller works on the motor shaft.
     let ratio = m.ratio();
-    // spec §6: start at rest in static equilibrium at θ*(0).
+    // model §6: start at rest in static equilibrium at θ*(0).
     let th0 = ratio * law.eval_periodic(0.0).pos;
     let iq0 = m.shaft(th0).dw / mo.torque_per_iq();
     let mut x: State = [th0, 0.0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0];
@@ -113,7 +114,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
 
     for k in 0..total {
         let t = k as f64 * t_i;
-        // spec §7: the law at t mod T.
+        // model §7: the law at t mod T.
         let (cyc, tm) = law.wrap(t);
         let kin = law.eval(tm);
         let th_ref_l = kin.pos + cyc * law.advance;
@@ -124,12 +125,12 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
             start = (ek, ep, em, e_cap);
         }
         let iv = if measured { law.interval_of(tm) } else { 0 };
-        // spec §3 step 1: position loop
+        // model §3 step 1: position loop
         if k % d.pos_every as usize == 0 {
             let err = th_ref - x[0];
             w_ref = d.kp_pos * err + d.kff_pos * (ratio * kin.vel);
             if measured {
-                // spec §1a: reported mechanism-side, |θ*_m − θ_m| / i.
+                // model §1a: reported mechanism-side, |θ*_m − θ_m| / i.
                 let ae = err.abs() / ratio;
                 track = track.max(ae);
                 let s = &mut imax[iv];
@@ -137,7 +138,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
                 s.tracking_samples += 1;
             }
         }
-        // spec §3 step 2: velocity loop, conditional integration
+        // model §3 step 2: velocity loop, conditional integration
         if k % d.vel_every as usize == 0 {
             let e = w_ref - x[1];
             let u = d.kp_vel * e + i_v;
@@ -148,7 +149,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
                 i_v += d.ki_vel * e * t_v;
             }
         }
-        // spec §3 step 3: current loops and the voltage circle
+        // model §3 step 3: current loops and the voltage circle
         let (ed, eq) = (0.0 - x[2], iq_ref - x[3]);
         let (mut vd, mut vq) = (d.kp_cur * ed + i_d_int, d.kp_cur * eq + i_q_int);
         let vn = (vd * vd + vq * vq).sqrt();
@@ -159,12 +160,12 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
             i_d_int += d.ki_cur * ed * t_i;
             i_q_int += d.ki_cur * eq * t_i;
         }
-        // spec §3 step 4 and §4: the plant over one current period, voltages held
+        // model §3 step 4 and §4: the plant over one current period, voltages held
         x[4..8].fill(0.0);
         plant.step(&mut x, vd, vq);
-        // spec §4: energy into the inverter over the tick
+        // model §4: energy into the inverter over the tick
         let e_in = 1.5 * (vd * x[4] + vq * x[5]);
-        // spec §5: DC bus in energy form
+        // model §5: DC bus in energy form
         let mut grid = 0.0;
         if e_in > 0.0 {
             let take = e_cap.min(e_in);
@@ -179,7 +180,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
             e_cap = e_max;
         }
         check(&x, k, t + t_i, law, i_max)?;
-        // spec §6-7: sums and maxima over the measured cycle
+        // model §6-7: sums and maxima over the measured cycle
         if measured {
             e_grid += grid;
             led.copper_j += x[6];
@@ -216,7 +217,7 @@ pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimRes
     led.potential_j = ep - start.1;
     led.magnetic_j = em - start.2;
     led.capacitor_j = e_cap - start.3;
-    // spec §6: the ledger must close; a run whose does not is not a result.
+    // model §6: the ledger must close; a run whose does not is not a result.
     let residual = e_grid - led.total();
     let scale = led.magnitude(e_grid);
     if !(residual.abs() <= LEDGER_REL_TOL * scale + 1e-9) {

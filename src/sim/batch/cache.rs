@@ -119,6 +119,9 @@ impl<const N: usize> IntervalMaxima<N> {
         IntervalMaxima { mi, record: vec![[0f32; 2]; N * mi], at: U::splat(0), track: V::splat(0.0), torque: V::splat(0.0) }
     }
 
+    // Inlined like the rest: a call would keep the running maxima in memory
+    // instead of registers.
+    #[inline(always)]
     fn merge(&mut self, l: usize) {
         let s = &mut self.record[l * self.mi + self.at.0[l] as usize];
         s[0] = if self.torque.0[l] > s[0] { self.torque.0[l] } else { s[0] };

@@ -71,7 +71,7 @@ impl BatchOut {
             magnetic_j: o.magnetic as f64,
             capacitor_j: o.capacitor as f64,
         };
-        // spec §6: the ledger closes, or this is not a result (as in f64).
+        // model §6: the ledger closes, or this is not a result (as in f64).
         let residual = o.energy as f64 - ledger.total();
         let scale = ledger.magnitude(o.energy as f64);
         if !(residual.abs() <= F32_LEDGER_REL_TOL * scale + 1e-6) {

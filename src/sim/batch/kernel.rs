@@ -4,7 +4,7 @@
 //! its one candidate, this kernel writes a per-lane `select` or a loop over
 //! lanes. The differences that change no value (one long tick loop instead of
 //! dispatch slices, lane masks, the caches of `cache.rs`) are listed in
-//! `docs/kernel.md`; `spec §N` tags name the section of `docs/model.md` that
+//! `docs/kernel.md`; `model §N` tags name the section of `docs/model.md` that
 //! each step implements.
 
 use super::layout::{Header, Out, Params, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
@@ -36,7 +36,7 @@ fn table_index(fl: f32, mask: u32) -> usize {
     ((fl + 12_582_912.0).to_bits() & mask) as usize
 }
 
-/// spec §1 (tabulated): the first `Q` of `[1/J, J', dW/dθ, J]` at `th`,
+/// model §1 (tabulated): the first `Q` of `[1/J, J', dW/dθ, J]` at `th`,
 /// linearly interpolated (three table entries per node).
 #[inline(always)]
 fn mech<A: Arith, const N: usize, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V<N>, cache: &mut Cell<N>) -> [V<N>; Q] {
@@ -45,13 +45,16 @@ fn mech<A: Arith, const N: usize, const Q: usize>(p: &Params, tab: &[[f32; 4]], 
     let u = x - fl;
     // `table_index` of every lane at once.
     let idx = (fl + V::splat(12_582_912.0)).to_bits().and(p.tab_n - 1);
-    if !idx.eq(cache.idx).all() {
-        cache.load(p, tab, idx);
+    // The early return keeps the cached cell in registers on the common path
+    // (one `if` around the load instead cost ~100 instructions a tick).
+    if idx.eq(cache.idx).all() {
+        return std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]));
     }
+    cache.load(p, tab, idx);
     std::array::from_fn(|q| V::fma::<A>(u, cache.del[q], cache.val[q]))
 }
 
-/// spec §1: `W` at `th`, from the third table entry of each node.
+/// model §1: `W` at `th`, from the third table entry of each node.
 #[inline(always)]
 fn potential<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], th: V<N>) -> V<N> {
     let x = th * V::splat(p.tab_scale);
@@ -65,7 +68,7 @@ fn potential<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], th: V<N>) -
     r
 }
 
-/// Plant state (spec §4): θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²),
+/// Plant state (model §4): θ, ω, i_d, i_q, ∫i_d, ∫i_q, ∫(i_d² + i_q²),
 /// friction energy. WGSL `struct S` has the fields `th, w, id, iq, qd, qq, cu,
 /// fr`; here they are lanes vectors at these indices (`x[QD]` is WGSL's `x.qd`).
 /// An array, not a struct: with named struct fields LLVM's SLP vectoriser split
@@ -81,8 +84,8 @@ const QQ: usize = 5;
 const CU: usize = 6;
 const FR: usize = 7;
 
-/// Right-hand side of the plant: spec §1 eq. 1 (mechanism with friction) and
-/// spec §2 (d-q currents), plus the integrands of spec §4.
+/// Right-hand side of the plant: model §1 eq. 1 (mechanism with friction) and
+/// model §2 (d-q currents), plus the integrands of model §4.
 #[inline(always)]
 fn deriv<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>, vd: V<N>, vq: V<N>, cell: &mut Cell<N>) -> S<N> {
     let th = x[TH];
@@ -92,7 +95,7 @@ fn deriv<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>, vd: V
     let [inv_j, dj, dw] = mech::<A, N, 3>(p, tab, th, cell);
     let tm = V::fma::<A>(V::splat(p.k_rel), id, V::splat(p.k_lambda)) * iq;
     let wc = (w * V::splat(p.fr_inv_weps)).max(V::splat(-1.0)).min(V::splat(1.0));
-    // spec §1a: the gearbox's own Coulomb term. Without one (M_g = 0) it would
+    // model §1a: the gearbox's own Coulomb term. Without one (M_g = 0) it would
     // add a zero of ω's sign to a term of ω's sign: skipped, the same bits
     // (4 of the ~40 vector operations of a derivative).
     let mut mc = V::splat(p.fr_mc) * wc;
@@ -123,14 +126,14 @@ fn axpy<A: Arith, const N: usize>(x: &S<N>, k: &S<N>, h: V<N>) -> S<N> {
     y
 }
 
-/// spec §4: the RK4 update `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
+/// model §4: the RK4 update `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
 #[inline(always)]
 fn rk4_combine<A: Arith, const N: usize>(p: &Params, x: V<N>, k1: V<N>, k2: V<N>, k3: V<N>, k4: V<N>) -> V<N> {
     let s = V::fma::<A>(V::splat(2.0), k2 + k3, k1 + k4);
     V::fma::<A>(V::splat(p.h_sixth), s, x)
 }
 
-/// spec §4: the RK4 increment `h/6 (k1 + 2 k2 + 2 k3 + k4)` alone, for the
+/// model §4: the RK4 increment `h/6 (k1 + 2 k2 + 2 k3 + k4)` alone, for the
 /// slow states θ and ω, which `kahan_add` adds to their state.
 #[inline(always)]
 fn rk4_increment<A: Arith, const N: usize>(p: &Params, k1: V<N>, k2: V<N>, k3: V<N>, k4: V<N>) -> V<N> {
@@ -151,7 +154,7 @@ fn kahan_add<const N: usize>(s: V<N>, c: V<N>, inc: V<N>) -> (V<N>, V<N>) {
     (t, (t - s) - y)
 }
 
-/// Stored energies of a state (spec §6): kinetic `½Jω²`, potential `W`,
+/// Stored energies of a state (model §6): kinetic `½Jω²`, potential `W`,
 /// magnetic `¾(L_d i_d² + L_q i_q²)`. WGSL `struct Stored`.
 #[derive(Clone, Copy)]
 struct Stored<const N: usize> {
@@ -169,7 +172,7 @@ fn stored<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>) -> S
     Stored { kin: ek, pot: wp, mag: em }
 }
 
-/// The law at `t` (spec §7: evaluated at `t mod T`): θ*, ω* and the piece
+/// The law at `t` (model §7: evaluated at `t mod T`): θ*, ω* and the piece
 /// (interval) index per lane; `cur` holds each lane's piece, moved forward
 /// (ticks come in time order) or back to the first piece at a new cycle.
 #[inline(always)]
@@ -203,8 +206,8 @@ fn is_finite<const N: usize>(v: V<N>) -> M<N> {
     v.to_bits().and(EXP).eq(U::splat(EXP)).not()
 }
 
-/// spec §3 step 1, the position loop: `ω_ref` and the tracking error
-/// `|θ*_m − θ_m| / i`, reported mechanism-side (spec §1a).
+/// model §3 step 1, the position loop: `ω_ref` and the tracking error
+/// `|θ*_m − θ_m| / i`, reported mechanism-side (model §1a).
 #[inline(always)]
 fn position_loop<A: Arith, const N: usize>(p: &Params, th_ref: V<N>, om_ref: V<N>, th: V<N>) -> (V<N>, V<N>) {
     let err = th_ref - th;
@@ -212,7 +215,7 @@ fn position_loop<A: Arith, const N: usize>(p: &Params, th_ref: V<N>, om_ref: V<N
     (w_ref, err.abs() * V::splat(p.inv_ratio))
 }
 
-/// spec §3 step 2, the velocity loop with conditional integration: `i_q*`
+/// model §3 step 2, the velocity loop with conditional integration: `i_q*`
 /// and the integrator `I_v`, held while the reference saturates at `i_max`.
 #[inline(always)]
 fn velocity_loop<A: Arith, const N: usize>(p: &Params, w_ref: V<N>, w: V<N>, i_v: V<N>) -> (V<N>, V<N>) {
@@ -232,7 +235,7 @@ struct Volts<const N: usize> {
     i_q_int: V<N>,
 }
 
-/// spec §3 step 3, the current loops with the voltage limit: both voltages
+/// model §3 step 3, the current loops with the voltage limit: both voltages
 /// scaled onto the circle `v_lim` (`1/|v|` by Newton steps) and neither
 /// integrator moving while they are.
 #[inline(always)]
@@ -252,7 +255,7 @@ fn current_loop<A: Arith, const N: usize>(p: &Params, iq_ref: V<N>, x: &S<N>, i_
     }
 }
 
-/// spec §3 step 4 and §4, the plant step: RK4 over one current period in
+/// model §3 step 4 and §4, the plant step: RK4 over one current period in
 /// `n_sub` steps with the voltages held, the tick's integrals restarted, θ and
 /// ω by compensated sums (their carries `c_th`, `c_w`).
 #[inline(always)]
@@ -277,13 +280,13 @@ fn plant_step<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &mut S<
     }
 }
 
-/// spec §4: the energy into the inverter over the tick, `3/2 (v_d ∫i_d + v_q ∫i_q)`.
+/// model §4: the energy into the inverter over the tick, `3/2 (v_d ∫i_d + v_q ∫i_q)`.
 #[inline(always)]
 fn inverter_energy<A: Arith, const N: usize>(vd: V<N>, vq: V<N>, x: &S<N>) -> V<N> {
     V::splat(1.5) * V::fma::<A>(vd, x[QD], vq * x[QQ])
 }
 
-/// spec §5, the DC bus in energy form: the capacitor energy after the tick,
+/// model §5, the DC bus in energy form: the capacitor energy after the tick,
 /// the mains energy it took and the brake energy it burnt.
 #[inline(always)]
 fn bus<const N: usize>(p: &Params, e_cap: V<N>, e_in: V<N>) -> (V<N>, V<N>, V<N>) {
@@ -301,12 +304,17 @@ fn bus<const N: usize>(p: &Params, e_cap: V<N>, e_in: V<N>) -> (V<N>, V<N>, V<N>
 /// `|i|²` passed `(10 i_max)²`. WGSL returns the status code itself.
 #[inline(always)]
 fn diverged<A: Arith, const N: usize>(p: &Params, x: &S<N>, e_cap: V<N>) -> (M<N>, M<N>) {
-    // Branch-free over lanes and values (it vectorises).
-    let finite = x.iter().fold(is_finite(e_cap), |a, v| a.and(is_finite(*v)));
+    // Branch-free over lanes and values (it vectorises). A loop, not a fold:
+    // a closure does not inherit the caller's target features, and `fold`
+    // left out of line kept its intrinsics as calls (3x slower, measured).
+    let mut finite = is_finite(e_cap);
+    for v in x {
+        finite = finite.and(is_finite(*v));
+    }
     (finite, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]).gt(V::splat(p.i_lim2)))
 }
 
-/// `|M_m|` of a state (spec §2).
+/// `|M_m|` of a state (model §2).
 #[inline(always)]
 fn torque<A: Arith, const N: usize>(p: &Params, x: &S<N>) -> V<N> {
     (V::fma::<A>(V::splat(p.k_rel), x[ID], V::splat(p.k_lambda)) * x[IQ]).abs()
@@ -331,26 +339,30 @@ struct Sums<const N: usize> {
     c_t2: V<N>,
 }
 
-/// spec §6-7, the per-tick accumulation: mains, copper, friction and brake
+/// model §6-7, the per-tick accumulation: mains, copper, friction and brake
 /// energy, `Σ(i_d² + i_q²)`, `Σ M_m²` and the peak torque, in lanes `meas`.
 #[inline(always)]
 fn accumulate<A: Arith, const N: usize>(p: &Params, s: &Sums<N>, meas: M<N>, grid: V<N>, br: V<N>, x: &S<N>, tq: V<N>) -> Sums<N> {
-    let add = |v: V<N>, c: V<N>, inc: V<N>| {
-        let (a, b) = kahan_add(v, c, inc);
-        (V::select(v, a, meas), V::select(c, b, meas))
-    };
-    let (e_grid, c_e_grid) = add(s.e_grid, s.c_e_grid, grid);
-    let (copper, c_copper) = add(s.copper, s.c_copper, V::splat(p.k15r) * x[CU]);
-    let (friction, c_friction) = add(s.friction, s.c_friction, x[FR]);
-    let (brake, c_brake) = add(s.brake, s.c_brake, br);
-    let (i2, c_i2) = add(s.i2, s.c_i2, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]));
-    let (t2, c_t2) = add(s.t2, s.c_t2, tq * tq);
+    // A macro, not a closure: a closure does not inherit the caller's target
+    // features, and its intrinsics stayed calls (the kernel ran 3x slower).
+    macro_rules! kahan_add_in {
+        ($v:expr, $c:expr, $inc:expr, $m:expr) => {{
+            let (a, b) = kahan_add($v, $c, $inc);
+            (V::select($v, a, $m), V::select($c, b, $m))
+        }};
+    }
+    let (e_grid, c_e_grid) = kahan_add_in!(s.e_grid, s.c_e_grid, grid, meas);
+    let (copper, c_copper) = kahan_add_in!(s.copper, s.c_copper, V::splat(p.k15r) * x[CU], meas);
+    let (friction, c_friction) = kahan_add_in!(s.friction, s.c_friction, x[FR], meas);
+    let (brake, c_brake) = kahan_add_in!(s.brake, s.c_brake, br, meas);
+    let (i2, c_i2) = kahan_add_in!(s.i2, s.c_i2, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]), meas);
+    let (t2, c_t2) = kahan_add_in!(s.t2, s.c_t2, tq * tq, meas);
     Sums { e_grid, copper, friction, brake, i2, t2, peak: V::select(s.peak, s.peak.max(tq), meas), c_e_grid, c_copper, c_friction, c_brake, c_i2, c_t2 }
 }
 
-/// One machine cycle (warm-up and measured, spec §6) for up to `N`
+/// One machine cycle (warm-up and measured, model §6) for up to `N`
 /// candidates `ids` of one machine `bm` (WGSL `cycle`, one invocation per
-/// lane): each tick is the steps above, in the order of spec §3-7. `Simd`
+/// lane): each tick is the steps above, in the order of model §3-7. `Simd`
 /// proves that this CPU runs `N` lanes.
 #[inline(always)]
 pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
@@ -368,9 +380,9 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
     let advance = V(std::array::from_fn(|l| hd[l].advance));
     let mut cur = PieceCell::at_start(&hd);
 
-    // spec §6: start at rest in static equilibrium at θ*(0).
+    // model §6: start at rest in static equilibrium at θ*(0).
     let (th0, _, _) = law::<A, N>(c, &hd, period, inv_period, advance, V::splat(0.0), &mut cur);
-    // spec §1a: the law is mechanism-side; the controller works on the motor shaft.
+    // model §1a: the law is mechanism-side; the controller works on the motor shaft.
     let ratio = V::splat(p.ratio);
     let th0 = th0 * ratio;
     let [_, _, dw0] = mech::<A, N, 3>(p, tab, th0, &mut Cell::default());
@@ -471,7 +483,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
     let ivl = ivm.finish();
     let st = stored::<A, N>(p, tab, &x);
     for l in 0..live {
-        // spec §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
+        // model §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
         let ms = sums.i2.0[l] * hd[l].inv_2n;
         let rms = if ms > 0.0 { ms * rsqrt::<A, N>(V::splat(ms)).0[0] } else { 0.0 };
         // RMS motor torque, sqrt(mean(M_m²)) = sqrt(2 Σ M² · 1/(2N)).

@@ -30,26 +30,26 @@ shared! {
 pub struct Params {
     /// Nodes of the mechanism table over one turn (a power of two).
     pub tab_n: u32,
-    /// RK4 sub-steps per current period `n_sub` (spec §4).
+    /// RK4 sub-steps per current period `n_sub` (model §4).
     pub n_sub: u32,
-    /// `T_p / T_i`: a position tick every this many current ticks (spec §3).
+    /// `T_p / T_i`: a position tick every this many current ticks (model §3).
     pub pos_every: u32,
-    /// `T_v / T_i`: a velocity tick every this many current ticks (spec §3).
+    /// `T_v / T_i`: a velocity tick every this many current ticks (model §3).
     pub vel_every: u32,
     /// `tab_n / (2π i)` [1/rad]: table nodes per radian of the motor shaft
-    /// (the table spans one mechanism turn, spec §1a).
+    /// (the table spans one mechanism turn, model §1a).
     pub tab_scale: f32,
-    /// Viscous friction on the motor shaft `b/i² + b_g` [N m s/rad] (spec §1, §1a).
+    /// Viscous friction on the motor shaft `b/i² + b_g` [N m s/rad] (model §1, §1a).
     pub fr_b: f32,
-    /// Coulomb friction of the mechanism on the motor shaft `M_c/i` [N m] (spec §1a).
+    /// Coulomb friction of the mechanism on the motor shaft `M_c/i` [N m] (model §1a).
     pub fr_mc: f32,
-    /// `1/(i ω_ε)` [s/rad]: inverse regularisation speed of that term (spec §1a).
+    /// `1/(i ω_ε)` [s/rad]: inverse regularisation speed of that term (model §1a).
     pub fr_inv_weps: f32,
-    /// `3/2·p·λ_m` [N m/A]: torque per q-axis ampere (spec §2).
+    /// `3/2·p·λ_m` [N m/A]: torque per q-axis ampere (model §2).
     pub k_lambda: f32,
-    /// `3/2·p·(L_d − L_q)` [N m/A²]: reluctance torque factor (spec §2).
+    /// `3/2·p·(L_d − L_q)` [N m/A²]: reluctance torque factor (model §2).
     pub k_rel: f32,
-    /// `1/(3/2·p·λ_m)` [A/(N m)], for the static equilibrium (spec §6).
+    /// `1/(3/2·p·λ_m)` [A/(N m)], for the static equilibrium (model §6).
     pub inv_k_lambda: f32,
     /// `1/L_d` [1/H].
     pub inv_ld: f32,
@@ -65,47 +65,47 @@ pub struct Params {
     pub p_lq: f32,
     /// `L_d` [H].
     pub ld: f32,
-    /// `λ_m = √2 K_t/(3p)` [Wb] (spec §2).
+    /// `λ_m = √2 K_t/(3p)` [Wb] (model §2).
     pub lambda: f32,
-    /// `3/2·R_s` [Ω]: copper power per `i_d² + i_q²` (spec §6).
+    /// `3/2·R_s` [Ω]: copper power per `i_d² + i_q²` (model §6).
     pub k15r: f32,
-    /// `3/4·L_d` [H]: magnetic energy per `i_d²` (spec §6).
+    /// `3/4·L_d` [H]: magnetic energy per `i_d²` (model §6).
     pub m_ld: f32,
-    /// `3/4·L_q` [H]: magnetic energy per `i_q²` (spec §6).
+    /// `3/4·L_q` [H]: magnetic energy per `i_q²` (model §6).
     pub m_lq: f32,
-    /// `R_s` [Ω], for `I_q = R_s i_q` at the static equilibrium (spec §6).
+    /// `R_s` [Ω], for `I_q = R_s i_q` at the static equilibrium (model §6).
     pub rs: f32,
-    /// `i_max = M_max/(3/2·p·λ_m)` [A]: the q-current limit (spec §3 step 2).
+    /// `i_max = M_max/(3/2·p·λ_m)` [A]: the q-current limit (model §3 step 2).
     pub i_max: f32,
     /// `(10·i_max)²` [A²]: beyond it a candidate has diverged.
     pub i_lim2: f32,
-    /// `K_P^p` [1/s]: position gain (spec §3 step 1).
+    /// `K_P^p` [1/s]: position gain (model §3 step 1).
     pub kp_pos: f32,
-    /// `K_FF^p` [1]: velocity feed-forward (spec §3 step 1).
+    /// `K_FF^p` [1]: velocity feed-forward (model §3 step 1).
     pub kff_pos: f32,
-    /// `K_P^v` [A s/rad]: velocity gain (spec §3 step 2).
+    /// `K_P^v` [A s/rad]: velocity gain (model §3 step 2).
     pub kp_vel: f32,
     /// `K_I^v·T_v` [A s/rad]: velocity integrator increment per rad/s of error.
     pub ki_vel_tv: f32,
-    /// `K_P^dq` [V/A]: current gain (spec §3 step 3).
+    /// `K_P^dq` [V/A]: current gain (model §3 step 3).
     pub kp_cur: f32,
     /// `K_I^dq·T_i` [V/A]: current integrator increment per ampere of error.
     pub ki_cur_ti: f32,
     /// `T_i` [s]: current period, one tick.
     pub t_i: f32,
-    /// `h = T_i/n_sub` [s]: RK4 step (spec §4).
+    /// `h = T_i/n_sub` [s]: RK4 step (model §4).
     pub h: f32,
     /// `h/2` [s].
     pub h_half: f32,
     /// `h/6` [s].
     pub h_sixth: f32,
-    /// `v_lim = v̄_dc/√3` [V]: the voltage circle (spec §3 step 3).
+    /// `v_lim = v̄_dc/√3` [V]: the voltage circle (model §3 step 3).
     pub v_lim: f32,
     /// `v_lim²` [V²].
     pub v_lim2: f32,
-    /// `e_max = ½C(v_brake² − v̄_dc²)` [J]: where the brake clamps (spec §5).
+    /// `e_max = ½C(v_brake² − v̄_dc²)` [J]: where the brake clamps (model §5).
     pub e_max: f32,
-    /// Warm-up cycles before the measured one (spec §6).
+    /// Warm-up cycles before the measured one (model §6).
     pub warmup: u32,
     /// Candidates of this dispatch (set per GPU chunk).
     pub n_candidates: u32,
@@ -116,11 +116,11 @@ pub struct Params {
     /// First node of this machine's table in the `tab` buffer (0 on the CPU,
     /// where each machine keeps its own table).
     pub tab_base: u32,
-    /// Gear ratio `i` [1] (spec §1a): `θ*_m = i θ*`, `ω*_m = i ω*`.
+    /// Gear ratio `i` [1] (model §1a): `θ*_m = i θ*`, `ω*_m = i ω*`.
     pub ratio: f32,
     /// `1/i` [1]: the tracking error is reported mechanism-side, `|θ*_m − θ_m|/i`.
     pub inv_ratio: f32,
-    /// Gearbox no-load (Coulomb) torque `M_g` [N m] (spec §1a).
+    /// Gearbox no-load (Coulomb) torque `M_g` [N m] (model §1a).
     pub fr_mg: f32,
     /// `1/ω_εg` [s/rad]: inverse regularisation speed of the gearbox's Coulomb term.
     pub fr_inv_wepsg: f32,
@@ -138,7 +138,7 @@ pub struct Header {
     pub first_piece: u32,
     /// Pieces (intervals) of the law over one period.
     pub n_pieces: u32,
-    /// Ticks per cycle `N = round(T/T_i)` (spec §7).
+    /// Ticks per cycle `N = round(T/T_i)` (model §7).
     pub n_ticks: u32,
     /// The candidate's machine: its index in the batch's machines.
     pub machine: u32,
@@ -184,7 +184,7 @@ pub struct Out {
     pub status: u32,
     /// Tick of the divergence (0 when ok).
     pub tick: u32,
-    /// Mains energy `E_grid` of the measured cycle [J] (spec §6).
+    /// Mains energy `E_grid` of the measured cycle [J] (model §6).
     pub energy: f32,
     /// Peak `|M_m|` [N m].
     pub peak_torque: f32,

@@ -8,7 +8,7 @@ use crate::law::{Motion, MotionLaw, Shape};
 use crate::machine::{Machine, MechTable};
 
 /// Nodes of the mechanism table over one turn: doubling it changes the
-/// reference-case energy by ~1e-7 relative (tested), well inside the spec's 1e-5.
+/// reference-case energy by ~1e-7 relative (tested), well inside the 1e-5 of `docs/model.md` §1.
 pub const TABLE_NODES: usize = 4096;
 
 
@@ -33,7 +33,7 @@ impl BatchMachine {
     /// `nodes` is rounded up to a power of two.
     pub fn with_table(m: &Machine, nodes: usize) -> BatchMachine {
         let nodes = nodes.next_power_of_two();
-        // One mechanism turn (spec §1a), in motor-shaft units: J_rotor + J_g +
+        // One mechanism turn (model §1a), in motor-shaft units: J_rotor + J_g +
         // J_L/i², J_L'/i³, W_L'/i; exactly the mechanism's for direct drive.
         let mech: MechTable = m.mechanism.tabulate(nodes);
         let i = m.ratio();
