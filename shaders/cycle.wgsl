@@ -39,6 +39,7 @@ struct Params {
 struct Header {
     first_piece: u32, n_pieces: u32, n_ticks: u32, machine: u32,
     period: f32, inv_period: f32, advance: f32, inv_2n: f32,
+    tau: f32, trace: u32,
 }
 
 struct Piece {
@@ -51,7 +52,7 @@ struct Out {
     status: u32, tick: u32, energy: f32, peak_torque: f32,
     max_track: f32, rms_current: f32, copper: f32, friction: f32,
     brake: f32, kinetic: f32, potential: f32, magnetic: f32,
-    capacitor: f32, rms_torque: f32, pad1: f32, pad2: f32,
+    capacitor: f32, rms_torque: f32, inverter: f32, pad2: f32,
 }
 
 // One Params per machine of the batch; each invocation copies its candidate's
@@ -64,6 +65,7 @@ var<private> P: Params;
 @group(0) @binding(4) var<storage, read_write> outs: array<Out>;
 @group(0) @binding(5) var<storage, read_write> ivs: array<vec2<f32>>;
 @group(0) @binding(6) var<storage, read_write> states: array<Loop>;
+@group(0) @binding(7) var<storage, read_write> eins: array<f32>;
 
 // Everything the tick loop carries from one tick to the next.
 struct Loop {
@@ -76,12 +78,13 @@ struct Loop {
     c_e_grid: f32, c_copper: f32, c_friction: f32, c_brake: f32,
     c_i2: f32, c_t2: f32,
     k_next: u32, cur: u32, status: u32, tick_out: u32,
-    pad3: u32, pad4: u32, pad5: u32, pad6: u32,
+    inverter: f32, c_inverter: f32, pad5: u32, pad6: u32,
 }
 
 const STATUS_OK: u32 = 0u;
 const STATUS_NONFINITE: u32 = 1u;
 const STATUS_OVERCURRENT: u32 = 2u;
+const NO_TRACE: u32 = 0xFFFFFFFFu;
 
 // Newton steps written out: no loops, which llvmpipe's limiter would count.
 fn rsqrt_step(x: f32, y: f32) -> f32 {
@@ -341,20 +344,22 @@ fn torque(x: S) -> f32 {
 // The sums and maxima of the measured cycle with the carries of their
 // compensated sums.
 struct Sums {
-    e_grid: f32, copper: f32, friction: f32, brake: f32, i2: f32, t2: f32, peak: f32,
-    c_e_grid: f32, c_copper: f32, c_friction: f32, c_brake: f32, c_i2: f32, c_t2: f32,
+    e_grid: f32, copper: f32, friction: f32, brake: f32, i2: f32, t2: f32, inverter: f32, peak: f32,
+    c_e_grid: f32, c_copper: f32, c_friction: f32, c_brake: f32, c_i2: f32, c_t2: f32, c_inverter: f32,
 }
 
 // model §6-7, the per-tick accumulation: mains, copper, friction and brake
-// energy, Σ(i_d² + i_q²), Σ M_m² and the peak torque (measured ticks only).
-fn accumulate(s: Sums, grid: f32, br: f32, x: S, tq: f32) -> Sums {
+// energy, Σ(i_d² + i_q²), Σ M_m², the inverter energy and the peak torque
+// (measured ticks only).
+fn accumulate(s: Sums, grid: f32, br: f32, e_in: f32, x: S, tq: f32) -> Sums {
     let eg = kahan_add(s.e_grid, s.c_e_grid, grid);
     let cp = kahan_add(s.copper, s.c_copper, P.k15r * x.cu);
     let fr = kahan_add(s.friction, s.c_friction, x.fr);
     let bk = kahan_add(s.brake, s.c_brake, br);
     let ii = kahan_add(s.i2, s.c_i2, fma(x.id, x.id, x.iq * x.iq));
     let tt = kahan_add(s.t2, s.c_t2, tq * tq);
-    return Sums(eg.x, cp.x, fr.x, bk.x, ii.x, tt.x, max(s.peak, tq), eg.y, cp.y, fr.y, bk.y, ii.y, tt.y);
+    let iv = kahan_add(s.inverter, s.c_inverter, e_in);
+    return Sums(eg.x, cp.x, fr.x, bk.x, ii.x, tt.x, iv.x, max(s.peak, tq), eg.y, cp.y, fr.y, bk.y, ii.y, tt.y, iv.y);
 }
 
 // One machine cycle (warm-up and measured, model §6) of candidate ci, one
@@ -378,14 +383,14 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
         for (var q = 0u; q < mi; q++) {
             ivs[ivb + q] = vec2<f32>(0.0, 0.0);
         }
-        let l0 = law(hd, 0.0, hd.first_piece);
+        let l0 = law(hd, 0.0 - hd.tau, hd.first_piece);
         // model §1a: the law is mechanism-side; the controller works on the motor shaft.
         let th0 = l0.th * P.ratio;
         let dw0 = mech(th0).z;
         let iq0 = dw0 * P.inv_k_lambda;
         L = Loop(th0, 0.0, 0.0, iq0, iq0, 0.0, P.rs * iq0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                  0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                 0u, l0.cur, STATUS_OK, 0u, 0u, 0u, 0u, 0u);
+                 0u, l0.cur, STATUS_OK, 0u, 0.0, 0.0, 0u, 0u);
     } else if (L.k_next >= total || L.status != STATUS_OK) {
         return;
     }
@@ -399,8 +404,8 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     // The carries of θ's and ω's compensated sums.
     var c_th = L.c_th;
     var c_w = L.c_w;
-    var sums = Sums(L.e_grid, L.copper, L.friction, L.brake, L.i2, L.t2, L.peak,
-                    L.c_e_grid, L.c_copper, L.c_friction, L.c_brake, L.c_i2, L.c_t2);
+    var sums = Sums(L.e_grid, L.copper, L.friction, L.brake, L.i2, L.t2, L.inverter, L.peak,
+                    L.c_e_grid, L.c_copper, L.c_friction, L.c_brake, L.c_i2, L.c_t2, L.c_inverter);
     var track = L.track;
     var start = Stored(L.start_kin, L.start_pot, L.start_mag);
     var start_cap = L.start_cap;
@@ -413,7 +418,7 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     for (; k < k_end; k++) {
         let meas = k >= first_measured;
         let t = f32(k) * P.t_i;
-        let lw = law(hd, t, cur);
+        let lw = law(hd, t - hd.tau, cur);
         cur = lw.cur;
         let idx = lw.idx;
         let th_ref = lw.th * P.ratio;
@@ -454,9 +459,12 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
             break;
         }
         e_cap = b.x;
+        if (hd.trace != NO_TRACE) {
+            eins[hd.trace + k] = e_in;
+        }
         let tq = torque(x);
         if (meas) {
-            sums = accumulate(sums, b.y, b.z, x, tq);
+            sums = accumulate(sums, b.y, b.z, e_in, x, tq);
             var s = ivs[ivb + idx];
             s.x = select(s.x, tq, tq > s.x);
             ivs[ivb + idx] = s;
@@ -467,7 +475,7 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
         states[ci] = Loop(x.th, x.w, x.id, x.iq, i_v, i_d_int, i_q_int, w_ref, iq_ref, e_cap, sums.e_grid, sums.copper,
                           sums.friction, sums.brake, sums.peak, track, sums.i2, start.kin, start.pot, start.mag, start_cap,
                           sums.t2, c_th, c_w, sums.c_e_grid, sums.c_copper, sums.c_friction, sums.c_brake, sums.c_i2,
-                          sums.c_t2, k, cur, status, tick_out, 0u, 0u, 0u, 0u);
+                          sums.c_t2, k, cur, status, tick_out, sums.inverter, sums.c_inverter, 0u, 0u);
         return;
     }
     // Finished (or diverged): mark done for later dispatches, write the result.
@@ -485,5 +493,5 @@ fn cycle(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
         return;
     }
     outs[ci] = Out(status, tick_out, sums.e_grid, sums.peak, track, rms, sums.copper, sums.friction, sums.brake,
-                   st.kin - start.kin, st.pot - start.pot, st.mag - start.mag, e_cap - start_cap, rmst, 0.0, 0.0);
+                   st.kin - start.kin, st.pot - start.pot, st.mag - start.mag, e_cap - start_cap, rmst, sums.inverter, 0.0);
 }

@@ -29,19 +29,24 @@ fn wgsl_layout(module: &naga::Module, layouter: &naga::proc::Layouter, name: &st
 }
 
 /// Every field of every struct the host shares with the shader (`Params`,
-/// `Header`, `Piece`, `Out`, `Loop`) has the same name, offset and size on
-/// both sides, the WGSL side as naga lays it out; the structs' sizes agree.
+/// `Header`, `Piece`, `Out`, `Loop`, `BusHeader`, `BusOut`, `BusLoop`) has the
+/// same name, offset and size on both sides, the WGSL side as naga lays it
+/// out; the structs' sizes agree.
 #[test]
 fn shared_struct_layouts_match_the_shader() {
-    let module = naga::front::wgsl::parse_str(include_str!("../shaders/cycle.wgsl")).expect("the shader parses");
+    let module = naga::front::wgsl::parse_str(concat!(include_str!("../shaders/cycle.wgsl"), include_str!("../shaders/bus.wgsl"))).expect("the shader parses");
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).expect("layout");
-    let rust: [(&str, &[(&str, usize, usize)], usize); 5] = [
+    use ecocam::sim::batch::layout::{BusHeader, BusLoop, BusOut};
+    let rust: [(&str, &[(&str, usize, usize)], usize); 8] = [
         ("Params", Params::FIELDS, size_of::<Params>()),
         ("Header", Header::FIELDS, size_of::<Header>()),
         ("Piece", Piece::FIELDS, size_of::<Piece>()),
         ("Out", Out::FIELDS, size_of::<Out>()),
         ("Loop", Loop::FIELDS, size_of::<Loop>()),
+        ("BusHeader", BusHeader::FIELDS, size_of::<BusHeader>()),
+        ("BusOut", BusOut::FIELDS, size_of::<BusOut>()),
+        ("BusLoop", BusLoop::FIELDS, size_of::<BusLoop>()),
     ];
     for (name, fields, size) in rust {
         let (wgsl, wsize) = wgsl_layout(&module, &layouter, name);
@@ -107,6 +112,18 @@ fn cpu_kernel_mirrors_the_shader_function_for_function() {
     let (wc, rc) = (step_calls(cycle_body(wgsl_src)), step_calls(cycle_body(rust_src)));
     assert_eq!(wc, STEPS, "the shader's tick calls each step once, in order");
     assert_eq!(rc, wc, "the CPU kernel's tick calls the steps as the shader's does");
+    // The shared bus of several axes: one function, calling the same steps.
+    let (wb, rb) = (include_str!("../shaders/bus.wgsl"), include_str!("../src/sim/batch/bus.rs"));
+    assert_eq!(fn_names(wb), fn_names(rb), "src/sim/batch/bus.rs and shaders/bus.wgsl");
+    assert_eq!(fn_names(wb), ["bus_cycle"]);
+    let calls = |src: &str| -> Vec<String> { ["bus(", "kahan_add("].iter().flat_map(|c| std::iter::repeat_n(c.to_string(), cycle_body_of(src, "bus_cycle").matches(c).count())).collect() };
+    assert_eq!(calls(wb), calls(rb), "both buses call the kernel's bus and compensated sums alike");
+    assert_eq!(calls(wb).len(), 3, "one bus step, two compensated sums a tick");
+}
+
+/// The body of `fn name` in a source.
+fn cycle_body_of<'a>(src: &'a str, name: &str) -> &'a str {
+    &src[src.find(&format!("fn {name}")).expect("fn")..]
 }
 
 #[test]

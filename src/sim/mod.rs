@@ -9,7 +9,7 @@ pub mod reference;
 mod spirv;
 
 pub use backend::{Backend, Evaluator, Execution};
-pub use reference::simulate;
+pub use reference::{simulate, simulate_phased};
 
 use crate::error::{Error, Result};
 use crate::law::MotionLaw;
@@ -192,6 +192,10 @@ pub struct SimResult {
     pub ledger: Ledger,
     /// `E_grid − Σ ledger` [J]: closes to rounding for a correct run.
     pub ledger_residual_j: f64,
+    /// Energy into the inverter over the measured cycle `Σ E_in` [J]
+    /// (model §4): copper + friction + Δkinetic + Δpotential + Δmagnetic.
+    #[serde(skip)]
+    pub inverter_energy_j: f64,
     /// Current ticks per cycle `N`.
     pub ticks_per_cycle: usize,
     /// Period of the law `T` [s].

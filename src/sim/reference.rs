@@ -4,7 +4,7 @@
 use super::*;
 use crate::error::{Error, Result};
 use crate::law::MotionLaw;
-use crate::machine::Machine;
+use crate::machine::{Bus, Machine};
 
 /// Plant state: θ, ω, i_d, i_q, then the per-tick integrals ∫i_d, ∫i_q,
 /// copper energy and friction energy (reset every tick).
@@ -72,173 +72,322 @@ pub fn ticks_per_cycle(m: &Machine, law: &MotionLaw) -> usize {
 
 /// Simulate warm-up cycles and one measured cycle of `law` on `m`.
 pub fn simulate(m: &Machine, law: &MotionLaw, opt: &SimOptions) -> Result<SimResult> {
-    check_resolution(m, law)?;
-    let mo = &m.motor;
-    let d = &m.drive;
-    let plant = Plant { m, p: mo.p(), lambda: mo.lambda() };
-    let n = ticks_per_cycle(m, law);
-    let total = (m.warmup_cycles as usize + 1) * n;
-    let first = total - n;
-    let i_max = mo.i_max();
-    let v_lim = m.bus.v_lim();
-    let e_max = m.bus.e_max();
-    let (t_i, t_v) = (d.t_i, d.t_v());
+    simulate_phased(m, law, 0.0, opt)
+}
 
-    // model §1a: the law is mechanism-side; the controller works on the motor shaft.
-    let ratio = m.ratio();
-    // model §6: start at rest in static equilibrium at θ*(0).
-    let th0 = ratio * law.eval_periodic(0.0).pos;
-    let iq0 = m.shaft(th0).dw / mo.torque_per_iq();
-    let mut x: State = [th0, 0.0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0];
-    let (mut i_v, mut i_d_int, mut i_q_int) = (iq0, 0.0, mo.rs * iq0);
-    let (mut w_ref, mut iq_ref) = (0.0, iq0);
-    let mut e_cap = 0.0f64;
+/// The same with the law running `tau` seconds late (model §8: `θ*(t) =
+/// L(t − τ)`); `tau = 0` is `simulate`, to the bit.
+pub fn simulate_phased(m: &Machine, law: &MotionLaw, tau: f64, opt: &SimOptions) -> Result<SimResult> {
+    let mut axis = AxisRun::new(m, law, tau, opt.trace)?;
+    let mut bus = BusRun::new(&m.bus, axis.first, m.drive.t_i);
+    for k in 0..axis.total {
+        let e_in = axis.tick(k)?;
+        let (grid, _) = bus.tick(k, e_in);
+        axis.record(k, e_in, grid, &bus);
+    }
+    let r = axis.finish(&bus);
+    r.check_ledger()?;
+    Ok(r)
+}
 
-    let intervals = law.intervals();
-    let mut imax: Vec<IntervalMax> = intervals
-        .iter()
-        .map(|iv| IntervalMax {
-            segment: iv.segment,
-            index: iv.index,
-            t_start_s: iv.t_start,
-            t_end_s: iv.t_end,
-            peak_torque_nm: 0.0,
-            max_tracking_error_rad: 0.0,
-            tracking_samples: 0,
+/// One axis run alone, tick by tick (model §1-4, §6-7): its controller and
+/// plant, its measured sums; the bus is the caller's (`BusRun`), so one axis
+/// on its own bus (`simulate`) and several on one (`sim::multi`) run the same
+/// arithmetic.
+pub(crate) struct AxisRun<'a> {
+    m: &'a Machine,
+    law: &'a MotionLaw,
+    plant: Plant<'a>,
+    tau: f64,
+    /// Ticks per cycle.
+    pub(crate) n: usize,
+    /// Ticks in all, warm-up included.
+    pub(crate) total: usize,
+    /// The first measured tick.
+    pub(crate) first: usize,
+    i_max: f64,
+    v_lim: f64,
+    t_v: f64,
+    ratio: f64,
+    x: State,
+    i_v: f64,
+    i_d_int: f64,
+    i_q_int: f64,
+    w_ref: f64,
+    iq_ref: f64,
+    imax: Vec<IntervalMax>,
+    led: Ledger,
+    peak: f64,
+    track: f64,
+    i2: f64,
+    t2: f64,
+    inverter: f64,
+    start: (f64, f64, f64),
+    trace: Option<Vec<TraceRow>>,
+    /// This tick's law sample and interval, for `record`.
+    at: (f64, f64, f64, usize, f64, f64, f64),
+}
+
+impl<'a> AxisRun<'a> {
+    /// At rest in static equilibrium at `θ*(0)` of the law delayed by `tau` (model §6, §8).
+    pub(crate) fn new(m: &'a Machine, law: &'a MotionLaw, tau: f64, trace: bool) -> Result<AxisRun<'a>> {
+        check_resolution(m, law)?;
+        let mo = &m.motor;
+        let plant = Plant { m, p: mo.p(), lambda: mo.lambda() };
+        let n = ticks_per_cycle(m, law);
+        let total = (m.warmup_cycles as usize + 1) * n;
+        // model §1a: the law is mechanism-side; the controller works on the motor shaft.
+        let ratio = m.ratio();
+        let th0 = ratio * law.eval_periodic(0.0 - tau).pos;
+        let iq0 = m.shaft(th0).dw / mo.torque_per_iq();
+        let imax = law
+            .intervals()
+            .iter()
+            .map(|iv| IntervalMax { segment: iv.segment, index: iv.index, t_start_s: iv.t_start, t_end_s: iv.t_end, peak_torque_nm: 0.0, max_tracking_error_rad: 0.0, tracking_samples: 0 })
+            .collect();
+        Ok(AxisRun {
+            m,
+            law,
+            plant,
+            tau,
+            n,
+            total,
+            first: total - n,
+            i_max: mo.i_max(),
+            v_lim: m.bus.v_lim(),
+            t_v: m.drive.t_v(),
+            ratio,
+            x: [th0, 0.0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0],
+            i_v: iq0,
+            i_d_int: 0.0,
+            i_q_int: mo.rs * iq0,
+            w_ref: 0.0,
+            iq_ref: iq0,
+            imax,
+            led: Ledger::default(),
+            peak: 0.0,
+            track: 0.0,
+            i2: 0.0,
+            t2: 0.0,
+            inverter: 0.0,
+            start: (0.0, 0.0, 0.0),
+            trace: trace.then(|| Vec::with_capacity(n)),
+            at: (0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0),
         })
-        .collect();
-    let mut led = Ledger::default();
-    let (mut e_grid, mut peak, mut track, mut i2, mut t2) = (0.0, 0.0f64, 0.0f64, 0.0, 0.0);
-    let mut start = (0.0, 0.0, 0.0, 0.0);
-    let mut trace = opt.trace.then(|| Vec::with_capacity(n));
+    }
 
-    for k in 0..total {
+    /// Tick `k`: the loops of model §3 and the plant of §4; returns the energy
+    /// into the inverter `E_in`, or the divergence.
+    pub(crate) fn tick(&mut self, k: usize) -> Result<f64> {
+        let (law, d) = (self.law, &self.m.drive);
+        let t_i = d.t_i;
         let t = k as f64 * t_i;
-        // model §7: the law at t mod T.
-        let (cyc, tm) = law.wrap(t);
+        // model §7-8: the law at (t − τ) mod T.
+        let (cyc, tm) = law.wrap(t - self.tau);
         let kin = law.eval(tm);
         let th_ref_l = kin.pos + cyc * law.advance;
-        let th_ref = ratio * th_ref_l;
-        let measured = k >= first;
-        if k == first {
-            let (ek, ep, em) = plant.stored(&x);
-            start = (ek, ep, em, e_cap);
+        let th_ref = self.ratio * th_ref_l;
+        let measured = k >= self.first;
+        let x = &mut self.x;
+        if k == self.first {
+            self.start = self.plant.stored(x);
         }
         let iv = if measured { law.interval_of(tm) } else { 0 };
         // model §3 step 1: position loop
         if k % d.pos_every as usize == 0 {
             let err = th_ref - x[0];
-            w_ref = d.kp_pos * err + d.kff_pos * (ratio * kin.vel);
+            self.w_ref = d.kp_pos * err + d.kff_pos * (self.ratio * kin.vel);
             if measured {
                 // model §1a: reported mechanism-side, |θ*_m − θ_m| / i.
-                let ae = err.abs() / ratio;
-                track = track.max(ae);
-                let s = &mut imax[iv];
+                let ae = err.abs() / self.ratio;
+                self.track = self.track.max(ae);
+                let s = &mut self.imax[iv];
                 s.max_tracking_error_rad = s.max_tracking_error_rad.max(ae);
                 s.tracking_samples += 1;
             }
         }
         // model §3 step 2: velocity loop, conditional integration
         if k % d.vel_every as usize == 0 {
-            let e = w_ref - x[1];
-            let u = d.kp_vel * e + i_v;
-            if u.abs() > i_max {
-                iq_ref = i_max.copysign(u);
+            let e = self.w_ref - x[1];
+            let u = d.kp_vel * e + self.i_v;
+            if u.abs() > self.i_max {
+                self.iq_ref = self.i_max.copysign(u);
             } else {
-                iq_ref = u;
-                i_v += d.ki_vel * e * t_v;
+                self.iq_ref = u;
+                self.i_v += d.ki_vel * e * self.t_v;
             }
         }
         // model §3 step 3: current loops and the voltage circle
-        let (ed, eq) = (0.0 - x[2], iq_ref - x[3]);
-        let (mut vd, mut vq) = (d.kp_cur * ed + i_d_int, d.kp_cur * eq + i_q_int);
+        let (ed, eq) = (0.0 - x[2], self.iq_ref - x[3]);
+        let (mut vd, mut vq) = (d.kp_cur * ed + self.i_d_int, d.kp_cur * eq + self.i_q_int);
         let vn = (vd * vd + vq * vq).sqrt();
-        if vn > v_lim {
-            vd *= v_lim / vn;
-            vq *= v_lim / vn;
+        if vn > self.v_lim {
+            vd *= self.v_lim / vn;
+            vq *= self.v_lim / vn;
         } else {
-            i_d_int += d.ki_cur * ed * t_i;
-            i_q_int += d.ki_cur * eq * t_i;
+            self.i_d_int += d.ki_cur * ed * t_i;
+            self.i_q_int += d.ki_cur * eq * t_i;
         }
         // model §3 step 4 and §4: the plant over one current period, voltages held
         x[4..8].fill(0.0);
-        plant.step(&mut x, vd, vq);
+        self.plant.step(x, vd, vq);
+        self.at = (tm, th_ref_l - cyc * law.advance, kin.vel, iv, vd, vq, cyc);
         // model §4: energy into the inverter over the tick
         let e_in = 1.5 * (vd * x[4] + vq * x[5]);
-        // model §5: DC bus in energy form
+        check(x, k, t + t_i, law, self.i_max)?;
+        Ok(e_in)
+    }
+
+    /// The measured sums of tick `k` (model §6-7), after its bus step:
+    /// `e_in` the tick's inverter energy, `grid` the mains energy the bus took.
+    pub(crate) fn record(&mut self, k: usize, e_in: f64, grid: f64, bus: &BusRun) {
+        if k < self.first {
+            return;
+        }
+        let x = &self.x;
+        let mo = &self.m.motor;
+        self.led.copper_j += x[6];
+        self.led.friction_j += x[7];
+        self.inverter += e_in;
+        let torque = mo.torque(x[2], x[3]);
+        self.peak = self.peak.max(torque.abs());
+        let (_, th_ref, w_ref, iv, vd, vq, cyc) = self.at;
+        let s = &mut self.imax[iv];
+        s.peak_torque_nm = s.peak_torque_nm.max(torque.abs());
+        self.i2 += x[2] * x[2] + x[3] * x[3];
+        self.t2 += torque * torque;
+        if let Some(tr) = self.trace.as_mut() {
+            let t_i = self.m.drive.t_i;
+            // The master's time in its cycle: the same for every axis of a machine.
+            let (_, t_master) = self.law.wrap(k as f64 * t_i);
+            tr.push(TraceRow {
+                t_s: t_master,
+                master_deg: self.law.master_deg(t_master),
+                theta_ref_rad: th_ref,
+                omega_ref_rad_s: w_ref,
+                theta_rad: x[0] / self.ratio - cyc * self.law.advance,
+                omega_rad_s: x[1] / self.ratio,
+                id_a: x[2],
+                iq_a: x[3],
+                vd_v: vd,
+                vq_v: vq,
+                torque_nm: torque,
+                p_inverter_w: e_in / t_i,
+                p_mains_w: grid / t_i,
+                v_bus_v: bus.voltage(),
+            });
+        }
+    }
+
+    /// The measured cycle's result; the capacitor and brake entries from the
+    /// bus this axis ran on (the caller's, for an axis on a shared bus: its
+    /// own are 0 there).
+    pub(crate) fn finish(self, bus: &BusRun) -> SimResult {
+        let (ek, ep, em) = self.plant.stored(&self.x);
+        let mut led = self.led;
+        led.kinetic_j = ek - self.start.0;
+        led.potential_j = ep - self.start.1;
+        led.magnetic_j = em - self.start.2;
+        led.brake_j = bus.brake;
+        led.capacitor_j = bus.e_cap - bus.start_cap;
+        let n = self.n;
+        SimResult {
+            energy_j: bus.e_grid,
+            peak_torque_nm: self.peak,
+            max_tracking_error_rad: self.track,
+            rms_current_a: (self.i2 / n as f64 / 2.0).sqrt(),
+            rms_torque_nm: (self.t2 / n as f64).sqrt(),
+            ledger_residual_j: bus.e_grid - led.total(),
+            inverter_energy_j: self.inverter,
+            ledger: led,
+            ticks_per_cycle: n,
+            period_s: self.law.period,
+            intervals: self.imax,
+            trace: self.trace,
+        }
+    }
+}
+
+/// The DC bus of model §5, tick by tick, with its sums over the measured
+/// cycle: mains and brake energy, the capacitor at the cycle's start, the
+/// peak mains energy of a tick and the capacitor's range.
+#[derive(Clone, Debug)]
+pub(crate) struct BusRun {
+    bus: Bus,
+    e_max: f64,
+    first: usize,
+    /// Capacitor energy above the rectifier level `e` [J].
+    pub(crate) e_cap: f64,
+    /// `e` at the start of the measured cycle.
+    pub(crate) start_cap: f64,
+    /// Mains energy of the measured cycle.
+    pub(crate) e_grid: f64,
+    /// Brake energy of the measured cycle.
+    pub(crate) brake: f64,
+    /// Most mains energy one measured tick took.
+    pub(crate) peak_grid: f64,
+    /// Least and most `e` over the measured cycle (after each tick).
+    pub(crate) e_range: (f64, f64),
+}
+
+impl BusRun {
+    /// An empty capacitor (`e = 0`), measuring from tick `first`.
+    pub(crate) fn new(bus: &Bus, first: usize, _t_i: f64) -> BusRun {
+        BusRun { bus: bus.clone(), e_max: bus.e_max(), first, e_cap: 0.0, start_cap: 0.0, e_grid: 0.0, brake: 0.0, peak_grid: 0.0, e_range: (f64::INFINITY, f64::NEG_INFINITY) }
+    }
+
+    /// Tick `k` with `e_in` into the inverters: the mains energy it takes and
+    /// the brake energy it burns (model §5).
+    pub(crate) fn tick(&mut self, k: usize, e_in: f64) -> (f64, f64) {
+        if k == self.first {
+            self.start_cap = self.e_cap;
+        }
         let mut grid = 0.0;
         if e_in > 0.0 {
-            let take = e_cap.min(e_in);
-            e_cap -= take;
+            let take = self.e_cap.min(e_in);
+            self.e_cap -= take;
             grid = e_in - take;
         } else {
-            e_cap -= e_in;
+            self.e_cap -= e_in;
         }
         let mut brake = 0.0;
-        if e_cap > e_max {
-            brake = e_cap - e_max;
-            e_cap = e_max;
+        if self.e_cap > self.e_max {
+            brake = self.e_cap - self.e_max;
+            self.e_cap = self.e_max;
         }
-        check(&x, k, t + t_i, law, i_max)?;
-        // model §6-7: sums and maxima over the measured cycle
-        if measured {
-            e_grid += grid;
-            led.copper_j += x[6];
-            led.friction_j += x[7];
-            led.brake_j += brake;
-            let torque = mo.torque(x[2], x[3]);
-            peak = peak.max(torque.abs());
-            let s = &mut imax[iv];
-            s.peak_torque_nm = s.peak_torque_nm.max(torque.abs());
-            i2 += x[2] * x[2] + x[3] * x[3];
-            t2 += torque * torque;
-            if let Some(tr) = trace.as_mut() {
-                tr.push(TraceRow {
-                    t_s: tm,
-                    master_deg: law.master_deg(tm),
-                    theta_ref_rad: th_ref_l - cyc * law.advance,
-                    omega_ref_rad_s: kin.vel,
-                    theta_rad: x[0] / ratio - cyc * law.advance,
-                    omega_rad_s: x[1] / ratio,
-                    id_a: x[2],
-                    iq_a: x[3],
-                    vd_v: vd,
-                    vq_v: vq,
-                    torque_nm: torque,
-                    p_inverter_w: e_in / t_i,
-                    p_mains_w: grid / t_i,
-                    v_bus_v: m.bus.voltage(e_cap),
-                });
-            }
+        if k >= self.first {
+            self.e_grid += grid;
+            self.brake += brake;
+            self.peak_grid = self.peak_grid.max(grid);
+            self.e_range = (self.e_range.0.min(self.e_cap), self.e_range.1.max(self.e_cap));
         }
+        (grid, brake)
     }
-    let (ek, ep, em) = plant.stored(&x);
-    led.kinetic_j = ek - start.0;
-    led.potential_j = ep - start.1;
-    led.magnetic_j = em - start.2;
-    led.capacitor_j = e_cap - start.3;
-    // model §6: the ledger must close; a run whose does not is not a result.
-    let residual = e_grid - led.total();
-    let scale = led.magnitude(e_grid);
-    if !(residual.abs() <= LEDGER_REL_TOL * scale + 1e-9) {
-        return Err(Error::Diverged(format!(
-            "the energy ledger does not close: mains {e_grid:.6e} J − (copper {:.6e} + friction {:.6e} + brake {:.6e} + Δkinetic {:.6e} + Δpotential {:.6e} + Δmagnetic {:.6e} + Δcapacitor {:.6e}) = residual {residual:.3e} J, beyond {LEDGER_REL_TOL:e} of the terms: the integration is not resolving this machine (step too coarse for its dynamics)",
-            led.copper_j, led.friction_j, led.brake_j, led.kinetic_j, led.potential_j, led.magnetic_j, led.capacitor_j
-        )));
+
+    /// The bus voltage now [V].
+    pub(crate) fn voltage(&self) -> f64 {
+        self.bus.voltage(self.e_cap)
     }
-    Ok(SimResult {
-        energy_j: e_grid,
-        peak_torque_nm: peak,
-        max_tracking_error_rad: track,
-        rms_current_a: (i2 / n as f64 / 2.0).sqrt(),
-        rms_torque_nm: (t2 / n as f64).sqrt(),
-        ledger_residual_j: e_grid - led.total(),
-        ledger: led,
-        ticks_per_cycle: n,
-        period_s: law.period,
-        intervals: imax,
-        trace,
-    })
+
+    /// The bus voltage of a capacitor energy `e` [V].
+    pub(crate) fn voltage_of(&self, e: f64) -> f64 {
+        self.bus.voltage(e)
+    }
+}
+
+impl SimResult {
+    /// model §6: the ledger must close; a run whose does not is not a result.
+    pub(crate) fn check_ledger(&self) -> Result<()> {
+        let (led, e_grid, residual) = (&self.ledger, self.energy_j, self.ledger_residual_j);
+        let scale = led.magnitude(e_grid);
+        if !(residual.abs() <= LEDGER_REL_TOL * scale + 1e-9) {
+            return Err(Error::Diverged(format!(
+                "the energy ledger does not close: mains {e_grid:.6e} J − (copper {:.6e} + friction {:.6e} + brake {:.6e} + Δkinetic {:.6e} + Δpotential {:.6e} + Δmagnetic {:.6e} + Δcapacitor {:.6e}) = residual {residual:.3e} J, beyond {LEDGER_REL_TOL:e} of the terms: the integration is not resolving this machine (step too coarse for its dynamics)",
+                led.copper_j, led.friction_j, led.brake_j, led.kinetic_j, led.potential_j, led.magnetic_j, led.capacitor_j
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// Stop a run whose state left the physical range, saying when and what.

@@ -5,7 +5,7 @@
 //! values the per-lane loads would give, so no bit changes (`docs/kernel.md`
 //! lists these differences).
 
-use super::layout::{Header, Params};
+use super::layout::{Header, Out, Params};
 use super::lanes::{M, U, V};
 use super::prepare::Candidates;
 
@@ -163,5 +163,24 @@ impl<const N: usize> IntervalMaxima<N> {
             self.merge(l);
         }
         self.record
+    }
+}
+
+/// A chunk's output buffers, per lane: its `Out`, `mi` interval records, and
+/// `stride` inverter-energy slots (`stride` = 0 when no lane keeps a trace).
+/// WGSL writes the same into its storage buffers at the candidate's place.
+pub(super) struct Sink<'a> {
+    pub(super) o: &'a mut [Out],
+    pub(super) iv: &'a mut [[f32; 2]],
+    pub(super) mi: usize,
+    pub(super) eins: &'a mut [f32],
+    pub(super) stride: usize,
+}
+
+impl Sink<'_> {
+    /// Lanes `from..to` of this chunk as a chunk of their own.
+    pub(super) fn lanes(&mut self, from: usize, to: usize) -> Sink<'_> {
+        let (mi, st) = (self.mi, self.stride);
+        Sink { o: &mut self.o[from..to], iv: &mut self.iv[from * mi..to * mi], mi, eins: &mut self.eins[from * st..to * st], stride: st }
     }
 }

@@ -1,7 +1,7 @@
 //! Decoding what the kernels wrote: `BatchOut` per candidate back to SI f64
 //! `SimResult`s (or a divergence error), and bit-for-bit comparison of two runs.
 
-use super::layout::{Out, STATUS_NONFINITE, STATUS_OK};
+use super::layout::{BusOut, Out, STATUS_NONFINITE, STATUS_OK};
 use super::prepare::Candidates;
 use crate::error::{Error, Result};
 use crate::sim::{IntervalMax, Ledger, SimResult, F32_LEDGER_REL_TOL};
@@ -17,6 +17,11 @@ pub struct BatchOut {
     pub intervals: Vec<[f32; 2]>,
     /// Interval slots per candidate.
     pub max_intervals: usize,
+    /// The traced candidates' inverter energy of every tick, at each one's
+    /// `Header::trace` (empty when none is traced).
+    pub eins: Vec<f32>,
+    /// One shared bus per machine candidate of several axes (`Candidates::buses`).
+    pub buses: Vec<BusOut>,
 }
 
 impl BatchOut {
@@ -46,6 +51,13 @@ impl BatchOut {
         }
         count += self.out.len().abs_diff(o.out.len());
         (count, first)
+    }
+
+    /// Candidate `i`'s per-tick inverter energies (`None` if it was not traced).
+    pub fn trace(&self, i: usize, cands: &Candidates, warmup: u32) -> Option<&[f32]> {
+        let h = &cands.headers[i];
+        let at = h.trace as usize;
+        (h.trace != super::layout::NO_TRACE).then(|| &self.eins[at..at + h.n_ticks as usize * (warmup as usize + 1)])
     }
 
     /// One candidate's result in SI f64, or its divergence as an error.
@@ -101,6 +113,7 @@ impl BatchOut {
             rms_current_a: o.rms_current as f64,
             rms_torque_nm: o.rms_torque as f64,
             ledger_residual_j: o.energy as f64 - ledger.total(),
+            inverter_energy_j: o.inverter as f64,
             ledger,
             ticks_per_cycle: h.n_ticks as usize,
             period_s: h.period as f64,
@@ -128,7 +141,7 @@ mod tests {
         o.energy = 10.0;
         o.copper = 9.0;
         o.friction = 1.0;
-        let mut b = BatchOut { out: vec![o], intervals: vec![[0.0; 2]; c.max_intervals().max(1)], max_intervals: c.max_intervals().max(1) };
+        let mut b = BatchOut { out: vec![o], intervals: vec![[0.0; 2]; c.max_intervals().max(1)], max_intervals: c.max_intervals().max(1), eins: vec![], buses: vec![] };
         let r = b.result_as(0, &c, 7).expect("closes: 10 = 9 + 1");
         assert_eq!(r.ledger_residual_j, 0.0);
         b.out[0].friction = 0.99;

@@ -7,9 +7,9 @@
 //! `docs/kernel.md`; `model §N` tags name the section of `docs/model.md` that
 //! each step implements.
 
-use super::layout::{Header, Out, Params, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
+use super::layout::{Header, Out, Params, NO_TRACE, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 use super::prepare::{BatchMachine, Candidates};
-use super::cache::{Cell, IntervalMaxima, PieceCell};
+use super::cache::{Cell, IntervalMaxima, PieceCell, Sink};
 use super::lanes::{Arith, Simd, M, U, V};
 use bytemuck::Zeroable;
 
@@ -148,7 +148,7 @@ fn rk4_increment<A: Arith, const N: usize>(p: &Params, k1: V<N>, k2: V<N>, k3: V
 /// lost 0.28 % of the energy at 10 rpm (200 000 ticks a cycle) and 0.53 % at
 /// 1 rpm against the f64 reference, 4e-7 and 3e-7 with this (measured).
 #[inline(always)]
-fn kahan_add<const N: usize>(s: V<N>, c: V<N>, inc: V<N>) -> (V<N>, V<N>) {
+pub(super) fn kahan_add<const N: usize>(s: V<N>, c: V<N>, inc: V<N>) -> (V<N>, V<N>) {
     let y = inc - c;
     let t = s + y;
     (t, (t - s) - y)
@@ -289,7 +289,7 @@ fn inverter_energy<A: Arith, const N: usize>(vd: V<N>, vq: V<N>, x: &S<N>) -> V<
 /// model §5, the DC bus in energy form: the capacitor energy after the tick,
 /// the mains energy it took and the brake energy it burnt.
 #[inline(always)]
-fn bus<const N: usize>(p: &Params, e_cap: V<N>, e_in: V<N>) -> (V<N>, V<N>, V<N>) {
+pub(super) fn bus<const N: usize>(p: &Params, e_cap: V<N>, e_in: V<N>) -> (V<N>, V<N>, V<N>) {
     let z = V::splat(0.0);
     let pos_in = e_in.gt(z);
     let take = e_cap.min(e_in);
@@ -330,6 +330,7 @@ struct Sums<const N: usize> {
     brake: V<N>,
     i2: V<N>,
     t2: V<N>,
+    inverter: V<N>,
     peak: V<N>,
     c_e_grid: V<N>,
     c_copper: V<N>,
@@ -337,12 +338,15 @@ struct Sums<const N: usize> {
     c_brake: V<N>,
     c_i2: V<N>,
     c_t2: V<N>,
+    c_inverter: V<N>,
 }
 
 /// model §6-7, the per-tick accumulation: mains, copper, friction and brake
-/// energy, `Σ(i_d² + i_q²)`, `Σ M_m²` and the peak torque, in lanes `meas`.
+/// energy, `Σ(i_d² + i_q²)`, `Σ M_m²`, the inverter energy and the peak
+/// torque, in lanes `meas`.
 #[inline(always)]
-fn accumulate<A: Arith, const N: usize>(p: &Params, s: &Sums<N>, meas: M<N>, grid: V<N>, br: V<N>, x: &S<N>, tq: V<N>) -> Sums<N> {
+#[allow(clippy::too_many_arguments)]
+fn accumulate<A: Arith, const N: usize>(p: &Params, s: &Sums<N>, meas: M<N>, grid: V<N>, br: V<N>, e_in: V<N>, x: &S<N>, tq: V<N>) -> Sums<N> {
     // A macro, not a closure: a closure does not inherit the caller's target
     // features, and its intrinsics stayed calls (the kernel ran 3x slower).
     macro_rules! kahan_add_in {
@@ -357,15 +361,18 @@ fn accumulate<A: Arith, const N: usize>(p: &Params, s: &Sums<N>, meas: M<N>, gri
     let (brake, c_brake) = kahan_add_in!(s.brake, s.c_brake, br, meas);
     let (i2, c_i2) = kahan_add_in!(s.i2, s.c_i2, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]), meas);
     let (t2, c_t2) = kahan_add_in!(s.t2, s.c_t2, tq * tq, meas);
-    Sums { e_grid, copper, friction, brake, i2, t2, peak: V::select(s.peak, s.peak.max(tq), meas), c_e_grid, c_copper, c_friction, c_brake, c_i2, c_t2 }
+    let (inverter, c_inverter) = kahan_add_in!(s.inverter, s.c_inverter, e_in, meas);
+    Sums { e_grid, copper, friction, brake, i2, t2, inverter, peak: V::select(s.peak, s.peak.max(tq), meas), c_e_grid, c_copper, c_friction, c_brake, c_i2, c_t2, c_inverter }
 }
 
 /// One machine cycle (warm-up and measured, model §6) for up to `N`
 /// candidates `ids` of one machine `bm` (WGSL `cycle`, one invocation per
 /// lane): each tick is the steps above, in the order of model §3-7. `Simd`
-/// proves that this CPU runs `N` lanes.
+/// proves that this CPU runs `N` lanes. Lanes whose header keeps a trace
+/// write their per-tick inverter energy at `sink.eins[l · stride + k]`.
 #[inline(always)]
-pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
+pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink) {
+    let (mi, stride) = (sink.mi, sink.stride);
     let p = &bm.params;
     let tab = &bm.table[..];
     let live = ids.len();
@@ -378,10 +385,13 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
     let period = V(std::array::from_fn(|l| hd[l].period));
     let inv_period = V(std::array::from_fn(|l| hd[l].inv_period));
     let advance = V(std::array::from_fn(|l| hd[l].advance));
+    let tau = V(std::array::from_fn(|l| hd[l].tau));
+    let traced: [bool; N] = std::array::from_fn(|l| l < live && hd[l].trace != NO_TRACE);
+    let tracing = traced.iter().any(|t| *t);
     let mut cur = PieceCell::at_start(&hd);
 
     // model §6: start at rest in static equilibrium at θ*(0).
-    let (th0, _, _) = law::<A, N>(c, &hd, period, inv_period, advance, V::splat(0.0), &mut cur);
+    let (th0, _, _) = law::<A, N>(c, &hd, period, inv_period, advance, V::splat(0.0) - tau, &mut cur);
     // model §1a: the law is mechanism-side; the controller works on the motor shaft.
     let ratio = V::splat(p.ratio);
     let th0 = th0 * ratio;
@@ -399,7 +409,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
     let mut e_cap = z;
     // The carries of θ's and ω's compensated sums.
     let (mut c_th, mut c_w) = (z, z);
-    let mut sums = Sums { e_grid: z, copper: z, friction: z, brake: z, i2: z, t2: z, peak: z, c_e_grid: z, c_copper: z, c_friction: z, c_brake: z, c_i2: z, c_t2: z };
+    let mut sums = Sums { e_grid: z, copper: z, friction: z, brake: z, i2: z, t2: z, inverter: z, peak: z, c_e_grid: z, c_copper: z, c_friction: z, c_brake: z, c_i2: z, c_t2: z, c_inverter: z };
     let mut track = z;
     let mut start = Stored { kin: z, pot: z, mag: z };
     let mut start_cap = z;
@@ -419,7 +429,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
         }
         let meas = run.and(first_measured.gt(kk).not());
         let t = V::splat(k as f32) * V::splat(p.t_i);
-        let (th_l, om_l, idx) = law::<A, N>(c, &hd, period, inv_period, advance, t, &mut cur);
+        let (th_l, om_l, idx) = law::<A, N>(c, &hd, period, inv_period, advance, t - tau, &mut cur);
         ivm.enter(idx);
         let th_ref = th_l * ratio;
         let om_ref = om_l * ratio;
@@ -476,8 +486,15 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
         // (The carries of a lane that stopped run on unseen: its state is
         // restored every tick, so they reach no output.)
         e_cap = V::select(e_cap, e_cap_n, ok);
+        if tracing {
+            for l in 0..N {
+                if traced[l] && ok.lane(l) {
+                    sink.eins[l * stride + k as usize] = e_in.0[l];
+                }
+            }
+        }
         let tq = torque::<A, N>(p, &x);
-        sums = accumulate::<A, N>(p, &sums, meas, grid, br, &x, tq);
+        sums = accumulate::<A, N>(p, &sums, meas, grid, br, e_in, &x, tq);
         ivm.torque(tq, meas);
     }
     let ivl = ivm.finish();
@@ -489,7 +506,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
         // RMS motor torque, sqrt(mean(M_m²)) = sqrt(2 Σ M² · 1/(2N)).
         let mt = (sums.t2.0[l] + sums.t2.0[l]) * hd[l].inv_2n;
         let rmst = if mt > 0.0 { mt * rsqrt::<A, N>(V::splat(mt)).0[0] } else { 0.0 };
-        o[l] = if status[l] != STATUS_OK {
+        sink.o[l] = if status[l] != STATUS_OK {
             Out { status: status[l], tick: tick_out[l], ..Out::zeroed() }
         } else {
             #[rustfmt::skip]
@@ -498,10 +515,10 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
                 max_track: track.0[l], rms_current: rms, copper: sums.copper.0[l], friction: sums.friction.0[l],
                 brake: sums.brake.0[l], kinetic: st.kin.0[l] - start.kin.0[l], potential: st.pot.0[l] - start.pot.0[l],
                 magnetic: st.mag.0[l] - start.mag.0[l], capacitor: e_cap.0[l] - start_cap.0[l], rms_torque: rmst,
-                pad1: 0.0, pad2: 0.0,
+                inverter: sums.inverter.0[l], pad2: 0.0,
             };
             out
         };
-        iv[l * mi..(l + 1) * mi].copy_from_slice(&ivl[l * mi..(l + 1) * mi]);
+        sink.iv[l * mi..(l + 1) * mi].copy_from_slice(&ivl[l * mi..(l + 1) * mi]);
     }
 }

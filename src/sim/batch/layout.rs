@@ -150,6 +150,11 @@ pub struct Header {
     pub advance: f32,
     /// `1/(2N)`, for the RMS current.
     pub inv_2n: f32,
+    /// Delay of the law `τ` [s] (model §8): the law runs at `(t − τ) mod T`.
+    pub tau: f32,
+    /// Index of this candidate's first slot in the inverter-energy traces
+    /// (`eins`: one per tick, warm-up included), or `NO_TRACE`.
+    pub trace: u32,
 }
 }
 
@@ -167,6 +172,9 @@ pub struct Piece {
     pub inv_h: f32,
 }
 }
+
+/// `Header::trace` of a candidate whose per-tick inverter energy is not kept.
+pub const NO_TRACE: u32 = u32::MAX;
 
 /// A candidate that ran its cycle to the end.
 pub const STATUS_OK: u32 = 0;
@@ -208,9 +216,9 @@ pub struct Out {
     pub capacitor: f32,
     /// RMS motor torque over the measured cycle [N m].
     pub rms_torque: f32,
+    /// Energy into the inverter over the measured cycle `Σ E_in` [J] (model §4).
+    pub inverter: f32,
     /// Padding to 64 bytes.
-    pub pad1: f32,
-    /// Padding.
     pub pad2: f32,
 }
 }
@@ -290,14 +298,96 @@ pub struct Loop {
     pub status: u32,
     /// Tick of the divergence.
     pub tick_out: u32,
-    /// Padding.
-    pub pad3: u32,
-    /// Padding.
-    pub pad4: u32,
+    /// Inverter energy so far [J].
+    pub inverter: f32,
+    /// Carry of the inverter energy sum [J].
+    pub c_inverter: f32,
     /// Padding.
     pub pad5: u32,
     /// Padding.
     pub pad6: u32,
+}
+}
+
+shared! {
+/// One machine candidate of several axes on one bus (model §8), for
+/// `bus_cycle`: its axes are the candidates `bus_axes[first .. first +
+/// n_axes]`, in axis order, each with a trace. WGSL `struct BusHeader`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct BusHeader {
+    /// Index of its first axis in `bus_axes`.
+    pub first: u32,
+    /// Its axes.
+    pub n_axes: u32,
+    /// Ticks per cycle `N` (the same for every axis).
+    pub n_ticks: u32,
+    /// Warm-up cycles before the measured one.
+    pub warmup: u32,
+    /// `e_max = ½C(v_brake² − v̄_dc²)` of the common bus [J] (model §5).
+    pub e_max: f32,
+    /// Machine candidates of this dispatch (set per GPU chunk).
+    pub count: u32,
+    /// Ticks per dispatch (see `bus.wgsl`); the CPU ignores it.
+    pub slice: u32,
+    /// Padding.
+    pub pad1: u32,
+}
+}
+
+shared! {
+/// What `bus_cycle` writes per machine candidate (f32, SI). WGSL `struct BusOut`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct BusOut {
+    /// Mains energy of the measured cycle `E_grid` [J].
+    pub energy: f32,
+    /// Brake energy of the measured cycle [J].
+    pub brake: f32,
+    /// Most mains energy one measured tick took [J] (÷ `T_i`: the peak mains power).
+    pub peak_grid: f32,
+    /// Change of capacitor energy over the measured cycle [J].
+    pub capacitor: f32,
+    /// Least capacitor energy after a measured tick [J].
+    pub e_low: f32,
+    /// Most capacitor energy after a measured tick [J].
+    pub e_high: f32,
+    /// Padding.
+    pub pad1: f32,
+    /// Padding.
+    pub pad2: f32,
+}
+}
+
+shared! {
+/// What `bus_cycle` carries from one GPU dispatch to the next. WGSL `struct BusLoop`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct BusLoop {
+    /// Capacitor energy `e` [J].
+    pub e_cap: f32,
+    /// Mains energy so far [J].
+    pub e_grid: f32,
+    /// Carry of its compensated sum.
+    pub c_e_grid: f32,
+    /// Brake energy so far [J].
+    pub brake: f32,
+    /// Carry of its compensated sum.
+    pub c_brake: f32,
+    /// Most mains energy of a tick so far [J].
+    pub peak: f32,
+    /// `e` at the start of the measured cycle [J].
+    pub start_cap: f32,
+    /// Least `e` so far [J].
+    pub e_low: f32,
+    /// Most `e` so far [J].
+    pub e_high: f32,
+    /// Next tick (0: not started).
+    pub k_next: u32,
+    /// Padding.
+    pub pad1: u32,
+    /// Padding.
+    pub pad2: u32,
 }
 }
 
@@ -318,8 +408,20 @@ pub mod binding {
     pub const IVS: u32 = 5;
     /// `states: array<Loop>` (read_write).
     pub const STATES: u32 = 6;
-    /// The storage bindings and whether each is read-only.
-    pub const STORAGE: [(u32, bool); 7] = [(PARAMS, true), (TABLE, true), (HEADERS, true), (PIECES, true), (OUTS, false), (IVS, false), (STATES, false)];
+    /// `eins: array<f32>`, per-tick inverter energies of traced candidates (read_write).
+    pub const EINS: u32 = 7;
+    /// `bus_headers: array<BusHeader>` (read).
+    pub const BUS_HEADERS: u32 = 8;
+    /// `bus_axes: array<u32>`: the candidates of each machine's axes (read).
+    pub const BUS_AXES: u32 = 9;
+    /// `bus_outs: array<BusOut>` (read_write).
+    pub const BUS_OUTS: u32 = 10;
+    /// `bus_states: array<BusLoop>` (read_write).
+    pub const BUS_STATES: u32 = 11;
+    /// The storage bindings of `cycle` and whether each is read-only.
+    pub const STORAGE: [(u32, bool); 8] = [(PARAMS, true), (TABLE, true), (HEADERS, true), (PIECES, true), (OUTS, false), (IVS, false), (STATES, false), (EINS, false)];
+    /// The storage bindings of `bus_cycle`.
+    pub const BUS_STORAGE: [(u32, bool); 7] = [(PARAMS, true), (HEADERS, true), (EINS, false), (BUS_HEADERS, true), (BUS_AXES, true), (BUS_OUTS, false), (BUS_STATES, false)];
 }
 
 /// Bytes of each buffer element, from the Rust twins (never a literal).
@@ -340,4 +442,12 @@ pub mod bytes {
     pub const LOOP: u64 = size_of::<Loop>() as u64;
     /// One machine's `Params`.
     pub const PARAMS: u64 = size_of::<Params>() as u64;
+    /// One inverter-energy slot.
+    pub const EIN: u64 = size_of::<f32>() as u64;
+    /// One `BusHeader`.
+    pub const BUS_HEADER: u64 = size_of::<BusHeader>() as u64;
+    /// One `BusOut`.
+    pub const BUS_OUT: u64 = size_of::<BusOut>() as u64;
+    /// One `BusLoop`.
+    pub const BUS_LOOP: u64 = size_of::<BusLoop>() as u64;
 }

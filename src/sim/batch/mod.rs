@@ -29,6 +29,7 @@
 pub const KERNEL_REVISION: u32 = 2;
 
 pub mod decode;
+mod bus;
 mod cache;
 mod kernel;
 mod lanes;

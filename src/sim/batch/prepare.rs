@@ -2,7 +2,7 @@
 //! mechanism table (`BatchMachine`), the laws as headers and polynomial pieces
 //! (`Candidates`). All f64 on the host, rounded to f32 once.
 
-use super::layout::{Header, Params, Piece};
+use super::layout::{BusHeader, Header, Params, Piece};
 use crate::error::{Error, Result};
 use crate::law::{Motion, MotionLaw, Shape};
 use crate::machine::{Machine, MechTable};
@@ -127,6 +127,15 @@ pub struct Candidates {
     pub pieces: Vec<Piece>,
     /// Interval layout of each candidate (for per-interval results).
     pub intervals: Vec<Vec<crate::law::Interval>>,
+    /// Slots of the per-tick inverter-energy traces of the traced candidates.
+    pub trace_len: usize,
+    /// Machine candidates of several axes on one bus (model §8), each over
+    /// consecutive traced candidates (`push_machine`).
+    pub buses: Vec<BusHeader>,
+    /// The candidates of each machine candidate's axes, in axis order.
+    pub bus_axes: Vec<u32>,
+    /// Keep the traces after the bus has run (the GPU reads them back only then).
+    pub keep_traces: bool,
 }
 
 impl Candidates {
@@ -150,6 +159,52 @@ impl Candidates {
 
     /// Add a law for the batch's machine `machine` (whose current period is `t_i`).
     pub fn push_on(&mut self, law: &MotionLaw, t_i: f64, machine: u32) -> Result<()> {
+        self.push_axis(law, t_i, machine, 0.0, None)
+    }
+
+    /// Add a machine candidate of several axes on one bus (model §8): each
+    /// axis `(law, machine, tau)` on the batch's machine `machine` (prepared
+    /// as `axes_bm[machine]`), all of one cycle and one current period; the bus
+    /// whose capacitor clamps at `e_max` [J] sums their inverter energies.
+    pub fn push_machine(&mut self, axes: &[(&MotionLaw, u32, f64)], bms: &[&BatchMachine], e_max: f64) -> Result<()> {
+        let first = self.bus_axes.len() as u32;
+        let (h0, c0) = (self.headers.len(), self.trace_len);
+        let mut ticks: Option<(u32, u32)> = None;
+        for (a, &(law, machine, tau)) in axes.iter().enumerate() {
+            let bm = bms[machine as usize];
+            if let Err(e) = self.push_axis(law, bm.t_i, machine, tau, Some(bm.params.warmup)) {
+                self.truncate(h0, first as usize, c0);
+                return Err(e);
+            }
+            let h = *self.headers.last().expect("pushed");
+            let t = (h.n_ticks, bm.params.warmup);
+            if ticks.is_some_and(|t0| t0 != t) {
+                self.truncate(h0, first as usize, c0);
+                return Err(Error::input(format!("axis {}: {} ticks a cycle and {} warm-up cycles, where axis 1 has {} and {}: the axes of one bus share one master cycle and one current period (model §8)", a + 1, t.0, t.1, ticks.unwrap().0, ticks.unwrap().1)));
+            }
+            ticks = Some(t);
+            self.bus_axes.push((self.headers.len() - 1) as u32);
+        }
+        let (n_ticks, warmup) = ticks.ok_or_else(|| Error::input("a machine needs at least one axis"))?;
+        self.buses.push(BusHeader { first, n_axes: axes.len() as u32, n_ticks, warmup, e_max: e_max as f32, count: 0, slice: 0, pad1: 0 });
+        Ok(())
+    }
+
+    /// Drop the candidates from header `h0`, bus axis `a0` and trace slot `c0` on.
+    fn truncate(&mut self, h0: usize, a0: usize, c0: usize) {
+        if let Some(h) = self.headers.get(h0) {
+            self.pieces.truncate(h.first_piece as usize);
+        }
+        self.headers.truncate(h0);
+        self.intervals.truncate(h0);
+        self.bus_axes.truncate(a0);
+        self.trace_len = c0;
+    }
+
+    /// Add a law delayed by `tau` [s] (model §8) for the batch's machine
+    /// `machine`; with `trace = Some(warmup)` (that machine's warm-up cycles)
+    /// the kernel keeps its inverter energy of every tick (`BatchOut::trace`).
+    pub fn push_axis(&mut self, law: &MotionLaw, t_i: f64, machine: u32, tau: f64, trace: Option<u32>) -> Result<()> {
         let first = self.pieces.len() as u32;
         for (si, s) in law.segments.iter().enumerate() {
             let mut add = |c: [f64; 6], t0: f64, h: f64| {
@@ -182,6 +237,14 @@ impl Candidates {
         }
         let n_pieces = self.pieces.len() as u32 - first;
         let n_ticks = (law.period / t_i).round().max(1.0) as u32;
+        let trace = match trace {
+            Some(warmup) => {
+                let at = self.trace_len;
+                self.trace_len += n_ticks as usize * (warmup as usize + 1);
+                u32::try_from(at).ok().filter(|a| *a != super::layout::NO_TRACE).ok_or_else(|| Error::input("the batch's inverter-energy traces exceed 2^32 slots: split it"))?
+            }
+            None => super::layout::NO_TRACE,
+        };
         self.headers.push(Header {
             first_piece: first,
             n_pieces,
@@ -191,6 +254,8 @@ impl Candidates {
             inv_period: (1.0 / law.period) as f32,
             advance: law.advance as f32,
             inv_2n: (0.5 / n_ticks as f64) as f32,
+            tau: tau as f32,
+            trace,
         });
         self.intervals.push(law.intervals());
         Ok(())

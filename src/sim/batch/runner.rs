@@ -5,7 +5,8 @@
 
 use super::decode::BatchOut;
 use super::kernel;
-use super::layout::Out;
+use super::cache::Sink;
+use super::layout::{Out, NO_TRACE};
 use super::prepare::{BatchMachine, Candidates};
 use crate::error::{Error, Result};
 use super::lanes::{Arith, Fused, Unfused, Simd, WIDTHS};
@@ -120,20 +121,22 @@ fn calibrate() -> Avx512Check {
     let run = |w: usize, fused: bool| {
         let mut o = vec![Out::zeroed(); 16];
         let mut iv = vec![[0f32; 2]; 16 * mi];
+        let mut sink = Sink { o: &mut o, iv: &mut iv, mi, eins: &mut [], stride: 0 };
         let t = std::time::Instant::now();
         if let (16, Some(t)) = (w, Simd::<16>::detect()) {
             // SAFETY: `t` proves AVX-512F, AVX2 and FMA.
             unsafe {
                 if fused {
-                    chunk_avx512::<Fused, 16>(t, &bm, &c, &ids, &mut o, &mut iv, mi)
+                    chunk_avx512::<Fused, 16>(t, &bm, &c, &ids, &mut sink)
                 } else {
-                    chunk_avx512::<Unfused, 16>(t, &bm, &c, &ids, &mut o, &mut iv, mi)
+                    chunk_avx512::<Unfused, 16>(t, &bm, &c, &ids, &mut sink)
                 }
             }
         } else {
-            run_halves(&bm, &c, &ids, &mut o, &mut iv, mi, fused);
+            run_halves(&bm, &c, &ids, &mut sink, fused);
         }
         let secs = t.elapsed();
+        drop(sink);
         (bytemuck::cast_slice::<Out, u8>(&o).to_vec(), iv, secs)
     };
     let mut same_bits = true;
@@ -215,25 +218,37 @@ fn run_lanes<const N: usize>(ms: &[&BatchMachine], c: &Candidates, mode: ArithMo
         ids.sort_by_key(|&i| c.headers[i].n_ticks * (ms[c.headers[i].machine as usize].params.warmup + 1));
     }
     let chunks: Vec<(usize, &[usize])> = by_machine.iter().enumerate().flat_map(|(k, ids)| ids.chunks(N).map(move |ch| (k, ch))).collect();
-    let done: Vec<(Vec<Out>, Vec<[f32; 2]>)> = chunks
+    // Ticks a traced lane of machine k writes: its chunk's trace stride.
+    let stride = |k: usize, ids: &[usize]| ids.iter().filter(|&&i| c.headers[i].trace != NO_TRACE).map(|&i| c.headers[i].n_ticks as usize * (ms[k].params.warmup as usize + 1)).max().unwrap_or(0);
+    let done: Vec<(Vec<Out>, Vec<[f32; 2]>, Vec<f32>, usize)> = chunks
         .par_iter()
         .map(|&(k, ids)| {
             let _ftz = mode.flush_denormals.then(denormal_guard);
+            let st = stride(k, ids);
             let mut o = vec![Out::zeroed(); ids.len()];
             let mut iv = vec![[0f32; 2]; N * mi];
-            run_tail_aware::<N>(ms[k], c, ids, &mut o, &mut iv, mi, mode.fused_fma);
-            (o, iv)
+            let mut eins = vec![0f32; N * st];
+            run_tail_aware::<N>(ms[k], c, ids, &mut Sink { o: &mut o, iv: &mut iv, mi, eins: &mut eins, stride: st }, mode.fused_fma);
+            (o, iv, eins, st)
         })
         .collect();
     let mut out = vec![Out::zeroed(); n];
     let mut intervals = vec![[0f32; 2]; n * mi];
-    for ((_, ids), (o, iv)) in chunks.iter().zip(done) {
+    let mut eins = vec![0f32; c.trace_len];
+    for ((k, ids), (o, iv, e, st)) in chunks.iter().zip(done) {
         for (l, &i) in ids.iter().enumerate() {
             out[i] = o[l];
             intervals[i * mi..(i + 1) * mi].copy_from_slice(&iv[l * mi..(l + 1) * mi]);
+            let h = &c.headers[i];
+            if h.trace != NO_TRACE {
+                let len = h.n_ticks as usize * (ms[*k].params.warmup as usize + 1);
+                eins[h.trace as usize..h.trace as usize + len].copy_from_slice(&e[l * st..l * st + len]);
+            }
         }
     }
-    BatchOut { out, intervals, max_intervals: mi }
+    // model §8: the shared buses, over the traces, one machine candidate a task.
+    let buses = c.buses.par_iter().map(|bh| super::bus::bus_cycle(bh, &c.headers, &c.bus_axes, &eins)).collect();
+    BatchOut { out, intervals, max_intervals: mi, eins, buses }
 }
 
 /// A chunk of `N` lanes, or, when few of them are live, of the narrowest
@@ -244,11 +259,11 @@ fn run_lanes<const N: usize>(ms: &[&BatchMachine], c: &Candidates, mode: ArithMo
 /// 2.15 ms scalar, 3.33 ms in 8 lanes; four 3.3-3.8 ms in 8 lanes (a 4-lane
 /// chunk of plain loops ran an SQP iteration's 36 + 4 in 22.9 ms against
 /// 14.1 ms with the tail in 8 lanes of intrinsics).
-fn run_tail_aware<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
+fn run_tail_aware<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink, fused: bool) {
     match ids.len() {
-        1 if N > 1 => run_chunk::<1>(m, c, ids, o, iv, mi, fused),
-        2..=8 if N > 8 => run_chunk::<8>(m, c, ids, o, iv, mi, fused),
-        _ => run_chunk::<N>(m, c, ids, o, iv, mi, fused),
+        1 if N > 1 => run_chunk::<1>(m, c, ids, sink, fused),
+        2..=8 if N > 8 => run_chunk::<8>(m, c, ids, sink, fused),
+        _ => run_chunk::<N>(m, c, ids, sink, fused),
     }
 }
 
@@ -281,7 +296,7 @@ impl Drop for FtzGuard {
 /// One chunk of `N` lanes with the best target features this CPU has:
 /// `mul_add` is a hardware FMA only when the function is compiled for it.
 /// Every path runs the kernel with a `Simd` proof of the lanes it uses.
-fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
+fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink, fused: bool) {
     #[cfg(target_arch = "x86_64")]
     {
         let avx2 = Simd::<8>::detect();
@@ -291,17 +306,17 @@ fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o:
                     // SAFETY: `t` proves AVX-512F, AVX2 and FMA, the features the function enables.
                     unsafe {
                         if fused {
-                            chunk_avx512::<Fused, N>(t, m, c, ids, o, iv, mi)
+                            chunk_avx512::<Fused, N>(t, m, c, ids, sink)
                         } else {
-                            chunk_avx512::<Unfused, N>(t, m, c, ids, o, iv, mi)
+                            chunk_avx512::<Unfused, N>(t, m, c, ids, sink)
                         }
                     }
                 }
                 // Without AVX-512 a 16-lane vector is plain loops over two ymm
                 // (22 000 instructions a tick against 2 × 1 980 for two 8-lane
                 // halves of intrinsics, callgrind): run the halves (same bits).
-                _ if avx2.is_some() => run_halves(m, c, ids, o, iv, mi, fused),
-                _ => lane_by_lane(m, c, ids, o, iv, mi, fused),
+                _ if avx2.is_some() => run_halves(m, c, ids, sink, fused),
+                _ => lane_by_lane(m, c, ids, sink, fused),
             }
             return;
         }
@@ -310,39 +325,40 @@ fn run_chunk<const N: usize>(m: &BatchMachine, c: &Candidates, ids: &[usize], o:
                 // SAFETY: `a` proves AVX2 and FMA, the features the function enables.
                 unsafe {
                     if fused {
-                        chunk_avx2::<Fused, N>(t, a, m, c, ids, o, iv, mi)
+                        chunk_avx2::<Fused, N>(t, a, m, c, ids, sink)
                     } else {
-                        chunk_avx2::<Unfused, N>(t, a, m, c, ids, o, iv, mi)
+                        chunk_avx2::<Unfused, N>(t, a, m, c, ids, sink)
                     }
                 }
                 return;
             }
             // `V<8>` is AVX2 + FMA intrinsics on x86-64: a CPU without them
             // runs the chunk lane by lane (lanes are independent: same bits).
-            (None, _) => return lane_by_lane(m, c, ids, o, iv, mi, fused),
+            (None, _) => return lane_by_lane(m, c, ids, sink, fused),
             (Some(_), None) => {}
         }
     }
     let t = Simd::<N>::detect().expect("plain lanes run on every CPU");
     if fused {
-        kernel::cycle::<Fused, N>(t, m, c, ids, o, iv, mi)
+        kernel::cycle::<Fused, N>(t, m, c, ids, sink)
     } else {
-        kernel::cycle::<Unfused, N>(t, m, c, ids, o, iv, mi)
+        kernel::cycle::<Unfused, N>(t, m, c, ids, sink)
     }
 }
 
 /// A chunk of up to 16 candidates as 8-lane chunks (the bits of 16 lanes).
-fn run_halves(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
+fn run_halves(m: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink, fused: bool) {
     for (h, half) in ids.chunks(8).enumerate() {
         let n = half.len();
-        run_chunk::<8>(m, c, half, &mut o[8 * h..8 * h + n], &mut iv[8 * h * mi..8 * (h + 1) * mi], mi, fused);
+        let mut part = sink.lanes(8 * h, 8 * h + n);
+        run_chunk::<8>(m, c, half, &mut part, fused);
     }
 }
 
 /// A chunk's candidates one at a time in the scalar kernel.
-fn lane_by_lane(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize, fused: bool) {
+fn lane_by_lane(m: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink, fused: bool) {
     for (j, id) in ids.iter().enumerate() {
-        run_chunk::<1>(m, c, std::slice::from_ref(id), &mut o[j..j + 1], &mut iv[j * mi..(j + 1) * mi], mi, fused);
+        run_chunk::<1>(m, c, std::slice::from_ref(id), &mut sink.lanes(j, j + 1), fused);
     }
 }
 
@@ -350,15 +366,15 @@ fn lane_by_lane(m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn chunk_avx2<A: Arith, const N: usize>(t: Simd<N>, _avx2: Simd<8>, m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
-    kernel::cycle::<A, N>(t, m, c, ids, o, iv, mi)
+unsafe fn chunk_avx2<A: Arith, const N: usize>(t: Simd<N>, _avx2: Simd<8>, m: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink) {
+    kernel::cycle::<A, N>(t, m, c, ids, sink)
 }
 
 /// The kernel compiled for AVX-512F; `t` proves the CPU has it.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn chunk_avx512<A: Arith, const N: usize>(t: Simd<N>, m: &BatchMachine, c: &Candidates, ids: &[usize], o: &mut [Out], iv: &mut [[f32; 2]], mi: usize) {
-    kernel::cycle::<A, N>(t, m, c, ids, o, iv, mi)
+unsafe fn chunk_avx512<A: Arith, const N: usize>(t: Simd<N>, m: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink) {
+    kernel::cycle::<A, N>(t, m, c, ids, sink)
 }
 
 #[cfg(test)]
@@ -385,9 +401,10 @@ mod tests {
                 f(&mut o, &mut iv);
                 (o.iter().map(|x| bytemuck::bytes_of(x).to_vec()).collect::<Vec<_>>(), iv[..5 * mi].to_vec())
             };
-            let whole = run(&|o, iv| run_chunk::<8>(&bm, &c, &ids, o, &mut iv[..8 * mi], mi, fused));
-            let one = run(&|o, iv| lane_by_lane(&bm, &c, &ids, o, iv, mi, fused));
-            let sixteen = run(&|o, iv| run_chunk::<16>(&bm, &c, &ids, o, iv, mi, fused));
+            let sink = |o: &mut [Out], iv: &mut [[f32; 2]], f: &dyn Fn(&mut Sink)| f(&mut Sink { o, iv, mi, eins: &mut [], stride: 0 });
+            let whole = run(&|o, iv| sink(o, &mut iv[..8 * mi], &|s| run_chunk::<8>(&bm, &c, &ids, s, fused)));
+            let one = run(&|o, iv| sink(o, iv, &|s| lane_by_lane(&bm, &c, &ids, s, fused)));
+            let sixteen = run(&|o, iv| sink(o, iv, &|s| run_chunk::<16>(&bm, &c, &ids, s, fused)));
             assert_eq!(whole, one, "lane by lane, fused {fused}");
             assert_eq!(whole, sixteen, "16 lanes, fused {fused}");
             assert!(whole.0.iter().all(|b| b[..4] == [0, 0, 0, 0]), "every candidate ran (status ok)");

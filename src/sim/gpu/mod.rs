@@ -15,12 +15,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
 
-const KERNEL: &str = include_str!("../../../shaders/cycle.wgsl");
+/// The kernel: `cycle.wgsl` with `bus.wgsl` appended (one module, two entry points).
+const KERNEL: &str = concat!(include_str!("../../../shaders/cycle.wgsl"), include_str!("../../../shaders/bus.wgsl"));
 const PROBE: &str = include_str!("../../../shaders/probe.wgsl");
 /// `@workgroup_size` of the kernel's entry point.
 const WORKGROUP: u32 = 64;
 /// Entry points of the two shaders.
 const KERNEL_ENTRY: &str = "cycle";
+const BUS_ENTRY: &str = "bus_cycle";
 const PROBE_ENTRY: &str = "main";
 
 /// What `ecocam doctor` lists of an adapter.
@@ -102,6 +104,8 @@ pub struct Gpu {
     device: wgpu::Device,
     queue: wgpu::Queue,
     pipeline: wgpu::ComputePipeline,
+    /// The shared bus of several axes (`bus_cycle`).
+    bus_pipeline: wgpu::ComputePipeline,
     /// The adapter.
     pub info: AdapterSummary,
     /// What this adapter's `fma` and denormals do (probed at start).
@@ -217,11 +221,12 @@ impl Gpu {
         device.on_uncaptured_error(Arc::new(move |e| e2.lock().expect("gpu errors").push(e.to_string())));
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let pipeline = make_pipeline(&device, KERNEL, "cycle.wgsl", KERNEL_ENTRY, &binding::STORAGE, exact)?;
+        let bus_pipeline = make_pipeline(&device, KERNEL, "bus.wgsl", BUS_ENTRY, &binding::BUS_STORAGE, exact)?;
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(device_err("shader", e));
         }
         let max_binding = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
-        let mut g = Gpu { device, queue, pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: [None, None], table: None, chunk: s.chunk.max(1), max_binding, lost, errors, exact };
+        let mut g = Gpu { device, queue, pipeline, bus_pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: [None, None], table: None, chunk: s.chunk.max(1), max_binding, lost, errors, exact };
         g.arith = g.probe()?;
         Ok(g)
     }
