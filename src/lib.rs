@@ -18,6 +18,7 @@ pub mod doctor;
 pub mod error;
 pub mod law;
 pub mod machine;
+pub mod multi;
 pub mod observe;
 pub mod opt;
 pub mod report;

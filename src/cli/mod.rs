@@ -3,6 +3,7 @@
 //! are set here once, from the flags and, as fallbacks, the environment.
 
 pub mod args;
+mod machine;
 pub mod out;
 mod progress;
 mod single;

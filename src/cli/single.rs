@@ -43,6 +43,9 @@ pub fn load_case(a: &CaseArgs) -> Result<Case> {
 }
 
 pub fn run_simulate(a: &SimulateArgs, exec: &Execution) -> Result<()> {
+    if let Some(m) = super::machine::multi_axis(a.case.machine.as_deref())? {
+        return super::machine::run_simulate(a, exec, m);
+    }
     let mut case = load_case(&a.case)?;
     if let Some(l) = &a.law {
         let mut spec = LawSpec::parse(l).ok_or_else(|| Error::input(format!("--law {l}: unknown law; use one of {}", LawSpec::NAMES)))?;

@@ -102,9 +102,10 @@ struct DriveFile {
     n_sub: Int,
 }
 
-#[derive(Deserialize)]
+/// The `[bus]` keys (also the common bus of a machine of several axes).
+#[derive(Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct BusFile {
+pub(crate) struct BusFile {
     capacitance_f: Num,
     capacitance_uf: Num,
     vdc_v: Num,
@@ -213,16 +214,7 @@ impl Machine {
             vel_every: multiple("tv", t_v)?,
             n_sub: src.int(s, "n_sub", &d.n_sub, 1, 1024, Some(4))? as u32,
         };
-        let b = &f.bus;
-        let s = "bus";
-        let bus = Bus {
-            c: src.quantity(s, &[("capacitance_f", &b.capacitance_f, 1.0), ("capacitance_uf", &b.capacitance_uf, 1e-6)], Rule::Positive, None)?,
-            vdc: src.num(s, "vdc_v", &b.vdc_v, Rule::Positive, None)?,
-            vbrake: src.num(s, "vbrake_v", &b.vbrake_v, Rule::Positive, None)?,
-        };
-        if bus.vbrake <= bus.vdc {
-            return Err(src.err(s, format!("vbrake_v = {} V must be above vdc_v = {} V", bus.vbrake, bus.vdc)));
-        }
+        let bus = bus_of(&src, "bus", &f.bus)?;
         let gear = match &f.gear {
             None => Gear::direct(),
             Some(g) => {
@@ -250,6 +242,19 @@ impl Machine {
         };
         Ok(Machine { mechanism, friction, motor, drive, bus, gear, warmup_cycles })
     }
+}
+
+/// The `[bus]` keys of `section` as a `Bus`.
+pub(crate) fn bus_of(src: &Source, s: &str, b: &BusFile) -> Result<Bus> {
+    let bus = Bus {
+        c: src.quantity(s, &[("capacitance_f", &b.capacitance_f, 1.0), ("capacitance_uf", &b.capacitance_uf, 1e-6)], Rule::Positive, None)?,
+        vdc: src.num(s, "vdc_v", &b.vdc_v, Rule::Positive, None)?,
+        vbrake: src.num(s, "vbrake_v", &b.vbrake_v, Rule::Positive, None)?,
+    };
+    if bus.vbrake <= bus.vdc {
+        return Err(src.err(s, format!("vbrake_v = {} V must be above vdc_v = {} V", bus.vbrake, bus.vdc)));
+    }
+    Ok(bus)
 }
 
 /// The `[motor]` keys of `section` as a `Motor`.

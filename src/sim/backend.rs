@@ -299,3 +299,82 @@ impl CpuEvaluator {
 fn reference_all(m: &Machine, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
     laws.par_iter().map(|l| simulate(m, l, &SimOptions::default())).collect()
 }
+
+/// One point of a machine of several axes: every axis's law and phase
+/// [master deg], in axis order.
+#[derive(Clone, Debug)]
+pub struct MachinePoint {
+    /// The axes' laws.
+    pub laws: Vec<MotionLaw>,
+    /// The axes' phases [master deg].
+    pub phases_deg: Vec<f64>,
+}
+
+impl MachinePoint {
+    /// The machine's own laws and phases.
+    pub fn of(m: &crate::multi::MultiAxis) -> Result<MachinePoint> {
+        Ok(MachinePoint { laws: m.laws()?, phases_deg: m.axes.iter().map(|a| a.phase_deg).collect() })
+    }
+}
+
+/// A machine's axes prepared for the batch kernels, once.
+pub struct MachineBatch {
+    /// One per axis, in axis order.
+    pub axes: Vec<BatchMachine>,
+}
+
+impl MachineBatch {
+    /// Prepare every axis's machine.
+    pub fn new(m: &crate::multi::MultiAxis) -> MachineBatch {
+        MachineBatch { axes: m.axes.iter().map(|a| BatchMachine::new(&a.machine)).collect() }
+    }
+}
+
+impl Evaluator {
+    /// One cycle of the machine at its own laws and phases.
+    pub fn evaluate_machine(&mut self, m: &crate::multi::MultiAxis) -> Result<super::multi::MachineResult> {
+        let p = MachinePoint::of(m)?;
+        self.evaluate_machines(m, &MachineBatch::new(m), std::slice::from_ref(&p)).pop().expect("one result")
+    }
+
+    /// Machine points in one batch call (model §8): each axis of each point a
+    /// candidate with its trace, each point's bus over them; the f64
+    /// reference runs each point as `sim::multi::simulate_laws`. Each result
+    /// is its own.
+    pub fn evaluate_machines(&mut self, m: &crate::multi::MultiAxis, mb: &MachineBatch, points: &[MachinePoint]) -> Vec<Result<super::multi::MachineResult>> {
+        use super::multi::simulate_laws;
+        if self.backend == Backend::Reference {
+            return points.par_iter().map(|p| simulate_laws(m, &p.laws, &p.phases_deg, &SimOptions::default())).collect();
+        }
+        let bms: Vec<&BatchMachine> = mb.axes.iter().collect();
+        let mut c = Candidates::default();
+        let built: Vec<Result<()>> = points
+            .iter()
+            .map(|p| {
+                for (a, law) in p.laws.iter().enumerate() {
+                    super::check_resolution(&m.axes[a].machine, law).map_err(|e| Error::input(format!("axis `{}`: {}", m.axes[a].name, e.message())))?;
+                }
+                let axes: Vec<(&MotionLaw, u32, f64)> = p.laws.iter().enumerate().map(|(a, l)| (l, a as u32, m.tau_s(p.phases_deg[a]))).collect();
+                c.push_machine(&axes, &bms, m.bus.e_max())
+            })
+            .collect();
+        let out = match self.gpu.as_mut().map(|g| g.run_on(&bms, &c)) {
+            Some(Ok(o)) => o,
+            Some(Err(e)) => {
+                self.gpu_failed(e);
+                run_cpu_width(&bms, &c, self.cpu_mode, self.lanes)
+            }
+            None => run_cpu_width(&bms, &c, self.cpu_mode, self.lanes),
+        };
+        let mut g = 0;
+        built
+            .into_iter()
+            .zip(points)
+            .map(|(b, p)| {
+                b?;
+                g += 1;
+                out.machine(g - 1, &c, m, &p.phases_deg)
+            })
+            .collect()
+    }
+}

@@ -5,6 +5,7 @@ pub mod backend;
 pub mod batch;
 pub mod gpu;
 pub mod ideal;
+pub mod multi;
 pub mod reference;
 mod spirv;
 

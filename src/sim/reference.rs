@@ -369,10 +369,6 @@ impl BusRun {
         self.bus.voltage(self.e_cap)
     }
 
-    /// The bus voltage of a capacitor energy `e` [V].
-    pub(crate) fn voltage_of(&self, e: f64) -> f64 {
-        self.bus.voltage(e)
-    }
 }
 
 impl SimResult {

@@ -19,8 +19,10 @@ const GLSL_FMA: u32 = 50;
 /// Sections before the types: capabilities … debug names, annotations.
 const PREAMBLE_OPS: [u32; 24] = [17, 10, 11, 14, 15, 16, 331, 7, 4, 3, 2, 5, 6, 330, 71, 72, 73, 74, 75, 332, 5632, 5633, 8, 317];
 
-/// Compile WGSL to SPIR-V (naga, with its bounds checks) and decorate it.
-pub fn compile(wgsl: &str, name: &str) -> Result<Vec<u32>> {
+/// Compile WGSL to SPIR-V (naga, with its bounds checks) and decorate it;
+/// only the compute entry point `entry` is written, its bindings renumbered
+/// for a pipeline layout of the bindings `layout` (`renumber_bindings`).
+pub fn compile(wgsl: &str, name: &str, entry: &str, layout: &[u32]) -> Result<Vec<u32>> {
     let module = naga::front::wgsl::parse_str(wgsl).map_err(|e| Error::Device(format!("{name}: {}", e.emit_to_string(wgsl))))?;
     let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
         .validate(&module)
@@ -32,8 +34,36 @@ pub fn compile(wgsl: &str, name: &str) -> Result<Vec<u32>> {
         bounds_check_policies: naga::proc::BoundsCheckPolicies { index: policy, buffer: policy, image_load: policy, binding_array: policy },
         ..Default::default()
     };
-    let words = naga::back::spv::write_vec(&module, &info, &options, None).map_err(|e| Error::Device(format!("{name}: {e}")))?;
-    Ok(no_contraction(&words))
+    let pipeline = naga::back::spv::PipelineOptions { shader_stage: naga::ShaderStage::Compute, entry_point: entry.to_string() };
+    let words = naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline)).map_err(|e| Error::Device(format!("{name}: {e}")))?;
+    Ok(renumber_bindings(&no_contraction(&words), layout))
+}
+
+/// `OpDecorate %v Binding N` → the rank of `N` among `layout`'s bindings.
+/// wgpu's Vulkan backend numbers a layout's descriptors 0, 1, 2, … in the
+/// order of their binding numbers and remaps its own shaders to match; a
+/// passthrough module must carry those numbers itself (measured: `bus_cycle`,
+/// whose layout skips bindings, wrote nothing until renumbered). A layout of
+/// the bindings 0, 1, … changes nothing.
+pub fn renumber_bindings(words: &[u32], layout: &[u32]) -> Vec<u32> {
+    const BINDING: u32 = 33;
+    let mut sorted = layout.to_vec();
+    sorted.sort_unstable();
+    let mut out = words.to_vec();
+    let mut i = 5;
+    while i < out.len() {
+        let (count, op) = ((out[i] >> 16) as usize, out[i] & 0xFFFF);
+        if count == 0 {
+            break;
+        }
+        if op == OP_DECORATE && count == 4 && out[i + 2] == BINDING {
+            if let Ok(rank) = sorted.binary_search(&out[i + 3]) {
+                out[i + 3] = rank as u32;
+            }
+        }
+        i += count;
+    }
+    out
 }
 
 /// Add `OpDecorate %r NoContraction` for the result of every float operation.
@@ -79,7 +109,7 @@ pub fn no_contraction(words: &[u32]) -> Vec<u32> {
 mod tests {
     #[test]
     fn kernel_compiles_and_every_float_op_is_decorated() {
-        let w = super::compile(include_str!("../../shaders/cycle.wgsl"), "cycle.wgsl").unwrap();
+        let w = super::compile(include_str!("../../shaders/cycle.wgsl"), "cycle.wgsl", "cycle", &[0, 1, 2, 3, 4, 5, 6, 7]).unwrap();
         assert_eq!(w[0], 0x0723_0203, "SPIR-V magic");
         let mut decorated = 0;
         let mut float_ops = 0;

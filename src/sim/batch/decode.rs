@@ -151,3 +151,27 @@ mod tests {
         assert!(b.result_as(0, &c, 7).is_err(), "a NaN energy is no result");
     }
 }
+
+impl BatchOut {
+    /// Machine candidate `g` (`Candidates::push_machine`) of the machine `m`
+    /// at `phases_deg`, in SI f64: each axis's result on its own bus and the
+    /// common bus's figures; a divergence or a ledger that does not close
+    /// (the machine's or an axis's, f32 tolerance) is an error.
+    pub fn machine(&self, g: usize, cands: &Candidates, m: &crate::multi::MultiAxis, phases_deg: &[f64]) -> Result<crate::sim::multi::MachineResult> {
+        use crate::sim::multi::{assemble, AxisResult};
+        let bh = &cands.buses[g];
+        let mut axes = vec![];
+        for (a, &ci) in cands.bus_axes[bh.first as usize..(bh.first + bh.n_axes) as usize].iter().enumerate() {
+            let name = &m.axes[a].name;
+            let r = self.result_as(ci as usize, cands, ci as usize).map_err(|e| match e {
+                Error::Diverged(s) => Error::Diverged(format!("machine candidate {g}, axis `{name}`: {s}")),
+                e => e,
+            })?;
+            axes.push(AxisResult::of(name, phases_deg[a], r));
+        }
+        let b = &self.buses[g];
+        let r = assemble(m, b.energy as f64, b.brake as f64, b.peak_grid as f64, b.capacitor as f64, (b.e_low as f64, b.e_high as f64), axes, bh.n_ticks as usize, None);
+        r.check_ledger(F32_LEDGER_REL_TOL, 1e-6).map_err(|e| Error::Diverged(format!("machine candidate {g}: {}", e.message())))?;
+        Ok(r)
+    }
+}

@@ -154,11 +154,12 @@ fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, entry: &'static str, 
     let bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(name), entries: &entries });
     let layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some(name), bind_group_layouts: &[Some(&bgl)], immediate_size: 0 });
     let module = if exact {
-        let words = super::spirv::compile(wgsl, name)?;
+        let bindings: Vec<u32> = entries.iter().map(|e| e.binding).collect();
+        let words = super::spirv::compile(wgsl, name, entry, &bindings)?;
         let desc = wgpu::ShaderModuleDescriptorPassthrough {
             label: Some(name),
             spirv: Some(std::borrow::Cow::Owned(words)),
-            entry_points: std::borrow::Cow::Owned(vec![wgpu::PassthroughShaderEntryPoint { name: std::borrow::Cow::Borrowed(entry), workgroup_size: (0, 0, 0) }]),
+            entry_points: std::borrow::Cow::Owned(vec![wgpu::PassthroughShaderEntryPoint { name: std::borrow::Cow::Borrowed(entry), workgroup_size: (WORKGROUP, 1, 1) }]),
             ..Default::default()
         };
         // SAFETY: the SPIR-V comes from naga's validated module with bounds

@@ -1,0 +1,144 @@
+//! Reports of a machine of several axes on one bus (model §8): the text
+//! summary, the JSON of `simulate --machine` (its keys are an interface), and
+//! the `--out` files (per-axis traces, the bus's trace, power plots).
+
+use super::svg::{Figure, Panel, Series, COLORS};
+use super::{trace_csv, write_file};
+use crate::error::Result;
+use crate::multi::MultiAxis;
+use crate::sim::multi::{BusRow, MachineResult};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// `ecocam simulate --machine <several axes> --json`: the machine's figures,
+/// its axes, the backend and the case.
+#[derive(Clone, Debug, Serialize)]
+pub struct MachineReport<'a> {
+    /// The result (`energy_j`, `brake_j`, `peak_grid_power_w`, …, `axes[]`).
+    #[serde(flatten)]
+    pub result: &'a MachineResult,
+    /// What sharing the bus saves against buses of their own [J].
+    pub sharing_saves_j: f64,
+    /// The backend that ran.
+    pub backend: &'a str,
+    /// The machine, in words.
+    pub case: String,
+    /// Master speed [rpm].
+    pub master_rpm: f64,
+    /// Master angle of one cycle [deg].
+    pub cycle_master_deg: f64,
+    /// The common bus: capacitance [F], rectified level and brake clamp [V].
+    pub bus: BusInfo,
+}
+
+/// The common bus of a report.
+#[derive(Clone, Debug, Serialize)]
+pub struct BusInfo {
+    /// `C` [F].
+    pub capacitance_f: f64,
+    /// `v̄_dc` [V].
+    pub vdc_v: f64,
+    /// `v_brake` [V].
+    pub vbrake_v: f64,
+}
+
+impl<'a> MachineReport<'a> {
+    /// The report of `r`, a cycle of `m`.
+    pub fn new(m: &MultiAxis, r: &'a MachineResult, backend: &'a str, case: &str) -> MachineReport<'a> {
+        MachineReport {
+            result: r,
+            sharing_saves_j: r.separate_bus_energy_j - r.energy_j,
+            backend,
+            case: case.to_string(),
+            master_rpm: m.master_rpm,
+            cycle_master_deg: m.cycle_deg(),
+            bus: BusInfo { capacitance_f: m.bus.c, vdc_v: m.bus.vdc, vbrake_v: m.bus.vbrake },
+        }
+    }
+}
+
+/// The readable summary of one cycle of a machine.
+pub fn summary(title: &str, m: &MultiAxis, r: &MachineResult) -> String {
+    let mut s = format!("{title}\n");
+    s += &format!(
+        "  {} axes from one master at {} rpm: cycle {:.1}° = {:.4} s, {} current ticks; common bus {:.0} µF, {} V, brake at {} V\n",
+        m.axes.len(),
+        m.master_rpm,
+        m.cycle_deg(),
+        r.period_s,
+        r.ticks_per_cycle,
+        m.bus.c * 1e6,
+        m.bus.vdc,
+        m.bus.vbrake
+    );
+    s += &format!("mains energy per cycle   {:>10.4} J   (separate buses: {:.4} J, sharing saves {:.4} J)\n", r.energy_j, r.separate_bus_energy_j, r.separate_bus_energy_j - r.energy_j);
+    s += &format!("  brake                  {:>10.4} J   (separate buses: {:.4} J)\n", r.brake_j, r.separate_bus_brake_j);
+    s += &format!("  Δ capacitor            {:>10.4} J\n", r.capacitor_j);
+    s += &format!("  ledger residual        {:>10.2e} J\n", r.ledger_residual_j);
+    s += &format!("peak mains power         {:>10.1} W{}\n", r.peak_grid_power_w, r.separate_bus_peak_grid_power_w.map_or(String::new(), |p| format!("   (separate buses: {p:.1} W)")));
+    s += &format!("mean mains power         {:>10.1} W\n", r.mean_grid_power_w);
+    s += &format!("bus voltage              {:>10.1} … {:.1} V (swing {:.1} V)\n", r.bus_voltage_min_v, r.bus_voltage_max_v, r.bus_swing_v);
+    s += "axis          phase°   inverter J   copper J  friction J   peak N m   RMS N m   track rad   alone on its bus J\n";
+    for a in &r.axes {
+        s += &format!(
+            "{:<12} {:>7.2} {:>12.4} {:>10.4} {:>11.4} {:>10.3} {:>9.3} {:>11.5} {:>12.4}\n",
+            a.name, a.phase_deg, a.inverter_energy_j, a.copper_j, a.friction_j, a.peak_torque_nm, a.rms_torque_nm, a.max_tracking_error_rad, a.separate_bus_energy_j
+        );
+    }
+    s
+}
+
+/// The bus's trace of the measured cycle as CSV.
+pub fn bus_csv(rows: &[BusRow]) -> String {
+    let mut s = format!("{}\n", BusRow::HEADER);
+    for r in rows {
+        s += &r.csv();
+        s.push('\n');
+    }
+    s
+}
+
+/// Mains, brake and every axis's inverter power against the master angle,
+/// as means over blocks of `block` ticks.
+pub fn power_figure(title: &str, m: &MultiAxis, r: &MachineResult, block: usize) -> Figure {
+    let block = block.max(1);
+    let cycle = m.cycle_deg();
+    let mut bus = Panel { y_label: format!("bus power [W], mean of {block} ticks"), series: vec![] };
+    let mut axes = Panel { y_label: format!("inverter power per axis [W], mean of {block} ticks"), series: vec![] };
+    if let Some(rows) = &r.trace {
+        let mean = |f: fn(&BusRow) -> f64| -> Vec<(f64, f64)> { rows.chunks(block).map(|c| (c[0].master_deg, c.iter().map(f).sum::<f64>() / c.len() as f64)).collect() };
+        bus.series.push(Series { name: "mains".into(), points: mean(|b| b.p_mains_w), color: COLORS[0] });
+        bus.series.push(Series { name: "brake".into(), points: mean(|b| b.p_brake_w), color: COLORS[1 % COLORS.len()] });
+        bus.series.push(Series { name: "all inverters".into(), points: mean(|b| b.p_inverters_w), color: COLORS[2 % COLORS.len()] });
+    }
+    for (i, a) in r.axes.iter().enumerate() {
+        if let Some(rows) = &a.alone.trace {
+            let pts = rows.chunks(block).map(|c| (c[0].t_s / r.period_s * cycle, c.iter().map(|x| x.p_inverter_w).sum::<f64>() / c.len() as f64)).collect();
+            axes.series.push(Series { name: a.name.clone(), points: pts, color: COLORS[i % COLORS.len()] });
+        }
+    }
+    Figure { title: title.to_string(), x_label: "master angle [deg]".into(), panels: vec![bus, axes] }
+}
+
+/// `--out DIR` of `simulate` for a machine: `trace-<axis>.csv` per axis
+/// (its rows; mains power and bus voltage are the common bus's), `bus.csv`,
+/// `power.svg` and `result.json`.
+pub fn write_simulation(dir: &Path, m: &MultiAxis, r: &MachineResult, json: &str) -> Result<Vec<PathBuf>> {
+    let mut files = vec![];
+    for a in &r.axes {
+        let p = dir.join(format!("trace-{}.csv", a.name));
+        write_file(&p, &trace_csv(a.alone.trace.as_deref().unwrap_or(&[])))?;
+        files.push(p);
+    }
+    let block = m.axes.iter().map(|a| a.machine.drive.pos_every as usize).max().unwrap_or(1);
+    for (name, text) in [
+        ("bus.csv", bus_csv(r.trace.as_deref().unwrap_or(&[]))),
+        ("power.svg", power_figure(&format!("{}: power over the measured cycle", m.name), m, r, block).render()),
+        ("result.json", json.to_string()),
+    ] {
+        let p = dir.join(name);
+        write_file(&p, &text)?;
+        files.push(p);
+    }
+    Ok(files)
+}
