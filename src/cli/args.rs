@@ -101,9 +101,14 @@ pub enum SplineArg {
 pub struct OptimizeArgs {
     #[command(flatten)]
     pub case: CaseArgs,
-    /// Spline degree of the optimised moves.
-    #[arg(long, value_enum, default_value_t = SplineArg::Both)]
-    pub spline: SplineArg,
+    /// Spline degree of the optimised moves (default both; on a machine of
+    /// several axes: every move of every axis, and without it the profiles'
+    /// spline moves are free as they are).
+    #[arg(long, value_enum)]
+    pub spline: Option<SplineArg>,
+    /// Limit on the peak mains power of a machine of several axes [kW].
+    #[arg(long = "grid-power-limit-kw", value_name = "P")]
+    pub grid_power_limit_kw: Option<f64>,
     /// Equal intervals per move (n; n − 3 free via-points each): N, a list of
     /// levels N1,N2,… (each a multiple of the one before), or auto. Each level
     /// starts from the previous optimum; a single N above 12 runs the halved

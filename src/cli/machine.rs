@@ -77,3 +77,59 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<
     }
     Ok(())
 }
+
+pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<()> {
+    use ecocam::opt::machine::{optimize_machine, MachineOptions};
+    use super::single::positive;
+    let m = machine_case(m, &a.case)?;
+    let mut o = MachineOptions::new(&m);
+    o.spline = match a.spline {
+        None => None,
+        Some(SplineArg::Cubic) => Some(ecocam::law::SplineDegree::Cubic),
+        Some(SplineArg::Quintic) => Some(ecocam::law::SplineDegree::Quintic),
+        Some(SplineArg::Both) => return Err(Error::input("--spline both: a machine of several axes is optimised with one degree for every move (cubic or quintic), or without --spline as its profiles say")),
+    };
+    let (intervals, levels) = ecocam::opt::run::Levels::parse(&a.intervals)?;
+    if o.spline.is_none() && a.intervals != "12" {
+        return Err(Error::input(format!("--intervals {}: applies with --spline; without it each spline move keeps its profile's intervals", a.intervals)));
+    }
+    o.intervals = intervals;
+    o.levels = levels;
+    for l in &mut o.limits {
+        if let Some(t) = positive("--torque-limit-nm", a.torque_limit)? {
+            l.torque_nm = t;
+        }
+        l.tracking_rad = positive("--tracking-limit-rad", a.tracking_limit)?.or(l.tracking_rad);
+        l.rms_current_a = positive("--rms-limit-a", a.rms_limit)?.or(l.rms_current_a);
+        if let Some(t) = positive("--rms-torque-limit-nm", a.rms_torque_limit)? {
+            l.rms_torque_nm = Some(t);
+        }
+    }
+    o.grid_limit_w = positive("--grid-power-limit-kw", a.grid_power_limit_kw)?.map(|k| k * 1e3);
+    o.settings.seed = a.seed;
+    o.settings.cmaes.budget = a.budget;
+    o.settings.sqp.max_iter = a.sqp_iterations;
+    o.settings.refine_budget = a.refine_budget;
+    o.settings.refine_iterations = a.refine_iterations;
+    o.exec = Execution { backend: a.backend, ..exec.clone() };
+    let label = format!("machine {} ({} axes)", a.case.machine.as_ref().map_or(String::new(), |p| p.display().to_string()), m.axes.len());
+    let mut term = super::out::Term::new("machine", a.json);
+    let r = optimize_machine(&m, &o, &mut term)?;
+    term.finish();
+    let rep = report::machine::OptimizeReport::new(&label, &r, o.grid_limit_w);
+    let json = serde_json::to_string_pretty(&rep).expect("json");
+    if a.json {
+        outln!("{json}");
+    } else {
+        out!("{}", report::machine::optimize_table(&format!("ecocam optimize: {label}"), &r));
+    }
+    if let Some(dir) = &a.out {
+        let files = report::machine::write_optimization(dir, &m, &r, &json)?;
+        if !a.json {
+            for f in files {
+                outln!("wrote {}", f.display());
+            }
+        }
+    }
+    Ok(())
+}

@@ -114,7 +114,7 @@ pub fn run_doctor(a: &DoctorArgs, exec: &Execution) -> Result<()> {
     }
 }
 
-fn positive(flag: &str, v: Option<f64>) -> Result<Option<f64>> {
+pub fn positive(flag: &str, v: Option<f64>) -> Result<Option<f64>> {
     match v {
         Some(x) if !(x.is_finite() && x > 0.0) => Err(Error::input(format!("{flag} {x}: must be a finite number > 0"))),
         _ => Ok(v),
@@ -122,6 +122,12 @@ fn positive(flag: &str, v: Option<f64>) -> Result<Option<f64>> {
 }
 
 pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
+    if let Some(m) = super::machine::multi_axis(a.case.machine.as_deref())? {
+        return super::machine::run_optimize(a, exec, m);
+    }
+    if a.grid_power_limit_kw.is_some() {
+        return Err(Error::input("--grid-power-limit-kw: limits the peak mains power of a machine of several axes (a machine file with [[axis]] tables)"));
+    }
     use ecocam::opt::run::{optimize, OptOptions};
     let case = load_case(&a.case)?;
     let (intervals, levels) = ecocam::opt::run::Levels::parse(&a.intervals)?;
@@ -156,7 +162,7 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
         }
     };
     let ideal_base = ecocam::sim::ideal::ideal_energy(&case.machine, &baseline_law);
-    let degrees = match a.spline {
+    let degrees = match a.spline.unwrap_or(SplineArg::Both) {
         SplineArg::Cubic => vec![ecocam::law::SplineDegree::Cubic],
         SplineArg::Quintic => vec![ecocam::law::SplineDegree::Quintic],
         SplineArg::Both => vec![ecocam::law::SplineDegree::Cubic, ecocam::law::SplineDegree::Quintic],

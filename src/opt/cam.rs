@@ -32,6 +32,8 @@ pub struct MoveVar {
     pub base_deg: Vec<f64>,
     /// Index of the move's first variable in `z`.
     pub offset: usize,
+    /// The move's spline.
+    pub basis: SplineBasis,
 }
 
 impl MoveVar {
@@ -52,21 +54,34 @@ impl MoveVar {
 /// difference of the documented tolerance (1e-4).
 pub const TORQUE_BACKOFF: f64 = 2e-4;
 
+/// Which moves of the profile are free.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FreeMoves {
+    /// Every move, as a spline of `CamSpec::degree` and `intervals` (the
+    /// paper's problem). The default.
+    All,
+    /// The profile's spline moves, each of its own degree and intervals; its
+    /// other moves keep their laws (a machine of several axes without `--spline`).
+    ProfileSplines,
+}
+
 /// What a cam problem is made of beyond the machine and the profile.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CamSpec {
-    /// Spline degree of every move.
+    /// Spline degree of every move (`FreeMoves::All`).
     pub degree: SplineDegree,
     /// Equal intervals per move (n; n − 3 free via-points each). Default 12, the paper's.
     pub intervals: usize,
     /// Limits of the nonlinear constraints. Default `None`: `Limits::of_motor`.
     pub limits: Option<Limits>,
+    /// Which moves are free. Default `FreeMoves::All`.
+    pub free: FreeMoves,
 }
 
 impl CamSpec {
     /// The defaults for moves of the given spline degree.
     pub fn new(degree: SplineDegree) -> CamSpec {
-        CamSpec { degree, intervals: 12, limits: None }
+        CamSpec { degree, intervals: 12, limits: None, free: FreeMoves::All }
     }
 }
 
@@ -90,7 +105,6 @@ pub struct CamProblem {
     b: DVector<f64>,
     /// The law at the 3-4-5 start and the spline map: `law_at` only swaps coefficients.
     template: MotionLaw,
-    basis: SplineBasis,
     /// The machine prepared once for the batch kernels.
     bm: Arc<BatchMachine>,
     /// The machine again, shared with a lockstep's batch calls.
@@ -104,34 +118,47 @@ pub struct CamProblem {
 
 impl CamProblem {
     /// Every move of `profile` becomes a spline of `degree` with `intervals`
-    /// pieces, started from the 3-4-5 law's knot samples.
+    /// pieces (or, with `FreeMoves::ProfileSplines`, its spline moves are
+    /// free as they are), started from the 3-4-5 law's knot samples.
     pub fn new(machine: &Machine, profile: &Profile, spec: &CamSpec, evaluator: Arc<Mutex<Evaluator>>) -> Result<CamProblem> {
-        let (degree, intervals) = (spec.degree, spec.intervals);
         let limits = spec.limits.unwrap_or_else(|| Limits::of_motor(&machine.motor));
-        let basis = SplineBasis::new(degree, intervals)?;
         let mut profile = profile.clone();
         let mut moves = vec![];
         let mut at = profile.start_deg;
         let mut offset = 0;
         for (si, s) in profile.segments.iter_mut().enumerate() {
             if let SegmentSpec::Move { to_deg, law } = &mut s.spec {
+                let (degree, intervals) = match (spec.free, &*law) {
+                    (FreeMoves::All, _) => (spec.degree, spec.intervals),
+                    (FreeMoves::ProfileSplines, LawSpec::Spline { degree, intervals, .. }) => (*degree, *intervals),
+                    (FreeMoves::ProfileSplines, LawSpec::Classic(_)) => {
+                        at = *to_deg;
+                        continue;
+                    }
+                };
+                let basis = SplineBasis::new(degree, intervals)?;
                 let base = basis.from_345(at, *to_deg);
                 *law = LawSpec::Spline { degree, intervals, free_deg: Some(base.clone()) };
-                moves.push(MoveVar { segment: si, from_deg: at, to_deg: *to_deg, base_deg: base, offset });
-                offset += basis.free_count();
+                let n = basis.free_count();
+                moves.push(MoveVar { segment: si, from_deg: at, to_deg: *to_deg, base_deg: base, offset, basis });
+                offset += n;
                 at = *to_deg;
             }
         }
-        if moves.is_empty() {
+        // A profile without moves has nothing to optimise; without spline
+        // moves (`ProfileSplines`) its laws are fixed: a problem of no variables.
+        if moves.is_empty() && spec.free == FreeMoves::All {
             return Err(Error::input("the profile has no move to optimise"));
         }
+        let (degree, intervals) = moves.first().map_or((spec.degree, spec.intervals), |m| (m.basis.degree, m.basis.n));
         // Kinematic limits: A q ≤ b per move (radians), in z: A·stroke·z ≤ b − A q_345.
         let nz = offset;
         let law = profile.build()?;
         let mut rows: Vec<(Vec<f64>, f64)> = vec![];
         for mv in &moves {
             let seg = &law.segments[mv.segment];
-            let lim = spline_limits(&basis, seg.theta0, seg.theta1, seg.dt, &profile.limits, 16);
+            let basis = &mv.basis;
+            let lim = spline_limits(basis, seg.theta0, seg.theta1, seg.dt, &profile.limits, 16);
             let stroke = (mv.to_deg - mv.from_deg).to_radians().abs();
             let base: Vec<f64> = mv.base_deg.iter().map(|d| d.to_radians()).collect();
             for r in 0..lim.rows() {
@@ -158,7 +185,6 @@ impl CamProblem {
             a,
             b,
             template: law,
-            basis,
             bm: Arc::new(BatchMachine::new(machine)),
             shared: Arc::new(machine.clone()),
             evaluator,
@@ -178,7 +204,7 @@ impl CamProblem {
             .iter()
             .map(|mv| {
                 let seg = &self.template.segments[mv.segment];
-                let h = seg.dt / self.intervals as f64;
+                let h = seg.dt / mv.basis.n as f64;
                 let stroke = (seg.theta1 - seg.theta0).abs();
                 0.15 * self.limits.torque_nm * h * h / (2.0 * j * stroke)
             })
@@ -210,7 +236,7 @@ impl CamProblem {
             if free.iter().any(|v| !v.is_finite()) {
                 return Err(Error::input("non-finite via-point"));
             }
-            seg.motion = crate::law::Motion::Poly(crate::law::PiecewisePoly { coeffs: self.basis.coeffs(seg.theta0, seg.theta1, &free) });
+            seg.motion = crate::law::Motion::Poly(crate::law::PiecewisePoly { coeffs: mv.basis.coeffs(seg.theta0, seg.theta1, &free) });
         }
         Ok(law)
     }
@@ -236,14 +262,14 @@ impl CamProblem {
     /// this problem's knots.
     pub fn z_prolonged(&self, coarse: &Profile) -> Result<Vec<f64>> {
         let mut z = vec![0.0; self.a.ncols()];
-        let fine = SplineBasis::new(self.degree, self.intervals)?;
         for mv in &self.moves {
+            let fine = &mv.basis;
             let Some(SegmentSpec::Move { law: LawSpec::Spline { degree, intervals, free_deg }, .. }) = coarse.segments.get(mv.segment).map(|s| &s.spec) else {
                 return Err(Error::input(format!("segment {}: the coarser law is not a spline move", mv.segment + 1)));
             };
             let cb = SplineBasis::new(*degree, *intervals)?;
             let free = free_deg.clone().unwrap_or_else(|| cb.from_345(mv.from_deg, mv.to_deg));
-            let fine_free = cb.prolong(mv.from_deg, mv.to_deg, &free, &fine)?;
+            let fine_free = cb.prolong(mv.from_deg, mv.to_deg, &free, fine)?;
             let stroke = mv.stroke_deg();
             for (j, (q, b)) in fine_free.iter().zip(&mv.base_deg).enumerate() {
                 z[mv.offset + j] = (q - b) / stroke;
@@ -254,8 +280,7 @@ impl CamProblem {
 
     /// The knots `q_0 … q_n` of every move at `z` [deg].
     pub fn points_deg(&self, z: &[f64]) -> Result<Vec<Vec<f64>>> {
-        let basis = SplineBasis::new(self.degree, self.intervals)?;
-        Ok(self.moves.iter().map(|mv| basis.points(mv.from_deg, mv.to_deg, &mv.free_deg(z))).collect())
+        Ok(self.moves.iter().map(|mv| mv.basis.points(mv.from_deg, mv.to_deg, &mv.free_deg(z))).collect())
     }
 
     /// Constraint values of a simulation result (≤ 0 where satisfied):
@@ -305,7 +330,7 @@ impl CamProblem {
         let mut gr = DVector::<f64>::zeros(n);
         for mv in &self.moves {
             let seg = &self.template.segments[mv.segment];
-            let sub = 8 * self.intervals;
+            let sub = 8 * mv.basis.n;
             let dt = seg.dt / sub as f64;
             for i in 0..sub {
                 for (u, w) in GAUSS4 {

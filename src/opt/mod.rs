@@ -5,6 +5,7 @@ pub mod bound;
 pub mod cam;
 pub mod cmaes;
 pub mod limits;
+pub mod machine;
 pub mod lockstep;
 pub mod qp;
 pub mod run;

@@ -142,3 +142,182 @@ pub fn write_simulation(dir: &Path, m: &MultiAxis, r: &MachineResult, json: &str
     }
     Ok(files)
 }
+
+/// One axis of a candidate in `optimize --json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct AxisPick<'a> {
+    /// The axis.
+    pub name: &'a str,
+    /// Its phase [master deg].
+    pub phase_deg: f64,
+    /// Its inverter energy [J].
+    pub inverter_energy_j: f64,
+    /// Its peak torque [N m].
+    pub peak_torque_nm: f64,
+    /// Its RMS torque [N m].
+    pub rms_torque_nm: f64,
+    /// Its max tracking error [rad].
+    pub max_tracking_error_rad: f64,
+    /// The knots `q_0 … q_n` of each of its moves [deg] (empty: a law not of via-points).
+    pub points: &'a [Vec<f64>],
+}
+
+/// A candidate of `optimize --json` for a machine: the machine's keys.
+#[derive(Clone, Debug, Serialize)]
+pub struct PickReport<'a> {
+    /// Where it comes from.
+    pub label: &'a str,
+    /// Mains energy per cycle [J].
+    pub energy_j: f64,
+    /// Brake energy [J].
+    pub brake_j: f64,
+    /// Peak mains power [W].
+    pub peak_grid_power_w: f64,
+    /// Mean mains power [W].
+    pub mean_grid_power_w: f64,
+    /// The same axes on buses of their own [J].
+    pub separate_bus_energy_j: f64,
+    /// Every limit holds.
+    pub feasible: bool,
+    /// The broken limits.
+    pub violated: &'a [String],
+    /// Every axis.
+    pub axes: Vec<AxisPick<'a>>,
+}
+
+impl<'a> PickReport<'a> {
+    /// The report of one candidate.
+    pub fn new(p: &'a crate::opt::machine::MachinePick) -> PickReport<'a> {
+        let r = &p.result;
+        PickReport {
+            label: &p.label,
+            energy_j: r.energy_j,
+            brake_j: r.brake_j,
+            peak_grid_power_w: r.peak_grid_power_w,
+            mean_grid_power_w: r.mean_grid_power_w,
+            separate_bus_energy_j: r.separate_bus_energy_j,
+            feasible: p.feasible,
+            violated: &p.violated,
+            axes: r
+                .axes
+                .iter()
+                .zip(&p.points)
+                .map(|(a, pts)| AxisPick { name: &a.name, phase_deg: a.phase_deg, inverter_energy_j: a.inverter_energy_j, peak_torque_nm: a.peak_torque_nm, rms_torque_nm: a.rms_torque_nm, max_tracking_error_rad: a.max_tracking_error_rad, points: pts })
+                .collect(),
+        }
+    }
+}
+
+/// `ecocam optimize --machine <several axes> --json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct OptimizeReport<'a> {
+    /// The machine, in words.
+    pub case: &'a str,
+    /// The joint optimum (one entry; the list keeps the one-axis shape).
+    pub results: Vec<PickReport<'a>>,
+    /// (a) The profiles' own laws at the file's phases.
+    pub baseline: PickReport<'a>,
+    /// The baseline laws at their best phases (null without a free phase).
+    pub baseline_best_phase: Option<PickReport<'a>>,
+    /// (b) Each axis optimised alone on its own bus, on the common bus at the file's phases.
+    pub alone: PickReport<'a>,
+    /// Every candidate the f64 check ran, best first.
+    pub candidates: Vec<PickReport<'a>>,
+    /// Saving of the optimum against the baseline [%].
+    pub saving_pct: f64,
+    /// Saving against the alone optima [%].
+    pub saving_vs_alone_pct: f64,
+    /// The stages.
+    pub stages: &'a [crate::opt::run::Stage],
+    /// Axes simulated by the joint stages.
+    pub axis_runs: usize,
+    /// Wall time [s].
+    pub seconds: f64,
+    /// The peak mains power limit [W].
+    pub grid_power_limit_w: Option<f64>,
+}
+
+impl<'a> OptimizeReport<'a> {
+    /// The report of `o`.
+    pub fn new(case: &'a str, o: &'a crate::opt::machine::MachineOpt, grid_power_limit_w: Option<f64>) -> OptimizeReport<'a> {
+        OptimizeReport {
+            case,
+            results: vec![PickReport::new(&o.best)],
+            baseline: PickReport::new(&o.baseline),
+            baseline_best_phase: o.baseline_best_phase.as_ref().map(PickReport::new),
+            alone: PickReport::new(&o.alone),
+            candidates: o.candidates.iter().map(PickReport::new).collect(),
+            saving_pct: crate::opt::saving_pct(o.best.result.energy_j, o.baseline.result.energy_j),
+            saving_vs_alone_pct: crate::opt::saving_pct(o.best.result.energy_j, o.alone.result.energy_j),
+            stages: &o.stages,
+            axis_runs: o.axis_runs,
+            seconds: o.seconds,
+            grid_power_limit_w,
+        }
+    }
+}
+
+/// The text report of `optimize` on a machine.
+pub fn optimize_table(title: &str, o: &crate::opt::machine::MachineOpt) -> String {
+    let mut s = format!("{title}\n");
+    s += "candidate                      energy      brake   peak kW   separate buses   feasible\n";
+    let row = |p: &crate::opt::machine::MachinePick| {
+        format!(
+            "{:<28} {:>9.4} J {:>8.4} J {:>8.3} {:>12.4} J   {}\n",
+            p.label,
+            p.result.energy_j,
+            p.result.brake_j,
+            p.result.peak_grid_power_w / 1e3,
+            p.result.separate_bus_energy_j,
+            if p.feasible { "yes".to_string() } else { format!("NO: {}", p.violated.first().map_or("", |v| v.as_str())) }
+        )
+    };
+    for p in &o.candidates {
+        s += &row(p);
+    }
+    let (b, a) = (&o.baseline.result, &o.alone.result);
+    s += &format!(
+        "optimum ({}): {:.4} J, {:.2} % below the baseline ({:.4} J), {:.2} % below the axes optimised alone ({:.4} J)\n",
+        o.best.label,
+        o.best.result.energy_j,
+        crate::opt::saving_pct(o.best.result.energy_j, b.energy_j),
+        b.energy_j,
+        crate::opt::saving_pct(o.best.result.energy_j, a.energy_j),
+        a.energy_j
+    );
+    s += "axis          phase°   inverter J   peak N m   RMS N m   track rad\n";
+    for x in &o.best.result.axes {
+        s += &format!("{:<12} {:>7.2} {:>12.4} {:>10.3} {:>9.3} {:>11.5}\n", x.name, x.phase_deg, x.inverter_energy_j, x.peak_torque_nm, x.rms_torque_nm, x.max_tracking_error_rad);
+    }
+    for st in &o.stages {
+        s += &format!("  {:<18} {:>6} iterations {:>8} evaluations {:>8.2} s\n", st.name, st.iterations, st.evaluations, st.seconds);
+    }
+    s += &format!("  {} axes simulated by the joint stages; {:.1} s in all\n", o.axis_runs, o.seconds);
+    s
+}
+
+/// `--out DIR` of `optimize` on a machine: each axis's optimal law
+/// (`<axis>-optimal.toml`), the machine file with those laws and the chosen
+/// phases (`machine-optimal.toml`, which `simulate --machine` reads back to
+/// the bit) and `results.json`.
+pub fn write_optimization(dir: &Path, m: &MultiAxis, o: &crate::opt::machine::MachineOpt, json: &str) -> Result<Vec<PathBuf>> {
+    let mut files = vec![];
+    let mut names = vec![];
+    let mut best = m.clone();
+    for (a, (ax, prof)) in m.axes.iter().zip(&o.best.profiles).enumerate() {
+        let name = format!("{}-optimal.toml", ax.name);
+        let p = dir.join(&name);
+        write_file(&p, &crate::report::profile_toml(prof, &format!("axis {} of {}: {}", ax.name, m.name, o.best.label)))?;
+        files.push(p);
+        // The axis's machine file by its absolute path: the folder may move, the machine may not.
+        let mf = ax.files.as_ref().map(|f| f.0.canonicalize().unwrap_or_else(|_| f.0.clone()).display().to_string()).unwrap_or_default();
+        names.push((mf, name));
+        best.axes[a].phase_deg = o.best.result.axes[a].phase_deg;
+    }
+    for (name, text) in [("machine-optimal.toml", best.to_toml(&format!("{}: {} (ecocam optimize)", m.name, o.best.label), &names)), ("results.json", json.to_string())] {
+        let p = dir.join(name);
+        write_file(&p, &text)?;
+        files.push(p);
+    }
+    Ok(files)
+}

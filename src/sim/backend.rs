@@ -378,3 +378,43 @@ impl Evaluator {
             .collect()
     }
 }
+
+/// One axis-candidate evaluated with its trace: the result on its own bus
+/// and its inverter energy of every tick, warm-up included.
+#[derive(Clone, Debug)]
+pub struct Traced {
+    /// The result, on the axis's own bus.
+    pub result: SimResult,
+    /// `E_in` per tick (f32, as the kernel wrote it).
+    pub trace: Vec<f32>,
+}
+
+impl Evaluator {
+    /// Laws on machines (`(machine, law, tau)`, `machines[k]` prepared as
+    /// `bms[k]`) in one batch call, each with its trace (model §8); each result
+    /// is its own. Batch backends only.
+    pub fn evaluate_traced(&mut self, machines: &[&Machine], bms: &[&BatchMachine], items: &[(usize, &MotionLaw, f64)]) -> Vec<Result<Traced>> {
+        let mut c = Candidates { keep_traces: true, ..Candidates::default() };
+        let built: Vec<Result<()>> = items.iter().map(|&(k, l, tau)| super::check_resolution(machines[k], l).and_then(|_| c.push_axis(l, machines[k].drive.t_i, k as u32, tau, Some(bms[k].params.warmup)))).collect();
+        let out = match self.gpu.as_mut().map(|g| g.run_on(bms, &c)) {
+            Some(Ok(o)) => o,
+            Some(Err(e)) => {
+                self.gpu_failed(e);
+                run_cpu_width(bms, &c, self.cpu_mode, self.lanes)
+            }
+            None => run_cpu_width(bms, &c, self.cpu_mode, self.lanes),
+        };
+        let mut i = 0;
+        built
+            .into_iter()
+            .zip(items)
+            .map(|(b, &(k, _, _))| {
+                b?;
+                i += 1;
+                let r = out.result(i - 1, &c)?;
+                let trace = out.trace(i - 1, &c, bms[k].params.warmup).expect("traced").to_vec();
+                Ok(Traced { result: r, trace })
+            })
+            .collect()
+    }
+}

@@ -13,11 +13,19 @@ use bytemuck::Zeroable;
 /// One machine candidate's bus over its cycle, warm-up and measured (WGSL
 /// `bus_cycle`, whose dispatch slices change no bit).
 pub(super) fn bus_cycle(bh: &BusHeader, headers: &[Header], bus_axes: &[u32], eins: &[f32]) -> BusOut {
+    let axes = &bus_axes[bh.first as usize..(bh.first + bh.n_axes) as usize];
+    let traces: Vec<&[f32]> = axes.iter().map(|&c| &eins[headers[c as usize].trace as usize..]).collect();
+    bus_over(bh, &traces)
+}
+
+/// The bus of `bh` over the axes' `traces` (each at least the cycle's ticks
+/// with warm-up), in axis order: `bus_cycle`'s arithmetic on traces kept by
+/// the caller (the optimiser re-runs the bus on stored traces when one axis
+/// changes: the bits of running every axis again).
+pub fn bus_over(bh: &BusHeader, traces: &[&[f32]]) -> BusOut {
     let p = Params { e_max: bh.e_max, ..Params::zeroed() };
     let total = bh.n_ticks * (bh.warmup + 1);
     let first_measured = bh.n_ticks * bh.warmup;
-    let axes = &bus_axes[bh.first as usize..(bh.first + bh.n_axes) as usize];
-    let traces: Vec<&[f32]> = axes.iter().map(|&c| &eins[headers[c as usize].trace as usize..]).collect();
     let z = V::<1>::splat(0.0);
     let (mut e_cap, mut e_grid, mut c_e_grid, mut brake, mut c_brake, mut peak, mut start_cap) = (z, z, z, z, z, z, z);
     let (mut e_low, mut e_high) = (V::splat(f32::MAX), z);

@@ -30,6 +30,7 @@ pub const KERNEL_REVISION: u32 = 2;
 
 pub mod decode;
 mod bus;
+pub use bus::bus_over;
 mod cache;
 mod kernel;
 mod lanes;

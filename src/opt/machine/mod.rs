@@ -1,0 +1,288 @@
+//! Optimising a machine of several axes on one bus (model §8): every axis's
+//! law and every free phase together, against the one rectifier, capacitor
+//! and brake they share.
+//!
+//! The pipeline, each stage a start of the next and a candidate of the last:
+//! 1. the profiles' own laws at the file's phases (the baseline, f64);
+//! 2. each axis optimised alone on its own bus (the one-axis pipeline, the
+//!    axes' population stages sharing batch calls);
+//! 3. the best phases of the baseline laws and of the alone optima
+//!    (coordinate scans over each free phase, on the incremental evaluator);
+//! 4. the joint SQP over every via-point and free phase, from both;
+//! 5. every candidate on the f64 reference, the best that meets every limit
+//!    wins: the result is never worse than the baseline, the alone optima or
+//!    the baseline at its best phases.
+
+mod problem;
+
+pub use problem::{MachineProblem, PhaseVar};
+
+use crate::error::{Error, Result};
+use crate::law::{MotionLaw, Profile, SplineDegree};
+use crate::multi::MultiAxis;
+use crate::observe::Observer;
+use crate::opt::cam::{CamSpec, FreeMoves, Limits};
+use crate::opt::cmaes::RankKey;
+use crate::opt::run::{optimize_designs, Levels, OptOptions, OptResult, OptSettings, Stage};
+use crate::opt::sqp::{sqp, violation, SqpSettings};
+use crate::opt::Problem;
+use crate::sim::multi::{simulate_laws, MachineResult};
+use crate::sim::{Evaluator, Execution, SimOptions};
+use nalgebra::DVector;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// How a machine is optimised. Every default is written here once.
+#[derive(Clone, Debug)]
+pub struct MachineOptions {
+    /// Every move of every axis becomes a spline of this degree; `None`: the
+    /// profiles' spline moves are free as they are, their other moves fixed.
+    pub spline: Option<SplineDegree>,
+    /// Intervals per move with `spline` (the finest level). Default 12.
+    pub intervals: usize,
+    /// The resolution levels of each axis's optimisation alone (`--intervals`).
+    pub levels: Levels,
+    /// Each axis's limits, in axis order. Default: each motor's (`Limits::of_motor`).
+    pub limits: Vec<Limits>,
+    /// Limit on the peak mains power [W] (`--grid-power-limit-kw`). Default none.
+    pub grid_limit_w: Option<f64>,
+    /// The solvers of each axis alone (its seed is `seed + axis`).
+    pub settings: OptSettings,
+    /// The joint SQP. Default: `SqpSettings::default` with 100 iterations (the
+    /// joint problem starts near the alone optima, but has many variables).
+    pub joint: SqpSettings,
+    /// Phases per free range in the phase scans (then a finer scan around the
+    /// best). Default 72: 10.4° steps over the reference cycle.
+    pub phase_grid: usize,
+    /// Where the evaluations run.
+    pub exec: Execution,
+}
+
+impl MachineOptions {
+    /// The defaults for `m`.
+    pub fn new(m: &MultiAxis) -> MachineOptions {
+        MachineOptions {
+            spline: None,
+            intervals: 12,
+            levels: Levels::Halving,
+            limits: m.axes.iter().map(|a| Limits::of_motor(&a.machine.motor)).collect(),
+            grid_limit_w: None,
+            settings: OptSettings::default(),
+            joint: SqpSettings { max_iter: 100, ..SqpSettings::default() },
+            phase_grid: 72,
+            exec: Execution::default(),
+        }
+    }
+}
+
+/// One candidate of the machine as the f64 reference measured it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct MachinePick {
+    /// Where it comes from: `baseline`, `baseline at best phases`, `alone`,
+    /// `alone at best phases`, `joint`.
+    pub label: String,
+    /// The machine's cycle.
+    #[serde(flatten)]
+    pub result: MachineResult,
+    /// Every limit holds (each axis's, the peak mains power's).
+    pub feasible: bool,
+    /// The broken limits, the worst first.
+    pub violated: Vec<String>,
+    /// Each axis's knots `q_0 … q_n` of every move [deg] (spline laws).
+    #[serde(skip)]
+    pub points: Vec<Vec<Vec<f64>>>,
+    /// Each axis's law as a profile.
+    #[serde(skip)]
+    pub profiles: Vec<Profile>,
+}
+
+/// The result of `optimize_machine`.
+#[derive(Clone, Debug)]
+pub struct MachineOpt {
+    /// The optimum: the best feasible candidate on the f64 reference.
+    pub best: MachinePick,
+    /// (a) The profiles' own laws at the file's phases.
+    pub baseline: MachinePick,
+    /// The baseline laws at their best phases (when a phase is free).
+    pub baseline_best_phase: Option<MachinePick>,
+    /// (b) Each axis optimised alone on its own bus, those laws on the
+    /// common bus at the file's phases.
+    pub alone: MachinePick,
+    /// Each axis alone on its own bus (`None`: no free move).
+    pub alone_results: Vec<Option<OptResult>>,
+    /// Every candidate checked, best first.
+    pub candidates: Vec<MachinePick>,
+    /// The stages: name, iterations, evaluations (machine points), seconds.
+    pub stages: Vec<Stage>,
+    /// Axes simulated by the joint stages (the rest came from stored traces).
+    pub axis_runs: usize,
+    /// Wall time [s].
+    pub seconds: f64,
+}
+
+/// Optimise the machine: every axis's law and every free phase together.
+pub fn optimize_machine(m: &MultiAxis, o: &MachineOptions, obs: &mut dyn Observer) -> Result<MachineOpt> {
+    let t0 = Instant::now();
+    if o.limits.len() != m.axes.len() {
+        return Err(Error::input(format!("{} limits for {} axes", o.limits.len(), m.axes.len())));
+    }
+    let free = if o.spline.is_some() { FreeMoves::All } else { FreeMoves::ProfileSplines };
+    let specs: Vec<CamSpec> = (0..m.axes.len()).map(|a| CamSpec { degree: o.spline.unwrap_or(SplineDegree::Cubic), intervals: o.intervals, limits: Some(o.limits[a]), free }).collect();
+    let mut stages = vec![];
+    let ev = Arc::new(Mutex::new(Evaluator::open(&o.exec)?));
+    let p = MachineProblem::new(m, &specs, true, o.grid_limit_w, ev.clone())?;
+    let file_phases: Vec<f64> = m.axes.iter().map(|a| a.phase_deg).collect();
+
+    // (a) the baseline.
+    obs.progress("baseline (f64)", 0.0);
+    let base_laws = m.laws()?;
+    let base_profiles: Vec<Profile> = m.axes.iter().map(|a| a.profile.clone()).collect();
+    let baseline = check(&p, o, "baseline", &base_laws, &file_phases, None, &base_profiles)?;
+    // The baseline's variables: the 3-4-5 samples (every move a spline), or
+    // the profiles' own spline points.
+    let z_base: Vec<Vec<f64>> = p.axes.iter().enumerate().map(|(a, c)| if free == FreeMoves::All { Ok(vec![0.0; c.dim()]) } else { c.z_prolonged(&m.axes[a].profile) }).collect::<Result<_>>()?;
+
+    // (b) each axis alone on its own bus.
+    obs.progress("each axis alone", 0.0);
+    let t = Instant::now();
+    let jobs: Vec<(usize, OptOptions)> = (0..m.axes.len())
+        .filter(|&a| p.axes[a].dim() > 0)
+        .map(|a| {
+            let mut oo = OptOptions::new(specs[a].degree);
+            oo.problem = specs[a].clone();
+            oo.levels = if free == FreeMoves::All { o.levels.clone() } else { Levels::List(vec![p.axes[a].intervals]) };
+            oo.settings = OptSettings { seed: o.settings.seed.wrapping_add(a as u64), ..o.settings.clone() };
+            oo.exec = o.exec.clone();
+            if free == FreeMoves::ProfileSplines && z_base[a].iter().any(|z| *z != 0.0) {
+                oo.start = Some(z_base[a].clone());
+            }
+            (a, oo)
+        })
+        .collect();
+    let design_jobs: Vec<(&crate::machine::Machine, Profile, OptOptions)> = jobs.iter().map(|(a, oo)| (&m.axes[*a].machine, m.axes[*a].profile.clone(), oo.clone())).collect();
+    let done = optimize_designs(&design_jobs, obs)?;
+    let mut alone_results: Vec<Option<OptResult>> = vec![None; m.axes.len()];
+    for ((a, _), r) in jobs.iter().zip(done) {
+        alone_results[*a] = Some(r.map_err(|e| Error::input(format!("axis `{}` alone: {}", m.axes[*a].name, e.message())))?);
+    }
+    let evals: usize = alone_results.iter().flatten().map(|r| r.evaluations).sum();
+    stages.push(Stage { name: "each axis alone".into(), iterations: jobs.len(), evaluations: evals, seconds: t.elapsed().as_secs_f64() });
+    let z_alone: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| alone_results[a].as_ref().map_or_else(|| z_base[a].clone(), |r| r.z.clone())).collect();
+    // The f64 check runs each law as its profile file will give it back.
+    let alone_profiles: Vec<Profile> = (0..m.axes.len()).map(|a| p.axes[a].profile_at(&z_alone[a])).collect();
+    let alone_laws = built(m, &alone_profiles)?;
+    let alone = check(&p, o, "alone", &alone_laws, &file_phases, Some(&z_alone), &alone_profiles)?;
+    let mut candidates = vec![baseline.clone(), alone.clone()];
+
+    // The best phases of both.
+    let mut baseline_best_phase = None;
+    let (mut ph_base, mut ph_alone) = (file_phases.clone(), file_phases.clone());
+    if !p.phases.is_empty() {
+        obs.progress("phase scans", 0.0);
+        let t = Instant::now();
+        let before = p.evaluations.load(Ordering::Relaxed);
+        ph_base = best_phases(&p, &z_base, &file_phases, o.phase_grid)?;
+        ph_alone = best_phases(&p, &z_alone, &file_phases, o.phase_grid)?;
+        stages.push(Stage { name: "phase scans".into(), iterations: 2, evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64() });
+        let b = check(&p, o, "baseline at best phases", &base_laws, &ph_base, None, &base_profiles)?;
+        baseline_best_phase = Some(b.clone());
+        candidates.push(b);
+        candidates.push(check(&p, o, "alone at best phases", &alone_laws, &ph_alone, Some(&z_alone), &alone_profiles)?);
+    }
+
+    // The joint SQP from the alone optima and from the baseline, each at its best phases.
+    if p.dim() > 0 {
+        obs.progress("joint refinement (SQP)", 0.0);
+        let t = Instant::now();
+        let before = p.evaluations.load(Ordering::Relaxed);
+        let seeds = vec![p.x_of(&z_alone, &ph_alone), p.x_of(&z_base, &ph_base)];
+        let refined = sqp(&p, &seeds, &o.joint);
+        stages.push(Stage { name: "joint sqp".into(), iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0), evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64() });
+        let mut ranked: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
+        ranked.sort_by(|a, b| a.0.cmp(&b.0));
+        for (_, x) in ranked {
+            let zs: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| p.z_of(&x, a).to_vec()).collect();
+            let profiles: Vec<Profile> = (0..m.axes.len()).map(|a| p.axes[a].profile_at(&zs[a])).collect();
+            let laws = built(m, &profiles)?;
+            candidates.push(check(&p, o, "joint", &laws, &p.phases_at(&x), Some(&zs), &profiles)?);
+        }
+    }
+    for n in ev.lock().expect("evaluator").take_notices() {
+        obs.notice(&n);
+    }
+    candidates.sort_by(|a, b| RankKey::new(a.result.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.result.energy_j, (!b.feasible) as u8 as f64)));
+    let best = candidates[0].clone();
+    obs.progress("done", 1.0);
+    Ok(MachineOpt { best, baseline, baseline_best_phase, alone, alone_results, candidates, stages, axis_runs: p.axis_runs.load(Ordering::Relaxed), seconds: t0.elapsed().as_secs_f64() })
+}
+
+/// Each axis's profile built (named by its axis when it fails).
+fn built(m: &MultiAxis, profiles: &[Profile]) -> Result<Vec<MotionLaw>> {
+    profiles.iter().zip(&m.axes).map(|(p, a)| p.build().map_err(|e| Error::input(format!("axis `{}`: {}", a.name, e.message())))).collect()
+}
+
+/// A candidate on the f64 reference, with the verdict on every limit: each
+/// axis's (its kinematic rows too where its variables are known) and the
+/// peak mains power's.
+fn check(p: &MachineProblem, o: &MachineOptions, label: &str, laws: &[MotionLaw], phases: &[f64], zs: Option<&[Vec<f64>]>, profiles: &[Profile]) -> Result<MachinePick> {
+    let r = simulate_laws(&p.m, laws, phases, &SimOptions::default())?;
+    let mut violated = vec![];
+    for (a, ax) in r.axes.iter().enumerate() {
+        let lin = zs.map_or(0.0, |z| p.axes[a].lin_violation(&DVector::from_column_slice(&z[a])));
+        let v = o.limits[a].verdict_with(&laws[a], &ax.alone, lin);
+        violated.extend(v.violations.into_iter().map(|s| format!("axis `{}`: {s}", ax.name)));
+    }
+    if let Some(lim) = o.grid_limit_w {
+        if r.peak_grid_power_w > lim * (1.0 + crate::opt::limits::LIMIT_REL_TOL) {
+            violated.push(format!("peak mains power {:.1} W exceeds the limit {:.1} W", r.peak_grid_power_w, lim));
+        }
+    }
+    let points = match zs {
+        Some(z) => (0..laws.len()).map(|a| p.axes[a].points_deg(&z[a])).collect::<Result<_>>()?,
+        None => vec![vec![]; laws.len()],
+    };
+    Ok(MachinePick { label: label.into(), feasible: violated.is_empty(), violated, result: r, points, profiles: profiles.to_vec() })
+}
+
+/// The phases of the free axes that draw the least mains energy with the
+/// axes' laws at `zs`, every limit held: per free phase in turn, a scan of
+/// `grid` phases over its range, then a finer one around the best; twice
+/// over all free phases (they interact through the bus). On the incremental
+/// evaluator: a scan point re-simulates only its axis.
+pub fn best_phases(p: &MachineProblem, zs: &[Vec<f64>], start: &[f64], grid: usize) -> Result<Vec<f64>> {
+    let grid = grid.max(2);
+    let mut phases = start.to_vec();
+    let key = |r: &Result<MachineResult>| match r {
+        Ok(r) => RankKey::new(r.energy_j, violation(p, &p.constraints_of(r))),
+        Err(_) => RankKey::FAILED,
+    };
+    let mut best = key(&p.simulate(&[DVector::from_vec(p.x_of(zs, &phases))]).pop().expect("one"));
+    for _pass in 0..2 {
+        for v in &p.phases {
+            let scan = |lo: f64, hi: f64, n: usize, phases: &mut Vec<f64>, best: &mut RankKey| {
+                let cands: Vec<f64> = (0..=n).map(|k| lo + (hi - lo) * k as f64 / n as f64).collect();
+                let xs: Vec<DVector<f64>> = cands
+                    .iter()
+                    .map(|c| {
+                        let mut ph = phases.clone();
+                        ph[v.axis] = *c;
+                        DVector::from_vec(p.x_of(zs, &ph))
+                    })
+                    .collect();
+                for (c, r) in cands.iter().zip(p.simulate(&xs)) {
+                    let k = key(&r);
+                    if k.cmp(best) == std::cmp::Ordering::Less {
+                        *best = k;
+                        phases[v.axis] = crate::multi::wrap_phase(*c, p.m.cycle_deg());
+                    }
+                }
+            };
+            scan(v.lo_deg, v.hi_deg, grid, &mut phases, &mut best);
+            let step = (v.hi_deg - v.lo_deg) / grid as f64;
+            let at = phases[v.axis] + p.m.cycle_deg() * ((0.5 * (v.lo_deg + v.hi_deg) - phases[v.axis]) / p.m.cycle_deg()).round();
+            scan((at - step).max(v.lo_deg), (at + step).min(v.hi_deg), 16, &mut phases, &mut best);
+        }
+    }
+    Ok(phases)
+}
