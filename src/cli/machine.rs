@@ -116,12 +116,21 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     let mut term = super::out::Term::new("machine", a.json);
     let r = optimize_machine(&m, &o, &mut term)?;
     term.finish();
-    let rep = report::machine::OptimizeReport::new(&label, &r, o.grid_limit_w);
+    let mut rep = report::machine::OptimizeReport::new(&label, &r, o.grid_limit_w);
+    // The bound beside the result; one that cannot be computed costs the comparison only.
+    let limits: Vec<f64> = o.limits.iter().map(|l| l.torque_nm).collect();
+    match ecocam::opt::machine::machine_bound(&m, &limits, &ecocam::opt::bound::BoundSettings::default()) {
+        Ok(b) => rep.ideal_bound_j = Some(b.ideal_bound_j),
+        Err(e) => diag!("ecocam: no ideal-tracking bound for this machine ({e})"),
+    }
     let json = serde_json::to_string_pretty(&rep).expect("json");
     if a.json {
         outln!("{json}");
     } else {
         out!("{}", report::machine::optimize_table(&format!("ecocam optimize: {label}"), &r));
+        if let Some(b) = rep.ideal_bound_j {
+            outln!("ideal-tracking bound (ecocam bound): any laws and phases >= {b:.4} J on that model, the sum of the axes' bounds");
+        }
     }
     if let Some(dir) = &a.out {
         let files = report::machine::write_optimization(dir, &m, &r, &json)?;
@@ -130,6 +139,28 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
                 outln!("wrote {}", f.display());
             }
         }
+    }
+    Ok(())
+}
+
+pub fn run_bound(a: &BoundArgs, m: MultiAxis) -> Result<()> {
+    use ecocam::opt::bound::BoundSettings;
+    let m = machine_case(m, &a.case)?;
+    if a.law.is_some() {
+        return Err(Error::input("--law: a machine of several axes is bounded on its axes' own profiles"));
+    }
+    let limit = super::single::positive("--torque-limit-nm", a.torque_limit)?;
+    let limits: Vec<f64> = m.axes.iter().map(|x| limit.unwrap_or(x.machine.motor.m_max)).collect();
+    let settings = BoundSettings { levels: a.discretisation.clone(), ..BoundSettings::default() };
+    let b = ecocam::opt::machine::machine_bound(&m, &limits, &settings)?;
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&b).expect("json"));
+    } else {
+        outln!("ecocam bound: machine {} ({} axes), ideal-tracking model (each law followed exactly)", m.name, m.axes.len());
+        for x in &b.axes {
+            outln!("  {:<12} bound {:>10.4} J   its profile's law {:>10.4} J", x.name, x.ideal_bound_j, x.ideal_baseline_j);
+        }
+        outln!("machine: any laws and phases >= {:.4} J on that model (the sum of the axes' bounds: the shared bus only saves what a brake would burn); the profiles' laws {:.4} J", b.ideal_bound_j, b.ideal_baseline_j);
     }
     Ok(())
 }

@@ -214,6 +214,9 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
 
 pub fn run_bound(a: &BoundArgs) -> Result<()> {
     use ecocam::opt::bound::{ideal_bound, BoundSettings};
+    if let Some(m) = super::machine::multi_axis(a.case.machine.as_deref())? {
+        return super::machine::run_bound(a, m);
+    }
     let case = load_case(&a.case)?;
     let limit = positive("--torque-limit-nm", a.torque_limit)?.unwrap_or(case.machine.motor.m_max);
     let settings = BoundSettings { levels: a.discretisation.clone(), ..BoundSettings::default() };

@@ -235,6 +235,8 @@ pub struct OptimizeReport<'a> {
     pub seconds: f64,
     /// The peak mains power limit [W].
     pub grid_power_limit_w: Option<f64>,
+    /// The machine's ideal-tracking bound, the sum of its axes' (`ecocam bound`) [J].
+    pub ideal_bound_j: Option<f64>,
 }
 
 impl<'a> OptimizeReport<'a> {
@@ -253,6 +255,7 @@ impl<'a> OptimizeReport<'a> {
             axis_runs: o.axis_runs,
             seconds: o.seconds,
             grid_power_limit_w,
+            ideal_bound_j: None,
         }
     }
 }

@@ -286,3 +286,48 @@ pub fn best_phases(p: &MachineProblem, zs: &[Vec<f64>], start: &[f64], grid: usi
     }
     Ok(phases)
 }
+
+/// The ideal-tracking bound of a machine (model §8): the sum of its axes'
+/// bounds, each under its torque limit on a bus that never clamps — a lower
+/// bound on that model whatever the phases and the bus: a brake only adds
+/// to what the rectifier must deliver, and sharing only saves what one burns.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct MachineBound {
+    /// The sum of the axes' bounds [J].
+    pub ideal_bound_j: f64,
+    /// The sum of the profiles' own laws on the ideal model [J].
+    pub ideal_baseline_j: f64,
+    /// Each axis: `name`, `ideal_bound_j`, `ideal_baseline_j`.
+    pub axes: Vec<AxisBound>,
+}
+
+/// One axis's part of `MachineBound`.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AxisBound {
+    /// The axis.
+    pub name: String,
+    /// Its bound [J].
+    pub ideal_bound_j: f64,
+    /// Its profile's own law on the ideal model [J].
+    pub ideal_baseline_j: f64,
+}
+
+/// The bound of `m` with each axis's torque limit `limits[a]` [N m].
+pub fn machine_bound(m: &MultiAxis, limits: &[f64], settings: &crate::opt::bound::BoundSettings) -> Result<MachineBound> {
+    use rayon::prelude::*;
+    let axes: Vec<AxisBound> = m
+        .axes
+        .par_iter()
+        .zip(limits)
+        .map(|(a, &lim)| {
+            let named = |e: Error| Error::input(format!("axis `{}`: {}", a.name, e.message()));
+            // A capacitor of 1 F holds ~1e5 J above the rectifier level at
+            // 565/820 V: no cycle of these machines comes near.
+            let never_clamps = crate::machine::Machine { bus: crate::machine::Bus { c: 1.0, ..a.machine.bus.clone() }, ..a.machine.clone() };
+            let b = crate::opt::bound::ideal_bound(&never_clamps, &a.profile, lim, settings).map_err(named)?;
+            let base = crate::sim::ideal::ideal_energy(&never_clamps, &a.profile.build().map_err(named)?);
+            Ok(AxisBound { name: a.name.clone(), ideal_bound_j: b.ideal_bound_j, ideal_baseline_j: base.energy_j })
+        })
+        .collect::<Result<_>>()?;
+    Ok(MachineBound { ideal_bound_j: axes.iter().map(|a| a.ideal_bound_j).sum(), ideal_baseline_j: axes.iter().map(|a| a.ideal_baseline_j).sum(), axes })
+}
