@@ -83,6 +83,12 @@ impl MultiAxis {
 
     /// Parse multi-axis machine text; `dir` resolves the axes' files.
     pub fn from_toml(src: Source, dir: Option<&Path>) -> Result<MultiAxis> {
+        Self::from_toml_with(src, dir, None)
+    }
+
+    /// The same with the axes' machines given (a design sweep's, rewritten
+    /// from their files) instead of read from their files.
+    pub fn from_toml_with(src: Source, dir: Option<&Path>, machines: Option<&[Machine]>) -> Result<MultiAxis> {
         let f: MultiFile = src.parse()?;
         let master_rpm = src.num("machine", "master_rpm", &f.master_rpm, Rule::Positive, None)?;
         if master_rpm > 1e6 {
@@ -107,11 +113,16 @@ impl MultiAxis {
                 return Err(src.err_at(a.name.span(), &format!("{sec}.name"), format!("`{name}` is also the name of axis[{}]: names must be unique", o + 1)));
             }
             let (mf, pf) = (rel(a.machine.get_ref()), rel(a.profile.get_ref()));
-            let text = read(&mf)?;
-            if is_multi_axis(&text) {
-                return Err(src.err_at(a.machine.span(), &format!("{sec}.machine"), format!("{} is itself a machine of several axes: an axis names a one-axis machine file", mf.display())));
-            }
-            let machine = Machine::from_toml(Source { file: &mf.display().to_string(), text: &text }, mf.parent())?;
+            let machine = match machines.and_then(|ms| ms.get(i)) {
+                Some(m) => m.clone(),
+                None => {
+                    let text = read(&mf)?;
+                    if is_multi_axis(&text) {
+                        return Err(src.err_at(a.machine.span(), &format!("{sec}.machine"), format!("{} is itself a machine of several axes: an axis names a one-axis machine file", mf.display())));
+                    }
+                    Machine::from_toml(Source { file: &mf.display().to_string(), text: &text }, mf.parent())?
+                }
+            };
             let profile = Profile::from_file(&pf)?;
             let phase = src.num(&sec, "phase_deg", &a.phase_deg, Rule::Range(-crate::law::profile::MAX_ANGLE_DEG, crate::law::profile::MAX_ANGLE_DEG), Some(0.0))?;
             let free = match &a.phase_free_deg {

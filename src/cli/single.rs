@@ -149,8 +149,9 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
     }
     let baseline_law = case.profile.build()?;
     let baseline = simulate(&case.machine, &baseline_law, &SimOptions { trace: a.out.is_some() })?;
-    if let Some(u) = limits.verdict(&baseline_law, &baseline).violated() {
-        diag!("ecocam: the baseline law already breaks a limit: {u}");
+    let v = limits.verdict(&baseline_law, &baseline);
+    if !v.feasible {
+        diag!("ecocam: the baseline law already breaks a limit: {}", v.violations.join("; "));
     }
     // The limit beside the result: the least ideal-tracking energy of any law.
     // A bound that cannot be computed costs the comparison, never the optimisation.

@@ -2,12 +2,16 @@
 //! path (`gear.ratio`, `bus.capacitance_uf`, …), and motors from a catalogue.
 //! A design is one value of every design axis; its machine is the sweep's
 //! machine file with those values written in and read again by the machine
-//! loader, so a design obeys exactly the rules a machine file does.
+//! loader, so a design obeys exactly the rules a machine file does. On a
+//! machine of several axes the paths reach its own keys (`bus.capacitance_uf`,
+//! `axis.<name>.phase_deg`) and each axis's machine file
+//! (`axis.<name>.gear.ratio`, `axis.<name>.motor`).
 
 use crate::config::{read, Source};
 use crate::error::{Error, Result};
 use crate::machine::file::MotorFile;
 use crate::machine::Machine;
+use crate::multi::MultiAxis;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -31,8 +35,10 @@ pub enum DesignAxis {
         /// Values, in the file's units of that key.
         values: Vec<f64>,
     },
-    /// Motors of the catalogue, by name.
+    /// Motors of a catalogue, by name.
     Motor {
+        /// `motor`, or `axis.<name>.motor` on a machine of several axes.
+        key: String,
         /// The names, in catalogue order or the file's.
         names: Vec<String>,
     },
@@ -43,19 +49,19 @@ impl DesignAxis {
     pub fn name(&self) -> &str {
         match self {
             DesignAxis::Key { path, .. } => path,
-            DesignAxis::Motor { .. } => MOTOR_AXIS,
+            DesignAxis::Motor { key, .. } => key,
         }
     }
     fn len(&self) -> usize {
         match self {
             DesignAxis::Key { values, .. } => values.len(),
-            DesignAxis::Motor { names } => names.len(),
+            DesignAxis::Motor { names, .. } => names.len(),
         }
     }
     fn value(&self, k: usize) -> serde_json::Value {
         match self {
             DesignAxis::Key { values, .. } => serde_json::json!(values[k]),
-            DesignAxis::Motor { names } => serde_json::json!(names[k]),
+            DesignAxis::Motor { names, .. } => serde_json::json!(names[k]),
         }
     }
 }
@@ -118,24 +124,72 @@ impl Catalogue {
     }
 }
 
+/// One machine file the designs rewrite: its table, its name for messages,
+/// and the folder its relative paths start from.
+#[derive(Clone, Debug, PartialEq)]
+struct Base {
+    doc: toml::Table,
+    file: String,
+    dir: Option<PathBuf>,
+}
+
+impl Base {
+    fn new(file: &str, text: &str, dir: Option<&Path>) -> Result<Base> {
+        let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| Error::input(format!("{file}: {e}")))?;
+        Ok(Base { doc, file: file.to_string(), dir: dir.map(Path::to_path_buf) })
+    }
+
+    fn parse(&self, doc: &toml::Table, label: &str) -> Result<Machine> {
+        let text = toml::to_string(doc).map_err(|e| Error::input(format!("{label}: {e}")))?;
+        // Positions in the rewritten text would mislead: keep the key and rule.
+        Machine::from_toml(Source { file: label, text: &text }, self.dir.as_deref()).map_err(|e| match e {
+            Error::Input(m) => Error::Input(strip_position(&m, label)),
+            e => e,
+        })
+    }
+}
+
+/// What the design axes rewrite.
+#[derive(Clone, Debug, PartialEq)]
+enum Target {
+    /// A one-axis machine file.
+    Machine(Base),
+    /// A machine of several axes: its file, and each axis's name and machine file.
+    Multi(Base, Vec<(String, Base)>),
+}
+
 /// The design axes of a sweep and how to build each design's machine.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Designs {
     /// The axes, outermost first.
     pub axes: Vec<DesignAxis>,
-    /// The catalogue of the motor axis, if there is one.
-    pub catalogue: Option<Catalogue>,
-    base: toml::Table,
-    base_file: String,
-    base_dir: Option<PathBuf>,
+    /// The catalogue of each motor axis, by its key.
+    pub catalogues: Vec<(String, Catalogue)>,
+    target: Target,
 }
 
 impl Designs {
     /// Design axes over the machine file `base_text` (named `base_file`, its
     /// table mechanism relative to `base_dir`).
-    pub fn new(axes: Vec<DesignAxis>, catalogue: Option<Catalogue>, base_file: &str, base_text: &str, base_dir: Option<&Path>) -> Result<Designs> {
-        let base: toml::Table = base_text.parse().map_err(|e: toml::de::Error| Error::input(format!("{base_file}: {e}")))?;
-        Ok(Designs { axes, catalogue, base, base_file: base_file.to_string(), base_dir: base_dir.map(Path::to_path_buf) })
+    pub fn new(axes: Vec<DesignAxis>, catalogues: Vec<(String, Catalogue)>, base_file: &str, base_text: &str, base_dir: Option<&Path>) -> Result<Designs> {
+        Ok(Designs { axes, catalogues, target: Target::Machine(Base::new(base_file, base_text, base_dir)?) })
+    }
+
+    /// Design axes over the machine of several axes `m`, read from the file
+    /// `base_file` (text `base_text`): its own keys and its axes' machine files.
+    pub fn new_multi(axes: Vec<DesignAxis>, catalogues: Vec<(String, Catalogue)>, base_file: &str, base_text: &str, base_dir: Option<&Path>, m: &MultiAxis) -> Result<Designs> {
+        let mut ax = vec![];
+        for a in &m.axes {
+            let (mf, _) = a.files.as_ref().ok_or_else(|| Error::input(format!("axis `{}`: its machine file is not known", a.name)))?;
+            let text = read(mf)?;
+            ax.push((a.name.clone(), Base::new(&mf.display().to_string(), &text, mf.parent())?));
+        }
+        Ok(Designs { axes, catalogues, target: Target::Multi(Base::new(base_file, base_text, base_dir)?, ax) })
+    }
+
+    /// Whether the designs are machines of several axes.
+    pub fn is_multi(&self) -> bool {
+        matches!(self.target, Target::Multi(..))
     }
 
     /// Every design, the last axis fastest.
@@ -161,32 +215,74 @@ impl Designs {
         self.axes.iter().fold(1usize, |n, a| n.saturating_mul(a.len()))
     }
 
-    /// The machine of a design: the motor entry replaces `[motor]`, then each
-    /// key axis writes its value; the machine loader checks the result.
-    pub fn machine(&self, d: &Design) -> Result<Machine> {
-        let mut doc = self.base.clone();
-        if let (Some(serde_json::Value::String(name)), Some(cat)) = (d.get(MOTOR_AXIS), &self.catalogue) {
-            let k = cat.names.iter().position(|n| n == name).ok_or_else(|| Error::input(format!("{}: no motor named `{name}`", cat.file)))?;
-            doc.insert("motor".into(), toml::Value::Table(cat.tables[k].clone()));
-        }
-        for (axis, v) in d {
-            if axis == MOTOR_AXIS {
-                continue;
-            }
-            let x = v.as_f64().unwrap_or(f64::NAN);
-            // An integer key (pole_pairs, n_sub, warmup_cycles) takes an integral value as an integer.
-            let value = if is_integer_key(axis) && x.fract() == 0.0 && x.abs() < 1e15 { toml::Value::Integer(x as i64) } else { toml::Value::Float(x) };
-            set_path(&mut doc, axis, value)?;
-        }
-        let label = format!("{} with {}", self.base_file, describe(d));
-        self.parse(&doc, &label)
+    /// The catalogue entry `d` names for the motor axis `key`, if any.
+    fn motor_entry(&self, d: &Design, key: &str) -> Result<Option<toml::Table>> {
+        let (Some(serde_json::Value::String(name)), Some((_, cat))) = (d.get(key), self.catalogues.iter().find(|(k, _)| k == key)) else { return Ok(None) };
+        let k = cat.names.iter().position(|n| n == name).ok_or_else(|| Error::input(format!("{}: no motor named `{name}`", cat.file)))?;
+        Ok(Some(cat.tables[k].clone()))
     }
 
-    fn parse(&self, doc: &toml::Table, label: &str) -> Result<Machine> {
-        let text = toml::to_string(doc).map_err(|e| Error::input(format!("{label}: {e}")))?;
-        // Positions in the rewritten text would mislead: keep the key and rule.
-        Machine::from_toml(Source { file: label, text: &text }, self.base_dir.as_deref()).map_err(|e| match e {
-            Error::Input(m) => Error::Input(strip_position(&m, label)),
+    /// The machine of a design (a one-axis machine file): the motor entry
+    /// replaces `[motor]`, then each key axis writes its value; the machine
+    /// loader checks the result.
+    pub fn machine(&self, d: &Design) -> Result<Machine> {
+        let Target::Machine(base) = &self.target else { return Err(Error::input("the design is a machine of several axes")) };
+        let mut doc = base.doc.clone();
+        if let Some(t) = self.motor_entry(d, MOTOR_AXIS)? {
+            doc.insert("motor".into(), toml::Value::Table(t));
+        }
+        for (axis, v) in d {
+            if axis != MOTOR_AXIS {
+                set_path(&mut doc, axis, value_of(axis, v))?;
+            }
+        }
+        base.parse(&doc, &format!("{} with {}", base.file, describe(d)))
+    }
+
+    /// The machine of several axes of a design: `bus.*` and
+    /// `axis.<name>.phase_deg` rewrite the machine's own file, `axis.<name>.*`
+    /// the axis's machine file (`axis.<name>.motor` its `[motor]`); every
+    /// file's loader checks the result.
+    pub fn multi(&self, d: &Design) -> Result<MultiAxis> {
+        let Target::Multi(base, axes) = &self.target else { return Err(Error::input("the design is a one-axis machine")) };
+        let mut doc = base.doc.clone();
+        let mut machines = vec![];
+        for (name, ab) in axes {
+            let prefix = format!("axis.{name}.");
+            let mut adoc = ab.doc.clone();
+            if let Some(t) = self.motor_entry(d, &format!("{prefix}motor"))? {
+                adoc.insert("motor".into(), toml::Value::Table(t));
+            }
+            let own: Vec<(String, &serde_json::Value)> = d.iter().filter_map(|(k, v)| k.strip_prefix(&prefix).map(|rest| (rest.to_string(), v))).filter(|(k, _)| k != "motor" && k != "phase_deg").collect();
+            for (k, v) in &own {
+                set_path(&mut adoc, k, value_of(k, v))?;
+            }
+            machines.push(ab.parse(&adoc, &format!("axis `{name}` ({}) with {}", ab.file, describe(d)))?);
+        }
+        for (k, v) in d {
+            if let Some(key) = k.strip_prefix("bus.") {
+                let t = doc.entry("bus").or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                t.as_table_mut().ok_or_else(|| Error::input("`bus` is not a section"))?.insert(key.to_string(), toml::Value::Float(v.as_f64().unwrap_or(f64::NAN)));
+            } else if let Some(rest) = k.strip_prefix("axis.") {
+                let (name, key) = rest.split_once('.').unwrap_or((rest, ""));
+                if !axes.iter().any(|(n, _)| n == name) {
+                    return Err(Error::input(format!("design key `{k}`: the machine has no axis `{name}` (axes: {})", axes.iter().map(|a| a.0.as_str()).collect::<Vec<_>>().join(", "))));
+                }
+                if key == "phase_deg" {
+                    let list = doc.get_mut("axis").and_then(|a| a.as_array_mut()).ok_or_else(|| Error::input("the machine file has no [[axis]] tables"))?;
+                    let entry = list.iter_mut().filter_map(|t| t.as_table_mut()).find(|t| t.get("name").and_then(|n| n.as_str()).map(str::trim) == Some(name)).expect("named axis");
+                    entry.insert("phase_deg".into(), toml::Value::Float(v.as_f64().unwrap_or(f64::NAN)));
+                } else if key.is_empty() {
+                    return Err(Error::input(format!("design key `{k}`: name a key of the axis (`axis.{name}.phase_deg`, `axis.{name}.gear.ratio`, `axis.{name}.motor`)")));
+                }
+            } else if k != MOTOR_AXIS {
+                return Err(Error::input(format!("design key `{k}`: on a machine of several axes a design axis is `bus.<key>`, `axis.<name>.phase_deg`, `axis.<name>.<section>.<key>` or `axis.<name>.motor`")));
+            }
+        }
+        let label = format!("{} with {}", base.file, describe(d));
+        let text = toml::to_string(&doc).map_err(|e| Error::input(format!("{label}: {e}")))?;
+        MultiAxis::from_toml_with(Source { file: &label, text: &text }, base.dir.as_deref(), Some(&machines)).map_err(|e| match e {
+            Error::Input(m) => Error::Input(strip_position(&m, &label)),
             e => e,
         })
     }
@@ -198,9 +294,21 @@ impl Designs {
         for k in 0..n {
             let mut d = Design::new();
             d.insert(a.name().to_string(), a.value(k));
-            self.machine(&d).map_err(|e| Error::input(format!("axes.{}: value {}: {}", a.name(), a.value(k), e.message())))?;
+            let r = if self.is_multi() { self.multi(&d).map(|_| ()) } else { self.machine(&d).map(|_| ()) };
+            r.map_err(|e| Error::input(format!("axes.{}: value {}: {}", a.name(), a.value(k), e.message())))?;
         }
         Ok(())
+    }
+}
+
+/// A design value as the machine file spells it: an integer key
+/// (pole_pairs, n_sub, warmup_cycles) takes an integral value as an integer.
+fn value_of(path: &str, v: &serde_json::Value) -> toml::Value {
+    let x = v.as_f64().unwrap_or(f64::NAN);
+    if is_integer_key(path) && x.fract() == 0.0 && x.abs() < 1e15 {
+        toml::Value::Integer(x as i64)
+    } else {
+        toml::Value::Float(x)
     }
 }
 

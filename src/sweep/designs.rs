@@ -27,9 +27,47 @@ pub struct Ranked<'a> {
     pub on_front: bool,
 }
 
+/// The second quantity of a Pareto front, beside the energy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Front {
+    /// The peak motor torque (the largest of a machine's axes): the motor's size.
+    PeakTorque,
+    /// The peak mains power of a machine of several axes: the supply module's size.
+    PeakGridPower,
+}
+
+impl Front {
+    fn of(self, r: &Row, optimum: bool) -> Option<f64> {
+        match (self, optimum) {
+            (Front::PeakTorque, true) => r.peak_torque_nm,
+            (Front::PeakTorque, false) => r.baseline_peak_torque_nm,
+            (Front::PeakGridPower, true) => r.peak_grid_power_w.map(|w| w / 1e3),
+            (Front::PeakGridPower, false) => r.baseline_peak_grid_power_w.map(|w| w / 1e3),
+        }
+    }
+    fn label(self) -> &'static str {
+        match self {
+            Front::PeakTorque => "peak motor torque [N m]",
+            Front::PeakGridPower => "peak mains power [kW]",
+        }
+    }
+    fn column(self) -> &'static str {
+        match self {
+            Front::PeakTorque => "peak_torque_nm",
+            Front::PeakGridPower => "peak_grid_power_kw",
+        }
+    }
+}
+
 /// Rank every row of a design sweep per duty-cycle point: feasible designs
 /// by energy (ties by peak torque), best first, then the excluded ones.
 pub fn rank<'a>(sw: &Sweep, rows: &'a [Row]) -> Vec<Ranked<'a>> {
+    rank_by(sw, rows, Front::PeakTorque)
+}
+
+/// The same, the Pareto front (`Ranked::on_front`, `peak_torque_nm` holding
+/// the second quantity) of energy against `front`.
+pub fn rank_by<'a>(sw: &Sweep, rows: &'a [Row], front: Front) -> Vec<Ranked<'a>> {
     let points = sw.points();
     let mut duty_keys: Vec<String> = vec![];
     let mut out: Vec<Ranked> = vec![];
@@ -41,7 +79,7 @@ pub fn rank<'a>(sw: &Sweep, rows: &'a [Row]) -> Vec<Ranked<'a>> {
             duty_keys.len() - 1
         });
         let lim = sw.limits_of(p);
-        let (energy_j, peak_torque_nm) = if r.energy_j.is_some() { (r.energy_j, r.peak_torque_nm) } else { (r.baseline_energy_j, r.baseline_peak_torque_nm) };
+        let (energy_j, peak_torque_nm) = if r.energy_j.is_some() { (r.energy_j, front.of(r, true)) } else { (r.baseline_energy_j, front.of(r, false)) };
         out.push(Ranked { duty, row: r, rank: None, energy_j, peak_torque_nm, torque_limit_nm: lim.torque_nm, rated_torque_nm: lim.rms_torque_nm, on_front: false });
     }
     let key = |x: &Ranked| (x.energy_j.unwrap_or(f64::INFINITY), x.peak_torque_nm.unwrap_or(f64::INFINITY), x.row.index);
@@ -136,12 +174,12 @@ pub fn designs_csv(sw: &Sweep, rows: &[Row]) -> String {
     s
 }
 
-/// `pareto.csv`: every design with its energy, peak torque and whether it is
-/// on the front of its duty point.
-pub fn pareto_csv(sw: &Sweep, rows: &[Row]) -> String {
+/// `pareto.csv` (`pareto_power.csv`): every design with its energy, peak
+/// torque (peak mains power) and whether it is on the front of its duty point.
+pub fn pareto_csv(sw: &Sweep, rows: &[Row], front: Front) -> String {
     let axes = axes_of(sw);
-    let mut s = format!("duty_point{},energy_j,peak_torque_nm,feasible,on_front,excluded_by,index\n", axes.iter().map(|a| format!(",{a}")).collect::<String>());
-    for x in rank(sw, rows) {
+    let mut s = format!("duty_point{},energy_j,{},feasible,on_front,excluded_by,index\n", axes.iter().map(|a| format!(",{a}")).collect::<String>(), front.column());
+    for x in rank_by(sw, rows, front) {
         let _ = writeln!(
             s,
             "{}{},{},{},{},{},\"{}\",{}",
@@ -179,14 +217,14 @@ fn excluded_by(reason: Option<&str>) -> &'static str {
 /// `pareto.svg`: energy against peak motor torque, one panel per duty point
 /// (at most 12); the front joined, infeasible designs as grey crosses
 /// labelled with the limit that excludes them.
-pub fn pareto_svg(sw: &Sweep, rows: &[Row]) -> String {
-    let ranked = rank(sw, rows);
+pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
+    let ranked = rank_by(sw, rows, front);
     let n_duty = ranked.iter().map(|x| x.duty + 1).max().unwrap_or(0).min(12);
     let (pw, ph, left, top, gap) = (620.0, 300.0, 80.0, 40.0, 60.0);
     let (w, h) = (left + pw + 220.0, top + n_duty.max(1) as f64 * (ph + gap));
     let mut s = String::new();
     let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11"><rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(s, r#"<text x="10" y="20" font-size="13">{}: designs, mains energy per cycle against peak motor torque (front: feasible, not dominated)</text>"#, esc(&sw.name));
+    let _ = writeln!(s, r#"<text x="10" y="20" font-size="13">{}: designs, mains energy per cycle against {} (front: feasible, not dominated)</text>"#, esc(&sw.name), front.label());
     for d in 0..n_duty {
         let pts: Vec<&Ranked> = ranked.iter().filter(|x| x.duty == d && x.energy_j.is_some() && x.peak_torque_nm.is_some()).collect();
         let py = top + d as f64 * (ph + gap);
@@ -213,7 +251,7 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row]) -> String {
             let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{:.1}</text>"#, sx(xv), py + ph + 14.0, xv);
             let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{:.2}</text>"#, left - 4.0, sy(yv) + 4.0, yv);
         }
-        let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">peak motor torque [N m]</text>"#, left + pw / 2.0, py + ph + 30.0);
+        let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, left + pw / 2.0, py + ph + 30.0, front.label());
         let _ = writeln!(s, r#"<text x="16" y="{:.1}" transform="rotate(-90 16 {:.1})" text-anchor="middle">energy [J]</text>"#, py + ph / 2.0, py + ph / 2.0);
         let mut front: Vec<(f64, f64)> = pts.iter().filter(|x| x.on_front).map(|x| (x.peak_torque_nm.unwrap(), x.energy_j.unwrap())).collect();
         front.sort_by(|a, b| a.0.total_cmp(&b.0));

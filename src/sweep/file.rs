@@ -5,6 +5,7 @@ use crate::config::{read, Source};
 use crate::error::{Error, Result};
 use crate::law::{Profile, SplineDegree};
 use crate::machine::Machine;
+use crate::multi::MultiAxis;
 use crate::opt::cam::Limits;
 use crate::sim::Backend;
 use serde::Deserialize;
@@ -37,6 +38,7 @@ struct LimitsFile {
     tracking_rad: Option<f64>,
     rms_current_a: Option<f64>,
     rms_torque_nm: Option<f64>,
+    grid_power_kw: Option<f64>,
 }
 
 /// The `[limits]` of a sweep file; what is not given comes from each design's motor.
@@ -50,6 +52,8 @@ pub struct LimitSpec {
     pub rms_current_a: Option<f64>,
     /// RMS motor torque [N m] (default: the motor's `rated_torque_nm`, if given).
     pub rms_torque_nm: Option<f64>,
+    /// Peak mains power of a machine of several axes [kW] (default: none).
+    pub grid_power_kw: Option<f64>,
 }
 
 impl LimitSpec {
@@ -134,8 +138,14 @@ pub struct Sweep {
     pub limits: LimitSpec,
     /// Design axes (machine keys, motors); `None` for a duty-cycle sweep.
     pub designs: Option<super::design::Designs>,
-    /// The machine of every design, in `Designs::all` order (empty without designs).
+    /// The machine of every design, in `Designs::all` order (empty without
+    /// designs or on a machine of several axes).
     pub design_machines: Vec<Machine>,
+    /// The machine of several axes of the sweep (`machine` names a file with
+    /// `[[axis]]` tables); `None`: one axis.
+    pub multi: Option<MultiAxis>,
+    /// The machine of several axes of every design, in `Designs::all` order.
+    pub design_multis: Vec<MultiAxis>,
     /// Points chained along one axis (`[chain]`); `None`: every point starts cold.
     pub chain: Option<super::chain::ChainSpec>,
     /// The file's text (kept with the results).
@@ -166,16 +176,32 @@ impl Sweep {
         let f: SweepFile = src.parse()?;
         super::integrity::check_name(src.file, &f.name)?;
         let rel = |p: &str| dir.map_or_else(|| Path::new(p).to_path_buf(), |d| d.join(p));
-        // The machine file's text too: design axes rewrite its keys.
-        let (machine, machine_text, machine_file, machine_dir) = match &f.machine {
+        // The machine file's text too: design axes rewrite its keys. A
+        // machine of several axes (`[[axis]]`) brings each axis's profile.
+        let (machine, multi, machine_text, machine_file, machine_dir) = match &f.machine {
             Some(p) => {
                 let path = rel(p);
                 let text = read(&path)?;
                 let name = path.display().to_string();
-                (Machine::from_toml(Source { file: &name, text: &text }, path.parent())?, text, name, path.parent().map(Path::to_path_buf))
+                if crate::multi::is_multi_axis(&text) {
+                    let m = MultiAxis::from_toml(Source { file: &name, text: &text }, path.parent())?;
+                    (m.axes[0].machine.clone(), Some(m), text, name, path.parent().map(Path::to_path_buf))
+                } else {
+                    (Machine::from_toml(Source { file: &name, text: &text }, path.parent())?, None, text, name, path.parent().map(Path::to_path_buf))
+                }
             }
-            None => (Machine::reference(), super::design::REFERENCE_MACHINE_TOML.to_string(), "the reference machine".to_string(), None),
+            None => (Machine::reference(), None, super::design::REFERENCE_MACHINE_TOML.to_string(), "the reference machine".to_string(), None),
         };
+        if let Some(m) = &multi {
+            if f.profile.is_some() {
+                return Err(src.err("profile", "a machine of several axes names each axis's profile in its [[axis]] tables"));
+            }
+            for k in ["stroke_deg", "dwell_deg"] {
+                if f.axes.contains_key(k) {
+                    return Err(src.err(&format!("axes.{k}"), format!("belongs to one axis's profile; on a machine of several axes vary `axis.<name>...` keys or the master `rpm` (axes: {})", m.axes.iter().map(|a| a.name.as_str()).collect::<Vec<_>>().join(", "))));
+                }
+            }
+        }
         let axes = &f.axes;
         let typed = |name: &str| axes.get(name).cloned();
         let as_axis = |name: &str| -> Result<Option<AxisFile>> {
@@ -183,9 +209,10 @@ impl Sweep {
                 .map(|v| v.try_into::<AxisFile>().map_err(|_| src.err(&format!("axes.{name}"), "expected a list of numbers or { from, to, steps }")))
                 .transpose()
         };
-        let profile = match &f.profile {
-            Some(p) => Profile::from_file(&rel(p))?,
-            None => Profile::reference(),
+        let profile = match (&f.profile, &multi) {
+            (Some(p), _) => Profile::from_file(&rel(p))?,
+            (None, Some(m)) => m.axes[0].profile.clone(),
+            (None, None) => Profile::reference(),
         };
         let axis = |name: &str, a: &Option<AxisFile>, positive: bool| -> Result<Option<Vec<f64>>> {
             let v = match a {
@@ -240,19 +267,21 @@ impl Sweep {
                 })
                 .collect::<Result<_>>()?,
         };
-        // Design axes: every other key of [axes], a dotted machine key or `motor`.
+        // Design axes: every other key of [axes], a dotted machine key or a
+        // motor axis (`motor`, or `axis.<name>.motor` on a machine of several axes).
         let mut design_axes = vec![];
-        let mut catalogue_file = f.catalogue.clone();
-        let mut motor_names: Option<Vec<String>> = None;
+        // Each motor axis's catalogue file and names (empty: every entry).
+        let mut motors: Vec<(String, Option<String>, Vec<String>)> = vec![];
         let mut pending: Vec<(String, toml::Value)> = axes.iter().filter(|(k, _)| !DUTY_AXES.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect();
+        let is_motor = |k: &str| k == super::design::MOTOR_AXIS || k.ends_with(".motor");
         while let Some((key, v)) = pending.first().cloned() {
             pending.remove(0);
             let field = format!("axes.{key}");
-            if key == super::design::MOTOR_AXIS {
-                match v {
+            if is_motor(&key) {
+                let (cat, names) = match v {
                     toml::Value::Array(a) => {
                         let names: Option<Vec<String>> = a.iter().map(|x| x.as_str().map(str::to_string)).collect();
-                        motor_names = Some(names.filter(|n| !n.is_empty()).ok_or_else(|| src.err(&field, "expected a list of motor names, or { catalogue = \"motors.toml\", names = [...] }"))?);
+                        (None, names.filter(|n| !n.is_empty()).ok_or_else(|| src.err(&field, "expected a list of motor names, or { catalogue = \"motors.toml\", names = [...] }"))?)
                     }
                     toml::Value::Table(t) if t.contains_key("catalogue") || t.contains_key("names") => {
                         for k in t.keys() {
@@ -260,19 +289,18 @@ impl Sweep {
                                 return Err(src.err(&field, format!("unknown key `{k}`: the motor axis takes `catalogue` and optionally `names`")));
                             }
                         }
-                        if let Some(c) = t.get("catalogue") {
-                            let c = c.as_str().ok_or_else(|| src.err(&field, "`catalogue` must be a file name"))?;
-                            if catalogue_file.as_deref().is_some_and(|o| o != c) {
-                                return Err(src.err(&field, format!("two catalogues given (`{}` and `{c}`): keep one", catalogue_file.as_deref().unwrap_or(""))));
+                        let cat = match t.get("catalogue") {
+                            Some(c) => Some(c.as_str().ok_or_else(|| src.err(&field, "`catalogue` must be a file name"))?.to_string()),
+                            None => None,
+                        };
+                        let names = match t.get("names") {
+                            Some(n) => {
+                                let names: Option<Vec<String>> = n.as_array().and_then(|a| a.iter().map(|x| x.as_str().map(str::to_string)).collect());
+                                names.filter(|n| !n.is_empty()).ok_or_else(|| src.err(&field, "`names` must be a non-empty list of motor names"))?
                             }
-                            catalogue_file = Some(c.to_string());
-                        }
-                        if let Some(n) = t.get("names") {
-                            let names: Option<Vec<String>> = n.as_array().and_then(|a| a.iter().map(|x| x.as_str().map(str::to_string)).collect());
-                            motor_names = Some(names.filter(|n| !n.is_empty()).ok_or_else(|| src.err(&field, "`names` must be a non-empty list of motor names"))?);
-                        } else {
-                            motor_names = Some(vec![]);
-                        }
+                            None => vec![],
+                        };
+                        (cat, names)
                     }
                     toml::Value::Table(t) => {
                         let keys: Vec<_> = t.into_iter().map(|(k, v)| (format!("{key}.{k}"), v)).collect();
@@ -280,8 +308,12 @@ impl Sweep {
                         continue;
                     }
                     _ => return Err(src.err(&field, "expected a list of motor names, or { catalogue = \"motors.toml\" }")),
+                };
+                if let Some((c0, c)) = f.catalogue.as_ref().zip(cat.as_ref()).filter(|(a, b)| a != b) {
+                    return Err(src.err(&field, format!("two catalogues given (`{c0}` and `{c}`): keep one")));
                 }
-                design_axes.push(super::design::DesignAxis::Motor { names: vec![] });
+                motors.push((key.clone(), cat.or_else(|| f.catalogue.clone()), names));
+                design_axes.push(super::design::DesignAxis::Motor { key, names: vec![] });
                 continue;
             }
             match &v {
@@ -291,10 +323,8 @@ impl Sweep {
                     pending.splice(0..0, keys);
                 }
                 _ if !key.contains('.') => {
-                    return Err(src.err(
-                        &field,
-                        format!("unknown field `{key}`: the duty-cycle axes are {}; a design axis is `motor` or a machine-file key as `section.key` (e.g. `gear.ratio`)", DUTY_AXES.join(", ")),
-                    ))
+                    let hint = if multi.is_some() { "`bus.<key>`, `axis.<name>.phase_deg`, `axis.<name>.<section>.<key>` or `axis.<name>.motor`" } else { "`motor` or a machine-file key as `section.key` (e.g. `gear.ratio`)" };
+                    return Err(src.err(&field, format!("unknown field `{key}`: the duty-cycle axes are {}; a design axis is {hint}", DUTY_AXES.join(", "))));
                 }
                 _ => {
                     let a: AxisFile = v.clone().try_into().map_err(|_| src.err(&field, "expected a list of numbers or { from, to, steps }"))?;
@@ -303,27 +333,30 @@ impl Sweep {
                 }
             }
         }
-        let catalogue = match &catalogue_file {
-            Some(c) => Some(super::design::Catalogue::from_file(&rel(c))?),
-            None => None,
-        };
+        let mut catalogues = vec![];
         for a in &mut design_axes {
-            if let super::design::DesignAxis::Motor { names } = a {
-                let cat = catalogue.as_ref().ok_or_else(|| src.err("axes.motor", "a motor axis needs a catalogue: `catalogue = \"motors.toml\"` at the top level or `motor = { catalogue = \"motors.toml\" }`"))?;
-                let want = motor_names.clone().unwrap_or_default();
-                *names = if want.is_empty() { cat.names.clone() } else { want };
+            if let super::design::DesignAxis::Motor { key, names } = a {
+                let (_, cat, want) = motors.iter().find(|m| m.0 == *key).expect("listed");
+                let field = format!("axes.{key}");
+                let c = cat.as_ref().ok_or_else(|| src.err(&field, format!("a motor axis needs a catalogue: `catalogue = \"motors.toml\"` at the top level or `{key} = {{ catalogue = \"motors.toml\" }}`")))?;
+                let cat = super::design::Catalogue::from_file(&rel(c))?;
+                *names = if want.is_empty() { cat.names.clone() } else { want.clone() };
                 if let Some(n) = names.iter().find(|n| !cat.names.contains(n)) {
-                    return Err(src.err("axes.motor", format!("no motor named `{n}` in {} (it has: {})", cat.file, cat.names.join(", "))));
+                    return Err(src.err(&field, format!("no motor named `{n}` in {} (it has: {})", cat.file, cat.names.join(", "))));
                 }
+                catalogues.push((key.clone(), cat));
             }
         }
-        if catalogue.is_some() && !design_axes.iter().any(|a| matches!(a, super::design::DesignAxis::Motor { .. })) {
+        if f.catalogue.is_some() && catalogues.is_empty() {
             return Err(src.err("catalogue", "a catalogue is given but no `motor` axis uses it (add `motor = { catalogue = ... }` under [axes])"));
         }
         let designs = if design_axes.is_empty() {
             None
         } else {
-            let d = super::design::Designs::new(design_axes, catalogue, &machine_file, &machine_text, machine_dir.as_deref())?;
+            let d = match &multi {
+                None => super::design::Designs::new(design_axes, catalogues, &machine_file, &machine_text, machine_dir.as_deref())?,
+                Some(m) => super::design::Designs::new_multi(design_axes, catalogues, &machine_file, &machine_text, machine_dir.as_deref(), m)?,
+            };
             for a in &d.axes {
                 d.check_axis(a).map_err(|e| Error::input(format!("{}: {}", src.file, e.message())))?;
             }
@@ -360,9 +393,16 @@ impl Sweep {
                     tracking_rad: pos("tracking_rad", l.tracking_rad)?,
                     rms_current_a: pos("rms_current_a", l.rms_current_a)?,
                     rms_torque_nm: pos("rms_torque_nm", l.rms_torque_nm)?,
+                    grid_power_kw: pos("grid_power_kw", l.grid_power_kw)?,
                 }
             }
         };
+        if limits.grid_power_kw.is_some() && multi.is_none() {
+            return Err(src.err("limits.grid_power_kw", "limits the peak mains power of a machine of several axes (a machine file with [[axis]] tables)"));
+        }
+        if multi.is_some() && f.chain.is_some() {
+            return Err(src.err("chain", "a sweep over a machine of several axes runs every point cold (its starts are the axes' own optima)"));
+        }
         let chain = match &f.chain {
             None => None,
             Some(c) => {
@@ -425,13 +465,11 @@ impl Sweep {
             }
         };
         // Every design's machine, built once (an invalid combination is an input error now).
-        let design_machines = match &designs {
-            None => vec![],
-            Some(d) => d
-                .all()
-                .iter()
-                .map(|x| d.machine(x).map_err(|e| Error::input(format!("{}: design {}: {}", src.file, super::design::describe(x), e.message()))))
-                .collect::<Result<_>>()?,
+        let named = |x: &super::design::Design, e: Error| Error::input(format!("{}: design {}: {}", src.file, super::design::describe(x), e.message()));
+        let (design_machines, design_multis) = match &designs {
+            None => (vec![], vec![]),
+            Some(d) if d.is_multi() => (vec![], d.all().iter().map(|x| d.multi(x).map_err(|e| named(x, e))).collect::<Result<_>>()?),
+            Some(d) => (d.all().iter().map(|x| d.machine(x).map_err(|e| named(x, e))).collect::<Result<_>>()?, vec![]),
         };
         let sw = Sweep {
             name: f.name,
@@ -449,12 +487,18 @@ impl Sweep {
             limits,
             designs,
             design_machines,
+            multi,
+            design_multis,
             chain,
             text: src.text.to_string(),
         };
-        // Every point's profile must build: check now, not hours into the run.
+        // Every point's profile (or machine) must build: check now, not hours into the run.
         for p in sw.points() {
-            super::point_profile(&sw.profile, &p).and_then(|pr| pr.build()).map_err(|e| Error::input(format!("{}: point {} ({}): {e}", src.file, p.index, p.key())))?;
+            let checked = match sw.multi_of(&p) {
+                Some(m) => m.clone().with_rpm(p.rpm).and_then(|m| m.laws()).map(|_| ()),
+                None => super::point_profile(&sw.profile, &p).and_then(|pr| pr.build()).map(|_| ()),
+            };
+            checked.map_err(|e| Error::input(format!("{}: point {} ({}): {e}", src.file, p.index, p.key())))?;
         }
         Ok(sw)
     }
@@ -479,6 +523,12 @@ impl Sweep {
             }
         }
         v
+    }
+
+    /// The machine of several axes of a point: its design's, or the sweep's
+    /// (`None` for a one-axis sweep).
+    pub fn multi_of(&self, p: &Point) -> Option<&MultiAxis> {
+        self.multi.as_ref().map(|m| self.design_multis.get(p.design_index).unwrap_or(m))
     }
 
     /// The machine of a point: its design's, or the sweep's.

@@ -41,11 +41,12 @@ pub fn point_profile(base: &Profile, p: &Point) -> Result<Profile> {
     Ok(prof)
 }
 
-/// Run a sweep under the output folder's lock, write its point files and
-/// assembled results; returns the rows of this run's points (finished earlier or now).
-
-/// Baselines and optima of a group of points; each row with its law file's text.
-pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], exec: &Execution, obs: &mut dyn Observer) -> Result<Vec<(Row, Option<String>)>> {
+/// Baselines and optima of a group of points; each row with its law files
+/// (name in the output folder, text).
+pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], exec: &Execution, obs: &mut dyn Observer) -> Result<Vec<(Row, Vec<(String, String)>)>> {
+    if sw.multi.is_some() {
+        return super::machine_group::run_group(sw, group, exec, obs);
+    }
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
     let machines: Vec<&crate::machine::Machine> = group.iter().map(|p| sw.machine_of(p)).collect();
@@ -72,36 +73,17 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>],
                 (Err(e), _) | (_, Err(e)) => (None, None, None, Some(format!("baseline: {e}"))),
             };
             Row {
-                index: p.index,
-                key: p.key(),
-                rpm: p.rpm,
-                stroke_deg: p.stroke_deg,
-                dwell_deg: p.dwell_deg,
-                spline: p.spline.name().into(),
-                intervals: p.intervals,
-                design: p.design.clone(),
                 baseline_energy_j: be,
                 baseline_peak_torque_nm: bp,
                 baseline_feasible: bf,
-                energy_j: None,
-                saving_pct: None,
-                peak_torque_nm: None,
-                max_tracking_error_rad: None,
                 rms_torque_nm: b.as_ref().ok().map(|b| b.rms_torque_nm),
                 feasible: bf.unwrap_or(false),
                 reason,
-                evaluations: 1,
-                law_file: None,
-                chained_from: None,
-                variables: None,
-                seconds: 0.0,
-                fingerprint: None,
-                law_checksum: None,
-                checksum: None,
+                ..Row::blank(p)
             }
         })
         .collect();
-    let mut laws: Vec<Option<String>> = vec![None; group.len()];
+    let mut laws: Vec<Vec<(String, String)>> = vec![vec![]; group.len()];
     if sw.action == Action::Optimize {
         obs.progress("optimize", 0.0);
         let mut jobs = vec![];
@@ -144,7 +126,7 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>],
                     let name = format!("laws/{:06}-{}.toml", row.index, r.spline);
                     let law_text = crate::report::profile_toml(&r.profile, &format!("sweep point {}: {}", row.index, row.key));
                     row.law_checksum = Some(integrity::sha256(&law_text));
-                    laws[k] = Some(law_text);
+                    laws[k] = vec![(name.clone(), law_text)];
                     row.energy_j = Some(r.energy_j);
                     row.saving_pct = row.baseline_energy_j.map(|b| crate::opt::saving_pct(r.energy_j, b));
                     row.peak_torque_nm = Some(r.peak_torque_nm);

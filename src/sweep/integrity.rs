@@ -53,7 +53,11 @@ impl Fingerprint {
     pub fn of(sw: &Sweep, arith: &str) -> Fingerprint {
         Fingerprint {
             // A design sweep's machines too (catalogue entries, rewritten keys).
-            machine: sha256(&if sw.design_machines.is_empty() { format!("{:?}", sw.machine) } else { format!("{:?}{:?}", sw.machine, sw.design_machines) }),
+            machine: sha256(&match &sw.multi {
+                Some(m) => format!("{m:?}{:?}", sw.design_multis),
+                None if sw.design_machines.is_empty() => format!("{:?}", sw.machine),
+                None => format!("{:?}{:?}", sw.machine, sw.design_machines),
+            }),
             profile: sha256(&format!("{:?}", sw.profile)),
             action: sw.action,
             seed: sw.seed,
@@ -110,10 +114,11 @@ pub fn verify_row(r: &Row, dir: &Path, what: &Path) -> Result<()> {
         }
         Some(_) => {}
     }
-    if let Some(l) = &r.law_file {
+    let files = r.law_file.iter().map(|l| (l, r.law_checksum.as_deref())).chain(r.axis_laws.iter().map(|a| (&a.file, Some(a.checksum.as_str()))));
+    for (l, sum) in files {
         let p = dir.join(l);
         let text = std::fs::read_to_string(&p).map_err(|_| Error::input(format!("{}: names the law file {}, which is missing or unreadable", what.display(), p.display())))?;
-        if r.law_checksum.as_deref() != Some(sha256(&text).as_str()) {
+        if sum != Some(sha256(&text).as_str()) {
             return Err(Error::input(format!("{}: the law file {} does not match the point's checksum: it was edited or replaced", what.display(), p.display())));
         }
     }

@@ -11,6 +11,7 @@ pub mod design;
 pub mod designs;
 pub mod file;
 mod group;
+mod machine_group;
 pub mod integrity;
 mod output;
 pub mod plot;
@@ -29,7 +30,7 @@ use store::{finished, point_file};
 pub use file::{Action, Sweep};
 pub use group::{arith_of, point_profile};
 pub use integrity::Fingerprint;
-pub use output::{csv, design_csv, result_files, write_results, CSV_HEADER, DESIGN_FILES, RESULT_FILES};
+pub use output::{csv, design_csv, result_files, write_results, CSV_HEADER, DESIGN_FILES, MACHINE_DESIGN_FILES, RESULT_FILES};
 pub use store::{merge, merge_into};
 
 /// One design point.
@@ -112,8 +113,24 @@ pub struct Row {
     pub reason: Option<String>,
     /// Evaluations spent.
     pub evaluations: usize,
-    /// The optimal law as a profile file, relative to the output folder.
+    /// The optimal law as a profile file, relative to the output folder (on
+    /// a machine of several axes: its machine file, which names `axis_laws`).
     pub law_file: Option<String>,
+    /// A machine of several axes: the result's peak mains power [W].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_grid_power_w: Option<f64>,
+    /// … its brake energy [J].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub brake_j: Option<f64>,
+    /// … what the same axes at the same phases cost on buses of their own [J].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub separate_bus_energy_j: Option<f64>,
+    /// … the baseline's peak mains power [W].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baseline_peak_grid_power_w: Option<f64>,
+    /// … each axis's optimal law and phase, its file checksummed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub axis_laws: Vec<AxisLaw>,
     /// Chained sweeps: the point whose optimum this point started from.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub chained_from: Option<usize>,
@@ -134,7 +151,57 @@ pub struct Row {
     pub checksum: Option<String>,
 }
 
+/// One axis's law of a sweep point on a machine of several axes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AxisLaw {
+    /// The axis.
+    pub axis: String,
+    /// Its phase [master deg].
+    pub phase_deg: f64,
+    /// Its law as a profile file, relative to the output folder.
+    pub file: String,
+    /// SHA-256 of that file.
+    pub checksum: String,
+}
+
 impl Row {
+    /// The row of point `p` before any result: its axis values, not feasible.
+    pub fn blank(p: &Point) -> Row {
+        Row {
+            index: p.index,
+            key: p.key(),
+            rpm: p.rpm,
+            stroke_deg: p.stroke_deg,
+            dwell_deg: p.dwell_deg,
+            spline: p.spline.name().into(),
+            intervals: p.intervals,
+            design: p.design.clone(),
+            baseline_energy_j: None,
+            baseline_peak_torque_nm: None,
+            baseline_feasible: None,
+            energy_j: None,
+            saving_pct: None,
+            peak_torque_nm: None,
+            max_tracking_error_rad: None,
+            rms_torque_nm: None,
+            feasible: false,
+            reason: None,
+            evaluations: 1,
+            law_file: None,
+            peak_grid_power_w: None,
+            brake_j: None,
+            separate_bus_energy_j: None,
+            baseline_peak_grid_power_w: None,
+            axis_laws: vec![],
+            chained_from: None,
+            variables: None,
+            seconds: 0.0,
+            fingerprint: None,
+            law_checksum: None,
+            checksum: None,
+        }
+    }
+
     /// The row without its timing, for bit-for-bit comparisons.
     pub fn untimed(&self) -> Row {
         Row { seconds: 0.0, ..self.clone() }
@@ -278,10 +345,12 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
                     new[k].0.evaluations = spent;
                 }
             }
-            for (mut r, law) in new {
+            for (mut r, laws) in new {
                 let mine = own[r.index];
-                if let (Some(name), Some(text), true) = (&r.law_file, &law, mine) {
-                    write_file(&o.out.join(name), text)?;
+                if mine {
+                    for (name, text) in &laws {
+                        write_file(&o.out.join(name), text)?;
+                    }
                 }
                 r.fingerprint = Some(want.clone());
                 r.checksum = Some(integrity::row_checksum(&r));

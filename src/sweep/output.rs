@@ -49,25 +49,35 @@ pub const RESULT_FILES: [&str; 4] = ["results.jsonl", "results.csv", "saving_map
 /// The files `write_results` adds for a sweep with design axes.
 pub const DESIGN_FILES: [&str; 3] = ["designs.csv", "pareto.csv", "pareto.svg"];
 
+/// The files `write_results` adds for a design sweep over a machine of several axes.
+pub const MACHINE_DESIGN_FILES: [&str; 2] = ["pareto_power.csv", "pareto_power.svg"];
+
 /// The result files of this sweep.
 pub fn result_files(sw: &Sweep) -> Vec<&'static str> {
     let mut v = RESULT_FILES.to_vec();
     if sw.designs.is_some() {
         v.extend(DESIGN_FILES);
+        if sw.multi.is_some() {
+            v.extend(MACHINE_DESIGN_FILES);
+        }
     }
     v
 }
 
-/// `results.csv` of a design sweep: the columns of `csv`, then the RMS
-/// torque and one column per design axis.
+/// `results.csv` of a design sweep or a sweep over a machine of several
+/// axes: the columns of `csv`, then the RMS torque, the machine's bus
+/// figures (several axes) and one column per design axis.
 pub fn design_csv(sw: &Sweep, rows: &[Row]) -> String {
     let axes: Vec<String> = sw.designs.as_ref().map_or(vec![], |d| d.axes.iter().map(|a| a.name().to_string()).collect());
+    let multi = sw.multi.is_some();
     let base = csv(rows);
     let mut lines = base.lines();
-    let mut s = format!("{},rms_torque_nm{}\n", lines.next().unwrap_or(CSV_HEADER), axes.iter().map(|a| format!(",{a}")).collect::<String>());
+    let bus = if multi { ",peak_grid_power_w,brake_j,separate_bus_energy_j,baseline_peak_grid_power_w" } else { "" };
+    let mut s = format!("{},rms_torque_nm{bus}{}\n", lines.next().unwrap_or(CSV_HEADER), axes.iter().map(|a| format!(",{a}")).collect::<String>());
     for (line, r) in lines.zip(rows) {
         let cells: String = axes.iter().map(|a| format!(",{}", r.design.get(a).map_or(String::new(), |v| v.as_str().map_or_else(|| v.to_string(), str::to_string)))).collect();
-        s += &format!("{line},{}{cells}\n", opt(&r.rms_torque_nm));
+        let bus = if multi { format!(",{},{},{},{}", opt(&r.peak_grid_power_w), opt(&r.brake_j), opt(&r.separate_bus_energy_j), opt(&r.baseline_peak_grid_power_w)) } else { String::new() };
+        s += &format!("{line},{}{bus}{cells}\n", opt(&r.rms_torque_nm));
     }
     s
 }
@@ -78,7 +88,7 @@ pub fn write_results(out: &Path, sw: &Sweep, rows: &[Row]) -> Result<Vec<PathBuf
     let mut files = vec![];
     for (name, text) in [
         ("results.jsonl".to_string(), jsonl),
-        ("results.csv".to_string(), if sw.designs.is_some() { design_csv(sw, rows) } else { csv(rows) }),
+        ("results.csv".to_string(), if sw.designs.is_some() || sw.multi.is_some() { design_csv(sw, rows) } else { csv(rows) }),
         ("saving_map.svg".to_string(), plot::saving_map(&sw.name, rows)),
         ("energy_vs_speed.svg".to_string(), plot::energy_vs_speed(&sw.name, rows)),
     ] {
@@ -87,7 +97,13 @@ pub fn write_results(out: &Path, sw: &Sweep, rows: &[Row]) -> Result<Vec<PathBuf
         files.push(p);
     }
     if sw.designs.is_some() {
-        for (name, text) in [("designs.csv", designs::designs_csv(sw, rows)), ("pareto.csv", designs::pareto_csv(sw, rows)), ("pareto.svg", designs::pareto_svg(sw, rows))] {
+        use designs::Front;
+        let mut written = vec![("designs.csv", designs::designs_csv(sw, rows)), ("pareto.csv", designs::pareto_csv(sw, rows, Front::PeakTorque)), ("pareto.svg", designs::pareto_svg(sw, rows, Front::PeakTorque))];
+        if sw.multi.is_some() {
+            written.push(("pareto_power.csv", designs::pareto_csv(sw, rows, Front::PeakGridPower)));
+            written.push(("pareto_power.svg", designs::pareto_svg(sw, rows, Front::PeakGridPower)));
+        }
+        for (name, text) in written {
             let p = out.join(name);
             write_file(&p, &text)?;
             files.push(p);

@@ -116,7 +116,7 @@ pub fn merge_into(sw: &Sweep, dirs: &[PathBuf], out: &Path) -> Result<(Vec<Row>,
             write_file(&f, &serde_json::to_string_pretty(r).expect("json"))?;
         }
         // The optimal laws travel with their points.
-        if let Some(l) = &r.law_file {
+        for l in r.law_file.iter().chain(r.axis_laws.iter().map(|a| &a.file)) {
             let dst = out.join(l);
             if !dst.exists() {
                 if let Some(src) = dirs.iter().map(|d| d.join(l)).find(|p| p.exists()) {

@@ -213,7 +213,6 @@ pub fn optimize_machine(m: &MultiAxis, o: &MachineOptions, obs: &mut dyn Observe
     }
     candidates.sort_by(|a, b| RankKey::new(a.result.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.result.energy_j, (!b.feasible) as u8 as f64)));
     let best = candidates[0].clone();
-    obs.progress("done", 1.0);
     Ok(MachineOpt { best, baseline, baseline_best_phase, alone, alone_results, candidates, stages, axis_runs: p.axis_runs.load(Ordering::Relaxed), seconds: t0.elapsed().as_secs_f64() })
 }
 
