@@ -21,7 +21,7 @@ fn rel(a: f64, b: f64) -> f64 {
 #[test]
 fn reference_case_matches_the_checked_figures() {
     let r = reference();
-    // reference-case.md: 46.46 J (copper 43.72, friction 2.74, brake 0), 53.2 N m, 0.107 rad.
+    // docs/model.md, the reference case: 46.46 J (copper 43.72, friction 2.74, brake 0), 53.2 N m, 0.107 rad.
     assert!(rel(r.energy_j, 46.46) < 0.002, "energy {}", r.energy_j);
     assert!(rel(r.ledger.copper_j, 43.72) < 0.002, "copper {}", r.ledger.copper_j);
     assert!(rel(r.ledger.friction_j, 2.74) < 0.005, "friction {}", r.ledger.friction_j);

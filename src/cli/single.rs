@@ -193,7 +193,9 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
         }
         outln!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
-        out!("{}", report::optimize_table(&case.label, a.case.machine.is_none() && a.case.profile.is_none(), &baseline, &results));
+        // The paper's columns belong to the paper's case alone: its machine, cycle and speed.
+        let papers_case = a.case.machine.is_none() && a.case.profile.is_none() && a.case.rpm.is_none_or(|r| r == 500.0) && a.case.stroke_deg.is_none_or(|s| s == 100.0);
+        out!("{}", report::optimize_table(&case.label, papers_case, &baseline, &results));
         if let Some(t) = limits.rms_torque_nm {
             let each: Vec<String> = results.iter().map(|r| format!("{} {:.3} N m", r.spline, r.rms_torque_nm)).collect();
             outln!("RMS motor torque (limit {t} N m, the rated torque): 3-4-5 {:.3} N m, {}", baseline.rms_torque_nm, each.join(", "));

@@ -1,5 +1,5 @@
 //! Machine files (TOML). Every quantity carries its unit in the key; human units
-//! (mm, mH, µF as `uf`, µs as `us`, rpm) are accepted beside SI. See README.
+//! (mm, mH, µF as `uf`, µs as `us`, rpm) are accepted beside SI (`docs/files.md`).
 
 use super::*;
 use crate::config::{read, Int, Num, Rule, Source};

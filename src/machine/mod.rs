@@ -191,7 +191,7 @@ pub struct Machine {
 
 impl Machine {
     /// The embedded default: the seed paper's machine with this project's
-    /// reconstruction of what it does not publish (reference-case.md).
+    /// reconstruction of what it does not publish (`docs/model.md`, "The reference case").
     pub fn reference() -> Machine {
         Machine {
             mechanism: Mechanism::SliderCrank(SliderCrank {

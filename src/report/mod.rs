@@ -213,7 +213,7 @@ pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, resul
         }
     }
     if reference_case {
-        s += "Energies are the f64 reference's. The paper's mechanism is not published: this machine is a reconstruction\n(shared/spec/reference-case.md), so compare savings, not joules.\n";
+        s += "Energies are the f64 reference's. The paper's mechanism is not published: this machine is a reconstruction\n(docs/model.md, \"The reference case\"), so compare savings, not joules.\n";
     }
     s
 }
