@@ -1,7 +1,8 @@
 //! One error type for the library, each kind with its exit code: input errors
-//! (2), diverged simulations (3), I/O failures (1, keeping the `io::Error` as
-//! its source), an unusable GPU (4) and backends that disagree (5). Messages
-//! name the file, field, value and rule.
+//! (2), diverged simulations and results that break their limits (3), I/O
+//! failures (1, keeping the `io::Error` as its source), an unusable GPU (4)
+//! and backends that disagree (5). Messages name the file, field, value and
+//! rule.
 
 use std::fmt;
 use std::sync::Arc;
@@ -23,6 +24,10 @@ pub enum Error {
     },
     /// The GPU could not be used (no adapter, device lost, out of memory).
     Device(String),
+    /// A result that cannot count as a success: a law that breaks a limit or
+    /// that the machine does not follow, where the command promised one
+    /// that holds (exit 3, as a diverged run: neither is a result).
+    Infeasible(String),
     /// Two backends gave different bits for the same candidates, or a
     /// start-up check failed (`ecocam doctor`).
     Mismatch(String),
@@ -44,7 +49,7 @@ impl Error {
     /// The message without its kind.
     pub fn message(&self) -> String {
         match self {
-            Error::Input(m) | Error::Diverged(m) | Error::Device(m) | Error::Mismatch(m) => m.clone(),
+            Error::Input(m) | Error::Diverged(m) | Error::Infeasible(m) | Error::Device(m) | Error::Mismatch(m) => m.clone(),
             Error::Io { what, source } => format!("{what}: {source}"),
         }
     }
@@ -52,7 +57,7 @@ impl Error {
     pub fn exit_code(&self) -> i32 {
         match self {
             Error::Input(_) => 2,
-            Error::Diverged(_) => 3,
+            Error::Diverged(_) | Error::Infeasible(_) => 3,
             Error::Io { .. } => 1,
             Error::Device(_) => 4,
             Error::Mismatch(_) => 5,
@@ -75,6 +80,7 @@ impl fmt::Display for Error {
         match self {
             Error::Input(m) => write!(f, "input error: {m}"),
             Error::Diverged(m) => write!(f, "simulation diverged: {m}"),
+            Error::Infeasible(m) => write!(f, "not feasible: {m}"),
             Error::Io { what, source } => write!(f, "i/o error: {what}: {source}"),
             Error::Device(m) => write!(f, "GPU unavailable: {m}"),
             Error::Mismatch(m) => write!(f, "backends disagree: {m}"),

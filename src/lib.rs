@@ -8,7 +8,8 @@
 //! splines, profiles, limits) → `sim` (the virtual prototype: f64 reference,
 //! f32 batch on CPU and GPU) → `opt` (the cam problem, CMA-ES, SQP) →
 //! `report` (tables, JSON, CSV, SVG, cam tables) → `sweep` (design points,
-//! resume, shards); `doctor` checks the backends. `observe` carries progress
+//! resume, shards); `export` takes a law to the drive (cam tables, segments,
+//! the drive's rebuilt law re-simulated); `doctor` checks the backends. `observe` carries progress
 //! and notices back to the caller: the library prints nothing. All
 //! quantities are SI inside; degrees and rpm only at the edges. The model is
 //! defined in `docs/model.md`.
@@ -16,6 +17,7 @@
 pub mod config;
 pub mod doctor;
 pub mod error;
+pub mod export;
 pub mod law;
 pub mod machine;
 pub mod multi;

@@ -38,6 +38,9 @@ fn table2_cubic_saves_at_least_31_percent_and_beats_quintic() {
     assert_eq!(quintic.energy_j.to_bits(), 33.50294391721106f64.to_bits(), "quintic {}", quintic.energy_j);
     assert_eq!(cubic.energy_batch_j.to_bits(), 31.367761611938477f64.to_bits(), "cubic f32 {}", cubic.energy_batch_j);
     assert_eq!(quintic.energy_batch_j.to_bits(), 33.50291061401367f64.to_bits(), "quintic f32 {}", quintic.energy_batch_j);
+    // The optimum docs/export.md takes to the drive is this one, to the bit.
+    let fixture = Profile::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps/reference/optimal-cubic-n12.toml"))).unwrap();
+    assert_eq!(fixture, cubic.profile, "sweeps/reference/optimal-cubic-n12.toml is no longer the default optimum: regenerate it");
 }
 
 #[test]

@@ -31,6 +31,63 @@ pub enum Cmd {
     Merge(MergeArgs),
     /// The least energy any law could reach on the ideal-tracking model, beside the 3-4-5 law and a given law.
     Bound(BoundArgs),
+    /// Write a law as a drive takes it (cam table, polynomial segments, vendor
+    /// files) and check, on the f64 reference, that the law the drive rebuilds keeps the saving.
+    Export(ExportArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    #[command(flatten)]
+    pub case: CaseArgs,
+    /// File format: points, segments, iec-st, kas, rockwell.
+    #[arg(long, value_name = "F")]
+    pub format: Option<String>,
+    /// Table intervals over the cycle, uniform in master angle (N + 1 rows, the last closing the cycle).
+    #[arg(long, value_name = "N", conflicts_with = "step_deg")]
+    pub points: Option<usize>,
+    /// Master step of the table [deg]; must divide the cycle.
+    #[arg(long = "step-deg", value_name = "D")]
+    pub step_deg: Option<f64>,
+    /// Where to write the file (written atomically).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Re-simulate the law as the drive rebuilds it: linear, cubic, hermite5, segments
+    /// (default with --format: the format's own; without --points: search the coarsest table).
+    #[arg(long = "check-interp", value_name = "I")]
+    pub check_interp: Option<String>,
+    /// Tolerance of the coarsest-table search: the rebuilt energy within ±P % of the designed one.
+    #[arg(long = "max-energy-loss-pct", value_name = "P")]
+    pub max_energy_loss_pct: Option<f64>,
+    /// points: add the slave's velocity and acceleration (per master unit and per second).
+    #[arg(long)]
+    pub derivatives: bool,
+    /// Master units per cycle (default: master degrees).
+    #[arg(long = "master-units", value_name = "U")]
+    pub master_units: Option<f64>,
+    /// Slave units per slave degree (default: degrees).
+    #[arg(long = "slave-scale", value_name = "S")]
+    pub slave_scale: Option<f64>,
+    /// Which shaft the drive's slave is: load (the mechanism's input, as designed) or motor (times the gear ratio).
+    #[arg(long = "slave-side", value_name = "load|motor", default_value = "load")]
+    pub slave_side: String,
+    /// Phase [master deg]: the table's slave at master φ is the law at φ − phase (default: 0, or the axis's phase_deg).
+    #[arg(long = "phase-deg", value_name = "P", allow_hyphen_values = true)]
+    pub phase_deg: Option<f64>,
+    /// The axis of a machine of several axes (--machine with [[axis]] tables) to export.
+    #[arg(long, value_name = "NAME")]
+    pub axis: Option<String>,
+    /// iec-st: name of the array.
+    #[arg(long, value_name = "IDENT", default_value = "ecocam_cam")]
+    pub name: String,
+    /// Write without re-simulating.
+    #[arg(long = "no-check")]
+    pub no_check: bool,
+    #[command(flatten)]
+    pub limits: LimitArgs,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(clap::Args)]
@@ -132,6 +189,21 @@ pub struct OptimizeArgs {
     /// Evaluations of the population stage (CMA-ES) per spline.
     #[arg(long, default_value_t = 20_000)]
     pub budget: usize,
+    #[command(flatten)]
+    pub limits: LimitArgs,
+    /// Master resolution of the cam tables written by --out [deg].
+    #[arg(long = "cam-step-deg", default_value_t = 0.1)]
+    pub cam_step: f64,
+    #[arg(long)]
+    pub json: bool,
+    /// Write each optimal law (profile TOML, cam table CSV) and comparison plots here.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// The limits a result is judged by, beyond the motor's defaults.
+#[derive(clap::Args)]
+pub struct LimitArgs {
     /// Per-interval peak torque limit [N m] (default: the motor's M_max).
     #[arg(long = "torque-limit-nm")]
     pub torque_limit: Option<f64>,
@@ -145,14 +217,6 @@ pub struct OptimizeArgs {
     /// default: the motor's `rated_torque_nm`, if the machine file gives it)
     #[arg(long = "rms-torque-limit-nm")]
     pub rms_torque_limit: Option<f64>,
-    /// Master resolution of the cam tables written by --out [deg].
-    #[arg(long = "cam-step-deg", default_value_t = 0.1)]
-    pub cam_step: f64,
-    #[arg(long)]
-    pub json: bool,
-    /// Write each optimal law (profile TOML, cam table CSV) and comparison plots here.
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]

@@ -96,14 +96,7 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     o.intervals = intervals;
     o.levels = levels;
     for l in &mut o.limits {
-        if let Some(t) = positive("--torque-limit-nm", a.torque_limit)? {
-            l.torque_nm = t;
-        }
-        l.tracking_rad = positive("--tracking-limit-rad", a.tracking_limit)?.or(l.tracking_rad);
-        l.rms_current_a = positive("--rms-limit-a", a.rms_limit)?.or(l.rms_current_a);
-        if let Some(t) = positive("--rms-torque-limit-nm", a.rms_torque_limit)? {
-            l.rms_torque_nm = Some(t);
-        }
+        a.limits.apply(l)?;
     }
     o.grid_limit_w = positive("--grid-power-limit-kw", a.grid_power_limit_kw)?.map(|k| k * 1e3);
     o.settings.seed = a.seed;

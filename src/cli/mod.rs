@@ -3,6 +3,7 @@
 //! are set here once, from the flags and, as fallbacks, the environment.
 
 pub mod args;
+mod export;
 mod machine;
 pub mod out;
 mod progress;
@@ -52,5 +53,6 @@ pub fn run(cli: &Cli) -> Result<()> {
         Cmd::Sweep(a) => single::run_sweep(a, &exec, max_points()?),
         Cmd::Merge(a) => single::run_merge(a, max_points()?),
         Cmd::Bound(a) => single::run_bound(a),
+        Cmd::Export(a) => export::run(a),
     }
 }

@@ -121,6 +121,21 @@ pub fn positive(flag: &str, v: Option<f64>) -> Result<Option<f64>> {
     }
 }
 
+impl LimitArgs {
+    /// Set the limits given on the command line over `l`'s.
+    pub fn apply(&self, l: &mut ecocam::opt::limits::Limits) -> Result<()> {
+        if let Some(t) = positive("--torque-limit-nm", self.torque_limit)? {
+            l.torque_nm = t;
+        }
+        l.tracking_rad = positive("--tracking-limit-rad", self.tracking_limit)?.or(l.tracking_rad);
+        l.rms_current_a = positive("--rms-limit-a", self.rms_limit)?.or(l.rms_current_a);
+        if let Some(t) = positive("--rms-torque-limit-nm", self.rms_torque_limit)? {
+            l.rms_torque_nm = Some(t);
+        }
+        Ok(())
+    }
+}
+
 pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
     if let Some(m) = super::machine::multi_axis(a.case.machine.as_deref())? {
         return super::machine::run_optimize(a, exec, m);
@@ -131,22 +146,10 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
     use ecocam::opt::run::{optimize, OptOptions};
     let case = load_case(&a.case)?;
     let (intervals, levels) = ecocam::opt::run::Levels::parse(&a.intervals)?;
-    if !(a.cam_step.is_finite() && a.cam_step > 0.0) {
-        return Err(Error::input(format!("--cam-step-deg {}: must be > 0", a.cam_step)));
-    }
-    let rows = case.profile.build()?.cycle_deg / a.cam_step;
-    if a.out.is_some() && rows > ecocam::report::MAX_CAM_ROWS as f64 {
-        return Err(Error::input(format!("--cam-step-deg {}: the cam table would have {rows:.3e} rows, above the cap of {} (use a coarser step)", a.cam_step, ecocam::report::MAX_CAM_ROWS)));
-    }
+    // The cam table repeats every cycle: its step divides the cycle.
+    ecocam::export::table::intervals_of_step(&case.profile.build()?, a.cam_step, "--cam-step-deg")?;
     let mut limits = ecocam::opt::cam::Limits::of_motor(&case.machine.motor);
-    if let Some(t) = positive("--torque-limit-nm", a.torque_limit)? {
-        limits.torque_nm = t;
-    }
-    limits.tracking_rad = positive("--tracking-limit-rad", a.tracking_limit)?;
-    limits.rms_current_a = positive("--rms-limit-a", a.rms_limit)?;
-    if let Some(t) = positive("--rms-torque-limit-nm", a.rms_torque_limit)? {
-        limits.rms_torque_nm = Some(t);
-    }
+    a.limits.apply(&mut limits)?;
     let baseline_law = case.profile.build()?;
     let baseline = simulate(&case.machine, &baseline_law, &SimOptions { trace: a.out.is_some() })?;
     let v = limits.verdict(&baseline_law, &baseline);

@@ -33,6 +33,10 @@ pub enum Motion {
     Classic(Shape),
     /// Piecewise polynomials on `intervals` equal pieces (splines), absolute angles.
     Poly(PiecewisePoly),
+    /// Polynomial pieces of any lengths, `(t_start [s], h [s], c)` in time
+    /// order from the segment's start, `θ = Σ c_k u^k`, `u = (t − t_start)/h`
+    /// [rad]: a law rebuilt from a drive's polynomial segments (`export`).
+    Pieces(Vec<(f64, f64, [f64; 6])>),
 }
 
 /// One segment of the cycle, in time and motor angle.
@@ -68,6 +72,13 @@ impl Segment {
                 let n = pp.coeffs.len() as f64;
                 let inv = n / self.dt;
                 let [p, v, a, j] = pp.eval_u(((t - self.t0) * inv).clamp(0.0, n));
+                Kin { pos: p, vel: v * inv, acc: a * inv * inv, jerk: j * inv * inv * inv }
+            }
+            Motion::Pieces(pieces) => {
+                let i = pieces.partition_point(|p| p.0 <= t).saturating_sub(1);
+                let (t0, h, c) = &pieces[i];
+                let inv = 1.0 / h;
+                let [p, v, a, j] = PiecewisePoly::eval_piece(c, ((t - t0) * inv).clamp(0.0, 1.0));
                 Kin { pos: p, vel: v * inv, acc: a * inv * inv, jerk: j * inv * inv * inv }
             }
         }
@@ -155,6 +166,34 @@ impl MotionLaw {
         let before: usize = self.segments[..si].iter().map(|s| s.intervals).sum();
         let j = (((t - s.t0) / s.dt * s.intervals as f64).floor().max(0.0) as usize).min(s.intervals - 1);
         before + j
+    }
+
+    /// The law as polynomial pieces in time order: `(segment, t_start [s],
+    /// duration h [s], c)` with `θ = Σ c_k u^k`, `u = (t − t_start)/h ∈ [0, 1]`
+    /// [rad]; a dwell is one constant piece, the 3-4-5 law one quintic, a
+    /// spline its intervals. The batch kernels run these pieces, and the
+    /// `segments` export writes them. Err(segment index) for a classic law
+    /// that is not a polynomial.
+    pub fn pieces(&self) -> std::result::Result<Vec<(usize, f64, f64, [f64; 6])>, usize> {
+        let mut out = vec![];
+        for (si, s) in self.segments.iter().enumerate() {
+            match &s.motion {
+                Motion::Dwell => out.push((si, s.t0, s.dt, [s.theta0, 0.0, 0.0, 0.0, 0.0, 0.0])),
+                Motion::Classic(Shape::Poly345) => {
+                    let hgt = s.theta1 - s.theta0;
+                    out.push((si, s.t0, s.dt, [s.theta0, 0.0, 0.0, 10.0 * hgt, -15.0 * hgt, 6.0 * hgt]))
+                }
+                Motion::Classic(_) => return Err(si),
+                Motion::Poly(pp) => {
+                    let h = s.dt / pp.coeffs.len() as f64;
+                    for (i, c) in pp.coeffs.iter().enumerate() {
+                        out.push((si, s.t0 + i as f64 * h, h, *c));
+                    }
+                }
+                Motion::Pieces(p) => out.extend(p.iter().map(|(t0, h, c)| (si, *t0, *h, *c))),
+            }
+        }
+        Ok(out)
     }
 
     /// Master angle [deg] of a time within the cycle.

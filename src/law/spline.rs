@@ -250,8 +250,11 @@ impl PiecewisePoly {
     pub fn eval_u(&self, x: f64) -> [f64; 4] {
         let n = self.coeffs.len();
         let i = (x.floor().max(0.0) as usize).min(n - 1);
-        let u = x - i as f64;
-        let c = &self.coeffs[i];
+        Self::eval_piece(&self.coeffs[i], x - i as f64)
+    }
+
+    /// `[θ, dθ/du, d²θ/du², d³θ/du³]` of one piece `Σ c_k u^k` at `u`.
+    pub fn eval_piece(c: &[f64; 6], u: f64) -> [f64; 4] {
         let p = c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))));
         let v = c[1] + u * (2.0 * c[2] + u * (3.0 * c[3] + u * (4.0 * c[4] + u * 5.0 * c[5])));
         let a = 2.0 * c[2] + u * (6.0 * c[3] + u * (12.0 * c[4] + u * 20.0 * c[5]));

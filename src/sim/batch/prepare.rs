@@ -4,7 +4,7 @@
 
 use super::layout::{BusHeader, Header, Params, Piece};
 use crate::error::{Error, Result};
-use crate::law::{Motion, MotionLaw, Shape};
+use crate::law::MotionLaw;
 use crate::machine::{Machine, MechTable};
 
 /// Nodes of the mechanism table over one turn: doubling it changes the
@@ -206,34 +206,15 @@ impl Candidates {
     /// the kernel keeps its inverter energy of every tick (`BatchOut::trace`).
     pub fn push_axis(&mut self, law: &MotionLaw, t_i: f64, machine: u32, tau: f64, trace: Option<u32>) -> Result<()> {
         let first = self.pieces.len() as u32;
-        for (si, s) in law.segments.iter().enumerate() {
-            let mut add = |c: [f64; 6], t0: f64, h: f64| {
-                let mut cf = [0f32; 6];
-                for k in 0..6 {
-                    cf[k] = c[k] as f32;
-                }
-                self.pieces.push(Piece { c: cf, t_start: t0 as f32, inv_h: (1.0 / h) as f32 });
-            };
-            match &s.motion {
-                Motion::Dwell => add([s.theta0, 0.0, 0.0, 0.0, 0.0, 0.0], s.t0, s.dt),
-                Motion::Classic(Shape::Poly345) => {
-                    let hgt = s.theta1 - s.theta0;
-                    add([s.theta0, 0.0, 0.0, 10.0 * hgt, -15.0 * hgt, 6.0 * hgt], s.t0, s.dt)
-                }
-                Motion::Classic(_) => {
-                    self.pieces.truncate(first as usize);
-                    return Err(Error::input(format!(
-                        "segment {}: the batch backends take piecewise polynomials (345 or splines); use --backend reference for the other classic laws",
-                        si + 1
-                    )));
-                }
-                Motion::Poly(pp) => {
-                    let h = s.dt / pp.coeffs.len() as f64;
-                    for (i, c) in pp.coeffs.iter().enumerate() {
-                        add(*c, s.t0 + i as f64 * h, h);
-                    }
-                }
+        let pieces = law.pieces().map_err(|si| {
+            Error::input(format!("segment {}: the batch backends take piecewise polynomials (345 or splines); use --backend reference for the other classic laws", si + 1))
+        })?;
+        for (_, t0, h, c) in pieces {
+            let mut cf = [0f32; 6];
+            for k in 0..6 {
+                cf[k] = c[k] as f32;
             }
+            self.pieces.push(Piece { c: cf, t_start: t0 as f32, inv_h: (1.0 / h) as f32 });
         }
         let n_pieces = self.pieces.len() as u32 - first;
         let n_ticks = (law.period / t_i).round().max(1.0) as u32;
