@@ -1,5 +1,5 @@
 //! The optimiser on the CPU fallback: one cubic run with a reduced population
-//! budget (the full default run, both splines, is timed in the README), and
+//! budget (the full default run, both splines, is timed in docs/benchmarks.md), and
 //! the SQP alone from the 3-4-5 law with B₀ the Hessian guess or a scaled
 //! identity (`SqpSettings::hessian_guess`).
 

@@ -1,7 +1,7 @@
 //! A small sweep end to end on the CPU fallback (sweeps/tiny.toml: 4 points),
 //! one row of sweeps/map.toml (900 rpm, 4 strokes) cold and chained, and
 //! four points of its spine (20°, 700-1000 rpm) chained and cold;
-//! the whole map.toml (100 points) is timed in the README.
+//! the whole map.toml (100 points) is timed in docs/benchmarks.md.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use ecocam::sim::Backend;

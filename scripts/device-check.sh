@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One prepared check on a machine with a real GPU (see README, "Real GPU hardware").
+# One prepared check on a machine with a real GPU (see docs/kernel.md, "Real GPU hardware").
 # Expects the release binary, benches and library tests built on the development
 # machine and carried along (target/release/ecocam, target/release/deps/batch-*,
 # target/release/deps/ecocam-*), and the
@@ -35,7 +35,7 @@ if [ -n "$bench" ]; then
 fi
 # 4. The GPU host: a design sweep (4 machines, mixed in every batch call) with
 #    the SQP of its points in lockstep, against the same on the CPU; the two
-#    results must agree to f32 accuracy, the times go in the README.
+#    results must agree to f32 accuracy, the times go in docs/benchmarks.md.
 sw=sweeps/tiny-design.toml
 { /usr/bin/time -f "gpu sweep %e s" "$bin" sweep "$sw" --backend gpu --out "$out/td-gpu" --quiet
   /usr/bin/time -f "cpu sweep %e s (the CPU model: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2))" "$bin" sweep "$sw" --backend cpu --out "$out/td-cpu" --quiet

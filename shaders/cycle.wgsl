@@ -86,21 +86,6 @@ const STATUS_NONFINITE: u32 = 1u;
 const STATUS_OVERCURRENT: u32 = 2u;
 const NO_TRACE: u32 = 0xFFFFFFFFu;
 
-// Newton steps written out: no loops, which llvmpipe's limiter would count.
-fn rsqrt_step(x: f32, y: f32) -> f32 {
-    let t = (x * y) * y;
-    return y * fma(-0.5, t, 1.5);
-}
-
-fn rsqrt(x: f32) -> f32 {
-    let y = bitcast<f32>(0x5F3759DFu - (bitcast<u32>(x) >> 1u));
-    return rsqrt_step(x, rsqrt_step(x, rsqrt_step(x, y)));
-}
-
-fn table_index(fl: f32, mask: u32) -> u32 {
-    return bitcast<u32>(fl + 12582912.0) & mask;
-}
-
 // model §1 (tabulated): [1/J, J', dW/dθ, J] at th, linearly interpolated
 // (three vec4 per node).
 fn mech(th: f32) -> vec4<f32> {
@@ -176,15 +161,6 @@ fn rk4_combine(x: f32, k1: f32, k2: f32, k3: f32, k4: f32) -> f32 {
 fn rk4_increment(k1: f32, k2: f32, k3: f32, k4: f32) -> f32 {
     let s = fma(2.0, k2 + k3, k1 + k4);
     return P.h_sixth * s;
-}
-
-// Compensated (Kahan) summation: (s + inc, the new carry). Needs exact float
-// semantics: the SPIR-V path marks every operation NoContraction, so no
-// compiler folds (t - s) - y to zero.
-fn kahan_add(s: f32, c: f32, inc: f32) -> vec2<f32> {
-    let y = inc - c;
-    let t = s + y;
-    return vec2<f32>(t, (t - s) - y);
 }
 
 // Stored energies of a state (model §6): kinetic, potential, magnetic.

@@ -216,7 +216,7 @@ pub fn run(n: usize, exec: &Execution, obs: &mut dyn Observer) -> Report {
             gpu_report = Some(GpuReport { adapter: g.info.clone(), arith: g.arith, exact_spirv: g.exact, chunk: g.chunk, chunks });
         }
     }
-    Report { candidates: n, cpu: cpu_report, adapters: adapters(), gpu: gpu_report, gpu_error, bit_mismatches, first_mismatch, backends }
+    Report { candidates: n, cpu: cpu_report, adapters: adapters().0, gpu: gpu_report, gpu_error, bit_mismatches, first_mismatch, backends }
 }
 
 impl Report {

@@ -34,7 +34,7 @@ fn wgsl_layout(module: &naga::Module, layouter: &naga::proc::Layouter, name: &st
 /// out; the structs' sizes agree.
 #[test]
 fn shared_struct_layouts_match_the_shader() {
-    let module = naga::front::wgsl::parse_str(concat!(include_str!("../shaders/cycle.wgsl"), include_str!("../shaders/bus.wgsl"))).expect("the shader parses");
+    let module = naga::front::wgsl::parse_str(concat!(include_str!("../shaders/arith.wgsl"), include_str!("../shaders/cycle.wgsl"), include_str!("../shaders/bus.wgsl"))).expect("the shader parses");
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).expect("layout");
     use ecocam::sim::batch::layout::{BusHeader, BusLoop, BusOut};
@@ -112,6 +112,10 @@ fn cpu_kernel_mirrors_the_shader_function_for_function() {
     let (wc, rc) = (step_calls(cycle_body(wgsl_src)), step_calls(cycle_body(rust_src)));
     assert_eq!(wc, STEPS, "the shader's tick calls each step once, in order");
     assert_eq!(rc, wc, "the CPU kernel's tick calls the steps as the shader's does");
+    // The arithmetic helpers, one file on each side.
+    let (wa, ra) = (include_str!("../shaders/arith.wgsl"), include_str!("../src/sim/batch/arith.rs"));
+    assert_eq!(fn_names(wa), fn_names(ra), "src/sim/batch/arith.rs and shaders/arith.wgsl");
+    assert_eq!(fn_names(wa), ["rsqrt_step", "rsqrt", "table_index", "kahan_add"]);
     // The shared bus of several axes: one function, calling the same steps.
     let (wb, rb) = (include_str!("../shaders/bus.wgsl"), include_str!("../src/sim/batch/bus.rs"));
     assert_eq!(fn_names(wb), fn_names(rb), "src/sim/batch/bus.rs and shaders/bus.wgsl");

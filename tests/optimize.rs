@@ -32,7 +32,7 @@ fn table2_cubic_saves_at_least_31_percent_and_beats_quintic() {
         assert_eq!(r.points[0].len(), 13);
         assert!((r.energy_j - r.energy_batch_j).abs() < 1e-4 * r.energy_j, "f32 and f64 agree at the optimum");
     }
-    // The README's Table 2, to the bit (default seed and budget, canonical CPU
+    // The main job's Table 2 (README), to the bit (default seed and budget, canonical CPU
     // arithmetic): a refactoring that changes any operation's order shows here.
     assert_eq!(cubic.energy_j.to_bits(), 31.367796923716906f64.to_bits(), "cubic {}", cubic.energy_j);
     assert_eq!(quintic.energy_j.to_bits(), 33.50294391721106f64.to_bits(), "quintic {}", quintic.energy_j);

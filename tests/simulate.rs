@@ -38,7 +38,7 @@ fn reference_case_matches_the_checked_figures() {
     // 1000 position ticks per cycle, each in exactly one interval: 480 + 40 + 480.
     let samples: Vec<_> = r.intervals.iter().map(|i| i.tracking_samples).collect();
     assert_eq!(samples, vec![480, 40, 480]);
-    // The README's figure to the bit: any change of operation order shows here.
+    // The 3-4-5 figure of the main job (README) to the bit: any change of operation order shows here.
     assert_eq!(r.energy_j.to_bits(), 46.45713556891679f64.to_bits(), "energy {:?}", r.energy_j);
 }
 

@@ -226,7 +226,7 @@ impl CamProblem {
     /// The law whose free points are `z`, for the batch kernels. The map runs in
     /// radians (`q_345` in rad + stroke in rad · z), not through `free_deg`: the
     /// rounding differs in the last bits, and the optimiser's trajectories (and
-    /// the README's figures) are those of this map.
+    /// the figures in docs/) are those of this map.
     pub fn law_at(&self, z: &[f64]) -> Result<MotionLaw> {
         let mut law = self.template.clone();
         for mv in &self.moves {

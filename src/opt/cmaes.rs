@@ -14,7 +14,7 @@ pub struct CmaesSettings {
     /// 8 chunks of the CPU kernel's 8 lanes (Hansen's default for 18
     /// variables would be 12; larger populations search more globally).
     pub population: usize,
-    /// Evaluations of the stage. Default 20 000: the budget of the README's
+    /// Evaluations of the stage. Default 20 000: the budget of the main job's
     /// Table 2 (`ecocam optimize --budget`), about 4 s per spline on 2 cores.
     pub budget: usize,
     /// Initial step σ₀ in variable units. Default `None`: the problem's own
@@ -26,7 +26,7 @@ pub struct CmaesSettings {
     /// breaks a limit of this problem, decided after the first generation
     /// (which evaluates the start). Default `None`: `budget`. A neighbour's
     /// optimum carried past the torque limit is where a short refinement
-    /// fails; measured on map.toml (README's chained-map table).
+    /// fails; measured on map.toml (docs/sweeps.md, "Chained sweeps").
     pub broken_start_budget: Option<usize>,
 }
 

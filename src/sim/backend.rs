@@ -161,13 +161,15 @@ impl Evaluator {
         let mut e = Evaluator { backend: x.backend, gpu: None, cpu_mode: ArithMode::default(), lanes: x.lane_width(), notices: vec![] };
         match x.backend {
             Backend::Gpu => {
-                let g = Gpu::open(&x.gpu)?;
+                let mut g = Gpu::open(&x.gpu)?;
+                e.notices.extend(g.driver_notes.drain(..).map(|n| format!("GPU driver: {n}")));
                 e.cpu_mode = g.arith;
                 e.gpu = Some(g);
             }
             Backend::Auto => {
                 // A software adapter (llvmpipe) is slower than the CPU kernel: auto skips it.
-                if let Ok(g) = Gpu::open(&x.gpu) {
+                if let Ok(mut g) = Gpu::open(&x.gpu) {
+                    e.notices.extend(g.driver_notes.drain(..).map(|n| format!("GPU driver: {n}")));
                     if g.info.device_type != "Cpu" {
                         e.cpu_mode = g.arith;
                         e.gpu = Some(g);

@@ -11,19 +11,24 @@
 //! of other shards in memory only, with the same bits), so shards still merge
 //! identical to the whole.
 
+use super::design::Designs;
+use super::file::{Action, DUTY_AXES};
 use super::{Point, Sweep};
+use crate::config::Source;
+use crate::error::Result;
+use serde::Deserialize;
 
 /// The axes that cannot chain: a neighbour's optimum has other variables.
 pub const UNCHAINABLE: [&str; 2] = ["spline", "intervals"];
 
 /// Default population-stage evaluations of a chain step: 0, one generation
-/// around the neighbour's optimum (which it evaluates too). See the README's
-/// chained-map table for the measurements behind it.
+/// around the neighbour's optimum (which it evaluates too). See
+/// docs/sweeps.md ("Chained sweeps") for the measurements behind it.
 pub const CHAIN_BUDGET: usize = 0;
 
 /// Default SQP iterations of a chain step: at most 100. A chained point
 /// stops on the SQP's own tests after 30-50 iterations (measured on map.toml,
-/// README's chained-map table); a cap of 30 stopped most of them short (8 cells
+/// docs/sweeps.md, "Chained sweeps"); a cap of 30 stopped most of them short (8 cells
 /// 0.10-0.38 % above their cold run), 40 too (one cell then ended infeasible
 /// and its chain took a worse branch). 100 costs 9 % more evaluations than 30.
 pub const CHAIN_ITERATIONS: usize = 100;
@@ -149,4 +154,78 @@ pub(crate) struct Chained {
     pub(crate) from: usize,
     /// That optimum's variables.
     pub(crate) z: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct ChainFile {
+    pub(super) axis: Option<String>,
+    pub(super) budget: Option<i64>,
+    pub(super) iterations: Option<i64>,
+    pub(super) infeasible_iterations: Option<i64>,
+    pub(super) seeds: Option<i64>,
+    pub(super) spine: Option<String>,
+    pub(super) spine_from: Option<String>,
+    pub(super) refine_345: Option<bool>,
+    pub(super) broken_start_budget: Option<i64>,
+}
+
+/// The `[chain]` table of a sweep file, checked against the sweep's axes.
+pub(super) fn parse(src: &Source, c: &ChainFile, action: Action, axes: &toml::Table, designs: Option<&Designs>) -> Result<ChainSpec> {
+    if action != Action::Optimize {
+        return Err(src.err("chain", "a chain starts each point from its neighbour's optimum: it needs action = \"optimize\""));
+    }
+    let design_names: Vec<String> = designs.map_or(vec![], |d| d.axes.iter().map(|a| a.name().to_string()).collect());
+    let mut chainable: Vec<String> = vec![];
+    for k in axes.keys() {
+        if DUTY_AXES.contains(&k.as_str()) {
+            if !UNCHAINABLE.contains(&k.as_str()) {
+                chainable.push(k.clone());
+            }
+        } else {
+            chainable.extend(design_names.iter().filter(|n| *n == k || n.starts_with(&format!("{k}."))).cloned());
+        }
+    }
+    let axis = match &c.axis {
+        Some(a) if chainable.contains(a) => a.clone(),
+        Some(a) if UNCHAINABLE.contains(&a.as_str()) => {
+            return Err(src.err("chain.axis", format!("`{a}` cannot chain: a neighbour's optimum has other variables (chain along one of: {})", chainable.join(", "))))
+        }
+        Some(a) => return Err(src.err("chain.axis", format!("`{a}` is not an axis of this sweep (chainable axes: {})", if chainable.is_empty() { "none".to_string() } else { chainable.join(", ") }))),
+        None => chainable.last().cloned().ok_or_else(|| src.err("chain", "no axis to chain along: give rpm, stroke_deg, dwell_deg or a design axis under [axes]"))?,
+    };
+    let count = |k: &str, v: Option<i64>, min: i64, default: usize| -> Result<usize> {
+        match v {
+            None => Ok(default),
+            Some(x) if x >= min => Ok(x as usize),
+            Some(x) => Err(src.err(&format!("chain.{k}"), format!("value {x} must be >= {min}"))),
+        }
+    };
+    let spine = match (&c.spine, &c.spine_from) {
+        (None, None) => None,
+        (None, Some(_)) => return Err(src.err("chain.spine_from", "needs a spine: give chain.spine, the axis along which the chains' first points chain")),
+        (Some(a), _) if *a == axis => return Err(src.err("chain.spine", format!("`{a}` is the chain's own axis: a spine runs along another one"))),
+        (Some(a), _) if !chainable.contains(a) => {
+            let others: Vec<&str> = chainable.iter().filter(|x| **x != axis).map(String::as_str).collect();
+            return Err(src.err("chain.spine", format!("`{a}` cannot carry a spine (axes it can run along: {})", if others.is_empty() { "none".to_string() } else { others.join(", ") })));
+        }
+        (Some(a), from) => Some(Spine {
+            axis: a.clone(),
+            from_last: match from.as_deref() {
+                None | Some("first") => false,
+                Some("last") => true,
+                Some(x) => return Err(src.err("chain.spine_from", format!("`{x}`: must be \"first\" or \"last\" (the end of the spine axis, as the file lists it, that starts cold)"))),
+            },
+        }),
+    };
+    Ok(ChainSpec {
+        spine,
+        refine_345: c.refine_345.unwrap_or(false),
+        broken_start_budget: c.broken_start_budget.map(|b| count("broken_start_budget", Some(b), 0, 0)).transpose()?,
+        axis,
+        budget: count("budget", c.budget, 0, CHAIN_BUDGET)?,
+        iterations: count("iterations", c.iterations, 1, CHAIN_ITERATIONS)?,
+        infeasible_iterations: count("infeasible_iterations", c.infeasible_iterations, 0, CHAIN_INFEASIBLE_ITERATIONS)?,
+        seeds: count("seeds", c.seeds, 0, CHAIN_SEEDS)?,
+    })
 }

@@ -29,7 +29,7 @@ enum AxisFile {
 }
 
 /// The duty-cycle axes; every other key of `[axes]` is a design axis.
-const DUTY_AXES: [&str; 5] = ["rpm", "stroke_deg", "dwell_deg", "spline", "intervals"];
+pub(super) const DUTY_AXES: [&str; 5] = ["rpm", "stroke_deg", "dwell_deg", "spline", "intervals"];
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -85,21 +85,7 @@ struct SweepFile {
     catalogue: Option<String>,
     axes: toml::Table,
     limits: Option<LimitsFile>,
-    chain: Option<ChainFile>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ChainFile {
-    axis: Option<String>,
-    budget: Option<i64>,
-    iterations: Option<i64>,
-    infeasible_iterations: Option<i64>,
-    seeds: Option<i64>,
-    spine: Option<String>,
-    spine_from: Option<String>,
-    refine_345: Option<bool>,
-    broken_start_budget: Option<i64>,
+    chain: Option<super::chain::ChainFile>,
 }
 
 /// Default cap on the points of one sweep: a million points is about a year
@@ -238,6 +224,7 @@ impl Sweep {
             if let Some(x) = v.iter().find(|x| !x.is_finite() || (positive && **x <= 0.0)) {
                 return Err(src.err(&format!("axes.{name}"), format!("value {x} must be a finite number > 0")));
             }
+            no_repeats(&src, &format!("axes.{name}"), &v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>())?;
             Ok(Some(v))
         };
         let rpm = axis("rpm", &as_axis("rpm")?, true)?.unwrap_or(vec![profile.master_rpm]);
@@ -253,6 +240,10 @@ impl Sweep {
                 .map(|s| SplineDegree::parse(s).ok_or_else(|| src.err("axes.spline", format!("unknown spline `{s}`: use cubic or quintic"))))
                 .collect::<Result<_>>()?,
         };
+        no_repeats(&src, "axes.spline", &spline.iter().map(|d| d.name().to_string()).collect::<Vec<_>>())?;
+        if let Some(v) = &intervals_v {
+            no_repeats(&src, "axes.intervals", &v.iter().map(|n| n.to_string()).collect::<Vec<_>>())?;
+        }
         let intervals = match &intervals_v {
             None => vec![12],
             Some(v) if v.is_empty() => return Err(src.err("axes.intervals", "an axis needs at least one value")),
@@ -341,6 +332,7 @@ impl Sweep {
                 let c = cat.as_ref().ok_or_else(|| src.err(&field, format!("a motor axis needs a catalogue: `catalogue = \"motors.toml\"` at the top level or `{key} = {{ catalogue = \"motors.toml\" }}`")))?;
                 let cat = super::design::Catalogue::from_file(&rel(c))?;
                 *names = if want.is_empty() { cat.names.clone() } else { want.clone() };
+                no_repeats(&src, &field, names)?;
                 if let Some(n) = names.iter().find(|n| !cat.names.contains(n)) {
                     return Err(src.err(&field, format!("no motor named `{n}` in {} (it has: {})", cat.file, cat.names.join(", "))));
                 }
@@ -403,67 +395,7 @@ impl Sweep {
         if multi.is_some() && f.chain.is_some() {
             return Err(src.err("chain", "a sweep over a machine of several axes runs every point cold (its starts are the axes' own optima)"));
         }
-        let chain = match &f.chain {
-            None => None,
-            Some(c) => {
-                if f.action != Action::Optimize {
-                    return Err(src.err("chain", "a chain starts each point from its neighbour's optimum: it needs action = \"optimize\""));
-                }
-                let design_names: Vec<String> = designs.as_ref().map_or(vec![], |d| d.axes.iter().map(|a| a.name().to_string()).collect());
-                let mut chainable: Vec<String> = vec![];
-                for k in axes.keys() {
-                    if DUTY_AXES.contains(&k.as_str()) {
-                        if !super::chain::UNCHAINABLE.contains(&k.as_str()) {
-                            chainable.push(k.clone());
-                        }
-                    } else {
-                        chainable.extend(design_names.iter().filter(|n| *n == k || n.starts_with(&format!("{k}."))).cloned());
-                    }
-                }
-                let axis = match &c.axis {
-                    Some(a) if chainable.contains(a) => a.clone(),
-                    Some(a) if super::chain::UNCHAINABLE.contains(&a.as_str()) => {
-                        return Err(src.err("chain.axis", format!("`{a}` cannot chain: a neighbour's optimum has other variables (chain along one of: {})", chainable.join(", "))))
-                    }
-                    Some(a) => return Err(src.err("chain.axis", format!("`{a}` is not an axis of this sweep (chainable axes: {})", if chainable.is_empty() { "none".to_string() } else { chainable.join(", ") }))),
-                    None => chainable.last().cloned().ok_or_else(|| src.err("chain", "no axis to chain along: give rpm, stroke_deg, dwell_deg or a design axis under [axes]"))?,
-                };
-                let count = |k: &str, v: Option<i64>, min: i64, default: usize| -> Result<usize> {
-                    match v {
-                        None => Ok(default),
-                        Some(x) if x >= min => Ok(x as usize),
-                        Some(x) => Err(src.err(&format!("chain.{k}"), format!("value {x} must be >= {min}"))),
-                    }
-                };
-                let spine = match (&c.spine, &c.spine_from) {
-                    (None, None) => None,
-                    (None, Some(_)) => return Err(src.err("chain.spine_from", "needs a spine: give chain.spine, the axis along which the chains' first points chain")),
-                    (Some(a), _) if *a == axis => return Err(src.err("chain.spine", format!("`{a}` is the chain's own axis: a spine runs along another one"))),
-                    (Some(a), _) if !chainable.contains(a) => {
-                        let others: Vec<&str> = chainable.iter().filter(|x| **x != axis).map(String::as_str).collect();
-                        return Err(src.err("chain.spine", format!("`{a}` cannot carry a spine (axes it can run along: {})", if others.is_empty() { "none".to_string() } else { others.join(", ") })));
-                    }
-                    (Some(a), from) => Some(super::chain::Spine {
-                        axis: a.clone(),
-                        from_last: match from.as_deref() {
-                            None | Some("first") => false,
-                            Some("last") => true,
-                            Some(x) => return Err(src.err("chain.spine_from", format!("`{x}`: must be \"first\" or \"last\" (the end of the spine axis, as the file lists it, that starts cold)"))),
-                        },
-                    }),
-                };
-                Some(super::chain::ChainSpec {
-                    spine,
-                    refine_345: c.refine_345.unwrap_or(false),
-                    broken_start_budget: c.broken_start_budget.map(|b| count("broken_start_budget", Some(b), 0, 0)).transpose()?,
-                    axis,
-                    budget: count("budget", c.budget, 0, super::chain::CHAIN_BUDGET)?,
-                    iterations: count("iterations", c.iterations, 1, super::chain::CHAIN_ITERATIONS)?,
-                    infeasible_iterations: count("infeasible_iterations", c.infeasible_iterations, 0, super::chain::CHAIN_INFEASIBLE_ITERATIONS)?,
-                    seeds: count("seeds", c.seeds, 0, super::chain::CHAIN_SEEDS)?,
-                })
-            }
-        };
+        let chain = f.chain.as_ref().map(|c| super::chain::parse(&src, c, f.action, axes, designs.as_ref())).transpose()?;
         // Every design's machine, built once (an invalid combination is an input error now).
         let named = |x: &super::design::Design, e: Error| Error::input(format!("{}: design {}: {}", src.file, super::design::describe(x), e.message()));
         let (design_machines, design_multis) = match &designs {
@@ -540,4 +472,15 @@ impl Sweep {
     pub fn limits_of(&self, p: &Point) -> Limits {
         self.limits.on(self.machine_of(p))
     }
+}
+
+/// Refuse an axis that lists a value twice: its points would be computed
+/// twice under one key.
+fn no_repeats(src: &Source, field: &str, values: &[String]) -> Result<()> {
+    for (i, v) in values.iter().enumerate() {
+        if values[..i].contains(v) {
+            return Err(src.err(field, format!("the value {v} is given twice: each point would be computed twice under one key; list each value once")));
+        }
+    }
+    Ok(())
 }

@@ -31,7 +31,7 @@ pub struct OptSettings {
     pub refine_iterations: usize,
     /// With a start (`OptOptions::start` or a coarser optimum), also refine
     /// from the 3-4-5 law (z = 0), as a cold run does. Default false. Measured
-    /// on map.toml (README's chained-map table): it brings chained points back
+    /// on map.toml (docs/sweeps.md, "Chained sweeps"): it brings chained points back
     /// to the cold run's basin where the chain followed a worse branch, for
     /// about twice the refinement's evaluations.
     pub refine_345: bool,
@@ -39,7 +39,7 @@ pub struct OptSettings {
 
 /// Default `refine_budget`: 0, the SQP alone from the prolonged optimum (one
 /// generation still evaluates the start). Measured on the reference case,
-/// cubic 12, 24, 48: see the README's resolution table.
+/// cubic 12, 24, 48: see docs/benchmarks.md, "Levels".
 pub const REFINE_BUDGET: usize = 0;
 
 /// Default `refine_iterations`: 200. Measured on the reference case, cubic

@@ -5,7 +5,8 @@
 //! the same bits as the GPU's, and for one axis the bits of that axis's own
 //! `cycle` on this bus.
 
-use super::kernel::{bus, kahan_add};
+use super::arith::kahan_add;
+use super::kernel::bus;
 use super::lanes::V;
 use super::layout::{BusHeader, BusOut, Header, Params};
 use bytemuck::Zeroable;

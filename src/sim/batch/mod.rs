@@ -29,6 +29,7 @@
 pub const KERNEL_REVISION: u32 = 2;
 
 pub mod decode;
+mod arith;
 mod bus;
 pub use bus::bus_over;
 mod cache;

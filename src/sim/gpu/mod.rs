@@ -15,8 +15,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
 
-/// The kernel: `cycle.wgsl` with `bus.wgsl` appended (one module, two entry points).
-const KERNEL: &str = concat!(include_str!("../../../shaders/cycle.wgsl"), include_str!("../../../shaders/bus.wgsl"));
+/// The kernel: `arith.wgsl`, `cycle.wgsl` and `bus.wgsl` in one module (two entry points).
+const KERNEL: &str = concat!(include_str!("../../../shaders/arith.wgsl"), include_str!("../../../shaders/cycle.wgsl"), include_str!("../../../shaders/bus.wgsl"));
 const PROBE: &str = include_str!("../../../shaders/probe.wgsl");
 /// `@workgroup_size` of the kernel's entry point.
 const WORKGROUP: u32 = 64;
@@ -49,6 +49,45 @@ impl From<&wgpu::AdapterInfo> for AdapterSummary {
     }
 }
 
+/// Run `f` with the process's standard error caught: GPU drivers print their
+/// own lines when an instance starts (Mesa prints "XDG_RUNTIME_DIR is invalid
+/// or not set in the environment" twice on a headless machine), and ecocam's
+/// standard error keeps to its own words. Returns `f`'s value and the lines
+/// caught, that harmless one dropped; the caller passes the rest on as notices.
+fn caught_stderr<T>(f: impl FnOnce() -> T) -> (T, Vec<String>) {
+    #[cfg(unix)]
+    {
+        use std::io::{Read, Seek};
+        use std::os::unix::io::AsRawFd;
+        static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+        let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+        let path = std::env::temp_dir().join(format!(".ecocam-stderr-{}-{:?}", std::process::id(), std::thread::current().id()));
+        let Ok(mut file) = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&path) else { return (f(), vec![]) };
+        let _ = std::fs::remove_file(&path);
+        // SAFETY: plain descriptor calls; fd 2 is restored before returning.
+        let saved = unsafe { libc::dup(2) };
+        if saved < 0 || unsafe { libc::dup2(file.as_raw_fd(), 2) } < 0 {
+            if saved >= 0 {
+                unsafe { libc::close(saved) };
+            }
+            return (f(), vec![]);
+        }
+        let out = f();
+        unsafe {
+            libc::dup2(saved, 2);
+            libc::close(saved);
+        }
+        let mut text = String::new();
+        let _ = file.rewind().and_then(|_| file.read_to_string(&mut text));
+        let lines = text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.contains("XDG_RUNTIME_DIR")).map(str::to_string).collect();
+        (out, lines)
+    }
+    #[cfg(not(unix))]
+    {
+        (f(), vec![])
+    }
+}
+
 fn instance() -> wgpu::Instance {
     wgpu::Instance::new(wgpu::InstanceDescriptor { backends: wgpu::Backends::PRIMARY, ..wgpu::InstanceDescriptor::new_without_display_handle() })
 }
@@ -64,11 +103,14 @@ fn rank(i: &wgpu::AdapterInfo) -> u32 {
     }
 }
 
-/// All adapters of the primary backends (Vulkan, Metal, DX12), best first.
-pub fn adapters() -> Vec<AdapterSummary> {
-    let mut a = pollster::block_on(instance().enumerate_adapters(wgpu::Backends::PRIMARY));
-    a.sort_by_key(|x| rank(&x.get_info()));
-    a.iter().map(|x| AdapterSummary::from(&x.get_info())).collect()
+/// All adapters of the primary backends (Vulkan, Metal, DX12), best first,
+/// and what the drivers said while they were listed.
+pub fn adapters() -> (Vec<AdapterSummary>, Vec<String>) {
+    caught_stderr(|| {
+        let mut a = pollster::block_on(instance().enumerate_adapters(wgpu::Backends::PRIMARY));
+        a.sort_by_key(|x| rank(&x.get_info()));
+        a.iter().map(|x| AdapterSummary::from(&x.get_info())).collect()
+    })
 }
 
 /// Candidates per chunk when a batch is split to overlap host and GPU work
@@ -123,6 +165,9 @@ pub struct Gpu {
     errors: Arc<Mutex<Vec<String>>>,
     /// Shaders loaded as SPIR-V with every float operation `NoContraction`.
     pub exact: bool,
+    /// What the driver printed on standard error while it opened (its
+    /// harmless headless-machine line dropped), for the caller to pass on.
+    pub driver_notes: Vec<String>,
 }
 
 /// Storage bindings of the probe: (binding, read-only).
@@ -188,8 +233,17 @@ impl Gpu {
         Self::open(&GpuSettings::default())
     }
 
-    /// Open the best adapter, or the first whose name contains `s.adapter`.
+    /// Open the best adapter, or the first whose name contains `s.adapter`;
+    /// what its driver said on standard error meanwhile is in `driver_notes`.
     pub fn open(s: &GpuSettings) -> Result<Gpu> {
+        let (g, notes) = caught_stderr(|| Self::open_caught(s));
+        g.map(|mut g| {
+            g.driver_notes = notes;
+            g
+        })
+    }
+
+    fn open_caught(s: &GpuSettings) -> Result<Gpu> {
         let inst = instance();
         let mut all = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::PRIMARY));
         all.sort_by_key(|x| rank(&x.get_info()));
@@ -227,7 +281,7 @@ impl Gpu {
             return Err(device_err("shader", e));
         }
         let max_binding = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
-        let mut g = Gpu { device, queue, pipeline, bus_pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: [None, None], table: None, chunk: s.chunk.max(1), max_binding, lost, errors, exact };
+        let mut g = Gpu { device, queue, pipeline, bus_pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: [None, None], table: None, chunk: s.chunk.max(1), max_binding, lost, errors, exact, driver_notes: vec![] };
         g.arith = g.probe()?;
         Ok(g)
     }
