@@ -21,6 +21,7 @@ pub mod export;
 pub mod law;
 pub mod machine;
 pub mod multi;
+pub mod numeric;
 pub mod observe;
 pub mod opt;
 pub mod report;

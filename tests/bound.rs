@@ -99,3 +99,33 @@ fn bound_command_reports_the_documented_keys() {
     let (b, base) = (v["ideal_bound_j"].as_f64().unwrap(), v["ideal_baseline_j"].as_f64().unwrap());
     assert!(b > 0.0 && b < base);
 }
+
+/// A bound is a bound, or says what it is: the default on the reference case
+/// converged and within its torque limit; an impossible torque limit is
+/// infeasible (exit 3, JSON `feasible` false, the reason named), a descending
+/// or oversized discretisation refused before any work.
+#[test]
+fn a_bound_that_breaks_its_limit_or_did_not_converge_is_not_a_bound() {
+    let m = Machine::reference();
+    let ok = ideal_bound(&m, &Profile::reference(), m.motor.m_max, &BoundSettings::default()).unwrap();
+    assert!(ok.converged && ok.feasible && ok.reason.is_none(), "{:?}", ok.reason);
+    let tight = ideal_bound(&m, &Profile::reference(), 1.0, &BoundSettings::default()).unwrap();
+    assert!(!tight.feasible && tight.ideal.peak_torque_nm > 30.0);
+    assert!(tight.reason.as_deref().unwrap().contains("torque limit 1 N m"), "{:?}", tight.reason);
+    let one = ideal_bound(&m, &Profile::reference(), m.motor.m_max, &BoundSettings { levels: vec![24], ..BoundSettings::default() }).unwrap();
+    assert!(!one.converged && one.reason.as_deref().unwrap().contains("at least two"));
+    let run = |args: &[&str]| std::process::Command::new(env!("CARGO_BIN_EXE_ecocam")).arg("bound").args(args).output().unwrap();
+    let o = run(&["--torque-limit-nm", "1", "--json"]);
+    assert_eq!(o.status.code(), Some(3), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!((v["feasible"].as_bool(), v["converged"].as_bool()), (Some(false), Some(true)));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not a bound"));
+    for (args, needle) in [(["--discretisation", "48,24"], "24 after 48 is not finer"), (["--discretisation", "100000"], "[2, 1024]")] {
+        let o = run(&args);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.code() == Some(2) && e.contains(needle), "{args:?}: {e}");
+    }
+    let o = run(&["--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(o.status.success() && v["converged"] == true && v["feasible"] == true);
+}

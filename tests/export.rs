@@ -366,11 +366,14 @@ fn bad_export_input_is_named() {
     let o = ecocam().args(["optimize", "--cam-step-deg", "0.7", "--budget", "64", "--out", dir.path().join("o").to_str().unwrap()]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.code() == Some(2) && err.contains("--cam-step-deg 0.7: the step does not divide the cycle of 750°"), "{err}");
-    // A parent that is a file: an I/O error naming the path, nothing left in the folder.
+    // A parent that is a file, or a dangling link: named as such, nothing left in the folder.
     let blocker = dir.path().join("blocker");
     std::fs::write(&blocker, "").unwrap();
     let bad = blocker.join("cam.csv");
-    fails(&["--profile", n12, "--format", "segments", "--out", bad.to_str().unwrap()], 1, &["blocker"]);
+    fails(&["--profile", n12, "--format", "segments", "--out", bad.to_str().unwrap()], 2, &["blocker is a file, not a folder"]);
+    let link = dir.path().join("gone");
+    std::os::unix::fs::symlink(dir.path().join("nowhere"), &link).unwrap();
+    fails(&["--profile", n12, "--format", "segments", "--out", link.join("cam.csv").to_str().unwrap()], 2, &["gone is a link to", "which does not exist"]);
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     assert!(left.iter().all(|f| !f.ends_with(".tmp")), "{left:?}");
 }

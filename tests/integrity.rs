@@ -130,16 +130,45 @@ fn byte_order_marks_are_accepted_and_non_utf8_is_an_input_error_with_its_offset(
     assert!(e.contains("p.toml") && e.contains("not UTF-8") && e.contains("byte offset 24") && e.contains("line 2"), "{e}");
 }
 
+/// A table's `dj` is checked against its `j` at every size: the reference
+/// slider-crank tabulated on 8 to 4 096 rows loads, and the same table with
+/// `dj` negated, doubled, halved, zeroed, constant or per degree is refused
+/// naming the file, the rows' lines and the rule — at every size (before, the
+/// Hermite-dip check let these through above a few rows, energies up to 5 % off).
 #[test]
-fn a_table_whose_dj_disagrees_with_j_is_refused_naming_the_rows() {
+fn a_table_whose_dj_disagrees_with_j_is_refused_at_every_size_naming_the_rows() {
+    use ecocam::machine::file::parse_table;
+    let mech = &ecocam::machine::Machine::reference().mechanism;
+    for n in [8, 12, 16, 64, 512, 4096] {
+        let t = mech.tabulate(n);
+        let csv = |dj: &dyn Fn(usize) -> f64| -> String {
+            let mut s = String::from("theta_deg,j_kgm2,dj_kgm2_per_rad,dw_nm\n");
+            for i in 0..n {
+                s += &format!("{:?},{:?},{:?},{:?}\n", i as f64 * 360.0 / n as f64, t.j[i], dj(i), t.dw[i]);
+            }
+            s
+        };
+        assert!(parse_table("t.csv", &csv(&|i| t.dj[i])).is_ok(), "{n} rows of the true table");
+        let mean_dj = t.dj.iter().map(|x| x.abs()).sum::<f64>() / n as f64;
+        let variants: [(&str, Box<dyn Fn(usize) -> f64>); 6] = [
+            ("negated", Box::new(|i| -t.dj[i])),
+            ("doubled", Box::new(|i| 2.0 * t.dj[i])),
+            ("halved", Box::new(|i| 0.5 * t.dj[i])),
+            ("zeroed", Box::new(|_| 0.0)),
+            ("constant", Box::new(move |_| mean_dj)),
+            ("per degree", Box::new(|i| t.dj[i].to_radians())),
+        ];
+        for (what, dj) in variants {
+            let e = parse_table("t.csv", &csv(&*dj)).expect_err(&format!("{n} rows, dj {what}")).to_string();
+            assert!(e.contains("t.csv:") && e.contains("dj_kgm2_per_rad disagrees with j_kgm2") && e.contains("lines ") && e.contains("per radian"), "{n} rows, {what}: {e}");
+        }
+    }
+    // Through the binary: the rows' lines are named (row i = 3 is line 5).
     let d = tempfile::tempdir().unwrap();
-    // dj of 0.5 kg m²/rad on a 0.05 kg m² inertia: the Hermite J dips below zero.
     let f = table_machine(d.path(), table_rows(|i| if i == 3 { 0.5 } else { 0.0 }).as_bytes());
     let (code, _, e) = ecocam(&["simulate", "--machine", f.to_str().unwrap()]);
     assert_eq!(code, 2, "{e}");
-    assert!(e.contains("t.csv:") && e.contains("dj_kgm2_per_rad disagrees with j_kgm2"), "{e}");
-    // Row 5 of the file holds i = 3 (the header is line 1): its intervals are named.
-    assert!(e.contains("4-5") || e.contains("5-6"), "{e}");
+    assert!(e.contains("t.csv:5:") && e.contains("lines 5"), "{e}");
 }
 
 #[test]
@@ -205,4 +234,58 @@ fn starved_drives_and_impossible_limits_are_not_successes() {
     assert_eq!(rows[0]["feasible"], true);
     assert_eq!(rows[1]["feasible"], false);
     assert!(rows[1]["reason"].as_str().unwrap().contains("position ticks"), "{}", rows[1]);
+}
+
+#[test]
+fn simulate_says_when_the_machine_cannot_follow() {
+    // 10 000 rpm: the slider lags by most of its stroke; the energy alone (lower than at 500 rpm) would mislead.
+    let (code, out, e) = ecocam(&["simulate", "--backend", "reference", "--rpm", "1e4", "--json"]);
+    assert_eq!(code, 0, "{e}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["feasible"], false, "{v}");
+    let why: Vec<&str> = v["violations"].as_array().unwrap().iter().map(|x| x.as_str().unwrap()).collect();
+    assert!(why.iter().any(|w| w.contains("tracking error") && w.contains("does not follow")), "{why:?}");
+    let (_, text, _) = ecocam(&["simulate", "--backend", "reference", "--rpm", "1e4"]);
+    assert!(text.contains("NOT FEASIBLE") && text.contains("tracking error"), "{text}");
+    // A stroke of 100 turns breaks the torque limit too.
+    let (_, out, _) = ecocam(&["simulate", "--backend", "reference", "--stroke-deg", "36000", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["feasible"], false);
+    assert!(v["violations"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("torque")), "{}", v["violations"]);
+    // The reference case holds every limit; a limit flag makes it break one.
+    let (_, out, _) = ecocam(&["simulate", "--backend", "reference", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!((v["feasible"].as_bool(), v["violations"].as_array().map(Vec::len)), (Some(true), Some(0)), "{v}");
+    let (_, text, _) = ecocam(&["simulate", "--backend", "reference"]);
+    assert!(text.lines().any(|l| l.starts_with("limits") && l.contains("hold (peak torque")), "{text}");
+    let (_, out, _) = ecocam(&["simulate", "--backend", "reference", "--torque-limit-nm", "40", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["feasible"], false, "53 N m peak against 40");
+}
+
+#[test]
+fn a_sweep_axis_or_catalogue_that_repeats_a_value_is_refused_naming_it() {
+    let d = tempfile::tempdir().unwrap();
+    let run = |axes: &str| {
+        let s = d.path().join("s.toml");
+        std::fs::write(&s, format!("name = \"rep\"\naction = \"simulate\"\n[axes]\n{axes}\n")).unwrap();
+        ecocam(&["sweep", s.to_str().unwrap(), "--out", d.path().join("o").to_str().unwrap(), "--quiet"])
+    };
+    for (axes, field, value) in [
+        ("rpm = [500.0, 600.0, 500.0]", "axes.rpm", "500"),
+        ("stroke_deg = [100.0, 100.0]", "axes.stroke_deg", "100"),
+        ("spline = [\"cubic\", \"cubic\"]", "axes.spline", "cubic"),
+        ("intervals = [12, 24, 12]", "axes.intervals", "12"),
+        ("\"gear.ratio\" = [2.0, 2.0]", "axes.gear.ratio", "2"),
+        ("rpm = { from = 500.0, to = 500.0, steps = 3 }", "axes.rpm", "500"),
+    ] {
+        let (code, _, e) = run(axes);
+        assert_eq!(code, 2, "{axes}: {e}");
+        assert!(e.contains("s.toml") && e.contains(field) && e.contains(value) && e.contains("twice"), "{axes}: {e}");
+    }
+    // Motor names of a catalogue axis, the catalogue beside the sweep file.
+    std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/gear/motors.toml"), d.path().join("motors.toml")).unwrap();
+    let (code, _, e) = run("motor = { catalogue = \"motors.toml\", names = [\"R-0.5\", \"R-1.0\", \"R-0.5\"] }");
+    assert_eq!(code, 2, "{e}");
+    assert!(e.contains("axes.motor") && e.contains("R-0.5") && e.contains("twice"), "{e}");
 }

@@ -231,9 +231,9 @@ fn a_second_writer_fails_naming_the_holder_and_a_stale_lock_is_taken_over() {
 }
 
 #[test]
-fn a_sweep_name_cannot_leave_the_output_folder() {
+fn a_sweep_name_is_a_plain_word_inside_the_output_folder() {
     let d = tempfile::tempdir().unwrap();
-    for name in ["../x", "/tmp/x", "a/b", "..", ""] {
+    for name in ["../x", "/tmp/x", "a/b", "..", "", "my map", "tab\tname", "naïve", "a;b"] {
         let f = d.path().join("n.toml");
         std::fs::write(&f, format!("name = {name:?}\naction = \"simulate\"\n[axes]\nrpm = [300.0]\n")).unwrap();
         let o = ecocam().arg("sweep").arg(&f).current_dir(d.path()).output().unwrap();
@@ -311,4 +311,68 @@ fn shipped_sweep_files_load() {
     assert_eq!(n("strokes.toml"), 8);
     assert_eq!(n("map.toml"), 100);
     assert_eq!(n("tiny.toml"), 4);
+}
+
+/// One folder, one run: the first writer fixes the folder's identity (its
+/// fingerprint and points); a writer of another run is refused before it
+/// writes a point, with or without --resume, whichever shard, one after the
+/// other or at the same time; shards of one run share a folder.
+#[test]
+fn a_folder_holds_one_run_whoever_writes_it_and_whenever() {
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "");
+    let g = tiny_with(d.path(), "seed.toml", "seed = 3", "seed = 4");
+    let h = tiny_with(d.path(), "axes.toml", "rpm = [300.0, 600.0]", "rpm = [300.0, 900.0]");
+    let shared = d.path().join("shared");
+    assert!(sweep(&f, &shared, &["--shard", "1/2"]).status.success());
+    let ident = std::fs::read_to_string(shared.join("run.json")).unwrap();
+    let points_before = std::fs::read_dir(shared.join("points")).unwrap().count();
+    for (file, args, why) in [
+        (&g, vec!["--shard", "2/2"], "the seed differs"),
+        (&g, vec!["--shard", "2/2", "--resume"], "the seed differs"),
+        (&g, vec!["--shard", "2/2", "--resume", "--recompute"], "the seed differs"),
+        (&g, vec![], "the seed differs"),
+        (&h, vec!["--shard", "2/2"], "points"),
+    ] {
+        let o = sweep(file, &shared, &args);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(e.contains("holds another run") && e.contains(why) && e.contains("sweep.toml"), "{args:?}: {e}");
+    }
+    // Nothing was written: the folder's identity, sweep file and points are the first run's.
+    assert_eq!(std::fs::read_to_string(shared.join("run.json")).unwrap(), ident);
+    assert!(std::fs::read_to_string(shared.join("sweep.toml")).unwrap().contains("seed = 3"));
+    assert_eq!(std::fs::read_dir(shared.join("points")).unwrap().count(), points_before);
+    // The run's other shard joins it; the folder then merges to the whole run.
+    assert!(sweep(&f, &shared, &["--shard", "2/2"]).status.success());
+    let whole = d.path().join("whole");
+    assert!(sweep(&f, &whole, &[]).status.success());
+    let merged = d.path().join("merged");
+    let m = ecocam().args(["merge", "--sweep"]).arg(&f).arg(&shared).arg("--out").arg(&merged).output().unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    assert_eq!(rows(&merged), rows(&whole));
+    // A merge into a folder of another run is refused.
+    let other = d.path().join("other");
+    assert!(sweep(&g, &other, &["--shard", "1/2"]).status.success());
+    let m = ecocam().args(["merge", "--sweep"]).arg(&f).arg(&shared).arg("--out").arg(&other).output().unwrap();
+    let e = String::from_utf8_lossy(&m.stderr);
+    assert_eq!(m.status.code(), Some(2), "{e}");
+    assert!(e.contains("holds another run") && e.contains("the seed differs"), "{e}");
+    // At the same time: a whole-folder run holds the folder; a shard of the
+    // same run and a shard of another run are refused while it runs.
+    let slow = tiny_with(d.path(), "slow.toml", "budget = 256", "budget = 20000");
+    let busy = d.path().join("busy");
+    let mut holder = ecocam().arg("sweep").arg(&slow).arg("--out").arg(&busy).args(["--quiet"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while !(busy.join(".lock-all").exists() && busy.join("run.json").exists()) && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let o = sweep(&slow, &busy, &["--shard", "2/2"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("a whole-folder run") && e.contains(&format!("pid {}", holder.id())) && e.contains("shard 2/2"), "{e}");
+    let o = sweep(&g, &busy, &["--shard", "1/2"]);
+    assert_eq!(o.status.code(), Some(2));
+    holder.kill().unwrap();
+    holder.wait().unwrap();
 }

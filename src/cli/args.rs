@@ -266,5 +266,7 @@ pub struct SimulateArgs {
     /// the CPU, the GPU, or auto (a hardware GPU if any, else the CPU).
     #[arg(long, value_enum, default_value_t = Backend::Reference)]
     pub backend: Backend,
+    #[command(flatten)]
+    pub limits: LimitArgs,
 }
 

@@ -17,7 +17,13 @@ pub fn multi_axis(path: Option<&Path>) -> Result<Option<MultiAxis>> {
     if !ecocam::multi::is_multi_axis(&text) {
         return Ok(None);
     }
-    MultiAxis::from_file(p).map(Some)
+    let m = MultiAxis::from_file(p)?;
+    for a in &m.axes {
+        for n in a.machine.tuning_notes() {
+            diag!("ecocam: axis `{}`: {n}", a.name);
+        }
+    }
+    Ok(Some(m))
 }
 
 /// The case flags a machine of several axes takes: `--rpm` (one master);
@@ -113,7 +119,8 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     // The bound beside the result; one that cannot be computed costs the comparison only.
     let limits: Vec<f64> = o.limits.iter().map(|l| l.torque_nm).collect();
     match ecocam::opt::machine::machine_bound(&m, &limits, &ecocam::opt::bound::BoundSettings::default()) {
-        Ok(b) => rep.ideal_bound_j = Some(b.ideal_bound_j),
+        Ok(b) if b.reason.is_none() => rep.ideal_bound_j = Some(b.ideal_bound_j),
+        Ok(b) => diag!("ecocam: no ideal-tracking bound for this machine ({})", b.reason.unwrap_or_default()),
         Err(e) => diag!("ecocam: no ideal-tracking bound for this machine ({e})"),
     }
     let json = serde_json::to_string_pretty(&rep).expect("json");
@@ -154,6 +161,12 @@ pub fn run_bound(a: &BoundArgs, m: MultiAxis) -> Result<()> {
             outln!("  {:<12} bound {:>10.4} J   its profile's law {:>10.4} J", x.name, x.ideal_bound_j, x.ideal_baseline_j);
         }
         outln!("machine: any laws and phases >= {:.4} J on that model (the sum of the axes' bounds: the shared bus only saves what a brake would burn); the profiles' laws {:.4} J", b.ideal_bound_j, b.ideal_baseline_j);
+        if let Some(r) = &b.reason {
+            outln!("NOT A BOUND: {r}");
+        }
     }
-    Ok(())
+    match b.reason {
+        Some(r) => Err(Error::Infeasible(format!("the ideal-tracking bound is not a bound: {r}"))),
+        None => Ok(()),
+    }
 }

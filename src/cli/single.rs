@@ -21,6 +21,9 @@ pub fn load_case(a: &CaseArgs) -> Result<Case> {
         Some(p) => Machine::from_file(p)?,
         None => Machine::reference(),
     };
+    for n in machine.tuning_notes() {
+        diag!("ecocam: {n}");
+    }
     let mut profile = match &a.profile {
         Some(p) => Profile::from_file(p)?,
         None => Profile::reference(),
@@ -78,12 +81,18 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution) -> Result<()> {
         }
         (r, ev.active(), ev.gpu_name().map(str::to_string))
     };
-    let rep = report::json::SimulateReport { result: &r, backend, adapter, case: report::json::CaseInfo::new(&case.label, &case.profile, &law) };
+    // The limits optimize holds a law to: the motor's, the default tracking limit, and the flags'.
+    let mut limits = ecocam::opt::limits::Limits::of_motor(&case.machine.motor);
+    a.limits.apply(&mut limits)?;
+    let verdict = limits.verdict(&law, &r);
+    let text = report::verdict_text(&verdict);
+    let rep = report::json::SimulateReport { result: &r, verdict, backend, adapter, case: report::json::CaseInfo::new(&case.label, &case.profile, &law) };
     let json = serde_json::to_string_pretty(&rep).expect("json");
     if a.json {
         outln!("{json}");
     } else {
         out!("{}", report::summary(&format!("ecocam simulate: {} [backend {backend}]", case.label), &case.machine, &law, &r));
+        out!("{text}");
     }
     if let Some(dir) = &a.out {
         let files = report::write_simulation(dir, &case.machine, &law, &r, &json)?;
@@ -159,7 +168,11 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
     // The limit beside the result: the least ideal-tracking energy of any law.
     // A bound that cannot be computed costs the comparison, never the optimisation.
     let bound = match ecocam::opt::bound::ideal_bound(&case.machine, &case.profile, limits.torque_nm, &ecocam::opt::bound::BoundSettings::default()) {
-        Ok(b) => Some(b),
+        Ok(b) if b.reason.is_none() => Some(b),
+        Ok(b) => {
+            diag!("ecocam: no ideal-tracking bound for this case ({}); optimising without it", b.reason.unwrap_or_default());
+            None
+        }
         Err(e) => {
             diag!("ecocam: no ideal-tracking bound for this case ({e}); optimising without it");
             None
@@ -238,7 +251,11 @@ pub fn run_bound(a: &BoundArgs) -> Result<()> {
     } else {
         out!("{}", rep.text());
     }
-    Ok(())
+    // A bound that did not converge or breaks its limit is not a bound: exit 3.
+    match b.reason {
+        Some(r) => Err(Error::Infeasible(format!("the ideal-tracking bound is not a bound: {r}"))),
+        None => Ok(()),
+    }
 }
 
 pub fn run_sweep(a: &SweepArgs, exec: &Execution, max_points: usize) -> Result<()> {

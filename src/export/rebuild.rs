@@ -102,7 +102,7 @@ fn periodic_cubic(t: &Table) -> Result<Vec<[f64; 6]>> {
     let lin = |i: usize| t.advance_rad * (i as f64 / n as f64);
     let d: Vec<f64> = (0..=n).map(|i| t.pos_rad[i] - lin(i)).collect();
     let r: Vec<f64> = (0..n).map(|i| 6.0 * (d[i + 1] - 2.0 * d[i] + d[(i + n - 1) % n])).collect();
-    let m = cyclic_tridiagonal(1.0, 4.0, 1.0, &r);
+    let m = crate::numeric::cyclic_tridiagonal(1.0, 4.0, 1.0, &r);
     Ok((0..n)
         .map(|i| {
             let (m0, m1) = (m[i], m[(i + 1) % n]);
@@ -110,54 +110,4 @@ fn periodic_cubic(t: &Table) -> Result<Vec<[f64; 6]>> {
             [d[i] + lin(i), slope + t.advance_rad / n as f64, 0.5 * m0, (m1 - m0) / 6.0, 0.0, 0.0]
         })
         .collect())
-}
-
-/// Solve the cyclic tridiagonal system with constant sub-, main and super
-/// diagonal `a`, `b`, `c` (corners `c` at (n−1, 0) and `a` at (0, n−1)),
-/// `n ≥ 3`, by the Thomas algorithm and one Sherman-Morrison correction.
-fn cyclic_tridiagonal(a: f64, b: f64, c: f64, r: &[f64]) -> Vec<f64> {
-    let n = r.len();
-    let gamma = -b;
-    let mut diag = vec![b; n];
-    diag[0] = b - gamma;
-    diag[n - 1] = b - a * c / gamma;
-    let solve = |rhs: &[f64]| -> Vec<f64> {
-        let mut cp = vec![0.0; n];
-        let mut x = vec![0.0; n];
-        let mut beta = diag[0];
-        x[0] = rhs[0] / beta;
-        for i in 1..n {
-            cp[i] = c / beta;
-            beta = diag[i] - a * cp[i];
-            x[i] = (rhs[i] - a * x[i - 1]) / beta;
-        }
-        for i in (0..n - 1).rev() {
-            x[i] -= cp[i + 1] * x[i + 1];
-        }
-        x
-    };
-    let x = solve(r);
-    let mut u = vec![0.0; n];
-    u[0] = gamma;
-    u[n - 1] = c;
-    let z = solve(&u);
-    let fact = (x[0] + a * x[n - 1] / gamma) / (1.0 + z[0] + a * z[n - 1] / gamma);
-    x.iter().zip(&z).map(|(x, z)| x - fact * z).collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The cyclic solver against the dense system it stands for.
-    #[test]
-    fn the_cyclic_solver_solves_the_cyclic_system() {
-        let r: Vec<f64> = (0..7).map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.3).collect();
-        let x = cyclic_tridiagonal(1.0, 4.0, 1.0, &r);
-        let n = r.len();
-        for i in 0..n {
-            let lhs = x[(i + n - 1) % n] + 4.0 * x[i] + x[(i + 1) % n];
-            assert!((lhs - r[i]).abs() < 1e-14, "row {i}: {lhs} vs {}", r[i]);
-        }
-    }
 }

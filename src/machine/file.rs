@@ -100,6 +100,10 @@ struct DriveFile {
     ti_s: Num,
     ti_us: Num,
     n_sub: Int,
+    current_bandwidth_rad_s: Num,
+    velocity_bandwidth_rad_s: Num,
+    velocity_integral_ratio: Num,
+    position_bandwidth_rad_s: Num,
 }
 
 /// The `[bus]` keys (also the common bus of a machine of several axes).
@@ -202,18 +206,49 @@ impl Machine {
             }
             Ok(k as u32)
         };
+        // Each loop by its gains or by its bandwidth (model §3a), not both.
+        let one_of = |loop_: &str, gains: &[(&str, &Num)], bw: (&str, &Num)| -> Result<Option<f64>> {
+            let given: Vec<&str> = gains.iter().filter(|g| g.1.is_some()).map(|g| g.0).collect();
+            match (bw.1.is_some(), given.is_empty()) {
+                (true, false) => Err(src.err(s, format!("the {loop_} loop is given twice: `{}` and `{}`; keep the gains or the bandwidth", bw.0, given.join("`, `")))),
+                (true, true) => Ok(Some(src.num(s, bw.0, bw.1, Rule::Positive, None)?)),
+                (false, _) => Ok(None),
+            }
+        };
+        let w_cur = one_of("current", &[("kp_cur_v_per_a", &d.kp_cur_v_per_a), ("ki_cur_v_per_as", &d.ki_cur_v_per_as)], ("current_bandwidth_rad_s", &d.current_bandwidth_rad_s))?;
+        let w_vel = one_of("velocity", &[("kp_vel_as_per_rad", &d.kp_vel_as_per_rad), ("ki_vel_a_per_rad", &d.ki_vel_a_per_rad)], ("velocity_bandwidth_rad_s", &d.velocity_bandwidth_rad_s))?;
+        let w_pos = one_of("position", &[("kp_pos_per_s", &d.kp_pos_per_s)], ("position_bandwidth_rad_s", &d.position_bandwidth_rad_s))?;
+        if w_vel.is_none() && d.velocity_integral_ratio.is_some() {
+            return Err(src.err(s, "`velocity_integral_ratio` belongs to `velocity_bandwidth_rad_s` (model §3a)"));
+        }
+        let ratio = src.num(s, "velocity_integral_ratio", &d.velocity_integral_ratio, Rule::Positive, Some(crate::machine::VELOCITY_INTEGRAL_RATIO))?;
+        let gain = |key: &str, v: &Num, bw: Option<f64>| -> Result<f64> { if bw.is_some() { Ok(0.0) } else { src.num(s, key, v, Rule::NonNegative, None) } };
         let drive = Drive {
-            kp_pos: src.num(s, "kp_pos_per_s", &d.kp_pos_per_s, Rule::NonNegative, None)?,
-            kff_pos: src.num(s, "kff_pos", &d.kff_pos, Rule::Finite, None)?,
-            kp_vel: src.num(s, "kp_vel_as_per_rad", &d.kp_vel_as_per_rad, Rule::NonNegative, None)?,
-            ki_vel: src.num(s, "ki_vel_a_per_rad", &d.ki_vel_a_per_rad, Rule::NonNegative, None)?,
-            kp_cur: src.num(s, "kp_cur_v_per_a", &d.kp_cur_v_per_a, Rule::NonNegative, None)?,
-            ki_cur: src.num(s, "ki_cur_v_per_as", &d.ki_cur_v_per_as, Rule::NonNegative, None)?,
+            kp_pos: gain("kp_pos_per_s", &d.kp_pos_per_s, w_pos)?,
+            kff_pos: src.num(s, "kff_pos", &d.kff_pos, Rule::Finite, Some(1.0))?,
+            kp_vel: gain("kp_vel_as_per_rad", &d.kp_vel_as_per_rad, w_vel)?,
+            ki_vel: gain("ki_vel_a_per_rad", &d.ki_vel_a_per_rad, w_vel)?,
+            kp_cur: gain("kp_cur_v_per_a", &d.kp_cur_v_per_a, w_cur)?,
+            ki_cur: gain("ki_cur_v_per_as", &d.ki_cur_v_per_as, w_cur)?,
             t_i,
             pos_every: multiple("tp", t_p)?,
             vel_every: multiple("tv", t_v)?,
             n_sub: src.int(s, "n_sub", &d.n_sub, 1, 1024, Some(4))? as u32,
+            bandwidths: (w_cur.is_some() || w_vel.is_some() || w_pos.is_some()).then_some(crate::machine::Bandwidths {
+                current_rad_s: w_cur,
+                velocity_rad_s: w_vel,
+                velocity_integral_ratio: ratio,
+                position_rad_s: w_pos,
+            }),
         };
+        // A bandwidth at or above the Nyquist rate of its loop cannot be sampled.
+        for (key, w, t) in [("current_bandwidth_rad_s", w_cur, t_i), ("velocity_bandwidth_rad_s", w_vel, t_v), ("position_bandwidth_rad_s", w_pos, t_p)] {
+            if let Some(w) = w {
+                if w * t > std::f64::consts::PI {
+                    return Err(src.err(s, format!("{key} = {w}: ω T = {:.3} with T = {t:e} s is beyond the loop's Nyquist limit π (lower the bandwidth or the period)", w * t)));
+                }
+            }
+        }
         let bus = bus_of(&src, "bus", &f.bus)?;
         let gear = match &f.gear {
             None => Gear::direct(),
@@ -240,7 +275,9 @@ impl Machine {
             None => 1,
             Some(sim) => src.int("simulation", "warmup_cycles", &sim.warmup_cycles, 0, 1000, Some(1))? as u32,
         };
-        Ok(Machine { mechanism, friction, motor, drive, bus, gear, warmup_cycles })
+        let mut m = Machine { mechanism, friction, motor, drive, bus, gear, warmup_cycles };
+        m.tune();
+        Ok(m)
     }
 }
 
@@ -283,6 +320,10 @@ pub fn load_table(path: &Path) -> Result<MechTable> {
     let text = read(path)?;
     parse_table(&path.display().to_string(), &text)
 }
+
+/// How far a table's `dj` may lie from the slope of the periodic cubic
+/// spline through its `j`, relative to the largest such slope.
+pub const DJ_TOLERANCE: f64 = 0.25;
 
 /// Parse a mechanism table CSV (`theta_deg,j_kgm2,dj_kgm2_per_rad,dw_nm`); `file` names it in messages.
 pub fn parse_table(file: &str, text: &str) -> Result<MechTable> {
@@ -329,27 +370,32 @@ pub fn parse_table(file: &str, text: &str) -> Result<MechTable> {
             )));
         }
     }
-    let t = MechTable::new(j, dj, dw);
-    // dj must be the derivative of j: a column in other units or of another
-    // quantity bends the Hermite inertia between nodes, down to zero or below
-    // (and the simulation to NaN). Check J stays above half its node values.
-    let mut bad = vec![];
-    for i in 0..n {
-        let lo = 0.5 * t.j[i].min(t.j[(i + 1) % n]);
-        let worst = (1..16).map(|k| t.eval((i as f64 + k as f64 / 16.0) * std::f64::consts::TAU / n as f64).j).fold(f64::INFINITY, f64::min);
-        if worst < lo {
-            bad.push((i, worst));
-        }
-    }
-    if let Some(&(i, w)) = bad.first() {
-        let row = |k: usize| th[k % n].0 + 1;
+    // dj must be the derivative of j, at every table size: a column in other
+    // units, negated, scaled, zeroed or of another quantity moves the energy
+    // (5 % measured) long before it bends the inertia visibly. Compared with
+    // the slopes of the periodic cubic spline through j (fourth order: on the
+    // reference slider-crank at 8 rows within 15 % of its largest |dJ/dθ|,
+    // at 12 within 2.5 %, at 16 within 0.7 %, at 64 within 2e-5; the
+    // tolerance of 25 % lets 8 rows pass and still refuses a halved dj).
+    let h = std::f64::consts::TAU / n as f64;
+    let slopes = crate::numeric::periodic_spline_slopes(&j, h);
+    let big = slopes.iter().map(|m| m.abs()).fold(0.0, f64::max).max(1e-6 * j.iter().sum::<f64>() / n as f64);
+    let tol = DJ_TOLERANCE * big;
+    let bad: Vec<usize> = (0..n).filter(|&i| (dj[i] - slopes[i]).abs() > tol).collect();
+    if let Some(&i) = bad.first() {
+        let rows: Vec<String> = bad.iter().take(8).map(|&k| (th[k].0 + 1).to_string()).collect();
         return Err(Error::input(format!(
-            "{file}:{}-{}: dj_kgm2_per_rad disagrees with j_kgm2: between these rows the interpolated inertia falls to {w:.4e} kg m² (below half its node values); dj must be dJ/dθ per radian{}",
-            row(i),
-            row(i + 1),
-            if bad.len() > 1 { format!(" ({} intervals in all)", bad.len()) } else { String::new() }
+            "{file}:{}: dj_kgm2_per_rad disagrees with j_kgm2 on {} of {n} rows (lines {}{}): dj = {:.6e} where the periodic spline through j has slope {:.6e} kg m²/rad (tolerance {:.0} % of its largest, {tol:.3e}); dj must be dJ/dθ in kg m² per radian",
+            th[i].0 + 1,
+            bad.len(),
+            rows.join(", "),
+            if bad.len() > 8 { ", …" } else { "" },
+            dj[i],
+            slopes[i],
+            100.0 * DJ_TOLERANCE
         )));
     }
+    let t = MechTable::new(j, dj, dw);
     let scale: f64 = t.dw.iter().map(|x| x.abs()).sum::<f64>() * std::f64::consts::TAU / n as f64;
     if t.potential_drift().abs() > 1e-6 * scale.max(1e-12) {
         return Err(Error::input(format!(

@@ -130,7 +130,32 @@ pub struct Drive {
     pub vel_every: u32,
     /// RK4 sub-steps per current period.
     pub n_sub: u32,
+    /// The loop bandwidths the gains were computed from (model §3a), where
+    /// the machine file gave them instead of gains.
+    pub bandwidths: Option<Bandwidths>,
 }
+
+/// Loop bandwidths (model §3a): each loop given this way gets its gains from
+/// the plant it drives (`Machine::tune`); `None` keeps the file's gains.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bandwidths {
+    /// Current loop `ω_i` [rad/s].
+    pub current_rad_s: Option<f64>,
+    /// Velocity loop `ω_v` [rad/s].
+    pub velocity_rad_s: Option<f64>,
+    /// Velocity integral ratio `a` (`K_I^v = K_P^v ω_v / a`), default 4.
+    pub velocity_integral_ratio: f64,
+    /// Position loop `ω_p` [rad/s].
+    pub position_rad_s: Option<f64>,
+}
+
+/// Default velocity integral ratio `a` of model §3a.
+pub const VELOCITY_INTEGRAL_RATIO: f64 = 4.0;
+
+/// A bandwidth above this fraction of its loop's sampling rate (`ω T`) is
+/// warned of: phase margin goes fast beyond (the reference drive runs its
+/// current loop at 0.30, its velocity loop at 0.18).
+pub const BANDWIDTH_WARN: f64 = 0.5;
 
 impl Drive {
     /// Position period `T_p` [s].
@@ -219,11 +244,73 @@ impl Machine {
                 pos_every: 4,
                 vel_every: 2,
                 n_sub: 4,
+                bandwidths: None,
             },
             bus: Bus { c: 470e-6, vdc: 565.0, vbrake: 820.0 },
             gear: Gear::direct(),
             warmup_cycles: 1,
         }
+    }
+
+    /// `J̄`: the inertia the motor sees, averaged over one mechanism turn
+    /// (model §3a) [kg m²], on 4 096 points.
+    pub fn mean_inertia(&self) -> f64 {
+        const N: usize = 4096;
+        let turn = std::f64::consts::TAU * self.gear.ratio;
+        (0..N).map(|k| self.shaft(turn * k as f64 / N as f64).j).sum::<f64>() / N as f64
+    }
+
+    /// Compute the gains of the loops given as bandwidths (model §3a):
+    /// `K_P^dq = L_q ω_i`, `K_I^dq = R_s ω_i`, `K_P^v = J̄ ω_v / k_T`,
+    /// `K_I^v = K_P^v ω_v / a`, `K_P^p = ω_p`.
+    pub fn tune(&mut self) {
+        let Some(b) = self.drive.bandwidths.clone() else { return };
+        if let Some(w) = b.current_rad_s {
+            self.drive.kp_cur = self.motor.lq * w;
+            self.drive.ki_cur = self.motor.rs * w;
+        }
+        if let Some(w) = b.velocity_rad_s {
+            self.drive.kp_vel = self.mean_inertia() * w / self.motor.torque_per_iq();
+            self.drive.ki_vel = self.drive.kp_vel * w / b.velocity_integral_ratio;
+        }
+        if let Some(w) = b.position_rad_s {
+            self.drive.kp_pos = w;
+        }
+    }
+
+    /// The gains computed from bandwidths and every bandwidth too close to
+    /// its sampling rate (`ω T > BANDWIDTH_WARN`), as lines for the user;
+    /// empty for a drive given by its gains.
+    pub fn tuning_notes(&self) -> Vec<String> {
+        let Some(b) = &self.drive.bandwidths else { return vec![] };
+        let d = &self.drive;
+        let mut out = vec![];
+        let mut warn = |name: &str, w: f64, t: f64| {
+            if w * t > BANDWIDTH_WARN {
+                out.push(format!("the {name} bandwidth {w} rad/s is {:.2} of its sampling rate (ω T, T = {t:e} s): above {BANDWIDTH_WARN} the loop loses its phase margin fast", w * t));
+            }
+        };
+        if let Some(w) = b.current_rad_s {
+            warn("current", w, d.t_i);
+        }
+        if let Some(w) = b.velocity_rad_s {
+            warn("velocity", w, d.t_v());
+        }
+        if let Some(w) = b.position_rad_s {
+            warn("position", w, d.t_p());
+        }
+        let mut s = String::from("drive gains from bandwidths (model §3a):");
+        if b.current_rad_s.is_some() {
+            s += &format!(" K_P^dq = {:.4} V/A, K_I^dq = {:.1} V/(A s);", d.kp_cur, d.ki_cur);
+        }
+        if b.velocity_rad_s.is_some() {
+            s += &format!(" K_P^v = {:.4} A s/rad, K_I^v = {:.2} A/rad (J̄ = {:.5} kg m²);", d.kp_vel, d.ki_vel, self.mean_inertia());
+        }
+        if b.position_rad_s.is_some() {
+            s += &format!(" K_P^p = {:.3} 1/s;", d.kp_pos);
+        }
+        out.insert(0, s.trim_end_matches(';').to_string());
+        out
     }
 
     /// Gear ratio `i` (1 for direct drive).

@@ -58,6 +58,13 @@ pub struct Bound {
     pub discretisation: Vec<BoundLevel>,
     /// The change between the last two levels, relative.
     pub converged_rel_change: f64,
+    /// The discretisation met `rel_tol` and Gauss-Newton stopped by its own
+    /// tests on every move of the last level (not at its iteration cap).
+    pub converged: bool,
+    /// The bounding law meets the torque limit (to 1e-6 relative).
+    pub feasible: bool,
+    /// Why the bound is not one, when `converged` or `feasible` is false.
+    pub reason: Option<String>,
     /// The optimal law's ideal result (peak torque, and the brake it would need).
     pub ideal: IdealResult,
     /// The optimal law.
@@ -140,8 +147,39 @@ fn law_of(template: &MotionLaw, moves: &[MoveSpline], xs: &[Vec<f64>]) -> Motion
     law
 }
 
+/// Most intervals per move of the bound's discretisation: its dense matrices
+/// grow as the square (1 024 intervals: 8 MB each), checked before any work.
+pub const MAX_BOUND_INTERVALS: usize = 1024;
+
+impl BoundSettings {
+    /// Levels that refine: at least 2 intervals, ascending, at most
+    /// `MAX_BOUND_INTERVALS`; a positive finite tolerance.
+    pub fn check(&self) -> Result<()> {
+        if self.levels.is_empty() {
+            return Err(Error::input("--discretisation: give at least one level (intervals per move)"));
+        }
+        for (k, &n) in self.levels.iter().enumerate() {
+            if !(2..=MAX_BOUND_INTERVALS).contains(&n) {
+                return Err(Error::input(format!("--discretisation {n}: intervals per move must lie in [2, {MAX_BOUND_INTERVALS}] (the bound's matrices grow as the square)")));
+            }
+            if k > 0 && n <= self.levels[k - 1] {
+                return Err(Error::input(format!(
+                    "--discretisation {}: levels refine, coarse to fine: {n} after {} is not finer",
+                    self.levels.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(","),
+                    self.levels[k - 1]
+                )));
+            }
+        }
+        if !(self.rel_tol.is_finite() && self.rel_tol >= 0.0) || self.max_iter == 0 {
+            return Err(Error::input(format!("bound settings: rel_tol {} must be >= 0 (0: run every level) and max_iter {} at least 1", self.rel_tol, self.max_iter)));
+        }
+        Ok(())
+    }
+}
+
 /// The least ideal energy of `profile`'s moves under `torque_limit_nm`.
 pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, settings: &BoundSettings) -> Result<Bound> {
+    settings.check()?;
     let template = profile.build()?;
     let move_segs: Vec<usize> = (0..template.segments.len()).filter(|&i| template.segments[i].is_move()).collect();
     if move_segs.is_empty() {
@@ -150,6 +188,8 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
     let mut levels = vec![];
     let mut prev: Option<MotionLaw> = None;
     let mut best = None;
+    let mut gn_stopped = false;
+    let mut met_tol = false;
     for &n in &settings.levels {
         if n < 2 {
             return Err(Error::input(format!("bound discretisation {n}: needs at least 2 intervals")));
@@ -171,9 +211,13 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
             })
             .collect();
         let mut iterations = 0;
+        let mut stopped = true;
         for (mv, x) in moves.iter().zip(xs.iter_mut()) {
-            iterations += minimise_move(m, &template, mv, x, torque_limit_nm, settings.max_iter);
+            let (it, own) = minimise_move(m, &template, mv, x, torque_limit_nm, settings.max_iter);
+            iterations += it;
+            stopped &= own;
         }
+        gn_stopped = stopped;
         let law = law_of(&template, &moves, &xs);
         let r = ideal_energy(m, &law);
         if !(r.energy_j.is_finite() && r.peak_torque_nm.is_finite()) {
@@ -185,6 +229,7 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
         if levels.len() >= 2 {
             let (a, b) = (levels[levels.len() - 2].energy_j, levels[levels.len() - 1].energy_j);
             if (a - b).abs() <= settings.rel_tol * b.abs() {
+                met_tol = true;
                 break;
             }
         }
@@ -192,11 +237,32 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
     let (ideal, law) = best.expect("at least one level");
     let k = levels.len();
     let change = if k >= 2 { (levels[k - 2].energy_j - levels[k - 1].energy_j).abs() / levels[k - 1].energy_j.abs().max(1e-300) } else { f64::NAN };
-    Ok(Bound { ideal_bound_j: ideal.energy_j, discretisation: levels, converged_rel_change: change, ideal, law })
+    let feasible = ideal.peak_torque_nm <= torque_limit_nm * (1.0 + 1e-6);
+    let converged = met_tol && gn_stopped;
+    let reason = if !feasible {
+        Some(format!(
+            "no law found meets the torque limit {torque_limit_nm} N m on the ideal model: the least-energy law found peaks at {:.4} N m (the limit is below what the moves need)",
+            ideal.peak_torque_nm
+        ))
+    } else if !gn_stopped {
+        Some(format!("Gauss-Newton stopped at its cap of {} iterations on a move of the finest level ({} intervals): the minimum was not reached", settings.max_iter, levels.last().map_or(0, |l| l.intervals)))
+    } else if levels.len() < 2 {
+        Some("one discretisation level cannot show convergence: give at least two (--discretisation 24,48)".into())
+    } else if !met_tol {
+        Some(format!(
+            "the discretisation did not converge: the last refinement changed the energy by {change:.2e} relative, above the tolerance {:.0e} (add a finer level to --discretisation)",
+            settings.rel_tol
+        ))
+    } else {
+        None
+    };
+    Ok(Bound { ideal_bound_j: ideal.energy_j, discretisation: levels, converged_rel_change: change, converged, feasible, reason, ideal, law })
 }
 
-/// Gauss-Newton on one move's inner knots `x`; returns the iterations.
-fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec<f64>, torque_limit: f64, max_iter: usize) -> usize {
+/// Gauss-Newton on one move's inner knots `x`; returns the iterations and
+/// whether the last penalty stage stopped by its own tests (a decrease below
+/// rounding or no step that decreases), not at `max_iter`.
+fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec<f64>, torque_limit: f64, max_iter: usize) -> (usize, bool) {
     let seg = &template.segments[mv.seg];
     let kt = m.motor.torque_per_iq();
     let c = 1.5 * m.motor.rs / (kt * kt);
@@ -245,7 +311,9 @@ fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec
         (f, g, hm)
     };
     let mut it = 0;
+    let mut own = false;
     for rho in [0.0, 1e2, 1e4, 1e6, 1e8] {
+        own = false;
         for _ in 0..max_iter {
             let (f, g, mut hm) = eval(x, rho, true);
             let scale = (0..nv).map(|i| hm[(i, i)]).fold(0.0, f64::max).max(1e-300);
@@ -257,6 +325,7 @@ fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec
             let dec = -g.dot(&d);
             it += 1;
             if !(dec > 1e-15 * f.abs().max(1e-300)) {
+                own = true;
                 break;
             }
             let mut a = 1.0;
@@ -272,6 +341,7 @@ fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec
                 a *= 0.5;
             }
             if !moved {
+                own = true;
                 break;
             }
         }
@@ -286,5 +356,5 @@ fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec
             break;
         }
     }
-    it
+    (it, own)
 }

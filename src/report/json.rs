@@ -49,6 +49,10 @@ pub struct SimulateReport<'a> {
     /// The simulation result.
     #[serde(flatten)]
     pub result: &'a SimResult,
+    /// Whether it meets the limits `optimize` holds it to (`feasible`,
+    /// `violations`), as a sweep row says.
+    #[serde(flatten)]
+    pub verdict: crate::opt::limits::Verdict,
     /// The backend that ran.
     pub backend: &'a str,
     /// The GPU adapter, when one ran.
@@ -155,6 +159,12 @@ pub struct BoundReport<'a> {
     pub torque_limit_nm: f64,
     /// What the brake would burn on the bounding law (0: the bus never clamps) [J].
     pub bound_brake_j: f64,
+    /// The discretisation and the minimisation converged.
+    pub converged: bool,
+    /// The bounding law meets the torque limit.
+    pub feasible: bool,
+    /// Why the bound is not one, if it is not.
+    pub reason: Option<String>,
 }
 
 /// The share [%] of the saving any law could reach (baseline − bound) that a
@@ -177,6 +187,9 @@ impl<'a> BoundReport<'a> {
             bound_peak_torque_nm: b.ideal.peak_torque_nm,
             torque_limit_nm: limit,
             bound_brake_j: b.ideal.brake_j,
+            converged: b.converged,
+            feasible: b.feasible,
+            reason: b.reason.clone(),
         }
     }
 
@@ -192,6 +205,9 @@ impl<'a> BoundReport<'a> {
         s += &format!("3-4-5 law on the same model: {:.4} J (the saving any law could reach: {:.2} %)\n", self.ideal_baseline_j, crate::opt::saving_pct(self.ideal_bound_j, self.ideal_baseline_j));
         if let (Some(l), Some(p)) = (self.ideal_law_j, self.share_of_reachable_saving_pct) {
             s += &format!("given law on the same model: {l:.4} J: it reaches {p:.1} % of the saving any law could reach on this machine\n");
+        }
+        if let Some(r) = &self.reason {
+            s += &format!("NOT A BOUND: {r}\n");
         }
         s
     }

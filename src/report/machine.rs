@@ -72,8 +72,8 @@ pub fn summary(title: &str, m: &MultiAxis, r: &MachineResult) -> String {
         m.bus.vbrake
     );
     s += &format!("mains energy per cycle   {:>10.4} J   (separate buses: {:.4} J, sharing saves {:.4} J)\n", r.energy_j, r.separate_bus_energy_j, r.separate_bus_energy_j - r.energy_j);
-    s += &format!("  brake                  {:>10.4} J   (separate buses: {:.4} J)\n", r.brake_j, r.separate_bus_brake_j);
-    s += &format!("  Δ capacitor            {:>10.4} J\n", r.capacitor_j);
+    s += &format!("  brake                  {:>10} J   (separate buses: {} J)\n", super::fixed(r.brake_j, 4), super::fixed(r.separate_bus_brake_j, 4));
+    s += &format!("  Δ capacitor            {:>10} J\n", super::fixed(r.capacitor_j, 4));
     s += &format!("  ledger residual        {:>10.2e} J\n", r.ledger_residual_j);
     s += &format!("peak mains power         {:>10.1} W{}\n", r.peak_grid_power_w, r.separate_bus_peak_grid_power_w.map_or(String::new(), |p| format!("   (separate buses: {p:.1} W)")));
     s += &format!("mean mains power         {:>10.1} W\n", r.mean_grid_power_w);

@@ -17,11 +17,31 @@ use svg::{Figure, Panel, Series, COLORS};
 
 const DEG: f64 = 180.0 / std::f64::consts::PI;
 
+/// Create a folder and its parents; where that fails because a part of the
+/// path is a file or a dangling link, the error says which part and what it is.
+pub fn create_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| {
+        for a in dir.ancestors().filter(|a| !a.as_os_str().is_empty()) {
+            match std::fs::symlink_metadata(a) {
+                Ok(m) if m.file_type().is_symlink() && std::fs::metadata(a).is_err() => {
+                    let to = std::fs::read_link(a).map_or("?".into(), |t| t.display().to_string());
+                    return Error::input(format!("{}: cannot create the folder: {} is a link to {to}, which does not exist", dir.display(), a.display()));
+                }
+                Ok(_) if std::fs::metadata(a).is_ok_and(|m| !m.is_dir()) => {
+                    return Error::input(format!("{}: cannot create the folder: {} is a file, not a folder", dir.display(), a.display()));
+                }
+                _ => {}
+            }
+        }
+        Error::io(dir, e)
+    })
+}
+
 /// Write a file, creating its folder; atomic (temporary file + rename), so an
 /// interrupted run never leaves a half-written output.
 pub fn write_file(path: &Path, contents: &str) -> Result<()> {
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        create_dir(dir)?;
     }
     // A temporary name of this process and call: concurrent writers (shards
     // of a sweep in one folder) never rename each other's files.
@@ -31,6 +51,16 @@ pub fn write_file(path: &Path, contents: &str) -> Result<()> {
     let tmp = path.with_file_name(format!(".{name}.{}.{n}.tmp", std::process::id()));
     std::fs::write(&tmp, contents).map_err(|e| Error::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
+/// `x` with `decimals` decimals, or in exponent form where that would show
+/// fewer than two significant digits (a Δ magnetic of 3e-6 J is not "0.0000").
+pub fn fixed(x: f64, decimals: usize) -> String {
+    if x != 0.0 && x.abs() < 10f64.powi(2 - decimals as i32) {
+        format!("{x:.2e}")
+    } else {
+        format!("{x:.decimals$}")
+    }
 }
 
 /// The readable summary of one simulation.
@@ -56,7 +86,7 @@ pub fn summary(title: &str, m: &Machine, law: &MotionLaw, r: &SimResult) -> Stri
         ("Δ magnetic", l.magnetic_j),
         ("Δ capacitor", l.capacitor_j),
     ] {
-        s += &format!("  {name:<22} {v:>10.4} J\n");
+        s += &format!("  {name:<22} {:>10} J\n", fixed(v, 4));
     }
     s += &format!("  {:<22} {:>10.2e} J\n", "ledger residual", r.ledger_residual_j);
     s += &format!("peak torque              {:>10.3} N m   (limit {:.1} N m)\n", r.peak_torque_nm, m.motor.m_max);
@@ -82,6 +112,18 @@ pub fn summary(title: &str, m: &Machine, law: &MotionLaw, r: &SimResult) -> Stri
                 iv.max_tracking_error_rad
             );
         }
+    }
+    s
+}
+
+/// A verdict as the text reports say it: every limit holds, or which break.
+pub fn verdict_text(v: &crate::opt::limits::Verdict) -> String {
+    if v.feasible {
+        return "limits                   hold (peak torque, RMS torque against the rating, tracking)\n".into();
+    }
+    let mut s = String::from("NOT FEASIBLE: the machine breaks its limits with this law:\n");
+    for x in &v.violations {
+        s += &format!("  - {x}\n");
     }
     s
 }
@@ -158,8 +200,6 @@ pub fn write_simulation(dir: &Path, m: &Machine, law: &MotionLaw, r: &SimResult,
     Ok(out)
 }
 
-
-
 /// The paper's Table 2, side by side with this run.
 pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, results: &[crate::opt::run::OptResult]) -> String {
     let mut s = format!("ecocam optimize: {label}\n");
@@ -168,7 +208,8 @@ pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, resul
         "quintic" => "33.2 J (-28.3 %)",
         _ => "",
     };
-    s += "law                      energy      saving   peak torque  max track   feasible  evals   time    paper (simulated)\n";
+    s += "law                      energy      saving   peak torque  max track   feasible  evals   time";
+    s += if reference_case { "    paper (simulated)\n" } else { "\n" };
     s += &format!(
         "3-4-5 polynomial       {:>8.3} J         -   {:>8.2} N m  {:>7.4} rad   {:>5}        1  {:>5}    {}\n",
         base.energy_j,

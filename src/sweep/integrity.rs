@@ -125,16 +125,159 @@ pub fn verify_row(r: &Row, dir: &Path, what: &Path) -> Result<()> {
     Ok(())
 }
 
-/// A sweep's `name`: it becomes the folder `out/<name>`, so no absolute path,
-/// `..`, separator or control character.
+/// A sweep's `name`: it becomes the folder `out/<name>` and a word in
+/// scripts, so ASCII letters, digits, `-`, `_` and `.` only, not `.` or `..`.
 pub fn check_name(file: &str, name: &str) -> Result<()> {
-    let bad = name.is_empty() || name == "." || name == ".." || name.contains(['/', '\\']) || name.chars().any(|c| c.is_control()) || Path::new(name).is_absolute();
+    let bad = name.is_empty() || name == "." || name == ".." || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
     if bad {
         return Err(Error::input(format!(
             "{file}: name = {name:?}: a sweep's name becomes the folder out/<name>: use letters, digits, '-', '_' or '.', without separators or '..'"
         )));
     }
     Ok(())
+}
+
+/// The identity of a sweep folder, `run.json`: the fingerprint of its run and
+/// a digest of its points (their keys, in order), fixed by the first writer.
+/// Every later writer (resume or not, any shard, a merge) must match it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Identity {
+    /// The run's fingerprint.
+    pub fingerprint: Fingerprint,
+    /// How many points the sweep has.
+    pub points: usize,
+    /// SHA-256 of the points' keys, one per line, in index order.
+    pub points_sha256: String,
+}
+
+/// The file that holds a folder's `Identity`.
+pub const IDENTITY_FILE: &str = "run.json";
+
+impl Identity {
+    /// The identity of `sw`'s run with fingerprint `fingerprint`.
+    pub fn of(sw: &Sweep, fingerprint: &Fingerprint) -> Identity {
+        let keys: Vec<String> = sw.points().iter().map(|p| p.key()).collect();
+        Identity { fingerprint: fingerprint.clone(), points: keys.len(), points_sha256: sha256(&keys.join("\n")) }
+    }
+}
+
+/// Claim folder `dir` for a run of `sw` with fingerprint `want` as the writer
+/// `name` (`all`, `shard-K-of-N` or `merge`). Under a folder-level lock: a
+/// whole-folder writer and a shard writer at once are refused; the folder's
+/// identity is read and must be this run's, or, where there is none yet
+/// (a new folder, or one of a version before identities), every point file
+/// already there must belong to this run (unless `recompute`) and the
+/// identity and `sweep.toml` are written. Returns the writer's own lock.
+pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: bool) -> Result<Lock> {
+    let folder = Lock::wait(dir, "folder", std::time::Duration::from_secs(60))?;
+    let own = Lock::take(dir, name)?;
+    let whole = name == "all";
+    for (other, pid) in live_locks(dir)? {
+        if other == "folder" || other == name {
+            continue;
+        }
+        let clash = (whole && other.starts_with("shard-")) || (name.starts_with("shard-") && other == "all") || other == "merge" || name == "merge";
+        if clash {
+            return Err(Error::input(format!(
+                "{}: {} (pid {pid}) is writing this folder; a {} cannot run beside it: wait for it, or use another --out",
+                dir.display(),
+                describe_writer(&other),
+                describe_writer(name)
+            )));
+        }
+    }
+    let mine = Identity::of(sw, want);
+    let idf = dir.join(IDENTITY_FILE);
+    let refuse = |why: String| {
+        Error::input(format!(
+            "{}: holds another run ({why}); its sweep file is {}; a folder holds one run: use another --out, or recompute the whole folder as this run (--resume --recompute, without --shard)",
+            dir.display(),
+            dir.join("sweep.toml").display()
+        ))
+    };
+    let mut own = own;
+    match std::fs::read_to_string(&idf) {
+        Ok(text) => {
+            let found: Identity = serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: not a sweep folder's identity ({e}); remove the folder or use another --out", idf.display())))?;
+            let why = found.fingerprint.differs(want).or_else(|| {
+                (found.points != mine.points || found.points_sha256 != mine.points_sha256)
+                    .then(|| format!("its axes make {} points (sha256 {}…), this sweep's {} (sha256 {}…)", found.points, &found.points_sha256[..12], mine.points, &mine.points_sha256[..12]))
+            });
+            if let Some(why) = why {
+                // Only a whole-folder run that recomputes every point may make
+                // the folder its own, and only while nobody else writes it.
+                if !(recompute && whole && live_locks(dir)?.iter().all(|(n, _)| n == "folder" || n == name)) {
+                    return Err(refuse(why));
+                }
+                crate::report::write_file(&dir.join("sweep.toml"), &sw.text)?;
+                crate::report::write_file(&idf, &serde_json::to_string_pretty(&mine).expect("json"))?;
+                let n = format!("{}: held another run ({why}); --recompute makes it this run's, every point recomputed", dir.display());
+                own.notice = Some(own.notice.take().map_or(n.clone(), |o| format!("{o}; {n}")));
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            if !recompute {
+                for (f, fp) in point_fingerprints(dir)? {
+                    match fp {
+                        Some(fp) => {
+                            if let Some(why) = fp.differs(want) {
+                                return Err(refuse(format!("{}: {why}", f.display())));
+                            }
+                        }
+                        None => return Err(refuse(format!("{} has no fingerprint", f.display()))),
+                    }
+                }
+            }
+            crate::report::write_file(&dir.join("sweep.toml"), &sw.text)?;
+            crate::report::write_file(&idf, &serde_json::to_string_pretty(&mine).expect("json"))?;
+        }
+        Err(e) => return Err(Error::io(&idf, e)),
+    }
+    drop(folder);
+    Ok(own)
+}
+
+fn describe_writer(name: &str) -> String {
+    match name {
+        "all" => "a whole-folder run".into(),
+        "merge" => "a merge".into(),
+        s => match s.strip_prefix("shard-").and_then(|r| r.split_once("-of-")) {
+            Some((k, n)) => format!("shard {k}/{n}"),
+            None => s.to_string(),
+        },
+    }
+}
+
+/// The locks of `dir` whose process still runs, other than this process's.
+fn live_locks(dir: &Path) -> Result<Vec<(String, u32)>> {
+    let me = std::process::id();
+    let mut out = vec![];
+    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
+        let n = e.file_name().to_string_lossy().to_string();
+        let Some(name) = n.strip_prefix(".lock-") else { continue };
+        let pid: Option<u32> = std::fs::read_to_string(e.path()).ok().and_then(|t| t.trim().parse().ok());
+        if let Some(p) = pid.filter(|&p| p != me && alive(p)) {
+            out.push((name.to_string(), p));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The fingerprints of the point files under `dir/points` (`None` where a
+/// file has none or is not a point result).
+fn point_fingerprints(dir: &Path) -> Result<Vec<(PathBuf, Option<Fingerprint>)>> {
+    let pd = dir.join("points");
+    let Ok(rd) = std::fs::read_dir(&pd) else { return Ok(vec![]) };
+    let mut files: Vec<PathBuf> = rd.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
+    files.sort();
+    Ok(files
+        .into_iter()
+        .map(|f| {
+            let fp = std::fs::read_to_string(&f).ok().and_then(|t| serde_json::from_str::<Row>(&t).ok()).and_then(|r| r.fingerprint);
+            (f, fp)
+        })
+        .collect())
 }
 
 /// An exclusive lock on an output folder for one shard: a second writer of the
@@ -185,6 +328,19 @@ impl Lock {
             }
         }
         Err(Error::input(format!("{}: could not take the lock {}", dir.display(), path.display())))
+    }
+}
+
+impl Lock {
+    /// Take the lock `name`, waiting up to `patience` while a live process holds it.
+    pub fn wait(dir: &Path, name: &str, patience: std::time::Duration) -> Result<Lock> {
+        let t0 = std::time::Instant::now();
+        loop {
+            match Lock::take(dir, name) {
+                Err(Error::Input(m)) if t0.elapsed() < patience && m.contains("another ecocam") => std::thread::sleep(std::time::Duration::from_millis(20)),
+                r => return r,
+            }
+        }
     }
 }
 

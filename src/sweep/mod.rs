@@ -276,13 +276,14 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
             Some(s)
         })
         .collect();
-    std::fs::create_dir_all(o.out.join("points")).map_err(|e| Error::io(&o.out, e))?;
-    let lock = integrity::Lock::take(&o.out, &o.shard.map_or("all".to_string(), |s| format!("shard-{}-of-{}", s.k, s.n)))?;
+    crate::report::create_dir(&o.out.join("points"))?;
+    let exec = Execution { backend: o.backend.unwrap_or(sw.backend), ..o.exec.clone() };
+    let want = Fingerprint::of(sw, &arith_of(sw, &exec)?);
+    // One folder, one run: its identity is checked (or fixed) before any point is written.
+    let lock = integrity::claim(&o.out, sw, &want, &o.shard.map_or("all".to_string(), |s| format!("shard-{}-of-{}", s.k, s.n)), o.recompute && o.resume)?;
     if let Some(n) = &lock.notice {
         obs.notice(n);
     }
-    let exec = Execution { backend: o.backend.unwrap_or(sw.backend), ..o.exec.clone() };
-    let want = Fingerprint::of(sw, &arith_of(sw, &exec)?);
     let mut done: Vec<Option<Row>> = vec![None; all.len()];
     let mut notes = vec![];
     for p in &points {
@@ -301,7 +302,6 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
             None => {}
         }
     }
-    write_file(&o.out.join("sweep.toml"), &sw.text)?;
     let total = points.len();
     let count = |d: &[Option<Row>]| d.iter().zip(&own).filter(|(r, o)| r.is_some() && **o).count();
     // Chains step side by side: step s of every chain of a group is one

@@ -109,7 +109,9 @@ pub fn merge(sw: &Sweep, dirs: &[PathBuf]) -> Result<(Vec<Row>, Vec<String>)> {
 /// results and plots. Returns the rows and the merge's notes.
 pub fn merge_into(sw: &Sweep, dirs: &[PathBuf], out: &Path) -> Result<(Vec<Row>, Vec<String>)> {
     let (rows, notes) = merge(sw, dirs)?;
-    std::fs::create_dir_all(out.join("points")).map_err(|e| Error::io(out, e))?;
+    crate::report::create_dir(&out.join("points"))?;
+    let want = rows.first().and_then(|r| r.fingerprint.clone()).ok_or_else(|| Error::input("nothing to merge: the sweep has no points"))?;
+    let _lock = integrity::claim(out, sw, &want, "merge", false)?;
     for r in &rows {
         let f = point_file(out, r.index);
         if !f.exists() {

@@ -296,7 +296,13 @@ pub struct MachineBound {
     pub ideal_bound_j: f64,
     /// The sum of the profiles' own laws on the ideal model [J].
     pub ideal_baseline_j: f64,
-    /// Each axis: `name`, `ideal_bound_j`, `ideal_baseline_j`.
+    /// Every axis's bound converged.
+    pub converged: bool,
+    /// Every axis's bound meets its torque limit.
+    pub feasible: bool,
+    /// Why not, naming the axis.
+    pub reason: Option<String>,
+    /// Each axis: `name`, `ideal_bound_j`, `ideal_baseline_j`, `converged`, `feasible`.
     pub axes: Vec<AxisBound>,
 }
 
@@ -309,6 +315,12 @@ pub struct AxisBound {
     pub ideal_bound_j: f64,
     /// Its profile's own law on the ideal model [J].
     pub ideal_baseline_j: f64,
+    /// Its bound converged.
+    pub converged: bool,
+    /// Its bound meets the torque limit.
+    pub feasible: bool,
+    /// Why not.
+    pub reason: Option<String>,
 }
 
 /// The bound of `m` with each axis's torque limit `limits[a]` [N m].
@@ -325,8 +337,16 @@ pub fn machine_bound(m: &MultiAxis, limits: &[f64], settings: &crate::opt::bound
             let never_clamps = crate::machine::Machine { bus: crate::machine::Bus { c: 1.0, ..a.machine.bus.clone() }, ..a.machine.clone() };
             let b = crate::opt::bound::ideal_bound(&never_clamps, &a.profile, lim, settings).map_err(named)?;
             let base = crate::sim::ideal::ideal_energy(&never_clamps, &a.profile.build().map_err(named)?);
-            Ok(AxisBound { name: a.name.clone(), ideal_bound_j: b.ideal_bound_j, ideal_baseline_j: base.energy_j })
+            Ok(AxisBound { name: a.name.clone(), ideal_bound_j: b.ideal_bound_j, ideal_baseline_j: base.energy_j, converged: b.converged, feasible: b.feasible, reason: b.reason })
         })
         .collect::<Result<_>>()?;
-    Ok(MachineBound { ideal_bound_j: axes.iter().map(|a| a.ideal_bound_j).sum(), ideal_baseline_j: axes.iter().map(|a| a.ideal_baseline_j).sum(), axes })
+    let reason = axes.iter().find_map(|a| a.reason.as_ref().map(|r| format!("axis `{}`: {r}", a.name)));
+    Ok(MachineBound {
+        ideal_bound_j: axes.iter().map(|a| a.ideal_bound_j).sum(),
+        ideal_baseline_j: axes.iter().map(|a| a.ideal_baseline_j).sum(),
+        converged: axes.iter().all(|a| a.converged),
+        feasible: axes.iter().all(|a| a.feasible),
+        reason,
+        axes,
+    })
 }
