@@ -42,7 +42,10 @@ fn a_machine_key_axis_crosses_the_duty_axes_with_designs_innermost() {
     let mut expect = base.clone();
     expect.gear.ratio = 2.5;
     expect.bus.c = m.bus.c;
+    // The drive is given by bandwidths: the design's gains follow its plant (model §3a).
+    expect.tune();
     assert_eq!(*m, expect);
+    assert!(m.drive.kp_vel < base.drive.kp_vel, "ratio 2.5 reflects less inertia: a smaller K_P^v for the same bandwidth");
     assert_eq!(*sw.machine_of(&pts[0]), base);
     // A duty-cycle sweep keeps its keys (no design part).
     let duty = sweep_of("name = \"d\"\naction = \"simulate\"\n[axes]\nrpm = [300.0]\n").unwrap();
@@ -102,6 +105,10 @@ fn catalogue_entries_obey_the_motor_rules() {
 #[test]
 fn the_gear_machine_with_r1_and_ratio_1_is_the_reference() {
     let text = std::fs::read_to_string(root().join("sweeps/gear/machine.toml")).unwrap();
+    // With the reference drive's gains in place of the bandwidths (which give
+    // K_I^dq = R_s ω_i instead of the reference's 26 000 V/(A s)).
+    let gains = "kp_pos_per_s = 45.0\nkp_vel_as_per_rad = 25.0\nki_vel_a_per_rad = 1900.0\nkp_cur_v_per_a = 50.0\nki_cur_v_per_as = 26000.0\n";
+    let text: String = text.lines().filter(|l| !l.contains("bandwidth_rad_s =") && !l.starts_with("velocity_integral_ratio")).map(|l| if l == "[drive]" { format!("[drive]\n{gains}") } else { format!("{l}\n") }).collect();
     let lossless = text.replace("inertia_kgm2 = 1.0e-4", "inertia_kgm2 = 0.0").replace("viscous_nms_per_rad = 2.0e-4", "viscous_nms_per_rad = 0.0").replace("coulomb_nm = 0.05 ", "coulomb_nm = 0.0 ");
     let m = Machine::from_toml(Source { file: "m.toml", text: &lossless }, None).unwrap();
     assert_eq!(m.gear.friction.mc, 0.0);
