@@ -95,6 +95,9 @@ pub struct WidthReport {
 pub struct Report {
     /// Candidates run.
     pub candidates: usize,
+    /// The first of them also run on the f64 reference (the accuracy figures'
+    /// sample): at most `REFERENCE_CANDIDATES`.
+    pub reference_candidates: usize,
     /// The CPU and its kernel's lane width.
     pub cpu: CpuReport,
     /// Adapters found, best first.
@@ -143,6 +146,34 @@ fn batch_report(out: &BatchOut, c: &Candidates, reference: &[SimResult], secs: f
     }
 }
 
+/// The f64 reference runs at most this many of the candidates (11 ms each on
+/// one core): enough for the accuracy figures, while the batch backends'
+/// throughput takes as many as asked.
+pub const REFERENCE_CANDIDATES: usize = 4096;
+
+/// Most candidates of one doctor run: every candidate's law, pieces and
+/// results are held at once (about `BYTES_PER_CANDIDATE` each).
+pub const MAX_CANDIDATES: usize = 1 << 21;
+
+/// Memory per candidate, measured: peak RSS of `ecocam doctor --candidates
+/// 65536` (310 MB) less that of `--candidates 4096` (90 MB), per candidate.
+pub const BYTES_PER_CANDIDATE: usize = 3700;
+
+/// Refuse a run that cannot finish in reason, with its estimate.
+pub fn check_size(n: usize) -> crate::error::Result<()> {
+    if n == 0 {
+        return Err(crate::Error::input("--candidates 0: run at least one candidate"));
+    }
+    if n > MAX_CANDIDATES {
+        let gb = (n as f64) * BYTES_PER_CANDIDATE as f64 / 1e9;
+        return Err(crate::Error::input(format!(
+            "--candidates {n}: above the cap of {MAX_CANDIDATES}; it would hold about {gb:.1} GB of candidates at once and run the CPU kernel for about {} (at 4 900 of its random candidates/s on 2 AMD EPYC cores); throughput figures need far fewer (the device check runs 4 096 and 2^19)",
+            crate::report::duration(n as f64 / 4900.0)
+        )));
+    }
+    Ok(())
+}
+
 /// Run the checks on `n` random candidates (seeded: the same on every
 /// machine), the CPU kernel at `exec`'s lane width, the GPU opened with its
 /// settings.
@@ -157,11 +188,12 @@ pub fn run(n: usize, exec: &Execution, obs: &mut dyn Observer) -> Report {
     let mut backends = std::collections::BTreeMap::new();
     obs.progress("f64 reference", 0.0);
     let t = Instant::now();
-    let reference: Vec<SimResult> = laws.par_iter().map(|l| simulate(&m, l, &SimOptions::default()).expect("random laws simulate")).collect();
+    let k_ref = n.min(REFERENCE_CANDIDATES);
+    let reference: Vec<SimResult> = laws[..k_ref].par_iter().map(|l| simulate(&m, l, &SimOptions::default()).expect("random laws simulate")).collect();
     let secs = t.elapsed().as_secs_f64();
     backends.insert(
         "reference".into(),
-        BackendReport { candidates_per_s: n as f64 / secs, seconds: secs, max_rel_diff_vs_reference: None, rel_diff_vs_reference: None, rel_diff_inside_torque_limit: None, arith: None },
+        BackendReport { candidates_per_s: k_ref as f64 / secs, seconds: secs, max_rel_diff_vs_reference: None, rel_diff_vs_reference: None, rel_diff_inside_torque_limit: None, arith: None },
     );
     obs.progress("CPU batch", 0.25);
     let ran = exec.lane_width();
@@ -216,7 +248,7 @@ pub fn run(n: usize, exec: &Execution, obs: &mut dyn Observer) -> Report {
             gpu_report = Some(GpuReport { adapter: g.info.clone(), arith: g.arith, exact_spirv: g.exact, chunk: g.chunk, chunks });
         }
     }
-    Report { candidates: n, cpu: cpu_report, adapters: adapters().0, gpu: gpu_report, gpu_error, bit_mismatches, first_mismatch, backends }
+    Report { candidates: n, reference_candidates: k_ref, cpu: cpu_report, adapters: adapters().0, gpu: gpu_report, gpu_error, bit_mismatches, first_mismatch, backends }
 }
 
 impl Report {
@@ -288,7 +320,7 @@ impl Report {
                         b.candidates_per_s, d.energy, d.peak_torque, d.tracking_error, i.energy, i.peak_torque
                     )
                 }
-                _ => s += &format!("  {name:<10} {:>8.0}   (the reference)\n", b.candidates_per_s),
+                _ => s += &format!("  {name:<10} {:>8.0}   (the reference, on the first {} candidates)\n", b.candidates_per_s, self.reference_candidates),
             }
         }
         s

@@ -198,6 +198,7 @@ fn designs_are_ranked_and_the_pareto_front_is_non_dominated() {
     assert!(pts.iter().filter(|a| a.4).count() >= 2);
     let svg = std::fs::read_to_string(out.join("pareto.svg")).unwrap();
     assert!(svg.contains("<circle") && svg.contains("excluded by") && svg.contains("duty point 1"), "pareto.svg");
+    plots_inform(&svg, pts.len());
     // results.csv carries the design columns.
     let r = csv(&out.join("results.csv"));
     assert!(r[0].ends_with(&["rms_torque_nm".to_string(), "gear.ratio".to_string(), "motor".to_string()]), "{:?}", r[0]);
@@ -240,4 +241,52 @@ fn design_sweeps_resume_shard_merge_and_fingerprint_like_the_others() {
     let o = run(&f, &whole, &["--resume"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("the machine differs"), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// A plot that informs: ticks on 1-2-5 steps, every point named by a tooltip,
+/// visible labels that never overlap one another.
+fn plots_inform(svg: &str, n_points: usize) {
+    let texts = |class: &str| -> Vec<(f64, f64, String, String)> {
+        svg.split(&format!("<text class=\"{class}\" ")).skip(1).map(|t| {
+            let attr = |k: &str| t.split(&format!("{k}=\"")).nth(1).and_then(|r| r.split('"').next()).unwrap_or("").to_string();
+            let body = t.split('>').nth(1).unwrap().split('<').next().unwrap().to_string();
+            (attr("x").parse().unwrap(), attr("y").parse().unwrap(), attr("text-anchor"), body)
+        }).collect()
+    };
+    // Ticks: per axis (same y for x ticks, same x for y ticks) equal 1-2-5 steps.
+    let ticks = texts("tick");
+    let mut groups: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    for (x, y, anchor, v) in &ticks {
+        // One group per axis: x ticks share their y; y ticks their x and panel (300 px + 60 px gap from y = 40).
+        let key = if anchor == "middle" { format!("x@{y}") } else { format!("y@{x}@{}", ((y - 40.0) / 360.0).floor()) };
+        groups.entry(key).or_default().push(v.parse().unwrap_or_else(|_| panic!("tick `{v}`")));
+    }
+    assert!(groups.len() >= 2, "{groups:?}");
+    for (k, v) in &groups {
+        let mut v = v.clone();
+        v.sort_by(f64::total_cmp);
+        v.dedup();
+        if v.len() < 2 {
+            continue;
+        }
+        let step = v[1] - v[0];
+        let m = step / 10f64.powf(step.log10().floor());
+        assert!([1.0, 2.0, 5.0].iter().any(|c| (m - c).abs() < 1e-6), "{k}: step {step} of {v:?}");
+        assert!(v.windows(2).all(|w| (w[1] - w[0] - step).abs() < 1e-6 * step), "{k}: {v:?}");
+    }
+    // Every point carries a tooltip.
+    let titled = svg.matches("<title>").count();
+    assert!(titled >= n_points, "{titled} tooltips for {n_points} points");
+    // Labels (estimated with the placer's own width rule) never overlap.
+    let boxes: Vec<[f64; 4]> = texts("label").iter().map(|(x, y, anchor, t)| {
+        let w = 0.62 * 9.0 * t.chars().count() as f64;
+        let x0 = match anchor.as_str() { "start" => *x, "end" => x - w, _ => x - w / 2.0 };
+        [x0, y - 7.0, x0 + w, y + 1.0]
+    }).collect();
+    assert!(!boxes.is_empty());
+    for (i, a) in boxes.iter().enumerate() {
+        for b in &boxes[..i] {
+            assert!(a[2] <= b[0] + 0.2 || b[2] <= a[0] + 0.2 || a[3] <= b[1] + 0.2 || b[3] <= a[1] + 0.2, "labels overlap: {a:?} {b:?}");
+        }
+    }
 }

@@ -79,7 +79,40 @@ fn runaway_sizes_are_refused_before_any_work() {
     let (code, _, e) = ecocam(&["optimize", "--cam-step-deg", "1e-7", "--out", d.path().join("c").to_str().unwrap(), "--budget", "64"]);
     assert_eq!(code, 2, "{e}");
     assert!(e.contains("rows") && e.contains("cap"), "{e}");
+    // The cap raised: 4·10⁹ steps are refused by the memory they would hold, before any allocation.
+    std::fs::write(&f, "name = \"big\"\naction = \"simulate\"\n[axes]\nrpm = { from = 100.0, to = 1000.0, steps = 4000000000 }\n").unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_MAX_POINTS", "100000000000").args(["sweep", f.to_str().unwrap(), "--out", d.path().join("o").to_str().unwrap()]).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("axes.rpm") && e.contains("4000000000 points") && e.contains("GB") && e.contains("free"), "{e}");
+    // The doctor: a run of weeks and gigabytes is refused with its estimate.
+    let (code, _, e) = ecocam(&["doctor", "--candidates", "100000000"]);
+    assert_eq!(code, 2, "{e}");
+    assert!(e.contains("--candidates 100000000") && e.contains("370.0 GB") && e.contains("5.7 h"), "{e}");
+    for bad in ["lots", "-1", "1e7", "0"] {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_MAX_POINTS", bad).args(["sweep", f.to_str().unwrap()]).output().unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {e}");
+        assert!(e.contains("ECOCAM_MAX_POINTS") && e.contains(bad), "{bad}: {e}");
+    }
     assert!(t.elapsed().as_secs() < 60, "refused before work");
+}
+
+#[test]
+fn a_budget_without_end_stops_on_stagnation_and_says_so() {
+    let (code, out, e) = ecocam(&["optimize", "--backend", "cpu", "--spline", "cubic", "--budget", "18446744073709551615", "--json"]);
+    assert_eq!(code, 0, "{e}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let st = &v["results"][0]["stages"][0];
+    assert_eq!(st["name"], "cma-es");
+    assert!(st["stop"].as_str().unwrap().contains("stagnation"), "{st}");
+    assert!(st["evaluations"].as_u64().unwrap() < 200_000, "{st}");
+    // It found the default run's optimum (Table 2) or better.
+    assert!(v["results"][0]["energy_j"].as_f64().unwrap() < 31.368 + 1e-3, "{}", v["results"][0]["energy_j"]);
+    // The default budget ends before any stagnation: no stop reason.
+    let (_, out, _) = ecocam(&["optimize", "--backend", "cpu", "--spline", "cubic", "--budget", "2560", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["results"][0]["stages"][0].get("stop").is_none());
 }
 
 #[test]

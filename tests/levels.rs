@@ -72,3 +72,35 @@ fn nested_levels_never_increase_the_energy_at_other_sweep_points() {
     nested(Some(300.0), Some(60.0), true);
     nested(Some(800.0), Some(113.0), false);
 }
+
+/// `auto` doubles while a level gains at least 0.5 points of saving and says
+/// why it stopped: on the gain (the reference case's measured savings stop it
+/// at 192 intervals, below its cap), or at the cap.
+#[test]
+fn auto_stops_on_the_gain_below_its_cap_and_says_which() {
+    use ecocam::opt::run::Level;
+    let level = |intervals: usize, energy_j: f64| Level { intervals, energy_j, saving_pct: None, feasible: true, evaluations: 0, seconds: 0.0 };
+    let base = 46.45713556891679;
+    let saving = |e: f64| Some(100.0 * (base - e) / base);
+    // The reference case, cubic (docs/benchmarks.md): 31.368, 28.857, 27.656, 27.000, 26.799 J.
+    let measured = [(12, 31.3678), (24, 28.8569), (48, 27.6556), (96, 27.0001), (192, 26.7987)];
+    let mut done = vec![];
+    let mut ran = vec![];
+    for k in 0.. {
+        let Some(n) = Levels::AUTO.intervals(k, 12, Some(&done), &saving) else { break };
+        ran.push(n);
+        let e = measured.iter().find(|m| m.0 == n).expect("a measured level").1;
+        done.push(level(n, e));
+    }
+    assert_eq!(ran, vec![12, 24, 48, 96, 192]);
+    let why = Levels::AUTO.stop_reason(&done, &saving).unwrap();
+    assert!(why.contains("on the gain") && why.contains("96 → 192") && why.contains("0.43"), "{why}");
+    // Still gaining at the cap: the cap is named.
+    let cap = Levels::Auto { cap: 48, min_gain_pct: 0.5 };
+    let done: Vec<Level> = measured[..3].iter().map(|m| level(m.0, m.1)).collect();
+    assert_eq!(cap.intervals(3, 12, Some(&done), &saving), None);
+    let why = cap.stop_reason(&done, &saving).unwrap();
+    assert!(why.contains("at the cap") && why.contains("96") && why.contains("48"), "{why}");
+    // The fixed schedules run what they list: no reason.
+    assert_eq!(Levels::Halving.stop_reason(&done, &saving), None);
+}

@@ -257,7 +257,7 @@ fn bad_spline_input() {
         Profile::from_toml(ecocam::config::Source { file: "p.toml", text: &text })
     };
     let e = p("law = \"cubic-spline\"\nintervals = 3").unwrap_err().to_string();
-    assert!(e.contains("intervals") && e.contains("[4, 256]"), "{e}");
+    assert!(e.contains("intervals") && e.contains("[4, 1024]"), "{e}");
     let e = p("law = \"cubic-spline\"\nintervals = 6\nfree_points_deg = [10.0, 50.0]").unwrap_err().to_string();
     assert!(e.contains("p.toml:8:") && e.contains("2 points given") && e.contains("has 3 free points"), "{e}");
     let e = p("law = \"quintic-spline\"\nintervals = 6\nfree_points_deg = [10.0, nan, 90.0]").unwrap_err().to_string();

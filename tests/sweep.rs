@@ -273,6 +273,9 @@ fn infeasible_points_are_kept_with_the_reason() {
     let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
     assert_eq!(csv.lines().count(), 5);
     assert!(out.join("saving_map.svg").exists() && out.join("energy_vs_speed.svg").exists());
+    // The curves' points carry markers and tooltips; ticks are round.
+    let svg = std::fs::read_to_string(out.join("energy_vs_speed.svg")).unwrap();
+    assert!(svg.contains("<circle") && svg.contains("<title>3-4-5: master speed [rpm] 300"), "{svg}");
 }
 
 #[test]
@@ -375,4 +378,20 @@ fn a_folder_holds_one_run_whoever_writes_it_and_whenever() {
     assert_eq!(o.status.code(), Some(2));
     holder.kill().unwrap();
     holder.wait().unwrap();
+}
+
+/// A plot over an axis of one value would be an empty frame: none is drawn,
+/// and the run's summary lists only the files written.
+#[test]
+fn no_plot_is_drawn_over_an_axis_of_one_value() {
+    let d = tempfile::tempdir().unwrap();
+    for (axes, map, speed) in [("rpm = [500.0]", false, false), ("rpm = [500.0]\nstroke_deg = [60.0, 100.0]", true, false), ("rpm = [300.0, 500.0]", true, true)] {
+        let f = d.path().join("s.toml");
+        std::fs::write(&f, format!("name = \"one\"\naction = \"simulate\"\n[axes]\n{axes}\n")).unwrap();
+        let out = d.path().join(format!("o{}", axes.len()));
+        let o = sweep(&f, &out, &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!((out.join("saving_map.svg").exists(), out.join("energy_vs_speed.svg").exists()), (map, speed), "{axes}");
+        assert!(out.join("results.csv").exists());
+    }
 }

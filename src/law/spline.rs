@@ -11,8 +11,9 @@
 use crate::error::{Error, Result};
 use nalgebra::{DMatrix, DVector};
 
-/// Largest number of intervals per move.
-pub const MAX_INTERVALS: usize = 256;
+/// Largest number of intervals per move: room for `--intervals auto`'s
+/// doublings from 12 to 768 (the map is a dense n × n matrix, 8 MB at 1024).
+pub const MAX_INTERVALS: usize = 1024;
 
 /// Degree of a spline through via-points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]

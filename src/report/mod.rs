@@ -53,6 +53,17 @@ pub fn write_file(path: &Path, contents: &str) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
+/// A duration for an estimate: `42 s`, `12 min`, `3.5 h`, `9.0 days`, `2.1 years`.
+pub fn duration(secs: f64) -> String {
+    match secs {
+        s if s < 120.0 => format!("{s:.0} s"),
+        s if s < 7200.0 => format!("{:.0} min", s / 60.0),
+        s if s < 172_800.0 => format!("{:.1} h", s / 3600.0),
+        s if s < 2.0 * 31_557_600.0 => format!("{:.1} days", s / 86_400.0),
+        s => format!("{:.1} years", s / 31_557_600.0),
+    }
+}
+
 /// `x` with `decimals` decimals, or in exponent form where that would show
 /// fewer than two significant digits (a Δ magnetic of 3e-6 J is not "0.0000").
 pub fn fixed(x: f64, decimals: usize) -> String {
@@ -231,7 +242,7 @@ pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, resul
             if r.feasible { "yes" } else { "NO" },
             r.evaluations,
             r.seconds,
-            if reference_case { paper(&r.spline) } else { "" }
+            if reference_case && r.intervals == 12 { paper(&r.spline) } else { "" }
         );
         if let Some(v) = &r.violated {
             s += &format!("  infeasible: {v}\n");
@@ -249,8 +260,11 @@ pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, resul
                 );
             }
         }
+        if let Some(why) = &r.levels_stop {
+            s += &format!("  levels: {why}\n");
+        }
         for st in &r.stages {
-            s += &format!("  {:<10} {:>4} iterations {:>6} evaluations {:>6.2} s\n", st.name, st.iterations, st.evaluations, st.seconds);
+            s += &format!("  {:<10} {:>4} iterations {:>6} evaluations {:>6.2} s{}\n", st.name, st.iterations, st.evaluations, st.seconds, st.stop.as_ref().map_or(String::new(), |w| format!("  (stopped: {w})")));
         }
     }
     if reference_case {

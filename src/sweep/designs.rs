@@ -4,6 +4,7 @@
 //! `pareto.svg`), infeasible designs shown apart with the limit that excludes them.
 
 use super::{Row, Sweep};
+use crate::report::svg;
 use std::fmt::Write;
 
 /// One design of one duty-cycle point, as ranked.
@@ -219,6 +220,7 @@ fn excluded_by(reason: Option<&str>) -> &'static str {
 /// labelled with the limit that excludes them.
 pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
     let ranked = rank_by(sw, rows, front);
+    let unit = if front == Front::PeakGridPower { "kW" } else { "N m" };
     let n_duty = ranked.iter().map(|x| x.duty + 1).max().unwrap_or(0).min(12);
     let (pw, ph, left, top, gap) = (620.0, 300.0, 80.0, 40.0, 60.0);
     let (w, h) = (left + pw + 220.0, top + n_duty.max(1) as f64 * (ph + gap));
@@ -246,10 +248,11 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
         if let Some(r) = pts.first() {
             let _ = writeln!(s, r#"<text x="{left}" y="{:.1}">duty point {d}: {} rpm, stroke {}, {} n = {}</text>"#, py - 6.0, r.row.rpm, r.row.stroke_deg.map_or("of the profile".into(), |v| format!("{v}°")), r.row.spline, r.row.intervals);
         }
-        for k in 0..=4 {
-            let (xv, yv) = (x0 + (x1 - x0) * k as f64 / 4.0, y0 + (y1 - y0) * k as f64 / 4.0);
-            let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{:.1}</text>"#, sx(xv), py + ph + 14.0, xv);
-            let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{:.2}</text>"#, left - 4.0, sy(yv) + 4.0, yv);
+        for xv in svg::ticks(x0, x1, 6) {
+            let _ = writeln!(s, r##"<line x1="{x:.1}" y1="{py}" x2="{x:.1}" y2="{:.1}" stroke="#eee"/><text class="tick" x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##, py + ph, py + ph + 14.0, svg::fmt_tick(xv), x = sx(xv));
+        }
+        for yv in svg::ticks(y0, y1, 5) {
+            let _ = writeln!(s, r##"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#eee"/><text class="tick" x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##, left + pw, left - 4.0, sy(yv) + 4.0, svg::fmt_tick(yv), y = sy(yv));
         }
         let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, left + pw / 2.0, py + ph + 30.0, front.label());
         let _ = writeln!(s, r#"<text x="16" y="{:.1}" transform="rotate(-90 16 {:.1})" text-anchor="middle">energy [J]</text>"#, py + ph / 2.0, py + ph / 2.0);
@@ -257,36 +260,64 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
         front.sort_by(|a, b| a.0.total_cmp(&b.0));
         let line: String = front.iter().map(|(x, y)| format!("{:.1},{:.1} ", sx(*x), sy(*y))).collect();
         let _ = writeln!(s, r##"<polyline fill="none" stroke="#d62728" stroke-width="1.5" points="{}"/>"##, line.trim_end());
+        // Every point named: a tooltip always, a visible label (its design
+        // values, e.g. `3.0 / R-1.0`) where it collides with no other label
+        // or marker — the front first, then the feasible, then the excluded.
+        let mut labels = svg::Labels::new([left, py, left + pw, py + ph]);
+        let at = |x: &Ranked| (sx(x.peak_torque_nm.unwrap()), sy(x.energy_j.unwrap()));
         for x in &pts {
-            let (cx, cy) = (sx(x.peak_torque_nm.unwrap()), sy(x.energy_j.unwrap()));
+            let (cx, cy) = at(x);
+            labels.reserve([cx - 4.5, cy - 4.5, cx + 4.5, cy + 4.5]);
+        }
+        let mut order: Vec<&&Ranked> = pts.iter().collect();
+        order.sort_by_key(|x| (!x.on_front, x.rank.is_none(), x.rank));
+        for x in order {
+            let (cx, cy) = at(x);
             let label = super::design::describe(&x.row.design);
+            let short = short_label(&x.row.design);
             if x.rank.is_some() {
                 let fill = if x.on_front { "#d62728" } else { "#1f77b4" };
-                let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{fill}"><title>{} — {:.3} J, {:.2} N m</title></circle>"#, esc(&label), x.energy_j.unwrap(), x.peak_torque_nm.unwrap());
+                let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{fill}"><title>{} — {:.3} J, {:.2} {unit}, rank {}</title></circle>"#, esc(&label), x.energy_j.unwrap(), x.peak_torque_nm.unwrap(), x.rank.unwrap());
+                if let Some((lx, ly, anchor)) = labels.place(cx, cy, &short, 9.0) {
+                    let _ = writeln!(s, r#"<text class="label" x="{lx:.1}" y="{ly:.1}" text-anchor="{anchor}" font-size="9">{}</text>"#, esc(&short));
+                }
             } else {
                 let why = excluded_by(x.row.reason.as_deref());
                 let _ = writeln!(
                     s,
-                    r##"<path d="M{:.1},{:.1}l7,7m0,-7l-7,7" stroke="#999" stroke-width="1.5"><title>{} — excluded by {why}: {}</title></path><text x="{:.1}" y="{:.1}" fill="#999" font-size="9">{why}</text>"##,
+                    r##"<path d="M{:.1},{:.1}l7,7m0,-7l-7,7" stroke="#999" stroke-width="1.5"><title>{} — {:.3} J, {:.2} {unit}, excluded by {why}: {}</title></path>"##,
                     cx - 3.5,
                     cy - 3.5,
                     esc(&label),
-                    esc(x.row.reason.as_deref().unwrap_or("")),
-                    cx + 6.0,
-                    cy + 3.0
+                    x.energy_j.unwrap(),
+                    x.peak_torque_nm.unwrap(),
+                    esc(x.row.reason.as_deref().unwrap_or(""))
                 );
+                let text = format!("{short}: {why}");
+                if let Some((lx, ly, anchor)) = labels.place(cx, cy, &text, 9.0) {
+                    let _ = writeln!(s, r##"<text class="label" x="{lx:.1}" y="{ly:.1}" text-anchor="{anchor}" fill="#999" font-size="9">{}</text>"##, esc(&text));
+                }
             }
         }
         let lx = left + pw + 12.0;
         let _ = writeln!(s, r##"<circle cx="{lx}" cy="{:.1}" r="4" fill="#d62728"/><text x="{:.1}" y="{:.1}">on the front</text>"##, py + 12.0, lx + 10.0, py + 16.0);
         let _ = writeln!(s, r##"<circle cx="{lx}" cy="{:.1}" r="4" fill="#1f77b4"/><text x="{:.1}" y="{:.1}">feasible, dominated</text>"##, py + 30.0, lx + 10.0, py + 34.0);
         let _ = writeln!(s, r##"<path d="M{:.1},{:.1}l7,7m0,-7l-7,7" stroke="#999" stroke-width="1.5"/><text x="{:.1}" y="{:.1}">excluded (the limit named)</text>"##, lx - 3.5, py + 44.5, lx + 10.0, py + 52.0);
+        if let Some(r) = pts.first() {
+            let axes: Vec<&str> = r.row.design.iter().map(|(k, _)| k.as_str()).collect();
+            let _ = writeln!(s, r#"<text x="{lx}" y="{:.1}" font-size="10">labels: {}</text>"#, py + 70.0, esc(&axes.join(" / ")));
+        }
         for (k, x) in pts.iter().filter(|x| x.on_front).enumerate().take(12) {
-            let _ = writeln!(s, r#"<text x="{lx}" y="{:.1}" font-size="10">{}</text>"#, py + 74.0 + 14.0 * k as f64, esc(&super::design::describe(&x.row.design)));
+            let _ = writeln!(s, r#"<text x="{lx}" y="{:.1}" font-size="10">{}</text>"#, py + 86.0 + 14.0 * k as f64, esc(&super::design::describe(&x.row.design)));
         }
     }
     s.push_str("</svg>\n");
     s
+}
+
+/// A design's values alone, `3.0 / R-1.0` (the axes are named in the legend).
+fn short_label(d: &super::design::Design) -> String {
+    d.iter().map(|(_, v)| v.as_str().map_or_else(|| v.to_string(), str::to_string)).collect::<Vec<_>>().join(" / ")
 }
 
 fn esc(t: &str) -> String {

@@ -156,8 +156,17 @@ pub const IDENTITY_FILE: &str = "run.json";
 impl Identity {
     /// The identity of `sw`'s run with fingerprint `fingerprint`.
     pub fn of(sw: &Sweep, fingerprint: &Fingerprint) -> Identity {
-        let keys: Vec<String> = sw.points().iter().map(|p| p.key()).collect();
-        Identity { fingerprint: fingerprint.clone(), points: keys.len(), points_sha256: sha256(&keys.join("\n")) }
+        // SHA-256 of the keys joined by newlines, one key at a time.
+        let mut h = Sha256::new();
+        let mut n = 0;
+        for p in sw.iter_points() {
+            if n > 0 {
+                h.update(b"\n");
+            }
+            h.update(p.key().as_bytes());
+            n += 1;
+        }
+        Identity { fingerprint: fingerprint.clone(), points: n, points_sha256: h.finalize().iter().map(|b| format!("{b:02x}")).collect() }
     }
 }
 

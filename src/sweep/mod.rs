@@ -284,7 +284,8 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
     if let Some(n) = &lock.notice {
         obs.notice(n);
     }
-    let mut done: Vec<Option<Row>> = vec![None; all.len()];
+    // Boxed: a point not done costs 8 bytes, not a whole row (728).
+    let mut done: Vec<Option<Box<Row>>> = vec![None; all.len()];
     let mut notes = vec![];
     for p in &points {
         let found = finished(&o.out, p, &want, o.recompute && o.resume, &mut notes)?;
@@ -292,7 +293,7 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
             obs.notice(&n);
         }
         match found {
-            Some(r) if o.resume => done[p.index] = Some(r),
+            Some(r) if o.resume => done[p.index] = Some(Box::new(r)),
             Some(_) => {
                 return Err(Error::input(format!(
                     "{}: already holds results of this sweep; pass --resume to continue it, or another --out",
@@ -303,7 +304,7 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
         }
     }
     let total = points.len();
-    let count = |d: &[Option<Row>]| d.iter().zip(&own).filter(|(r, o)| r.is_some() && **o).count();
+    let count = |d: &[Option<Box<Row>>]| d.iter().zip(&own).filter(|(r, o)| r.is_some() && **o).count();
     // Chains step side by side: step s of every chain of a group is one
     // optimisation group (cold sweeps: chains of one point, `group` at a time).
     // The spines first: then every chain's first point is done.
@@ -362,12 +363,12 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
                 // The chain goes on from the file's content, as a resumed run would.
                 let back: Row = serde_json::from_str(&text).map_err(|e| Error::input(format!("point {}: its file does not read back ({e})", r.index)))?;
                 let i = back.index;
-                done[i] = Some(back);
+                done[i] = Some(Box::new(back));
             }
         }
     }
     Points { obs: &mut *obs, done: count(&done), total }.progress("done", 0.0);
-    let rows: Vec<Row> = points.iter().filter_map(|p| done[p.index].clone()).collect();
+    let rows: Vec<Row> = points.iter().filter_map(|p| done[p.index].take().map(|b| *b)).collect();
     // The assembled results are written under the lock too.
     write_results(&o.out, sw, &rows)?;
     drop(lock);

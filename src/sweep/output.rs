@@ -52,9 +52,15 @@ pub const DESIGN_FILES: [&str; 3] = ["designs.csv", "pareto.csv", "pareto.svg"];
 /// The files `write_results` adds for a design sweep over a machine of several axes.
 pub const MACHINE_DESIGN_FILES: [&str; 2] = ["pareto_power.csv", "pareto_power.svg"];
 
-/// The result files of this sweep.
+/// The result files of this sweep: a plot over an axis needs two values on
+/// it (`energy_vs_speed.svg` two speeds, `saving_map.svg` two speeds or two
+/// strokes); a plot of one value would be an empty frame.
 pub fn result_files(sw: &Sweep) -> Vec<&'static str> {
-    let mut v = RESULT_FILES.to_vec();
+    let mut v: Vec<&str> = RESULT_FILES.iter().copied().filter(|f| match *f {
+        "energy_vs_speed.svg" => sw.rpm.len() > 1,
+        "saving_map.svg" => sw.rpm.len() > 1 || sw.stroke_deg.len() > 1,
+        _ => true,
+    }).collect();
     if sw.designs.is_some() {
         v.extend(DESIGN_FILES);
         if sw.multi.is_some() {
@@ -86,12 +92,16 @@ pub fn design_csv(sw: &Sweep, rows: &[Row]) -> String {
 pub fn write_results(out: &Path, sw: &Sweep, rows: &[Row]) -> Result<Vec<PathBuf>> {
     let jsonl: String = rows.iter().map(|r| serde_json::to_string(r).expect("json") + "\n").collect();
     let mut files = vec![];
+    let wanted = result_files(sw);
     for (name, text) in [
-        ("results.jsonl".to_string(), jsonl),
-        ("results.csv".to_string(), if sw.designs.is_some() || sw.multi.is_some() { design_csv(sw, rows) } else { csv(rows) }),
-        ("saving_map.svg".to_string(), plot::saving_map(&sw.name, rows)),
-        ("energy_vs_speed.svg".to_string(), plot::energy_vs_speed(&sw.name, rows)),
+        ("results.jsonl", jsonl),
+        ("results.csv", if sw.designs.is_some() || sw.multi.is_some() { design_csv(sw, rows) } else { csv(rows) }),
+        ("saving_map.svg", plot::saving_map(&sw.name, rows)),
+        ("energy_vs_speed.svg", plot::energy_vs_speed(&sw.name, rows)),
     ] {
+        if !wanted.contains(&name) {
+            continue;
+        }
         let p = out.join(name);
         write_file(&p, &text)?;
         files.push(p);

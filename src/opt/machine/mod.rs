@@ -167,7 +167,7 @@ pub fn optimize_machine(m: &MultiAxis, o: &MachineOptions, obs: &mut dyn Observe
         alone_results[*a] = Some(r.map_err(|e| Error::input(format!("axis `{}` alone: {}", m.axes[*a].name, e.message())))?);
     }
     let evals: usize = alone_results.iter().flatten().map(|r| r.evaluations).sum();
-    stages.push(Stage { name: "each axis alone".into(), iterations: jobs.len(), evaluations: evals, seconds: t.elapsed().as_secs_f64() });
+    stages.push(Stage { name: "each axis alone".into(), iterations: jobs.len(), evaluations: evals, seconds: t.elapsed().as_secs_f64(), stop: None });
     let z_alone: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| alone_results[a].as_ref().map_or_else(|| z_base[a].clone(), |r| r.z.clone())).collect();
     // The f64 check runs each law as its profile file will give it back.
     let alone_profiles: Vec<Profile> = (0..m.axes.len()).map(|a| p.axes[a].profile_at(&z_alone[a])).collect();
@@ -184,7 +184,7 @@ pub fn optimize_machine(m: &MultiAxis, o: &MachineOptions, obs: &mut dyn Observe
         let before = p.evaluations.load(Ordering::Relaxed);
         ph_base = best_phases(&p, &z_base, &file_phases, o.phase_grid)?;
         ph_alone = best_phases(&p, &z_alone, &file_phases, o.phase_grid)?;
-        stages.push(Stage { name: "phase scans".into(), iterations: 2, evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64() });
+        stages.push(Stage { name: "phase scans".into(), iterations: 2, evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64(), stop: None });
         let b = check(&p, o, "baseline at best phases", &base_laws, &ph_base, None, &base_profiles)?;
         baseline_best_phase = Some(b.clone());
         candidates.push(b);
@@ -198,7 +198,7 @@ pub fn optimize_machine(m: &MultiAxis, o: &MachineOptions, obs: &mut dyn Observe
         let before = p.evaluations.load(Ordering::Relaxed);
         let seeds = vec![p.x_of(&z_alone, &ph_alone), p.x_of(&z_base, &ph_base)];
         let refined = sqp(&p, &seeds, &o.joint);
-        stages.push(Stage { name: "joint sqp".into(), iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0), evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64() });
+        stages.push(Stage { name: "joint sqp".into(), iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0), evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64(), stop: None });
         let mut ranked: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
         ranked.sort_by(|a, b| a.0.cmp(&b.0));
         for (_, x) in ranked {

@@ -35,7 +35,22 @@ struct Job {
     t0: Instant,
     cma_seconds: f64,
     active: bool,
+    /// The best key so far and the generation that found it (stagnation).
+    best: (RankKey, usize),
+    /// Why the stage stopped before its budget.
+    stop: Option<String>,
 }
+
+/// Generations without a real improvement after which a population stage
+/// stops before its budget (a budget near `usize::MAX` must end): 200
+/// generations (12 800 evaluations at λ = 64). The default budget, 20 000, is
+/// 312 generations; measured, no default run stalls that long.
+pub const STAGNATION_GENERATIONS: usize = 200;
+
+/// An improvement of the best feasible cost below this, relative, is f32
+/// noise, not progress (the kernel's energy is good to ~1e-5 of the f64
+/// reference, and neighbouring candidates differ by its rounding).
+pub const STAGNATION_REL: f64 = 1e-6;
 
 
 /// One resolution level of many design points: each job at its intervals,
@@ -74,7 +89,7 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
                 let sigma = cs.sigma0.filter(|s| *s > 0.0).unwrap_or_else(|| p.suggested_sigma());
                 let x0 = start.clone().unwrap_or_else(|| DVector::zeros(n));
                 let es = Cmaes::new(x0.as_slice(), sigma, p.bounds(), cs, o.settings.seed);
-                js.push((k, Job { start, p, mi, o: o.clone(), es, archive: vec![], used: 0, budget: o.settings.cmaes.budget, t0: Instant::now(), cma_seconds: 0.0, active: true }));
+                js.push((k, Job { start, p, mi, o: o.clone(), es, archive: vec![], used: 0, budget: o.settings.cmaes.budget, t0: Instant::now(), cma_seconds: 0.0, active: true, best: (RankKey::FAILED, 0), stop: None }));
             }
         }
     }
@@ -82,7 +97,14 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
     let budget = |j: &Job| j.budget.max(j.es.lambda);
     loop {
         for (_, j) in js.iter_mut() {
-            j.active &= j.used + j.es.lambda <= budget(j) && j.es.spread() > 1e-6;
+            j.active &= j.used.saturating_add(j.es.lambda) <= budget(j) && j.es.spread() > 1e-6;
+            if j.active && j.es.generation >= j.best.1 + STAGNATION_GENERATIONS {
+                j.active = false;
+                j.stop = Some(format!(
+                    "stagnation: no improvement above {STAGNATION_REL:e} relative in {STAGNATION_GENERATIONS} generations ({} of its budget of {} evaluations used)",
+                    j.used, j.budget
+                ));
+            }
         }
         let live: Vec<usize> = (0..js.len()).filter(|&i| js[i].1.active).collect();
         if live.is_empty() {
@@ -130,6 +152,13 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
                 j.archive.push((*k, z.clone()));
             }
             j.archive.sort_by(|x, y| x.0.cmp(&y.0));
+            if let Some(&(k, _)) = j.archive.first() {
+                let (b, _) = j.best;
+                let better = (b.infeasible && !k.infeasible) || (b.infeasible == k.infeasible && k.value < b.value - STAGNATION_REL * b.value.abs().max(1e-300));
+                if better || !b.value.is_finite() {
+                    j.best = (k, j.es.generation + 1);
+                }
+            }
             j.archive.truncate(64 * j.o.settings.seeds.max(1));
             let lam = j.es.lambda;
             // The start (evaluated last in the first generation) breaks a limit here.
@@ -143,7 +172,7 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
             j.cma_seconds += dt;
         }
         let done: usize = js.iter().map(|(_, j)| j.used).sum();
-        let total_budget: usize = js.iter().map(|(_, j)| budget(j)).sum::<usize>().max(1);
+        let total_budget: usize = js.iter().map(|(_, j)| budget(j)).fold(0usize, usize::saturating_add).max(1);
         obs.progress("population (CMA-ES)", done as f64 / total_budget as f64);
     }
     // Refinement and the f64 check: points side by side on rayon (on a GPU
@@ -186,11 +215,11 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
 }
 
 fn finish(j: Job) -> Result<OptResult> {
-    let Job { start, p, o, es, archive, used, t0, cma_seconds, .. } = j;
+    let Job { start, p, o, es, archive, used, t0, cma_seconds, stop, .. } = j;
     let machine = &p.machine;
     let n = p.dim();
     let z0: Vec<f64> = start.as_ref().map_or_else(|| vec![0.0; n], |s| s.as_slice().to_vec());
-    let mut stages = vec![Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: cma_seconds }];
+    let mut stages = vec![Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: cma_seconds, stop }];
     // Best distinct points (∞-distance above 1 % of a stroke) go on to SQP.
     let distinct = |seeds: &[Vec<f64>], z: &[f64]| seeds.iter().all(|s| s.iter().zip(z).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01);
     let mut seeds: Vec<Vec<f64>> = vec![];
@@ -219,6 +248,7 @@ fn finish(j: Job) -> Result<OptResult> {
         iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0),
         evaluations: p.evaluations.load(Ordering::Relaxed) - before,
         seconds: t.elapsed().as_secs_f64(),
+        stop: None,
     });
     // Winner: feasible first, then energy (the CMA-ES best competes too).
     let mut cands: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
@@ -234,7 +264,7 @@ fn finish(j: Job) -> Result<OptResult> {
     if start.is_some() && checked.iter().all(|c| c.z != z0) {
         checked.push(f64_check(machine, &p, &z0)?);
     }
-    stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: checked.len(), seconds: t.elapsed().as_secs_f64() });
+    stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: checked.len(), seconds: t.elapsed().as_secs_f64(), stop: None });
     checked.sort_by(|a, b| RankKey::new(a.r.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.r.energy_j, (!b.feasible) as u8 as f64)));
     let F64Check { z, prof, r, feasible, violated } = checked.swap_remove(0);
     let zv = DVector::from_column_slice(&z);
@@ -258,6 +288,7 @@ fn finish(j: Job) -> Result<OptResult> {
         stages,
         profile: prof,
         levels: vec![],
+        levels_stop: None,
     })
 }
 

@@ -26,8 +26,12 @@ pub enum Levels {
 }
 
 impl Levels {
-    /// `auto`'s defaults: a 0.1-point improvement buys a doubling, up to 96 intervals.
-    pub const AUTO: Levels = Levels::Auto { cap: 96, min_gain_pct: 0.1 };
+    /// `auto`'s defaults: a doubling that gained at least 0.5 points of saving
+    /// buys the next one, up to 768 intervals. Measured on the reference case
+    /// (cubic, saving against the 3-4-5 law): 12 → 24 +5.40, → 48 +2.59,
+    /// → 96 +1.41, → 192 +0.43 points (27.00 → 26.80 J, 6.3 s → 26.7 s for
+    /// the level): auto stops there on the gain; the cap does not bind.
+    pub const AUTO: Levels = Levels::Auto { cap: 768, min_gain_pct: 0.5 };
 
     /// Parse `--intervals`: `N`, `N1,N2,…` or `auto`.
     pub fn parse(s: &str) -> Result<(usize, Levels)> {
@@ -69,21 +73,36 @@ impl Levels {
                 if level == 0 {
                     return Some(n);
                 }
-                let d = done?;
-                let last = d.last()?;
-                if 2 * last.intervals > *cap {
-                    return None;
-                }
-                if d.len() >= 2 {
-                    let prev = &d[d.len() - 2];
-                    let gain = saving(last.energy_j)? - saving(prev.energy_j)?;
-                    if gain < *min_gain_pct {
-                        return None;
-                    }
-                }
-                Some(2 * last.intervals)
+                auto_next(*cap, *min_gain_pct, done?, saving).ok()
             }
         }
     }
+
+    /// Why `auto` ran no further level after `done`, in words; `None` for the
+    /// other schedules (they run what they list).
+    pub fn stop_reason(&self, done: &[Level], saving: &dyn Fn(f64) -> Option<f64>) -> Option<String> {
+        match self {
+            Levels::Auto { cap, min_gain_pct } => auto_next(*cap, *min_gain_pct, done, saving).err(),
+            _ => None,
+        }
+    }
+}
+
+/// `auto`'s next level after `done`, or why there is none.
+fn auto_next(cap: usize, min_gain_pct: f64, done: &[Level], saving: &dyn Fn(f64) -> Option<f64>) -> std::result::Result<usize, String> {
+    let last = done.last().ok_or("no level ran")?;
+    if let [.., prev, _] = done {
+        let (Some(a), Some(b)) = (saving(prev.energy_j), saving(last.energy_j)) else {
+            return Err("the profile's own law does not simulate: no saving to compare levels by".into());
+        };
+        if b - a < min_gain_pct {
+            return Err(format!("stopped on the gain: n = {} → {} gained {:.2} points of saving (< {min_gain_pct})", prev.intervals, last.intervals, b - a));
+        }
+    }
+    let next = 2 * last.intervals;
+    if next > cap {
+        return Err(format!("stopped at the cap: n = {next} is above {cap} intervals"));
+    }
+    Ok(next)
 }
 

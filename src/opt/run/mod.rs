@@ -107,6 +107,12 @@ pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines
             });
         }
     }
+    for (k, r) in best.iter_mut().enumerate() {
+        if let Some(Ok(r)) = r {
+            let saving = |e: f64| baselines[k].map(|b| crate::opt::saving_pct(e, b));
+            r.levels_stop = jobs[k].2.levels.stop_reason(&r.levels, &saving);
+        }
+    }
     Ok(best.into_iter().map(|r| r.expect("every job has a result")).collect())
 }
 

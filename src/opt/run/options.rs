@@ -101,6 +101,9 @@ pub struct Stage {
     pub evaluations: usize,
     /// Wall time [s].
     pub seconds: f64,
+    /// Why the stage stopped before its budget (stagnation), if it did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stop: Option<String>,
 }
 
 /// The optimal law of one spline degree and what it measured.
@@ -143,6 +146,10 @@ pub struct OptResult {
     pub profile: Profile,
     /// Every resolution level, coarse to fine (the last is this result).
     pub levels: Vec<Level>,
+    /// Why `--intervals auto` ran no finer level (the gain, the cap); absent
+    /// for the other schedules.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub levels_stop: Option<String>,
 }
 
 /// One resolution level of a nested optimisation.
