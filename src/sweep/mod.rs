@@ -13,6 +13,7 @@ pub mod file;
 mod group;
 mod machine_group;
 pub mod integrity;
+mod points;
 mod output;
 pub mod plot;
 mod store;
@@ -31,6 +32,7 @@ pub use file::{Action, Sweep};
 pub use group::{arith_of, point_profile};
 pub use integrity::Fingerprint;
 pub use output::{csv, design_csv, result_files, write_results, CSV_HEADER, DESIGN_FILES, MACHINE_DESIGN_FILES, RESULT_FILES};
+pub use points::BYTES_PER_POINT;
 pub use store::{merge, merge_into};
 
 /// One design point.
