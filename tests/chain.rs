@@ -220,7 +220,7 @@ fn the_default_chain_axis_is_the_last_and_the_shipped_map_chains_its_strokes() {
     let points = map.points();
     let ch = chains(&map, &points);
     // One spine: the 20° points from 1000 rpm down.
-    let sp = spines(&map, &points, &ch);
+    let sp = spines(&map, &ch);
     assert_eq!(sp.len(), 1);
     assert_eq!(sp[0].iter().map(|&i| points[i].rpm).collect::<Vec<_>>(), (1..=10).rev().map(|k| 100.0 * k as f64).collect::<Vec<_>>());
     assert!(sp[0].iter().all(|&i| points[i].stroke_deg == Some(20.0)));

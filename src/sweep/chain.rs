@@ -113,24 +113,23 @@ fn chain_key(p: &Point, axis: &str) -> String {
 /// The chains of a sweep's points: point indices, each chain in the order of
 /// its axis's values as the file lists them; chains in the order of their
 /// first point. Without a `[chain]`, every point is a chain of its own.
-pub fn chains(sw: &Sweep, points: &[Point]) -> Vec<Vec<usize>> {
-    let Some(c) = &sw.chain else { return points.iter().map(|p| vec![p.index]).collect() };
+pub fn chains<P: std::borrow::Borrow<Point>>(sw: &Sweep, points: impl IntoIterator<Item = P>) -> Vec<Vec<usize>> {
+    let Some(c) = &sw.chain else { return points.into_iter().map(|p| vec![p.borrow().index]).collect() };
     // Points are generated with every axis in its listed order: index order is the axis order.
-    group_by_key(points.iter().map(|p| (chain_key(p, &c.axis), p.index)))
+    group_by_key(points.into_iter().map(|p| (chain_key(p.borrow(), &c.axis), p.borrow().index)))
 }
 
 /// Point indices grouped by key, groups in the order of their first member.
 fn group_by_key(items: impl Iterator<Item = (String, usize)>) -> Vec<Vec<usize>> {
-    let mut keys: Vec<String> = vec![];
+    let mut group: std::collections::HashMap<String, usize> = Default::default();
     let mut out: Vec<Vec<usize>> = vec![];
     for (k, i) in items {
-        match keys.iter().position(|x| *x == k) {
-            Some(g) => out[g].push(i),
-            None => {
-                keys.push(k);
-                out.push(vec![i]);
-            }
+        let n = out.len();
+        let g = *group.entry(k).or_insert(n);
+        if g == n {
+            out.push(vec![]);
         }
+        out[g].push(i);
     }
     out
 }
@@ -138,9 +137,9 @@ fn group_by_key(items: impl Iterator<Item = (String, usize)>) -> Vec<Vec<usize>>
 /// The spines of a sweep: the first points of `chains` that differ only in
 /// the spine axis, each spine in the axis's order (reversed with
 /// `spine_from = "last"`). Empty without a spine.
-pub fn spines(sw: &Sweep, points: &[Point], chains: &[Vec<usize>]) -> Vec<Vec<usize>> {
+pub fn spines(sw: &Sweep, chains: &[Vec<usize>]) -> Vec<Vec<usize>> {
     let Some(sp) = sw.chain.as_ref().and_then(|c| c.spine.as_ref()) else { return vec![] };
-    let mut out = group_by_key(chains.iter().map(|ch| (chain_key(&points[ch[0]], &sp.axis), ch[0])));
+    let mut out = group_by_key(chains.iter().map(|ch| (chain_key(&sw.point(ch[0]), &sp.axis), ch[0])));
     if sp.from_last {
         out.iter_mut().for_each(|s| s.reverse());
     }

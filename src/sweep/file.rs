@@ -127,6 +127,9 @@ pub struct Sweep {
     /// The machine of every design, in `Designs::all` order (empty without
     /// designs or on a machine of several axes).
     pub design_machines: Vec<Machine>,
+    /// Every design, in `Designs::all` order (one empty design without
+    /// design axes): a point is decoded from its index without the others.
+    pub design_list: Vec<super::design::Design>,
     /// The machine of several axes of the sweep (`machine` names a file with
     /// `[[axis]]` tables); `None`: one axis.
     pub multi: Option<MultiAxis>,
@@ -405,6 +408,7 @@ impl Sweep {
             Some(d) if d.is_multi() => (vec![], d.all().iter().map(|x| d.multi(x).map_err(|e| named(x, e))).collect::<Result<_>>()?),
             Some(d) => (d.all().iter().map(|x| d.machine(x).map_err(|e| named(x, e))).collect::<Result<_>>()?, vec![]),
         };
+        let design_list = designs.as_ref().map_or_else(|| vec![super::design::Design::new()], |d| d.all());
         let sw = Sweep {
             name: f.name,
             machine,
@@ -421,6 +425,7 @@ impl Sweep {
             limits,
             designs,
             design_machines,
+            design_list,
             multi,
             design_multis,
             chain,

@@ -260,17 +260,23 @@ pub struct RunOptions {
 /// Run a sweep under the output folder's lock, write its point files and
 /// assembled results; returns the rows of this run's points (finished earlier or now).
 pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row>> {
-    let all = sw.points();
+    // Points are decoded from their indices when needed, never all held:
+    // what a point costs before it runs is its chain entry and 9 bytes.
+    let n_all = sw.count();
     // A shard takes whole chains (without a chain, every point is one).
-    let every = chain::chains(sw, &all);
-    let chains: Vec<Vec<usize>> = every.iter().enumerate().filter(|(c, _)| o.shard.is_none_or(|s| s.owns(*c))).map(|(_, ch)| ch.clone()).collect();
-    let mut points: Vec<&Point> = chains.iter().flatten().map(|&i| &all[i]).collect();
-    points.sort_by_key(|p| p.index);
-    let mut own = vec![false; all.len()];
-    points.iter().for_each(|p| own[p.index] = true);
+    let every = chain::chains(sw, sw.iter_points());
+    let all_spines = chain::spines(sw, &every);
+    let chains: Vec<Vec<usize>> = match o.shard {
+        None => every,
+        Some(s) => every.into_iter().enumerate().filter(|(c, _)| s.owns(*c)).map(|(_, ch)| ch).collect(),
+    };
+    let mut points: Vec<usize> = chains.iter().flatten().copied().collect();
+    points.sort_unstable();
+    let mut own = vec![false; n_all];
+    points.iter().for_each(|&i| own[i] = true);
     // Each spine up to its last point this run owns: the points before it
     // that other shards own are computed here too, in memory only.
-    let spines: Vec<Vec<usize>> = chain::spines(sw, &all, &every)
+    let spines: Vec<Vec<usize>> = all_spines
         .into_iter()
         .filter_map(|mut s| {
             let last = s.iter().rposition(|&i| own[i])?;
@@ -287,10 +293,11 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
         obs.notice(n);
     }
     // Boxed: a point not done costs 8 bytes, not a whole row (728).
-    let mut done: Vec<Option<Box<Row>>> = vec![None; all.len()];
+    let mut done: Vec<Option<Box<Row>>> = vec![None; n_all];
     let mut notes = vec![];
-    for p in &points {
-        let found = finished(&o.out, p, &want, o.recompute && o.resume, &mut notes)?;
+    for &i in &points {
+        let p = sw.point(i);
+        let found = finished(&o.out, &p, &want, o.recompute && o.resume, &mut notes)?;
         for n in notes.drain(..) {
             obs.notice(&n);
         }
@@ -322,7 +329,7 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
                 }
                 // The nearest earlier feasible point of the chain, as its file holds it.
                 let start = ch[..step].iter().rev().filter_map(|&j| done[j].as_ref()).find(|r| r.feasible).and_then(|r| r.variables.clone().map(|z| Chained { from: r.index, z }));
-                todo.push(all[i].clone());
+                todo.push(sw.point(i));
                 starts.push(start);
             }
             if todo.is_empty() {
@@ -370,7 +377,7 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
         }
     }
     Points { obs: &mut *obs, done: count(&done), total }.progress("done", 0.0);
-    let rows: Vec<Row> = points.iter().filter_map(|p| done[p.index].take().map(|b| *b)).collect();
+    let rows: Vec<Row> = points.iter().filter_map(|&i| done[i].take().map(|b| *b)).collect();
     // The assembled results are written under the lock too.
     write_results(&o.out, sw, &rows)?;
     drop(lock);

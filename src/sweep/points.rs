@@ -43,7 +43,7 @@ impl Sweep {
 
     /// How many points the axes make.
     pub fn count(&self) -> usize {
-        let nd = self.designs.as_ref().map_or(1, |d| d.count());
+        let nd = self.design_list.len();
         [self.rpm.len(), self.stroke_deg.len(), self.dwell_deg.len(), self.spline.len(), self.intervals.len(), nd].iter().fold(1usize, |a, b| a.saturating_mul(*b))
     }
 
@@ -51,27 +51,31 @@ impl Sweep {
     /// them all: a million-point sweep is checked and fingerprinted in
     /// constant memory.
     pub fn iter_points(&self) -> impl Iterator<Item = Point> + '_ {
-        let designs = self.designs.as_ref().map_or_else(|| vec![super::design::Design::new()], |d| d.all());
+        (0..self.count()).map(|index| self.point(index))
+    }
+
+    /// Point `index` of `points` (index < `count`), decoded from its index.
+    pub fn point(&self, index: usize) -> Point {
+        let designs = &self.design_list;
         let (nd, ni, ns, nw, nst) = (designs.len(), self.intervals.len(), self.spline.len(), self.dwell_deg.len(), self.stroke_deg.len());
-        (0..self.count()).map(move |index| {
-            // Mixed radix, the designs innermost (the order of the nested loops it replaces).
-            let mut k = index;
-            let mut digit = |n: usize| {
-                let d = k % n;
-                k /= n;
-                d
-            };
-            let (di, ii, si, wi, ti) = (digit(nd), digit(ni), digit(ns), digit(nw), digit(nst));
-            Point {
-                index,
-                rpm: self.rpm[k],
-                stroke_deg: self.stroke_deg[ti],
-                dwell_deg: self.dwell_deg[wi],
-                spline: self.spline[si],
-                intervals: self.intervals[ii],
-                design: designs[di].clone(),
-                design_index: di,
-            }
-        })
+        // Mixed radix, the designs innermost (the order of nested loops over
+        // rpm, stroke, dwell, spline, intervals and designs).
+        let mut k = index;
+        let mut digit = |n: usize| {
+            let d = k % n;
+            k /= n;
+            d
+        };
+        let (di, ii, si, wi, ti) = (digit(nd), digit(ni), digit(ns), digit(nw), digit(nst));
+        Point {
+            index,
+            rpm: self.rpm[k],
+            stroke_deg: self.stroke_deg[ti],
+            dwell_deg: self.dwell_deg[wi],
+            spline: self.spline[si],
+            intervals: self.intervals[ii],
+            design: designs[di].clone(),
+            design_index: di,
+        }
     }
 }
