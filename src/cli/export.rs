@@ -270,8 +270,8 @@ fn figures_rows(d: &Figures, r: &Figures) -> String {
 
 fn machine_rows(m: &MachineCheck) -> String {
     format!(
-        "  machine, common bus: {:.4} J designed, {:.4} J rebuilt ({}); brake {:.3} / {:.3} J; peak mains power {:.0} / {:.0} W\n",
-        m.designed_energy_j, m.rebuilt_energy_j, pct(m.energy_change_pct), m.designed_brake_j, m.rebuilt_brake_j, m.designed_peak_grid_power_w, m.rebuilt_peak_grid_power_w
+        "  machine, common bus: {:.4} J designed, {:.4} J rebuilt ({}); brake {} / {} J; peak mains power {:.0} / {:.0} W\n",
+        m.designed_energy_j, m.rebuilt_energy_j, pct(m.energy_change_pct), ecocam::report::fixed(m.designed_brake_j, 3), ecocam::report::fixed(m.rebuilt_brake_j, 3), m.designed_peak_grid_power_w, m.rebuilt_peak_grid_power_w
     )
 }
 

@@ -201,7 +201,7 @@ impl<'a> BoundReport<'a> {
             s += &format!("  {:>6}                              {:>10.4} J          {:>5}\n", l.intervals, l.energy_j, l.iterations);
         }
         s += &format!("bound: {:.4} J (last refinement changed it by {:.1e}); its peak torque {:.2} N m", self.ideal_bound_j, self.converged_rel_change, self.bound_peak_torque_nm);
-        s += &if self.bound_brake_j > 0.0 { format!("; the bus would clamp: {:.4} J to the brake\n", self.bound_brake_j) } else { "; the DC bus never clamps\n".into() };
+        s += &if self.bound_brake_j > 0.0 { format!("; the bus would clamp: {} J to the brake\n", super::fixed(self.bound_brake_j, 4)) } else { "; the DC bus never clamps\n".into() };
         s += &format!("3-4-5 law on the same model: {:.4} J (the saving any law could reach: {:.2} %)\n", self.ideal_baseline_j, crate::opt::saving_pct(self.ideal_bound_j, self.ideal_baseline_j));
         if let (Some(l), Some(p)) = (self.ideal_law_j, self.share_of_reachable_saving_pct) {
             s += &format!("given law on the same model: {l:.4} J: it reaches {p:.1} % of the saving any law could reach on this machine\n");

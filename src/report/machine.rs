@@ -266,10 +266,10 @@ pub fn optimize_table(title: &str, o: &crate::opt::machine::MachineOpt) -> Strin
     s += "candidate                      energy      brake   peak kW   separate buses   feasible\n";
     let row = |p: &crate::opt::machine::MachinePick| {
         format!(
-            "{:<28} {:>9.4} J {:>8.4} J {:>8.3} {:>12.4} J   {}\n",
+            "{:<28} {:>9.4} J {:>8} J {:>8.3} {:>12.4} J   {}\n",
             p.label,
             p.result.energy_j,
-            p.result.brake_j,
+            super::fixed(p.result.brake_j, 4),
             p.result.peak_grid_power_w / 1e3,
             p.result.separate_bus_energy_j,
             if p.feasible { "yes".to_string() } else { format!("NO: {}", p.violated.first().map_or("", |v| v.as_str())) }

@@ -67,7 +67,7 @@ pub fn duration(secs: f64) -> String {
 /// `x` with `decimals` decimals, or in exponent form where that would show
 /// fewer than two significant digits (a Δ magnetic of 3e-6 J is not "0.0000").
 pub fn fixed(x: f64, decimals: usize) -> String {
-    if x != 0.0 && x.abs() < 10f64.powi(2 - decimals as i32) {
+    if x != 0.0 && x.abs() < 10f64.powi(1 - decimals as i32) {
         format!("{x:.2e}")
     } else {
         format!("{x:.decimals$}")
@@ -376,4 +376,28 @@ pub fn write_optimization(dir: &Path, m: &Machine, base_law: &MotionLaw, base: &
         out.push(p);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod fixed_tests {
+    use super::{duration, fixed};
+
+    #[test]
+    fn small_values_keep_two_significant_digits() {
+        assert_eq!(fixed(1.39e-7, 4), "1.39e-7");
+        assert_eq!(fixed(-6.33e-4, 4), "-6.33e-4");
+        assert_eq!(fixed(0.0123, 4), "0.0123");
+        assert_eq!(fixed(46.457135, 4), "46.4571");
+        assert_eq!(fixed(0.0, 4), "0.0000");
+        assert_eq!(fixed(0.05, 3), "0.050");
+        assert_eq!(fixed(0.004, 3), "4.00e-3");
+    }
+
+    #[test]
+    fn durations_pick_their_unit() {
+        assert_eq!(duration(42.0), "42 s");
+        assert_eq!(duration(20_408.0), "5.7 h");
+        assert_eq!(duration(86_400.0 * 9.0), "9.0 days");
+        assert_eq!(duration(31_557_600.0 * 3.0), "3.0 years");
+    }
 }
