@@ -276,6 +276,9 @@ fn infeasible_points_are_kept_with_the_reason() {
     // The curves' points carry markers and tooltips; ticks are round.
     let svg = std::fs::read_to_string(out.join("energy_vs_speed.svg")).unwrap();
     assert!(svg.contains("<circle") && svg.contains("<title>3-4-5: master speed [rpm] 300"), "{svg}");
+    let map = std::fs::read_to_string(out.join("saving_map.svg")).unwrap();
+    assert_eq!(map.matches("<title>").count(), 4, "a tooltip per cell");
+    assert!(map.contains("<title>600 rpm, stroke 100°: infeasible: peak torque"), "{map}");
 }
 
 #[test]

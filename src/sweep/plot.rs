@@ -44,7 +44,15 @@ pub fn saving_map(name: &str, rows: &[Row]) -> String {
                 Some(_) => ("#f4b6b6".to_string(), "infeasible".to_string()),
                 None => ("#eeeeee".to_string(), "".to_string()),
             };
-            let _ = writeln!(s, r##"<rect x="{xx:.1}" y="{yy:.1}" width="{cw}" height="{ch}" fill="{fill}" stroke="#999"/>"##);
+            let tip = match r {
+                Some(r) => format!(
+                    "{x} rpm, stroke {}: {}",
+                    if y.is_nan() { "of the profile".into() } else { format!("{y}°") },
+                    if r.feasible { format!("{:.4} J, saving {:.2} % against the 3-4-5 law's {:.4} J", r.energy_j.unwrap_or(f64::NAN), r.saving_pct.unwrap_or(f64::NAN), r.baseline_energy_j.unwrap_or(f64::NAN)) } else { format!("infeasible: {}", r.reason.as_deref().unwrap_or("a limit breaks")) }
+                ),
+                None => "no point".into(),
+            };
+            let _ = writeln!(s, r##"<rect x="{xx:.1}" y="{yy:.1}" width="{cw}" height="{ch}" fill="{fill}" stroke="#999"><title>{}</title></rect>"##, tip.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;"));
             let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{label}</text>"#, xx + cw / 2.0, yy + ch / 2.0 + 4.0);
         }
     }
