@@ -262,6 +262,19 @@ pub fn run_sweep(a: &SweepArgs, exec: &Execution, max_points: usize) -> Result<(
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&sw.name));
     let o = RunOptions { out: out.clone(), resume: a.resume, shard, backend: a.backend, exec: exec.clone(), group: a.group, recompute: a.recompute };
+    if !a.quiet {
+        // Drives given by bandwidths: the gains each design got (model §3a).
+        let machines: Vec<(String, &Machine)> = if sw.design_machines.is_empty() {
+            vec![(String::new(), &sw.machine)]
+        } else {
+            sw.design_machines.iter().zip(&sw.design_list).map(|(m, d)| (format!("design {}: ", sweep::design::describe(d)), m)).collect()
+        };
+        for (label, m) in machines {
+            for n in m.tuning_notes() {
+                diag!("sweep {}: {label}{n}", sw.name);
+            }
+        }
+    }
     let mut term = Term::new(&format!("sweep {}", sw.name), a.quiet);
     let rows = sweep::run(&sw, &o, &mut term)?;
     term.finish();
