@@ -15,7 +15,7 @@ use nalgebra::{DMatrix, DVector};
 
 /// The optimiser's revision, in sweep fingerprints: bumped when the same
 /// inputs and seed lead to other optima (resumed folders must not mix them).
-pub const SOLVER: &str = "cma-es + sqp 2 (quasi-Newton model from the copper Gauss-Newton Hessian)";
+pub const SOLVER: &str = "cma-es + sqp 3 (quasi-Newton model from the copper Gauss-Newton Hessian; population stages stop on stagnation)";
 
 /// The saving of `energy_j` against `baseline_j` [%] (positive: less energy).
 pub fn saving_pct(energy_j: f64, baseline_j: f64) -> f64 {
