@@ -178,6 +178,9 @@ impl Identity {
 /// already there must belong to this run (unless `recompute`) and the
 /// identity and `sweep.toml` are written. Returns the writer's own lock.
 pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: bool) -> Result<Lock> {
+    // The identity first, outside the lock: hashing 10⁶ keys takes 0.5 s,
+    // and an array of shards takes the folder lock one after the other.
+    let mine = Identity::of(sw, want);
     let folder = Lock::wait(dir, "folder", std::time::Duration::from_secs(60))?;
     let own = Lock::take(dir, name)?;
     let whole = name == "all";
@@ -195,7 +198,6 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
             )));
         }
     }
-    let mine = Identity::of(sw, want);
     let idf = dir.join(IDENTITY_FILE);
     let refuse = |why: String| {
         Error::input(format!(
