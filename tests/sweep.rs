@@ -221,13 +221,14 @@ fn a_second_writer_fails_naming_the_holder_and_a_stale_lock_is_taken_over() {
     assert!(e.contains(&format!("pid {}", holder.id())) && e.contains("another ecocam"), "{e}");
     holder.kill().unwrap();
     holder.wait().unwrap();
-    // kill -9 left the lock behind: the next run takes it over and says so.
-    assert!(lock.exists());
+    // kill -9 left the holder's pid behind (the kernel released its lock):
+    // the next run takes it and says so.
+    assert_eq!(std::fs::read_to_string(&lock).unwrap().trim(), holder.id().to_string());
     let o = sweep(&f, &out, &["--resume"]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{e}");
     assert!(e.contains("stale lock"), "{e}");
-    assert!(!lock.exists(), "released at the end");
+    assert_eq!(std::fs::read_to_string(&lock).unwrap(), "", "released at the end (the file stays, emptied)");
 }
 
 #[test]
@@ -396,5 +397,29 @@ fn no_plot_is_drawn_over_an_axis_of_one_value() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         assert_eq!((out.join("saving_map.svg").exists(), out.join("energy_vs_speed.svg").exists()), (map, speed), "{axes}");
         assert!(out.join("results.csv").exists());
+    }
+}
+
+/// Two runs of different seeds started at the same moment into one new
+/// folder: the folder lock lets one fix the identity, the other is refused.
+#[test]
+fn two_runs_started_together_into_one_folder_leave_one_run() {
+    let d = tempfile::tempdir().unwrap();
+    let f = tiny(d.path(), "");
+    let g = tiny_with(d.path(), "seed.toml", "seed = 3", "seed = 4");
+    let out = d.path().join("both");
+    let spawn = |file: &Path, shard: &str| ecocam().arg("sweep").arg(file).arg("--out").arg(&out).args(["--quiet", "--shard", shard]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let (a, b) = (spawn(&f, "1/2"), spawn(&g, "2/2"));
+    let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    let codes = (a.status.code(), b.status.code());
+    assert!(codes == (Some(0), Some(2)) || codes == (Some(2), Some(0)), "{codes:?}: {} / {}", String::from_utf8_lossy(&a.stderr), String::from_utf8_lossy(&b.stderr));
+    let loser = if codes.0 == Some(2) { &a } else { &b };
+    let e = String::from_utf8_lossy(&loser.stderr);
+    assert!(e.contains("holds another run") && e.contains("the seed differs"), "{e}");
+    // Every point file in the folder belongs to the winner's seed.
+    let seed = if codes.0 == Some(0) { 3 } else { 4 };
+    for p in std::fs::read_dir(out.join("points")).unwrap() {
+        let r: ecocam::sweep::Row = serde_json::from_str(&std::fs::read_to_string(p.unwrap().path()).unwrap()).unwrap();
+        assert_eq!(r.fingerprint.unwrap().seed, seed);
     }
 }

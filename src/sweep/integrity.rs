@@ -261,13 +261,11 @@ fn describe_writer(name: &str) -> String {
 
 /// The locks of `dir` whose process still runs, other than this process's.
 fn live_locks(dir: &Path) -> Result<Vec<(String, u32)>> {
-    let me = std::process::id();
     let mut out = vec![];
     for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
         let n = e.file_name().to_string_lossy().to_string();
         let Some(name) = n.strip_prefix(".lock-") else { continue };
-        let pid: Option<u32> = std::fs::read_to_string(e.path()).ok().and_then(|t| t.trim().parse().ok());
-        if let Some(p) = pid.filter(|&p| p != me && alive(p)) {
+        if let Some(p) = holder(&e.path())? {
             out.push((name.to_string(), p));
         }
     }
@@ -291,58 +289,75 @@ fn point_fingerprints(dir: &Path) -> Result<Vec<(PathBuf, Option<Fingerprint>)>>
         .collect())
 }
 
-/// An exclusive lock on an output folder for one shard: a second writer of the
-/// same shard fails at once naming the holder; a lock whose process is gone
-/// (kill -9) is taken over, and said so. Removed when dropped.
+/// An exclusive lock on an output folder for one writer (`all`,
+/// `shard-K-of-N`, `merge`, and the short-lived `folder`): a kernel file
+/// lock (`flock`) on `.lock-NAME`, which the kernel releases when the process
+/// ends however it ends (kill -9 included), so a lock is never stale. The
+/// file holds the holder's pid for messages and stays (emptied) when
+/// released: unlinking a lock file lets a waiter lock the removed inode while
+/// a newcomer locks a new one (two holders). Measured before this design:
+/// a create-new lock file and a pid check let two writers in together (3 of
+/// 6 runs of `two_runs_started_together_into_one_folder_leave_one_run`).
 #[derive(Debug)]
 pub struct Lock {
-    path: PathBuf,
-    /// Said when a stale lock was taken over.
+    file: std::fs::File,
+    /// Said when the lock was last held by a process that ended without
+    /// releasing it (kill -9).
     pub notice: Option<String>,
 }
 
-impl Lock {
-    /// Take the lock `name` in `dir`.
-    pub fn take(dir: &Path, name: &str) -> Result<Lock> {
-        let path = dir.join(format!(".lock-{name}"));
-        let me = std::process::id();
-        let mut notice = None;
-        for _ in 0..2 {
-            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
-                Ok(mut f) => {
-                    use std::io::Write;
-                    f.write_all(format!("{me}\n").as_bytes()).map_err(|e| Error::io(&path, e))?;
-                    return Ok(Lock { path, notice });
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let text = std::fs::read_to_string(&path).unwrap_or_default();
-                    let pid: Option<u32> = text.trim().parse().ok();
-                    match pid {
-                        Some(p) if alive(p) => {
-                            return Err(Error::input(format!(
-                                "{}: another ecocam (pid {p}) is writing this folder ({}); wait for it, or use another --out",
-                                dir.display(),
-                                path.display()
-                            )))
-                        }
-                        _ => {
-                            notice = Some(format!(
-                                "{}: took over a stale lock of {} (that process is gone)",
-                                dir.display(),
-                                pid.map_or("an unknown process".to_string(), |p| format!("pid {p}"))
-                            ));
-                            let _ = std::fs::remove_file(&path);
-                        }
-                    }
-                }
-                Err(e) => return Err(Error::io(&path, e)),
-            }
-        }
-        Err(Error::input(format!("{}: could not take the lock {}", dir.display(), path.display())))
+/// What holds the lock file `path`: `Some(pid)` (0 while the holder has not
+/// written it yet) when a process holds it, `None` when it is free.
+fn holder(path: &Path) -> Result<Option<u32>> {
+    let f = match std::fs::OpenOptions::new().read(true).write(true).open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(Error::io(path, e)),
+    };
+    match f.try_lock() {
+        Ok(()) => Ok(None),
+        Err(std::fs::TryLockError::WouldBlock) => Ok(Some(read_pid(path).unwrap_or(0))),
+        Err(std::fs::TryLockError::Error(e)) => Err(Error::io(path, e)),
     }
 }
 
+fn read_pid(path: &Path) -> Option<u32> {
+    std::fs::read_to_string(path).ok().and_then(|t| t.trim().parse().ok())
+}
+
 impl Lock {
+    /// Take the lock `name` in `dir`, or fail at once naming its holder.
+    pub fn take(dir: &Path, name: &str) -> Result<Lock> {
+        use std::io::{Seek, Write};
+        let path = dir.join(format!(".lock-{name}"));
+        let mut file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(|e| Error::io(&path, e))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                // The holder writes its pid right after it locks: give it a moment.
+                let mut pid = read_pid(&path);
+                for _ in 0..50 {
+                    if pid.is_some() {
+                        break;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                    pid = read_pid(&path);
+                }
+                return Err(Error::input(format!(
+                    "{}: another ecocam ({}) is writing this folder ({}); wait for it, or use another --out",
+                    dir.display(),
+                    pid.map_or("pid not yet written".to_string(), |p| format!("pid {p}")),
+                    path.display()
+                )));
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
+        }
+        let me = std::process::id();
+        let notice = read_pid(&path).filter(|&p| p != me).map(|p| format!("{}: took over the lock {} of pid {p}, which ended without releasing it (a stale lock of a killed run)", dir.display(), path.display()));
+        file.set_len(0).and_then(|_| file.rewind()).and_then(|_| file.write_all(format!("{me}\n").as_bytes())).and_then(|_| file.flush()).map_err(|e| Error::io(&path, e))?;
+        Ok(Lock { file, notice })
+    }
+
     /// Take the lock `name`, waiting up to `patience` while a live process holds it.
     pub fn wait(dir: &Path, name: &str, patience: std::time::Duration) -> Result<Lock> {
         let t0 = std::time::Instant::now();
@@ -357,19 +372,8 @@ impl Lock {
 
 impl Drop for Lock {
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-    }
-}
-
-/// Whether process `pid` runs ecocam (Linux `/proc`); elsewhere every pid
-/// counts as alive, so a stale lock is removed by hand.
-fn alive(pid: u32) -> bool {
-    let proc = Path::new("/proc");
-    if !proc.exists() {
-        return true;
-    }
-    match std::fs::read_to_string(proc.join(pid.to_string()).join("comm")) {
-        Ok(comm) => comm.trim().starts_with("ecocam") || pid == std::process::id(),
-        Err(_) => false,
+        // Emptied, then released (closing the file releases the flock).
+        let _ = self.file.set_len(0);
+        let _ = self.file.unlock();
     }
 }
