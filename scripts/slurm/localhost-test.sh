@@ -18,8 +18,13 @@ cleanup() {
   pkill -f "$W/slurm.conf" 2>/dev/null || true
   for _ in $(seq 20); do pgrep -f "$W/slurm.conf" >/dev/null || break; sleep 0.5; done
   pkill -9 -f "$W/slurm.conf" 2>/dev/null || true
-  [ -n "${MUNGE_PID:-}" ] && kill "$MUNGE_PID" 2>/dev/null || true
-  if [ "${OK:-0}" = 1 ]; then rm -rf "$W"; else echo "slurm test failed: logs in $W" >&2; fi
+  # munged writes its seed file as it stops: wait for it before removing
+  # the folder (an rm racing it failed a CI run: "munge: Directory not empty").
+  if [ -n "${MUNGE_PID:-}" ]; then
+    kill "$MUNGE_PID" 2>/dev/null || true
+    for _ in $(seq 50); do kill -0 "$MUNGE_PID" 2>/dev/null || break; sleep 0.1; done
+  fi
+  if [ "${OK:-0}" = 1 ]; then rm -rf "$W" || true; else echo "slurm test failed: logs in $W" >&2; fi
 }
 trap cleanup EXIT
 # munge: a key of our own, its own socket.
