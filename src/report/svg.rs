@@ -198,7 +198,8 @@ impl Labels {
     }
 }
 
-fn esc(t: &str) -> String {
+/// `t` as SVG text (`&`, `<`, `>` escaped).
+pub(crate) fn esc(t: &str) -> String {
     t.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 

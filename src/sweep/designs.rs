@@ -4,7 +4,7 @@
 //! `pareto.svg`), infeasible designs shown apart with the limit that excludes them.
 
 use super::{Row, Sweep};
-use crate::report::svg;
+use crate::report::svg::{self, esc};
 use std::fmt::Write;
 
 /// One design of one duty-cycle point, as ranked.
@@ -320,6 +320,3 @@ fn short_label(d: &super::design::Design) -> String {
     d.iter().map(|(_, v)| v.as_str().map_or_else(|| v.to_string(), str::to_string)).collect::<Vec<_>>().join(" / ")
 }
 
-fn esc(t: &str) -> String {
-    t.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
-}

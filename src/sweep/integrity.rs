@@ -11,8 +11,11 @@ use std::path::{Path, PathBuf};
 
 /// Hex SHA-256 of a text.
 pub fn sha256(text: &str) -> String {
-    let d = Sha256::digest(text.as_bytes());
-    d.iter().map(|b| format!("{b:02x}")).collect()
+    hex(&Sha256::digest(text.as_bytes()))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Everything that determines a point's result besides its axis values (which
@@ -166,7 +169,7 @@ impl Identity {
             h.update(p.key().as_bytes());
             n += 1;
         }
-        Identity { fingerprint: fingerprint.clone(), points: n, points_sha256: h.finalize().iter().map(|b| format!("{b:02x}")).collect() }
+        Identity { fingerprint: fingerprint.clone(), points: n, points_sha256: hex(&h.finalize()) }
     }
 }
 
@@ -182,7 +185,7 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
     // and an array of shards takes the folder lock one after the other.
     let mine = Identity::of(sw, want);
     let folder = Lock::wait(dir, "folder", std::time::Duration::from_secs(60))?;
-    let own = Lock::take(dir, name)?;
+    let mut own = Lock::take(dir, name)?;
     let whole = name == "all";
     for (other, pid) in live_locks(dir)? {
         if other == "folder" || other == name {
@@ -206,7 +209,6 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
             dir.join("sweep.toml").display()
         ))
     };
-    let mut own = own;
     match std::fs::read_to_string(&idf) {
         Ok(text) => {
             let found: Identity = serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: not a sweep folder's identity ({e}); remove the folder or use another --out", idf.display())))?;

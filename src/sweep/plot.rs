@@ -2,7 +2,7 @@
 //! speed for the baseline and the optimal laws.
 
 use super::Row;
-use crate::report::svg::{Figure, Panel, Series, COLORS};
+use crate::report::svg::{self, Figure, Panel, Series, COLORS};
 use std::fmt::Write;
 
 /// The rows of the first spline, intervals, dwell and design of the sweep (one
@@ -52,7 +52,7 @@ pub fn saving_map(name: &str, rows: &[Row]) -> String {
                 ),
                 None => "no point".into(),
             };
-            let _ = writeln!(s, r##"<rect x="{xx:.1}" y="{yy:.1}" width="{cw}" height="{ch}" fill="{fill}" stroke="#999"><title>{}</title></rect>"##, tip.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;"));
+            let _ = writeln!(s, r##"<rect x="{xx:.1}" y="{yy:.1}" width="{cw}" height="{ch}" fill="{fill}" stroke="#999"><title>{}</title></rect>"##, svg::esc(&tip));
             let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{label}</text>"#, xx + cw / 2.0, yy + ch / 2.0 + 4.0);
         }
     }
