@@ -191,9 +191,6 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
     let mut gn_stopped = false;
     let mut met_tol = false;
     for &n in &settings.levels {
-        if n < 2 {
-            return Err(Error::input(format!("bound discretisation {n}: needs at least 2 intervals")));
-        }
         let moves: Vec<MoveSpline> = move_segs
             .iter()
             .map(|&i| {
