@@ -6,8 +6,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use ecocam::multi::MultiAxis;
-use ecocam::opt::machine::{optimize_machine, MachineOptions};
-use ecocam::sim::backend::{MachineBatch, MachinePoint};
+use ecocam::opt::multi::{optimize_multi, MultiOptions};
+use ecocam::sim::backend::{MultiBatch, MultiPoint};
 use ecocam::sim::batch::{ArithMode, BatchMachine, Candidates};
 use ecocam::sim::{Backend, Evaluator, Execution};
 use ecocam::sweep::{run, RunOptions, Sweep};
@@ -24,12 +24,12 @@ fn bench(c: &mut Criterion) {
     // the pusher's and indexer's phases spread; the same 1 026 laws as
     // one-axis candidates on their own buses.
     let n = 342;
-    let base = MachinePoint::of(&line).unwrap();
-    let points: Vec<MachinePoint> = (0..n).map(|k| MachinePoint { phases_deg: vec![0.0, 2.19 * k as f64, 750.0 - 1.3 * k as f64], ..base.clone() }).collect();
-    let mb = MachineBatch::new(&line);
+    let base = MultiPoint::of(&line).unwrap();
+    let points: Vec<MultiPoint> = (0..n).map(|k| MultiPoint { phases_deg: vec![0.0, 2.19 * k as f64, 750.0 - 1.3 * k as f64], ..base.clone() }).collect();
+    let mb = MultiBatch::new(&line);
     let mut ev = Evaluator::new(Backend::Cpu).unwrap();
     g.throughput(Throughput::Elements(3 * n as u64));
-    g.bench_function("batch_342_machines_of_3_axes_cpu [axis-cycles]", |b| b.iter(|| ev.evaluate_machines(&line, &mb, &points).len()));
+    g.bench_function("batch_342_machines_of_3_axes_cpu [axis-cycles]", |b| b.iter(|| ev.evaluate_multi_batch(&line, &mb, &points).len()));
     let bms: Vec<BatchMachine> = line.axes.iter().map(|a| BatchMachine::new(&a.machine)).collect();
     let refs: Vec<&BatchMachine> = bms.iter().collect();
     let mut one = Candidates::default();
@@ -43,12 +43,12 @@ fn bench(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("machine_optimize");
     g.sample_size(10).measurement_time(Duration::from_secs(60)).warm_up_time(Duration::from_secs(1));
-    let mut o = MachineOptions::new(&line);
+    let mut o = MultiOptions::new(&line);
     o.spline = Some(ecocam::law::SplineDegree::Cubic);
     o.settings.cmaes.budget = 640;
     o.joint.max_iter = 20;
     o.exec = Execution::on(Backend::Cpu);
-    g.bench_function("line_3_axes_cubic_cma640_joint20_cpu", |b| b.iter(|| optimize_machine(&line, &o, &mut ecocam::observe::Quiet).unwrap().best.result.energy_j));
+    g.bench_function("line_3_axes_cubic_cma640_joint20_cpu", |b| b.iter(|| optimize_multi(&line, &o, &mut ecocam::observe::Quiet).unwrap().best.result.energy_j));
     let text = std::fs::read_to_string(root.join("line.toml")).unwrap().replace("action = \"optimize\"", "action = \"simulate\"").replace("[30.0, 60.0, 120.0, 250.0, 500.0, 1000.0, 2000.0]", "[60.0, 500.0, 2000.0]");
     assert!(text.contains("[60.0, 500.0, 2000.0]"), "sweeps/line.toml changed: update this benchmark");
     let sw = Sweep::from_toml(ecocam::config::Source { file: "line.toml", text: &text }, Some(&root)).unwrap();

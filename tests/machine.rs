@@ -6,8 +6,8 @@ mod common;
 use ecocam::config::Source;
 use ecocam::machine::Machine;
 use ecocam::multi::MultiAxis;
-use ecocam::sim::backend::{MachineBatch, MachinePoint};
-use ecocam::sim::multi::simulate_machine;
+use ecocam::sim::backend::{MultiBatch, MultiPoint};
+use ecocam::sim::multi::simulate_multi;
 use ecocam::sim::{simulate, Backend, Evaluator, Execution, SimOptions};
 use std::path::{Path, PathBuf};
 
@@ -40,7 +40,7 @@ fn machine(dir: &Path, own_uf: f64, c_uf: f64, axes: &[(&str, f64)]) -> PathBuf 
 fn two_axes_in_phase_on_c_cost_two_separate_buses_of_half_c() {
     let d = tempfile::tempdir().unwrap();
     let m = MultiAxis::from_file(&machine(d.path(), 30.0, 60.0, &[("a", 0.0), ("b", 0.0)])).unwrap();
-    let r = simulate_machine(&m, &SimOptions::default()).unwrap();
+    let r = simulate_multi(&m, &SimOptions::default()).unwrap();
     assert_eq!(r.energy_j.to_bits(), r.separate_bus_energy_j.to_bits(), "{} vs {}", r.energy_j, r.separate_bus_energy_j);
     assert!((r.energy_j - 137.5506).abs() < 5e-4, "{}", r.energy_j);
     assert!(r.brake_j > 40.0, "a third burnt in the brake: {}", r.brake_j);
@@ -58,7 +58,7 @@ fn half_a_cycle_apart_the_axes_take_the_same_inverter_energy() {
     let d = tempfile::tempdir().unwrap();
     let mut m = MultiAxis::from_file(&machine(d.path(), 30.0, 60.0, &[("a", 0.0), ("b", 375.0)])).unwrap();
     m = m.clone();
-    let r = simulate_machine(&m, &SimOptions { trace: true }).unwrap();
+    let r = simulate_multi(&m, &SimOptions { trace: true }).unwrap();
     let (a, b) = (&r.axes[0], &r.axes[1]);
     // One warm-up cycle leaves ~1e-5 of the periodic steady state (model §7).
     assert!((a.inverter_energy_j - b.inverter_energy_j).abs() < 2e-5 * a.inverter_energy_j, "{} vs {}", a.inverter_energy_j, b.inverter_energy_j);
@@ -79,13 +79,13 @@ fn a_machine_of_one_axis_is_that_axis_alone_on_the_common_bus() {
     let m = MultiAxis::from_file(&machine(d.path(), 30.0, 45.0, &[("only", 0.0)])).unwrap();
     let law = m.laws().unwrap().pop().unwrap();
     let alone = simulate(&m.on_common_bus(0), &law, &SimOptions::default()).unwrap();
-    let r = simulate_machine(&m, &SimOptions::default()).unwrap();
+    let r = simulate_multi(&m, &SimOptions::default()).unwrap();
     assert_eq!(r.energy_j.to_bits(), alone.energy_j.to_bits());
     assert_eq!(r.brake_j.to_bits(), alone.ledger.brake_j.to_bits());
     assert_eq!(r.capacitor_j.to_bits(), alone.ledger.capacitor_j.to_bits());
     assert!(alone.ledger.brake_j > 0.0, "the brake works here");
     let mut ev = Evaluator::new(Backend::Cpu).unwrap();
-    let b = ev.evaluate_machine(&m).unwrap();
+    let b = ev.evaluate_multi(&m).unwrap();
     let one = ev.evaluate(&m.on_common_bus(0), std::slice::from_ref(&law)).pop().unwrap().unwrap();
     assert_eq!(b.energy_j.to_bits(), one.energy_j.to_bits(), "the batch bus over one trace is the axis's own bus");
     assert_eq!(b.brake_j.to_bits(), one.ledger.brake_j.to_bits());
@@ -98,10 +98,10 @@ fn phases_a_whole_cycle_apart_give_the_same_bits() {
     let a = MultiAxis::from_file(&machine(d.path(), 30.0, 60.0, &[("a", 0.0), ("b", 100.3)])).unwrap();
     let b = MultiAxis::from_file(&machine(d.path(), 30.0, 60.0, &[("a", -750.0), ("b", 850.3)])).unwrap();
     assert_eq!(a.axes[1].phase_deg.to_bits(), b.axes[1].phase_deg.to_bits());
-    let (ra, rb) = (simulate_machine(&a, &SimOptions::default()).unwrap(), simulate_machine(&b, &SimOptions::default()).unwrap());
+    let (ra, rb) = (simulate_multi(&a, &SimOptions::default()).unwrap(), simulate_multi(&b, &SimOptions::default()).unwrap());
     assert_eq!(ra.energy_j.to_bits(), rb.energy_j.to_bits());
     let mut ev = Evaluator::new(Backend::Cpu).unwrap();
-    assert_eq!(ev.evaluate_machine(&a).unwrap().energy_j.to_bits(), ev.evaluate_machine(&b).unwrap().energy_j.to_bits());
+    assert_eq!(ev.evaluate_multi(&a).unwrap().energy_j.to_bits(), ev.evaluate_multi(&b).unwrap().energy_j.to_bits());
 }
 
 /// The f32 batch of a machine agrees with the f64 reference within the
@@ -110,8 +110,8 @@ fn phases_a_whole_cycle_apart_give_the_same_bits() {
 fn the_batch_machine_agrees_with_the_f64_reference() {
     let d = tempfile::tempdir().unwrap();
     let m = MultiAxis::from_file(&machine(d.path(), 30.0, 60.0, &[("a", 0.0), ("b", 90.0), ("c", 431.7)])).unwrap();
-    let f = simulate_machine(&m, &SimOptions::default()).unwrap();
-    let b = Evaluator::new(Backend::Cpu).unwrap().evaluate_machine(&m).unwrap();
+    let f = simulate_multi(&m, &SimOptions::default()).unwrap();
+    let b = Evaluator::new(Backend::Cpu).unwrap().evaluate_multi(&m).unwrap();
     // The peak mains power is one tick's energy where the capacitor runs
     // empty (a threshold): 1e-3, as the saturating candidates' figures.
     for (x, y, what, tol) in [(b.energy_j, f.energy_j, "energy", 1e-4), (b.separate_bus_energy_j, f.separate_bus_energy_j, "separate", 1e-4), (b.brake_j, f.brake_j, "brake", 1e-4), (b.peak_grid_power_w, f.peak_grid_power_w, "peak power", 1e-3)] {
@@ -131,12 +131,12 @@ fn gpu_and_cpu_agree_bit_for_bit_on_machines() {
     let Some(gpu) = common::gpu_or_skip() else { return };
     let d = tempfile::tempdir().unwrap();
     let m = MultiAxis::from_file(&machine(d.path(), 30.0, 60.0, &[("a", 0.0), ("b", 90.0), ("c", 431.7)])).unwrap();
-    let mb = MachineBatch::new(&m);
-    let base = MachinePoint::of(&m).unwrap();
-    let points: Vec<MachinePoint> = (0..7).map(|k| MachinePoint { phases_deg: base.phases_deg.iter().map(|p| p + 37.5 * k as f64).collect(), ..base.clone() }).collect();
+    let mb = MultiBatch::new(&m);
+    let base = MultiPoint::of(&m).unwrap();
+    let points: Vec<MultiPoint> = (0..7).map(|k| MultiPoint { phases_deg: base.phases_deg.iter().map(|p| p + 37.5 * k as f64).collect(), ..base.clone() }).collect();
     let mut g = Evaluator::new(Backend::Gpu).unwrap();
     let mut c = Evaluator::open(&Execution { arith: Some(gpu.arith), ..Execution::on(Backend::Cpu) }).unwrap();
-    let (rg, rc) = (g.evaluate_machines(&m, &mb, &points), c.evaluate_machines(&m, &mb, &points));
+    let (rg, rc) = (g.evaluate_multi_batch(&m, &mb, &points), c.evaluate_multi_batch(&m, &mb, &points));
     assert!(g.take_notices().is_empty(), "the GPU ran");
     for (k, (x, y)) in rg.iter().zip(&rc).enumerate() {
         let (x, y) = (x.as_ref().unwrap(), y.as_ref().unwrap());

@@ -5,8 +5,8 @@
 mod common;
 use ecocam::multi::MultiAxis;
 use ecocam::opt::cam::CamSpec;
-use ecocam::opt::machine::{optimize_machine, MachineOptions, MachineProblem};
-use ecocam::sim::backend::{MachineBatch, MachinePoint};
+use ecocam::opt::multi::{optimize_multi, MultiOptions, MultiProblem};
+use ecocam::sim::backend::{MultiBatch, MultiPoint};
 use ecocam::sim::{Backend, Evaluator, Execution};
 use nalgebra::DVector;
 use std::path::{Path, PathBuf};
@@ -38,7 +38,7 @@ fn the_incremental_evaluation_is_exact() {
     let m = MultiAxis::from_file(&machine(d.path())).unwrap();
     let specs = vec![CamSpec::new(ecocam::law::SplineDegree::Cubic); 2];
     let ev = || Arc::new(Mutex::new(Evaluator::new(Backend::Cpu).unwrap()));
-    let warm = MachineProblem::new(&m, &specs, true, None, ev()).unwrap();
+    let warm = MultiProblem::new(&m, &specs, true, None, ev()).unwrap();
     let n = ecocam::opt::Problem::dim(&warm);
     assert_eq!(n, 2 * 18 + 1, "18 via-points an axis and one free phase");
     let x0 = DVector::from_fn(n, |i, _| if i == n - 1 { 0.2 } else { 0.01 * ((i as f64) * 0.7).sin() });
@@ -49,14 +49,14 @@ fn the_incremental_evaluation_is_exact() {
     let warm_r: Vec<_> = [x0.clone(), x1.clone(), x2.clone()].iter().map(|x| warm.simulate(std::slice::from_ref(x)).pop().unwrap().unwrap()).collect();
     let runs = warm.axis_runs.load(std::sync::atomic::Ordering::Relaxed);
     assert_eq!(runs, 4, "two axes, then one axis each: {runs}");
-    let cold = MachineProblem::new(&m, &specs, true, None, ev()).unwrap();
+    let cold = MultiProblem::new(&m, &specs, true, None, ev()).unwrap();
     for (x, w) in [x0, x1, x2].iter().zip(&warm_r) {
         let c = cold.simulate(std::slice::from_ref(x)).pop().unwrap().unwrap();
         assert_eq!((w.energy_j.to_bits(), w.brake_j.to_bits(), w.peak_grid_power_w.to_bits()), (c.energy_j.to_bits(), c.brake_j.to_bits(), c.peak_grid_power_w.to_bits()));
         // The batch's own machine candidate: each axis's cycle and the bus kernel.
         let laws = cold.laws_at(x.as_slice()).unwrap();
-        let p = MachinePoint { laws, phases_deg: cold.phases_at(x.as_slice()) };
-        let b = Evaluator::new(Backend::Cpu).unwrap().evaluate_machines(&m, &MachineBatch::new(&m), &[p]).pop().unwrap().unwrap();
+        let p = MultiPoint { laws, phases_deg: cold.phases_at(x.as_slice()) };
+        let b = Evaluator::new(Backend::Cpu).unwrap().evaluate_multi_batch(&m, &MultiBatch::new(&m), &[p]).pop().unwrap().unwrap();
         assert_eq!(b.energy_j.to_bits(), c.energy_j.to_bits());
         assert_eq!(b.peak_grid_power_w.to_bits(), c.peak_grid_power_w.to_bits());
     }
@@ -69,12 +69,12 @@ fn the_incremental_evaluation_is_exact() {
 fn the_joint_optimum_is_never_worse_than_its_starts() {
     let d = tempfile::tempdir().unwrap();
     let m = MultiAxis::from_file(&machine(d.path())).unwrap();
-    let mut o = MachineOptions::new(&m);
+    let mut o = MultiOptions::new(&m);
     o.spline = Some(ecocam::law::SplineDegree::Cubic);
     o.settings.cmaes.budget = 640;
     o.joint.max_iter = 15;
     o.exec = Execution::on(Backend::Cpu);
-    let r = optimize_machine(&m, &o, &mut ecocam::observe::Quiet).unwrap();
+    let r = optimize_multi(&m, &o, &mut ecocam::observe::Quiet).unwrap();
     let e = r.best.result.energy_j;
     assert!(r.best.feasible, "{:?}", r.best.violated);
     let bp = r.baseline_best_phase.as_ref().unwrap();
@@ -94,13 +94,13 @@ fn the_joint_optimum_is_never_worse_than_its_starts() {
 fn a_grid_power_limit_is_held() {
     let d = tempfile::tempdir().unwrap();
     let m = MultiAxis::from_file(&machine(d.path())).unwrap();
-    let mut o = MachineOptions::new(&m);
+    let mut o = MultiOptions::new(&m);
     o.spline = Some(ecocam::law::SplineDegree::Cubic);
     o.settings.cmaes.budget = 640;
     o.joint.max_iter = 15;
     o.grid_limit_w = Some(4_500.0);
     o.exec = Execution::on(Backend::Cpu);
-    let r = optimize_machine(&m, &o, &mut ecocam::observe::Quiet).unwrap();
+    let r = optimize_multi(&m, &o, &mut ecocam::observe::Quiet).unwrap();
     assert!(!r.baseline.feasible && r.baseline.violated.iter().any(|v| v.contains("peak mains power")), "the 3-4-5 laws in phase need 6.6 kW");
     assert!(r.best.feasible, "{:?}", r.best.violated);
     assert!(r.best.result.peak_grid_power_w <= 4_500.0 * (1.0 + 1e-6), "{}", r.best.result.peak_grid_power_w);

@@ -4,7 +4,7 @@
 use super::args::ExportArgs;
 use super::out::{out, outln};
 use super::single::load_case;
-use ecocam::export::check::MachineCheck;
+use ecocam::export::check::MultiCheck;
 use ecocam::export::{segments, table, write, Check, Coarsest, Figures, Format, Frame, Interp, Side, Table, Target};
 use ecocam::law::{MotionLaw, Profile};
 use ecocam::machine::Machine;
@@ -46,7 +46,7 @@ struct Subject {
 
 /// The axis to export: a one-axis case, or `--axis` of a machine of several.
 fn subject(a: &ExportArgs) -> Result<Subject> {
-    let Some(mut m) = super::machine::multi_axis(a.case.machine.as_deref())? else {
+    let Some(mut m) = super::multi::multi_axis(a.case.machine.as_deref())? else {
         if let Some(name) = &a.axis {
             return Err(Error::input(format!("--axis {name}: applies to a machine file of several axes ([[axis]] tables)")));
         }
@@ -268,7 +268,7 @@ fn figures_rows(d: &Figures, r: &Figures) -> String {
     s
 }
 
-fn machine_rows(m: &MachineCheck) -> String {
+fn multi_rows(m: &MultiCheck) -> String {
     format!(
         "  machine, common bus: {:.4} J designed, {:.4} J rebuilt ({}); brake {} / {} J; peak mains power {:.0} / {:.0} W\n",
         m.designed_energy_j, m.rebuilt_energy_j, pct(m.energy_change_pct), ecocam::report::fixed(m.designed_brake_j, 3), ecocam::report::fixed(m.rebuilt_brake_j, 3), m.designed_peak_grid_power_w, m.rebuilt_peak_grid_power_w
@@ -292,7 +292,7 @@ fn text(rep: &Report, law: &MotionLaw) -> String {
         }
         s += &figures_rows(&c.designed, &c.rebuilt);
         if let Some(m) = &c.machine {
-            s += &machine_rows(m);
+            s += &multi_rows(m);
         }
     }
     if !rep.coarsest.is_empty() {

@@ -4,7 +4,7 @@
 
 pub mod args;
 mod export;
-mod machine;
+mod multi;
 pub mod out;
 mod progress;
 mod single;

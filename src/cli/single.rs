@@ -46,8 +46,8 @@ pub fn load_case(a: &CaseArgs) -> Result<Case> {
 }
 
 pub fn run_simulate(a: &SimulateArgs, exec: &Execution) -> Result<()> {
-    if let Some(m) = super::machine::multi_axis(a.case.machine.as_deref())? {
-        return super::machine::run_simulate(a, exec, m);
+    if let Some(m) = super::multi::multi_axis(a.case.machine.as_deref())? {
+        return super::multi::run_simulate(a, exec, m);
     }
     let mut case = load_case(&a.case)?;
     if let Some(l) = &a.law {
@@ -144,8 +144,8 @@ impl LimitArgs {
 }
 
 pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
-    if let Some(m) = super::machine::multi_axis(a.case.machine.as_deref())? {
-        return super::machine::run_optimize(a, exec, m);
+    if let Some(m) = super::multi::multi_axis(a.case.machine.as_deref())? {
+        return super::multi::run_optimize(a, exec, m);
     }
     if a.grid_power_limit_kw.is_some() {
         return Err(Error::input("--grid-power-limit-kw: limits the peak mains power of a machine of several axes (a machine file with [[axis]] tables)"));
@@ -231,8 +231,8 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
 
 pub fn run_bound(a: &BoundArgs) -> Result<()> {
     use ecocam::opt::bound::{ideal_bound, BoundSettings};
-    if let Some(m) = super::machine::multi_axis(a.case.machine.as_deref())? {
-        return super::machine::run_bound(a, m);
+    if let Some(m) = super::multi::multi_axis(a.case.machine.as_deref())? {
+        return super::multi::run_bound(a, m);
     }
     let case = load_case(&a.case)?;
     let limit = positive("--torque-limit-nm", a.torque_limit)?.unwrap_or(case.machine.motor.m_max);

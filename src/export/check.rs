@@ -50,7 +50,7 @@ pub struct Figures {
 
 /// The whole machine with the designed law and with the rebuilt one.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct MachineCheck {
+pub struct MultiCheck {
     /// Mains energy of the machine on its common bus, designed [J].
     pub designed_energy_j: f64,
     /// … with this axis's rebuilt law [J].
@@ -84,7 +84,7 @@ pub struct Check {
     /// `100 (rebuilt − designed) / designed` of the mains energy.
     pub energy_change_pct: f64,
     /// The machine, for an axis of several on one bus.
-    pub machine: Option<MachineCheck>,
+    pub machine: Option<MultiCheck>,
 }
 
 /// One table size the search tried.
@@ -168,7 +168,7 @@ impl Target<'_> {
         let rebuilt = Figures::of(&r, &self.limits, self.law, interp != Interp::Segments);
         let points = law.segments[0].intervals;
         let machine = match self.multi {
-            Some((m, a)) => Some(self.machine_check(m, a, &law)?),
+            Some((m, a)) => Some(self.multi_check(m, a, &law)?),
             None => None,
         };
         Ok(Check {
@@ -182,7 +182,7 @@ impl Target<'_> {
         })
     }
 
-    fn machine_check(&self, m: &MultiAxis, a: usize, rebuilt: &MotionLaw) -> Result<MachineCheck> {
+    fn multi_check(&self, m: &MultiAxis, a: usize, rebuilt: &MotionLaw) -> Result<MultiCheck> {
         let mut laws = m.laws()?;
         let mut phases: Vec<f64> = m.axes.iter().map(|x| x.phase_deg).collect();
         laws[a] = self.law.clone();
@@ -192,7 +192,7 @@ impl Target<'_> {
         laws[a] = rebuilt.clone();
         phases[a] = 0.0;
         let r = simulate_laws(m, &laws, &phases, &SimOptions::default())?;
-        Ok(MachineCheck {
+        Ok(MultiCheck {
             designed_energy_j: d.energy_j,
             rebuilt_energy_j: r.energy_j,
             energy_change_pct: change_pct(r.energy_j, d.energy_j),

@@ -5,7 +5,7 @@ pub mod bound;
 pub mod cam;
 pub mod cmaes;
 pub mod limits;
-pub mod machine;
+pub mod multi;
 pub mod lockstep;
 pub mod qp;
 pub mod run;

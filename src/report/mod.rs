@@ -1,7 +1,7 @@
 //! Output: readable summaries, CSV traces, SVG plots of laws and power.
 
 pub mod json;
-pub mod machine;
+pub mod multi;
 
 /// Most rows of a cam table: 10 million rows (0.000036° over a turn) are about
 /// 1 GB of CSV, beyond what a drive takes; `--cam-step-deg` finer than that is refused.

@@ -305,45 +305,45 @@ fn reference_all(m: &Machine, laws: &[MotionLaw]) -> Vec<Result<SimResult>> {
 /// One point of a machine of several axes: every axis's law and phase
 /// [master deg], in axis order.
 #[derive(Clone, Debug)]
-pub struct MachinePoint {
+pub struct MultiPoint {
     /// The axes' laws.
     pub laws: Vec<MotionLaw>,
     /// The axes' phases [master deg].
     pub phases_deg: Vec<f64>,
 }
 
-impl MachinePoint {
+impl MultiPoint {
     /// The machine's own laws and phases.
-    pub fn of(m: &crate::multi::MultiAxis) -> Result<MachinePoint> {
-        Ok(MachinePoint { laws: m.laws()?, phases_deg: m.axes.iter().map(|a| a.phase_deg).collect() })
+    pub fn of(m: &crate::multi::MultiAxis) -> Result<MultiPoint> {
+        Ok(MultiPoint { laws: m.laws()?, phases_deg: m.axes.iter().map(|a| a.phase_deg).collect() })
     }
 }
 
 /// A machine's axes prepared for the batch kernels, once.
-pub struct MachineBatch {
+pub struct MultiBatch {
     /// One per axis, in axis order.
     pub axes: Vec<BatchMachine>,
 }
 
-impl MachineBatch {
+impl MultiBatch {
     /// Prepare every axis's machine.
-    pub fn new(m: &crate::multi::MultiAxis) -> MachineBatch {
-        MachineBatch { axes: m.axes.iter().map(|a| BatchMachine::new(&a.machine)).collect() }
+    pub fn new(m: &crate::multi::MultiAxis) -> MultiBatch {
+        MultiBatch { axes: m.axes.iter().map(|a| BatchMachine::new(&a.machine)).collect() }
     }
 }
 
 impl Evaluator {
     /// One cycle of the machine at its own laws and phases.
-    pub fn evaluate_machine(&mut self, m: &crate::multi::MultiAxis) -> Result<super::multi::MachineResult> {
-        let p = MachinePoint::of(m)?;
-        self.evaluate_machines(m, &MachineBatch::new(m), std::slice::from_ref(&p)).pop().expect("one result")
+    pub fn evaluate_multi(&mut self, m: &crate::multi::MultiAxis) -> Result<super::multi::MultiResult> {
+        let p = MultiPoint::of(m)?;
+        self.evaluate_multi_batch(m, &MultiBatch::new(m), std::slice::from_ref(&p)).pop().expect("one result")
     }
 
     /// Machine points in one batch call (model §8): each axis of each point a
     /// candidate with its trace, each point's bus over them; the f64
     /// reference runs each point as `sim::multi::simulate_laws`. Each result
     /// is its own.
-    pub fn evaluate_machines(&mut self, m: &crate::multi::MultiAxis, mb: &MachineBatch, points: &[MachinePoint]) -> Vec<Result<super::multi::MachineResult>> {
+    pub fn evaluate_multi_batch(&mut self, m: &crate::multi::MultiAxis, mb: &MultiBatch, points: &[MultiPoint]) -> Vec<Result<super::multi::MultiResult>> {
         use super::multi::simulate_laws;
         if self.backend == Backend::Reference {
             return points.par_iter().map(|p| simulate_laws(m, &p.laws, &p.phases_deg, &SimOptions::default())).collect();
@@ -357,7 +357,7 @@ impl Evaluator {
                     super::check_resolution(&m.axes[a].machine, law).map_err(|e| Error::input(format!("axis `{}`: {}", m.axes[a].name, e.message())))?;
                 }
                 let axes: Vec<(&MotionLaw, u32, f64)> = p.laws.iter().enumerate().map(|(a, l)| (l, a as u32, m.tau_s(p.phases_deg[a]))).collect();
-                c.push_machine(&axes, &bms, m.bus.e_max())
+                c.push_multi(&axes, &bms, m.bus.e_max())
             })
             .collect();
         let out = match self.gpu.as_mut().map(|g| g.run_on(&bms, &c)) {

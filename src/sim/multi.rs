@@ -103,7 +103,7 @@ impl BusRow {
 
 /// What one cycle of a machine of several axes measured (model §8).
 #[derive(Clone, Debug, Serialize)]
-pub struct MachineResult {
+pub struct MultiResult {
     /// Mains energy of the measured cycle `E_grid` [J]: the cost.
     pub energy_j: f64,
     /// Energy burnt by the common brake [J].
@@ -139,7 +139,7 @@ pub struct MachineResult {
     pub trace: Option<Vec<BusRow>>,
 }
 
-impl MachineResult {
+impl MultiResult {
     /// The machine's ledger must close (model §8), each axis's own too;
     /// `tol` is the relative tolerance of the arithmetic (f64 or f32).
     pub fn check_ledger(&self, tol: f64, floor: f64) -> Result<()> {
@@ -168,12 +168,12 @@ impl MachineResult {
 
 /// The machine's result from its bus's figures and its axes (each run alone).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn assemble(m: &MultiAxis, e_grid: f64, brake: f64, peak_grid: f64, capacitor: f64, e_range: (f64, f64), axes: Vec<AxisResult>, ticks: usize, separate_peak: Option<f64>) -> MachineResult {
+pub(crate) fn assemble(m: &MultiAxis, e_grid: f64, brake: f64, peak_grid: f64, capacitor: f64, e_range: (f64, f64), axes: Vec<AxisResult>, ticks: usize, separate_peak: Option<f64>) -> MultiResult {
     let t_i = m.axes[0].machine.drive.t_i;
     let period = m.period_s();
     let (v_lo, v_hi) = (m.bus.voltage(e_range.0.max(0.0)), m.bus.voltage(e_range.1.max(0.0)));
     let stored: f64 = axes.iter().map(AxisResult::axis_ledger_j).sum();
-    MachineResult {
+    MultiResult {
         energy_j: e_grid,
         brake_j: brake,
         peak_grid_power_w: peak_grid / t_i,
@@ -195,14 +195,14 @@ pub(crate) fn assemble(m: &MultiAxis, e_grid: f64, brake: f64, peak_grid: f64, c
 
 /// Simulate the machine on the f64 reference: every axis's warm-up and
 /// measured cycle at its phase, the common bus tick by tick (model §8).
-pub fn simulate_machine(m: &MultiAxis, opt: &SimOptions) -> Result<MachineResult> {
+pub fn simulate_multi(m: &MultiAxis, opt: &SimOptions) -> Result<MultiResult> {
     let laws: Vec<MotionLaw> = m.laws()?;
     let phases: Vec<f64> = m.axes.iter().map(|a| a.phase_deg).collect();
     simulate_laws(m, &laws, &phases, opt)
 }
 
 /// The same with the axes' laws and phases [master deg] given (the optimiser's points).
-pub fn simulate_laws(m: &MultiAxis, laws: &[MotionLaw], phases_deg: &[f64], opt: &SimOptions) -> Result<MachineResult> {
+pub fn simulate_laws(m: &MultiAxis, laws: &[MotionLaw], phases_deg: &[f64], opt: &SimOptions) -> Result<MultiResult> {
     let named = |a: usize, e: Error| match e {
         Error::Input(s) => Error::Input(format!("axis `{}`: {s}", m.axes[a].name)),
         Error::Diverged(s) => Error::Diverged(format!("axis `{}`: {s}", m.axes[a].name)),

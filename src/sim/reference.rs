@@ -4,11 +4,51 @@
 use super::*;
 use crate::error::{Error, Result};
 use crate::law::MotionLaw;
-use crate::machine::{Bus, Machine};
+use crate::machine::{Bus, Drive, Machine};
 
-/// Plant state: θ, ω, i_d, i_q, then the per-tick integrals ∫i_d, ∫i_q,
-/// copper energy and friction energy (reset every tick).
-type State = [f64; 8];
+/// Plant state (model §4): θ, ω, i_d, i_q on the motor shaft, then the
+/// per-tick integrals ∫i_d, ∫i_q, copper and friction energy (restarted every
+/// tick). The kernels' `S` has the same fields in the same order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct State {
+    th: f64,
+    w: f64,
+    id: f64,
+    iq: f64,
+    qd: f64,
+    qq: f64,
+    cu: f64,
+    fr: f64,
+}
+
+/// `$f` on every field of the states named, in field order.
+macro_rules! each_field {
+    (|$($x:ident),+| $e:expr) => {
+        State {
+            th: { let [$($x),+] = [$($x.th),+]; $e },
+            w: { let [$($x),+] = [$($x.w),+]; $e },
+            id: { let [$($x),+] = [$($x.id),+]; $e },
+            iq: { let [$($x),+] = [$($x.iq),+]; $e },
+            qd: { let [$($x),+] = [$($x.qd),+]; $e },
+            qq: { let [$($x),+] = [$($x.qq),+]; $e },
+            cu: { let [$($x),+] = [$($x.cu),+]; $e },
+            fr: { let [$($x),+] = [$($x.fr),+]; $e },
+        }
+    };
+}
+
+impl State {
+    /// The named state's fields (model §4), for the divergence message.
+    fn fields(&self) -> [(&'static str, f64); 8] {
+        [("theta", self.th), ("omega", self.w), ("i_d", self.id), ("i_q", self.iq), ("energy integral", self.qd), ("energy integral", self.qq), ("energy integral", self.cu), ("energy integral", self.fr)]
+    }
+}
+
+/// `x + h k`, field for field (the kernels' `axpy`).
+#[inline]
+fn axpy(x: &State, k: &State, h: f64) -> State {
+    each_field!(|x, k| x + h * k)
+}
 
 struct Plant<'a> {
     m: &'a Machine,
@@ -18,51 +58,139 @@ struct Plant<'a> {
 
 impl Plant<'_> {
     /// Right-hand side: model §1 eq. 1 (mechanism with friction), model §2
-    /// (d-q currents), and the integrands of model §4.
+    /// (d-q currents), and the integrands of model §4 (the kernels' `deriv`).
     #[inline]
     fn deriv(&self, x: &State, vd: f64, vq: f64) -> State {
         let mo = &self.m.motor;
-        let [th, w, id, iq, ..] = *x;
+        let State { th, w, id, iq, .. } = *x;
         // model §1a: the mechanism and the gearbox as the motor shaft sees them.
         let mp = self.m.shaft(th);
         let tm = mo.torque(id, iq);
         let mr = self.m.shaft_friction(w);
-        let dw = (tm - mr - mp.dw) / mp.j - mp.dj * w * w / (2.0 * mp.j);
+        let dwdt = (tm - mr - mp.dw) / mp.j - mp.dj * w * w / (2.0 * mp.j);
         let did = (vd - mo.rs * id + self.p * w * mo.lq * iq) / mo.ld;
         let diq = (vq - mo.rs * iq - self.p * w * (mo.ld * id + self.lambda)) / mo.lq;
-        [w, dw, did, diq, id, iq, 1.5 * mo.rs * (id * id + iq * iq), mr * w]
+        State { th: w, w: dwdt, id: did, iq: diq, qd: id, qq: iq, cu: 1.5 * mo.rs * (id * id + iq * iq), fr: mr * w }
     }
 
-    /// model §4: classical RK4 over one current period in `n_sub` steps, voltages held.
-    fn step(&self, x: &mut State, vd: f64, vq: f64) {
+    /// model §3 step 4 and §4, the plant step: classical RK4 over one current
+    /// period in `n_sub` steps with the voltages held, the tick's integrals
+    /// restarted.
+    fn plant_step(&self, x: &mut State, vd: f64, vq: f64) {
+        (x.qd, x.qq, x.cu, x.fr) = (0.0, 0.0, 0.0, 0.0);
         let n = self.m.drive.n_sub;
         let h = self.m.drive.t_i / n as f64;
         for _ in 0..n {
             let k1 = self.deriv(x, vd, vq);
-            let k2 = self.deriv(&add(x, &k1, 0.5 * h), vd, vq);
-            let k3 = self.deriv(&add(x, &k2, 0.5 * h), vd, vq);
-            let k4 = self.deriv(&add(x, &k3, h), vd, vq);
-            for i in 0..8 {
-                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-            }
+            let k2 = self.deriv(&axpy(x, &k1, 0.5 * h), vd, vq);
+            let k3 = self.deriv(&axpy(x, &k2, 0.5 * h), vd, vq);
+            let k4 = self.deriv(&axpy(x, &k3, h), vd, vq);
+            // model §4: the RK4 update `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
+            *x = each_field!(|x, k1, k2, k3, k4| x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4));
         }
     }
 
-    /// Stored energies (model §6): kinetic, potential, magnetic.
-    fn stored(&self, x: &State) -> (f64, f64, f64) {
-        let mp = self.m.shaft(x[0]);
+    /// Stored energies of a state (model §6; the kernels' `stored`).
+    fn stored(&self, x: &State) -> Stored {
+        let mp = self.m.shaft(x.th);
         let mo = &self.m.motor;
-        (0.5 * mp.j * x[1] * x[1], mp.w, 0.75 * (mo.ld * x[2] * x[2] + mo.lq * x[3] * x[3]))
+        Stored { kin: 0.5 * mp.j * x.w * x.w, pot: mp.w, mag: 0.75 * (mo.ld * x.id * x.id + mo.lq * x.iq * x.iq) }
     }
 }
 
+/// Stored energies (model §6): kinetic `½Jω²`, potential `W`, magnetic
+/// `¾(L_d i_d² + L_q i_q²)` [J].
+#[derive(Clone, Copy, Debug, Default)]
+struct Stored {
+    kin: f64,
+    pot: f64,
+    mag: f64,
+}
+
+/// model §3 step 1, the position loop: `ω_ref` and the tracking error
+/// `|θ*_m − θ_m| / i`, reported mechanism-side (model §1a).
 #[inline]
-fn add(x: &State, k: &State, h: f64) -> State {
-    let mut y = *x;
-    for i in 0..8 {
-        y[i] += h * k[i];
+fn position_loop(d: &Drive, ratio: f64, th_ref: f64, om_ref_l: f64, th: f64) -> (f64, f64) {
+    let err = th_ref - th;
+    let w_ref = d.kp_pos * err + d.kff_pos * (ratio * om_ref_l);
+    (w_ref, err.abs() / ratio)
+}
+
+/// model §3 step 2, the velocity loop with conditional integration: `i_q*`
+/// and the integrator `I_v`, held while the reference saturates at `i_max`.
+#[inline]
+fn velocity_loop(d: &Drive, i_max: f64, t_v: f64, w_ref: f64, w: f64, i_v: f64) -> (f64, f64) {
+    let e = w_ref - w;
+    let u = d.kp_vel * e + i_v;
+    if u.abs() > i_max {
+        (i_max.copysign(u), i_v)
+    } else {
+        (u, i_v + d.ki_vel * e * t_v)
     }
-    y
+}
+
+/// What the current loops give the plant and keep.
+#[derive(Clone, Copy, Debug)]
+struct Volts {
+    vd: f64,
+    vq: f64,
+    i_d_int: f64,
+    i_q_int: f64,
+}
+
+/// model §3 step 3, the current loops with the voltage limit: both voltages
+/// scaled onto the circle `v_lim` and neither integrator moving while they are.
+#[inline]
+fn current_loop(d: &Drive, v_lim: f64, iq_ref: f64, x: &State, i_d_int: f64, i_q_int: f64) -> Volts {
+    let (ed, eq) = (0.0 - x.id, iq_ref - x.iq);
+    let (vd, vq) = (d.kp_cur * ed + i_d_int, d.kp_cur * eq + i_q_int);
+    let vn = (vd * vd + vq * vq).sqrt();
+    if vn > v_lim {
+        Volts { vd: vd * (v_lim / vn), vq: vq * (v_lim / vn), i_d_int, i_q_int }
+    } else {
+        Volts { vd, vq, i_d_int: i_d_int + d.ki_cur * ed * d.t_i, i_q_int: i_q_int + d.ki_cur * eq * d.t_i }
+    }
+}
+
+/// model §4: the energy into the inverter over the tick, `3/2 (v_d ∫i_d + v_q ∫i_q)`.
+#[inline]
+fn inverter_energy(v: &Volts, x: &State) -> f64 {
+    1.5 * (v.vd * x.qd + v.vq * x.qq)
+}
+
+/// model §5, the DC bus in energy form: the capacitor energy after the tick,
+/// the mains energy it took and the brake energy it burnt (the kernels' `bus`).
+#[inline]
+fn bus(e_cap: f64, e_in: f64, e_max: f64) -> (f64, f64, f64) {
+    let (mut e_cap_n, mut grid) = (e_cap, 0.0);
+    if e_in > 0.0 {
+        let take = e_cap.min(e_in);
+        e_cap_n -= take;
+        grid = e_in - take;
+    } else {
+        e_cap_n -= e_in;
+    }
+    if e_cap_n > e_max {
+        (e_max, grid, e_cap_n - e_max)
+    } else {
+        (e_cap_n, grid, 0.0)
+    }
+}
+
+/// The law's sample of one tick, kept for `record` (model §7-8).
+#[derive(Clone, Copy, Debug, Default)]
+struct LawSample {
+    /// θ* in the law's own cycle, mechanism side [rad].
+    th_ref_rad: f64,
+    /// ω*, mechanism side [rad/s].
+    om_ref_rad_s: f64,
+    /// The law's interval at this tick.
+    interval: usize,
+    /// The law's cycles completed.
+    cycles: f64,
+    /// The voltages the current loops gave [V].
+    vd_v: f64,
+    vq_v: f64,
 }
 
 /// Ticks per cycle, `N = round(T / T_i)` (model §7).
@@ -122,10 +250,10 @@ pub(crate) struct AxisRun<'a> {
     i2: f64,
     t2: f64,
     inverter: f64,
-    start: (f64, f64, f64),
+    start: Stored,
     trace: Option<Vec<TraceRow>>,
-    /// This tick's law sample and interval, for `record`.
-    at: (f64, f64, f64, usize, f64, f64, f64),
+    /// This tick's law sample, interval and voltages, for `record`.
+    at: LawSample,
 }
 
 impl<'a> AxisRun<'a> {
@@ -157,7 +285,7 @@ impl<'a> AxisRun<'a> {
             v_lim: m.bus.v_lim(),
             t_v: m.drive.t_v(),
             ratio,
-            x: [th0, 0.0, 0.0, iq0, 0.0, 0.0, 0.0, 0.0],
+            x: State { th: th0, w: 0.0, id: 0.0, iq: iq0, qd: 0.0, qq: 0.0, cu: 0.0, fr: 0.0 },
             i_v: iq0,
             i_d_int: 0.0,
             i_q_int: mo.rs * iq0,
@@ -170,9 +298,9 @@ impl<'a> AxisRun<'a> {
             i2: 0.0,
             t2: 0.0,
             inverter: 0.0,
-            start: (0.0, 0.0, 0.0),
+            start: Stored::default(),
             trace: trace.then(|| Vec::with_capacity(n)),
-            at: (0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0),
+            at: LawSample::default(),
         })
     }
 
@@ -180,61 +308,36 @@ impl<'a> AxisRun<'a> {
     /// into the inverter `E_in`, or the divergence.
     pub(crate) fn tick(&mut self, k: usize) -> Result<f64> {
         let (law, d) = (self.law, &self.m.drive);
-        let t_i = d.t_i;
-        let t = k as f64 * t_i;
+        let t = k as f64 * d.t_i;
         // model §7-8: the law at (t − τ) mod T.
         let (cyc, tm) = law.wrap(t - self.tau);
         let kin = law.eval(tm);
         let th_ref_l = kin.pos + cyc * law.advance;
         let th_ref = self.ratio * th_ref_l;
         let measured = k >= self.first;
-        let x = &mut self.x;
         if k == self.first {
-            self.start = self.plant.stored(x);
+            self.start = self.plant.stored(&self.x);
         }
         let iv = if measured { law.interval_of(tm) } else { 0 };
-        // model §3 step 1: position loop
         if k % d.pos_every as usize == 0 {
-            let err = th_ref - x[0];
-            self.w_ref = d.kp_pos * err + d.kff_pos * (self.ratio * kin.vel);
+            let (w_ref, ae) = position_loop(d, self.ratio, th_ref, kin.vel, self.x.th);
+            self.w_ref = w_ref;
             if measured {
-                // model §1a: reported mechanism-side, |θ*_m − θ_m| / i.
-                let ae = err.abs() / self.ratio;
                 self.track = self.track.max(ae);
                 let s = &mut self.imax[iv];
                 s.max_tracking_error_rad = s.max_tracking_error_rad.max(ae);
                 s.tracking_samples += 1;
             }
         }
-        // model §3 step 2: velocity loop, conditional integration
         if k % d.vel_every as usize == 0 {
-            let e = self.w_ref - x[1];
-            let u = d.kp_vel * e + self.i_v;
-            if u.abs() > self.i_max {
-                self.iq_ref = self.i_max.copysign(u);
-            } else {
-                self.iq_ref = u;
-                self.i_v += d.ki_vel * e * self.t_v;
-            }
+            (self.iq_ref, self.i_v) = velocity_loop(d, self.i_max, self.t_v, self.w_ref, self.x.w, self.i_v);
         }
-        // model §3 step 3: current loops and the voltage circle
-        let (ed, eq) = (0.0 - x[2], self.iq_ref - x[3]);
-        let (mut vd, mut vq) = (d.kp_cur * ed + self.i_d_int, d.kp_cur * eq + self.i_q_int);
-        let vn = (vd * vd + vq * vq).sqrt();
-        if vn > self.v_lim {
-            vd *= self.v_lim / vn;
-            vq *= self.v_lim / vn;
-        } else {
-            self.i_d_int += d.ki_cur * ed * t_i;
-            self.i_q_int += d.ki_cur * eq * t_i;
-        }
-        // model §3 step 4 and §4: the plant over one current period, voltages held
-        x[4..8].fill(0.0);
-        self.plant.step(x, vd, vq);
-        self.at = (tm, th_ref_l - cyc * law.advance, kin.vel, iv, vd, vq, cyc);
-        // model §4: energy into the inverter over the tick
-        let e_in = 1.5 * (vd * x[4] + vq * x[5]);
-        check(x, k, t + t_i, law, self.i_max)?;
+        let v = current_loop(d, self.v_lim, self.iq_ref, &self.x, self.i_d_int, self.i_q_int);
+        (self.i_d_int, self.i_q_int) = (v.i_d_int, v.i_q_int);
+        self.plant.plant_step(&mut self.x, v.vd, v.vq);
+        self.at = LawSample { th_ref_rad: th_ref_l - cyc * law.advance, om_ref_rad_s: kin.vel, interval: iv, cycles: cyc, vd_v: v.vd, vq_v: v.vq };
+        let e_in = inverter_energy(&v, &self.x);
+        diverged(&self.x, k, t + d.t_i, law, self.i_max)?;
         Ok(e_in)
     }
 
@@ -246,15 +349,15 @@ impl<'a> AxisRun<'a> {
         }
         let x = &self.x;
         let mo = &self.m.motor;
-        self.led.copper_j += x[6];
-        self.led.friction_j += x[7];
+        self.led.copper_j += x.cu;
+        self.led.friction_j += x.fr;
         self.inverter += e_in;
-        let torque = mo.torque(x[2], x[3]);
+        let torque = mo.torque(x.id, x.iq);
         self.peak = self.peak.max(torque.abs());
-        let (_, th_ref, w_ref, iv, vd, vq, cyc) = self.at;
-        let s = &mut self.imax[iv];
+        let at = self.at;
+        let s = &mut self.imax[at.interval];
         s.peak_torque_nm = s.peak_torque_nm.max(torque.abs());
-        self.i2 += x[2] * x[2] + x[3] * x[3];
+        self.i2 += x.id * x.id + x.iq * x.iq;
         self.t2 += torque * torque;
         if let Some(tr) = self.trace.as_mut() {
             let t_i = self.m.drive.t_i;
@@ -263,14 +366,14 @@ impl<'a> AxisRun<'a> {
             tr.push(TraceRow {
                 t_s: t_master,
                 master_deg: self.law.master_deg(t_master),
-                theta_ref_rad: th_ref,
-                omega_ref_rad_s: w_ref,
-                theta_rad: x[0] / self.ratio - cyc * self.law.advance,
-                omega_rad_s: x[1] / self.ratio,
-                id_a: x[2],
-                iq_a: x[3],
-                vd_v: vd,
-                vq_v: vq,
+                theta_ref_rad: at.th_ref_rad,
+                omega_ref_rad_s: at.om_ref_rad_s,
+                theta_rad: x.th / self.ratio - at.cycles * self.law.advance,
+                omega_rad_s: x.w / self.ratio,
+                id_a: x.id,
+                iq_a: x.iq,
+                vd_v: at.vd_v,
+                vq_v: at.vq_v,
                 torque_nm: torque,
                 p_inverter_w: e_in / t_i,
                 p_mains_w: grid / t_i,
@@ -283,11 +386,11 @@ impl<'a> AxisRun<'a> {
     /// bus this axis ran on (the caller's, for an axis on a shared bus: its
     /// own are 0 there).
     pub(crate) fn finish(self, bus: &BusRun) -> SimResult {
-        let (ek, ep, em) = self.plant.stored(&self.x);
+        let end = self.plant.stored(&self.x);
         let mut led = self.led;
-        led.kinetic_j = ek - self.start.0;
-        led.potential_j = ep - self.start.1;
-        led.magnetic_j = em - self.start.2;
+        led.kinetic_j = end.kin - self.start.kin;
+        led.potential_j = end.pot - self.start.pot;
+        led.magnetic_j = end.mag - self.start.mag;
         led.brake_j = bus.brake;
         led.capacitor_j = bus.e_cap - bus.start_cap;
         let n = self.n;
@@ -342,19 +445,8 @@ impl BusRun {
         if k == self.first {
             self.start_cap = self.e_cap;
         }
-        let mut grid = 0.0;
-        if e_in > 0.0 {
-            let take = self.e_cap.min(e_in);
-            self.e_cap -= take;
-            grid = e_in - take;
-        } else {
-            self.e_cap -= e_in;
-        }
-        let mut brake = 0.0;
-        if self.e_cap > self.e_max {
-            brake = self.e_cap - self.e_max;
-            self.e_cap = self.e_max;
-        }
+        let (e_cap, grid, brake) = bus(self.e_cap, e_in, self.e_max);
+        self.e_cap = e_cap;
         if k >= self.first {
             self.e_grid += grid;
             self.brake += brake;
@@ -386,18 +478,17 @@ impl SimResult {
     }
 }
 
-/// Stop a run whose state left the physical range, saying when and what.
-fn check(x: &State, k: usize, t: f64, law: &MotionLaw, i_max: f64) -> Result<()> {
-    const NAMES: [&str; 4] = ["theta", "omega", "i_d", "i_q"];
+/// The divergence check: stop a run whose state left the physical range (not
+/// finite, or `|i|` above `10 i_max`), saying when and what.
+fn diverged(x: &State, k: usize, t: f64, law: &MotionLaw, i_max: f64) -> Result<()> {
     let when = || {
         let (c, tm) = law.wrap(t);
         format!("at t = {t:.6} s (tick {k}, cycle {}, master {:.2}°)", c as u64, law.master_deg(tm))
     };
-    if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-        let name = NAMES.get(i).copied().unwrap_or("energy integral");
-        return Err(Error::Diverged(format!("{}: state {name} = {} is not finite", when(), x[i])));
+    if let Some((name, v)) = x.fields().into_iter().find(|(_, v)| !v.is_finite()) {
+        return Err(Error::Diverged(format!("{}: state {name} = {v} is not finite", when())));
     }
-    let i = (x[2] * x[2] + x[3] * x[3]).sqrt();
+    let i = (x.id * x.id + x.iq * x.iq).sqrt();
     if i > 10.0 * i_max {
         return Err(Error::Diverged(format!("{}: current |i| = {i:.1} A exceeds 10x the limit i_max = {i_max:.2} A", when())));
     }

@@ -45,7 +45,7 @@ pub fn point_profile(base: &Profile, p: &Point) -> Result<Profile> {
 /// (name in the output folder, text).
 pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], exec: &Execution, obs: &mut dyn Observer) -> Result<Vec<(Row, Vec<(String, String)>)>> {
     if sw.multi.is_some() {
-        return super::machine_group::run_group(sw, group, exec, obs);
+        return super::multi_group::run_group(sw, group, exec, obs);
     }
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();

@@ -11,7 +11,7 @@ pub mod design;
 pub mod designs;
 pub mod file;
 mod group;
-mod machine_group;
+mod multi_group;
 pub mod integrity;
 mod points;
 mod output;

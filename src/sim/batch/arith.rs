@@ -3,20 +3,20 @@
 //! function for function in the same order (tested). `kernel.rs` (one tick)
 //! and `bus.rs` (the shared bus) use them.
 
-use super::lanes::{Arith, U, V};
+use super::lanes::{Arith, Simd, V};
 
 /// One Newton step of `1/sqrt(x)` from `y`.
 #[inline(always)]
-fn rsqrt_step<A: Arith, const N: usize>(x: V<N>, y: V<N>) -> V<N> {
+fn rsqrt_step<A: Arith, const N: usize>(simd: Simd<N>, x: V<N>, y: V<N>) -> V<N> {
     let t = (x * y) * y;
-    y * V::fma::<A>(V::splat(-0.5), t, V::splat(1.5))
+    y * V::fma::<A>(simd.splat(-0.5), t, simd.splat(1.5))
 }
 
 /// `1/sqrt(x)` for positive normal `x`: integer seed and three Newton steps.
 #[inline(always)]
-pub(super) fn rsqrt<A: Arith, const N: usize>(x: V<N>) -> V<N> {
-    let y = U::splat(0x5F37_59DF).wrapping_sub(x.to_bits().shr1()).to_float();
-    rsqrt_step::<A, N>(x, rsqrt_step::<A, N>(x, rsqrt_step::<A, N>(x, y)))
+pub(super) fn rsqrt<A: Arith, const N: usize>(simd: Simd<N>, x: V<N>) -> V<N> {
+    let y = simd.usplat(0x5F37_59DF).wrapping_sub(x.to_bits().shr1()).to_float();
+    rsqrt_step::<A, N>(simd, x, rsqrt_step::<A, N>(simd, x, rsqrt_step::<A, N>(simd, x, y)))
 }
 
 /// Table index of `fl = floor(x)` modulo the node count (a power of two):

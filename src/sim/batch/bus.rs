@@ -7,7 +7,7 @@
 
 use super::arith::kahan_add;
 use super::kernel::bus;
-use super::lanes::V;
+use super::lanes::Simd;
 use super::layout::{BusHeader, BusOut, Header, Params};
 use bytemuck::Zeroable;
 
@@ -27,9 +27,10 @@ pub fn bus_over(bh: &BusHeader, traces: &[&[f32]]) -> BusOut {
     let p = Params { e_max: bh.e_max, ..Params::zeroed() };
     let total = bh.n_ticks * (bh.warmup + 1);
     let first_measured = bh.n_ticks * bh.warmup;
-    let z = V::<1>::splat(0.0);
+    let simd = Simd::<1>::SCALAR;
+    let z = simd.splat(0.0);
     let (mut e_cap, mut e_grid, mut c_e_grid, mut brake, mut c_brake, mut peak, mut start_cap) = (z, z, z, z, z, z, z);
-    let (mut e_low, mut e_high) = (V::splat(f32::MAX), z);
+    let (mut e_low, mut e_high) = (simd.splat(f32::MAX), z);
     for k in 0..total {
         // model §8: the axes' inverter energies, summed in axis order.
         let mut e_in = traces[0][k as usize];
@@ -39,7 +40,7 @@ pub fn bus_over(bh: &BusHeader, traces: &[&[f32]]) -> BusOut {
         if k == first_measured {
             start_cap = e_cap;
         }
-        let (e_cap_n, grid, br) = bus(&p, e_cap, V([e_in]));
+        let (e_cap_n, grid, br) = bus(simd, &p, e_cap, simd.vector([e_in]));
         e_cap = e_cap_n;
         if k >= first_measured {
             (e_grid, c_e_grid) = kahan_add(e_grid, c_e_grid, grid);
@@ -49,5 +50,5 @@ pub fn bus_over(bh: &BusHeader, traces: &[&[f32]]) -> BusOut {
             e_high = e_high.max(e_cap);
         }
     }
-    BusOut { energy: e_grid.0[0], brake: brake.0[0], peak_grid: peak.0[0], capacitor: (e_cap - start_cap).0[0], e_low: e_low.0[0], e_high: e_high.0[0], pad1: 0.0, pad2: 0.0 }
+    BusOut { energy: e_grid[0], brake: brake[0], peak_grid: peak[0], capacitor: (e_cap - start_cap)[0], e_low: e_low[0], e_high: e_high[0], pad1: 0.0, pad2: 0.0 }
 }

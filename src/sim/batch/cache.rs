@@ -6,7 +6,7 @@
 //! lists these differences).
 
 use super::layout::{Header, Out, Params};
-use super::lanes::{M, U, V};
+use super::lanes::{Simd, M, U, V};
 use super::prepare::Candidates;
 
 /// The table cell each lane used last, as lane vectors: consecutive RK4
@@ -14,14 +14,16 @@ use super::prepare::Candidates;
 /// the per-lane loads.
 #[derive(Clone, Copy)]
 pub(super) struct Cell<const N: usize> {
+    simd: Simd<N>,
     pub(super) idx: U<N>,
     pub(super) val: [V<N>; 4],
     pub(super) del: [V<N>; 4],
 }
 
-impl<const N: usize> Default for Cell<N> {
-    fn default() -> Self {
-        Cell { idx: U::splat(u32::MAX), val: [V::splat(0.0); 4], del: [V::splat(0.0); 4] }
+impl<const N: usize> Cell<N> {
+    /// No cell loaded yet.
+    pub(super) fn new(simd: Simd<N>) -> Self {
+        Cell { simd, idx: simd.usplat(u32::MAX), val: [simd.splat(0.0); 4], del: [simd.splat(0.0); 4] }
     }
 }
 
@@ -33,14 +35,14 @@ impl<const N: usize> Cell<N> {
     pub(super) fn load(&mut self, p: &Params, tab: &[[f32; 4]], idx: U<N>) {
         assert!(tab.len() >= 3 * (p.tab_base + p.tab_n) as usize);
         self.idx = idx;
-        let base: [usize; N] = std::array::from_fn(|l| 3 * (p.tab_base as usize + (idx.0[l] & (p.tab_n - 1)) as usize));
+        let base: [usize; N] = std::array::from_fn(|l| 3 * (p.tab_base as usize + (idx[l] & (p.tab_n - 1)) as usize));
         // Per-lane loads, not gathers: `vgatherdps` (AVX2) made the 8-lane
         // kernel 2-3 % slower on Zen 1 (measured), and Intel's Downfall
         // microcode slows gathers further.
         for q in 0..4 {
             // SAFETY: base[l] + 1 < 3 (tab_base + tab_n) ≤ tab.len() (masked index, assert above).
-            self.val[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l])[q] }));
-            self.del[q] = V(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l] + 1)[q] }));
+            self.val[q] = self.simd.vector(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l])[q] }));
+            self.del[q] = self.simd.vector(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l] + 1)[q] }));
         }
     }
 }
@@ -63,8 +65,8 @@ pub(super) struct PieceCell<const N: usize> {
 
 impl<const N: usize> PieceCell<N> {
     /// Each lane at its law's first piece, loaded at the first `seek` (t0 = +inf).
-    pub(super) fn at_start(hd: &[Header]) -> Self {
-        PieceCell { k: std::array::from_fn(|l| hd[l].first_piece), idx: U::splat(0), t0: V::splat(f32::INFINITY), t1: V::splat(0.0), inv_h: V::splat(0.0), c: [V::splat(0.0); 6], dc: [V::splat(0.0); 5] }
+    pub(super) fn at_start(simd: Simd<N>, hd: &[Header]) -> Self {
+        PieceCell { k: std::array::from_fn(|l| hd[l].first_piece), idx: simd.usplat(0), t0: simd.splat(f32::INFINITY), t1: simd.splat(0.0), inv_h: simd.splat(0.0), c: [simd.splat(0.0); 6], dc: [simd.splat(0.0); 5] }
     }
 
     /// Move each lane to the piece holding its `tm`: forward (ticks come in
@@ -75,28 +77,28 @@ impl<const N: usize> PieceCell<N> {
             let h = &hd[l];
             let end = h.first_piece + h.n_pieces;
             let mut k = self.k[l];
-            if tm.0[l] < c.pieces[k as usize].t_start {
+            if tm[l] < c.pieces[k as usize].t_start {
                 k = h.first_piece;
             }
-            while k + 1 < end && tm.0[l] >= c.pieces[k as usize + 1].t_start {
+            while k + 1 < end && tm[l] >= c.pieces[k as usize + 1].t_start {
                 k += 1;
             }
             self.k[l] = k;
-            self.idx.0[l] = k - h.first_piece;
+            self.idx[l] = k - h.first_piece;
             let pc = &c.pieces[k as usize];
-            self.t0.0[l] = pc.t_start;
-            self.t1.0[l] = if k + 1 < end { c.pieces[k as usize + 1].t_start } else { f32::INFINITY };
-            self.inv_h.0[l] = pc.inv_h;
+            self.t0[l] = pc.t_start;
+            self.t1[l] = if k + 1 < end { c.pieces[k as usize + 1].t_start } else { f32::INFINITY };
+            self.inv_h[l] = pc.inv_h;
             let cf = &pc.c;
             for q in 0..6 {
-                self.c[q].0[l] = cf[q];
+                self.c[q][l] = cf[q];
             }
             // The derivative's coefficients, as WGSL's `law` forms them.
-            self.dc[0].0[l] = cf[1];
-            self.dc[1].0[l] = 2.0 * cf[2];
-            self.dc[2].0[l] = 3.0 * cf[3];
-            self.dc[3].0[l] = 4.0 * cf[4];
-            self.dc[4].0[l] = 5.0 * cf[5];
+            self.dc[0][l] = cf[1];
+            self.dc[1][l] = 2.0 * cf[2];
+            self.dc[2][l] = 3.0 * cf[3];
+            self.dc[3][l] = 4.0 * cf[4];
+            self.dc[4][l] = 5.0 * cf[5];
         }
     }
 }
@@ -107,6 +109,7 @@ impl<const N: usize> PieceCell<N> {
 /// maxima of non-negative, finite values, which no merge order changes, so
 /// the record holds the bits of WGSL's per-tick update.
 pub(super) struct IntervalMaxima<const N: usize> {
+    simd: Simd<N>,
     mi: usize,
     record: Vec<[f32; 2]>,
     at: U<N>,
@@ -115,17 +118,17 @@ pub(super) struct IntervalMaxima<const N: usize> {
 }
 
 impl<const N: usize> IntervalMaxima<N> {
-    pub(super) fn new(mi: usize) -> Self {
-        IntervalMaxima { mi, record: vec![[0f32; 2]; N * mi], at: U::splat(0), track: V::splat(0.0), torque: V::splat(0.0) }
+    pub(super) fn new(simd: Simd<N>, mi: usize) -> Self {
+        IntervalMaxima { simd, mi, record: vec![[0f32; 2]; N * mi], at: simd.usplat(0), track: simd.splat(0.0), torque: simd.splat(0.0) }
     }
 
     // Inlined like the rest: a call would keep the running maxima in memory
     // instead of registers.
     #[inline(always)]
     fn merge(&mut self, l: usize) {
-        let s = &mut self.record[l * self.mi + self.at.0[l] as usize];
-        s[0] = if self.torque.0[l] > s[0] { self.torque.0[l] } else { s[0] };
-        s[1] = if self.track.0[l] > s[1] { self.track.0[l] } else { s[1] };
+        let s = &mut self.record[l * self.mi + self.at[l] as usize];
+        s[0] = if self.torque[l] > s[0] { self.torque[l] } else { s[0] };
+        s[1] = if self.track[l] > s[1] { self.track[l] } else { s[1] };
     }
 
     /// The lanes are in intervals `idx` at this tick.
@@ -138,7 +141,7 @@ impl<const N: usize> IntervalMaxima<N> {
                     self.merge(l);
                 }
             }
-            let z = V::splat(0.0);
+            let z = self.simd.splat(0.0);
             self.track = V::select(z, self.track, same);
             self.torque = V::select(z, self.torque, same);
             self.at = idx;

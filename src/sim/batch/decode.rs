@@ -153,11 +153,11 @@ mod tests {
 }
 
 impl BatchOut {
-    /// Machine candidate `g` (`Candidates::push_machine`) of the machine `m`
+    /// Machine candidate `g` (`Candidates::push_multi`) of the machine `m`
     /// at `phases_deg`, in SI f64: each axis's result on its own bus and the
     /// common bus's figures; a divergence or a ledger that does not close
     /// (the machine's or an axis's, f32 tolerance) is an error.
-    pub fn machine(&self, g: usize, cands: &Candidates, m: &crate::multi::MultiAxis, phases_deg: &[f64]) -> Result<crate::sim::multi::MachineResult> {
+    pub fn machine(&self, g: usize, cands: &Candidates, m: &crate::multi::MultiAxis, phases_deg: &[f64]) -> Result<crate::sim::multi::MultiResult> {
         use crate::sim::multi::{assemble, AxisResult};
         let bh = &cands.buses[g];
         let mut axes = vec![];

@@ -17,12 +17,12 @@ use bytemuck::Zeroable;
 /// model §1 (tabulated): the first `Q` of `[1/J, J', dW/dθ, J]` at `th`,
 /// linearly interpolated (three table entries per node).
 #[inline(always)]
-fn mech<A: Arith, const N: usize, const Q: usize>(p: &Params, tab: &[[f32; 4]], th: V<N>, cache: &mut Cell<N>) -> [V<N>; Q] {
-    let x = th * V::splat(p.tab_scale);
+fn mech<A: Arith, const N: usize, const Q: usize>(simd: Simd<N>, p: &Params, tab: &[[f32; 4]], th: V<N>, cache: &mut Cell<N>) -> [V<N>; Q] {
+    let x = th * simd.splat(p.tab_scale);
     let fl = x.floor();
     let u = x - fl;
     // `table_index` of every lane at once.
-    let idx = (fl + V::splat(12_582_912.0)).to_bits().and(p.tab_n - 1);
+    let idx = (fl + simd.splat(12_582_912.0)).to_bits().and(p.tab_n - 1);
     // The early return keeps the cached cell in registers on the common path
     // (one `if` around the load instead cost ~100 instructions a tick).
     if idx.eq(cache.idx).all() {
@@ -34,14 +34,14 @@ fn mech<A: Arith, const N: usize, const Q: usize>(p: &Params, tab: &[[f32; 4]], 
 
 /// model §1: `W` at `th`, from the third table entry of each node.
 #[inline(always)]
-fn potential<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], th: V<N>) -> V<N> {
-    let x = th * V::splat(p.tab_scale);
+fn potential<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, tab: &[[f32; 4]], th: V<N>) -> V<N> {
+    let x = th * simd.splat(p.tab_scale);
     let fl = x.floor();
     let u = x - fl;
-    let mut r = V::splat(0.0);
+    let mut r = simd.splat(0.0);
     for l in 0..N {
-        let w = tab[3 * (p.tab_base as usize + table_index(fl.0[l], p.tab_n - 1)) + 2];
-        r.0[l] = A::fma(u.0[l], w[1], w[0]);
+        let w = tab[3 * (p.tab_base as usize + table_index(fl[l], p.tab_n - 1)) + 2];
+        r[l] = A::fma(u[l], w[1], w[0]);
     }
     r
 }
@@ -65,28 +65,28 @@ const FR: usize = 7;
 /// Right-hand side of the plant: model §1 eq. 1 (mechanism with friction) and
 /// model §2 (d-q currents), plus the integrands of model §4.
 #[inline(always)]
-fn deriv<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>, vd: V<N>, vq: V<N>, cell: &mut Cell<N>) -> S<N> {
+fn deriv<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, tab: &[[f32; 4]], x: &S<N>, vd: V<N>, vq: V<N>, cell: &mut Cell<N>) -> S<N> {
     let th = x[TH];
     let w = x[W];
     let id = x[ID];
     let iq = x[IQ];
-    let [inv_j, dj, dw] = mech::<A, N, 3>(p, tab, th, cell);
-    let tm = V::fma::<A>(V::splat(p.k_rel), id, V::splat(p.k_lambda)) * iq;
-    let wc = (w * V::splat(p.fr_inv_weps)).max(V::splat(-1.0)).min(V::splat(1.0));
+    let [inv_j, dj, dw] = mech::<A, N, 3>(simd, p, tab, th, cell);
+    let tm = V::fma::<A>(simd.splat(p.k_rel), id, simd.splat(p.k_lambda)) * iq;
+    let wc = (w * simd.splat(p.fr_inv_weps)).max(simd.splat(-1.0)).min(simd.splat(1.0));
     // model §1a: the gearbox's own Coulomb term. Without one (M_g = 0) it would
     // add a zero of ω's sign to a term of ω's sign: skipped, the same bits
     // (4 of the ~40 vector operations of a derivative).
-    let mut mc = V::splat(p.fr_mc) * wc;
+    let mut mc = simd.splat(p.fr_mc) * wc;
     if p.fr_mg != 0.0 {
-        let wg = (w * V::splat(p.fr_inv_wepsg)).max(V::splat(-1.0)).min(V::splat(1.0));
-        mc = V::fma::<A>(V::splat(p.fr_mg), wg, mc);
+        let wg = (w * simd.splat(p.fr_inv_wepsg)).max(simd.splat(-1.0)).min(simd.splat(1.0));
+        mc = V::fma::<A>(simd.splat(p.fr_mg), wg, mc);
     }
-    let mr = V::fma::<A>(V::splat(p.fr_b), w, mc);
+    let mr = V::fma::<A>(simd.splat(p.fr_b), w, mc);
     let mut f = (tm - mr) - dw;
-    f = V::fma::<A>(V::splat(-0.5) * dj, w * w, f);
+    f = V::fma::<A>(simd.splat(-0.5) * dj, w * w, f);
     let dwdt = f * inv_j;
-    let did = V::fma::<A>(V::splat(p.plq_ld) * w, iq, V::fma::<A>(-V::splat(p.r_ld), id, vd * V::splat(p.inv_ld)));
-    let diq = V::fma::<A>(-V::splat(p.p_lq) * w, V::fma::<A>(V::splat(p.ld), id, V::splat(p.lambda)), V::fma::<A>(-V::splat(p.r_lq), iq, vq * V::splat(p.inv_lq)));
+    let did = V::fma::<A>(simd.splat(p.plq_ld) * w, iq, V::fma::<A>(-simd.splat(p.r_ld), id, vd * simd.splat(p.inv_ld)));
+    let diq = V::fma::<A>(-simd.splat(p.p_lq) * w, V::fma::<A>(simd.splat(p.ld), id, simd.splat(p.lambda)), V::fma::<A>(-simd.splat(p.r_lq), iq, vq * simd.splat(p.inv_lq)));
     // ∫(i_d² + i_q²): the 3/2 R_s factor is applied per tick, since a factor
     // common to all RK4 stages invites a GPU compiler to factor it out (NIR does).
     let isq = V::fma::<A>(id, id, iq * iq);
@@ -106,17 +106,17 @@ fn axpy<A: Arith, const N: usize>(x: &S<N>, k: &S<N>, h: V<N>) -> S<N> {
 
 /// model §4: the RK4 update `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
 #[inline(always)]
-fn rk4_combine<A: Arith, const N: usize>(p: &Params, x: V<N>, k1: V<N>, k2: V<N>, k3: V<N>, k4: V<N>) -> V<N> {
-    let s = V::fma::<A>(V::splat(2.0), k2 + k3, k1 + k4);
-    V::fma::<A>(V::splat(p.h_sixth), s, x)
+fn rk4_combine<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, x: V<N>, k1: V<N>, k2: V<N>, k3: V<N>, k4: V<N>) -> V<N> {
+    let s = V::fma::<A>(simd.splat(2.0), k2 + k3, k1 + k4);
+    V::fma::<A>(simd.splat(p.h_sixth), s, x)
 }
 
 /// model §4: the RK4 increment `h/6 (k1 + 2 k2 + 2 k3 + k4)` alone, for the
 /// slow states θ and ω, which `kahan_add` adds to their state.
 #[inline(always)]
-fn rk4_increment<A: Arith, const N: usize>(p: &Params, k1: V<N>, k2: V<N>, k3: V<N>, k4: V<N>) -> V<N> {
-    let s = V::fma::<A>(V::splat(2.0), k2 + k3, k1 + k4);
-    V::splat(p.h_sixth) * s
+fn rk4_increment<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, k1: V<N>, k2: V<N>, k3: V<N>, k4: V<N>) -> V<N> {
+    let s = V::fma::<A>(simd.splat(2.0), k2 + k3, k1 + k4);
+    simd.splat(p.h_sixth) * s
 }
 
 /// Stored energies of a state (model §6): kinetic `½Jω²`, potential `W`,
@@ -129,11 +129,11 @@ struct Stored<const N: usize> {
 }
 
 #[inline(always)]
-fn stored<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>) -> Stored<N> {
-    let [_, _, _, jm] = mech::<A, N, 4>(p, tab, x[TH], &mut Cell::default());
-    let wp = potential::<A, N>(p, tab, x[TH]);
-    let ek = (V::splat(0.5) * jm) * (x[W] * x[W]);
-    let em = V::fma::<A>(V::splat(p.m_ld) * x[ID], x[ID], (V::splat(p.m_lq) * x[IQ]) * x[IQ]);
+fn stored<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, tab: &[[f32; 4]], x: &S<N>) -> Stored<N> {
+    let [_, _, _, jm] = mech::<A, N, 4>(simd, p, tab, x[TH], &mut Cell::new(simd));
+    let wp = potential::<A, N>(simd, p, tab, x[TH]);
+    let ek = (simd.splat(0.5) * jm) * (x[W] * x[W]);
+    let em = V::fma::<A>(simd.splat(p.m_ld) * x[ID], x[ID], (simd.splat(p.m_lq) * x[IQ]) * x[IQ]);
     Stored { kin: ek, pot: wp, mag: em }
 }
 
@@ -141,16 +141,16 @@ fn stored<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &S<N>) -> S
 /// (interval) index per lane; `cur` holds each lane's piece, moved forward
 /// (ticks come in time order) or back to the first piece at a new cycle.
 #[inline(always)]
-fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, inv_period: V<N>, advance: V<N>, t: V<N>, cur: &mut PieceCell<N>) -> (V<N>, V<N>, U<N>) {
+fn law<A: Arith, const N: usize>(simd: Simd<N>, c: &Candidates, hd: &[Header], period: V<N>, inv_period: V<N>, advance: V<N>, t: V<N>, cur: &mut PieceCell<N>) -> (V<N>, V<N>, U<N>) {
     let cyc = (t * inv_period).floor();
     let mut tm = V::fma::<A>(-cyc, period, t);
     let mut cy = cyc;
-    let neg = tm.lt(V::splat(0.0));
+    let neg = tm.lt(simd.splat(0.0));
     tm = V::select(tm, tm + period, neg);
-    cy = V::select(cy, cy - V::splat(1.0), neg);
+    cy = V::select(cy, cy - simd.splat(1.0), neg);
     let ge = tm.ge(period);
     tm = V::select(tm, tm - period, ge);
-    cy = V::select(cy, cy + V::splat(1.0), ge);
+    cy = V::select(cy, cy + simd.splat(1.0), ge);
     if !tm.ge(cur.t0).and(tm.lt(cur.t1)).all() {
         cur.seek(c, hd, tm);
     }
@@ -166,29 +166,29 @@ fn law<A: Arith, const N: usize>(c: &Candidates, hd: &[Header], period: V<N>, in
 
 /// Exponent bits not all ones (all ones: inf or NaN), per lane.
 #[inline(always)]
-fn is_finite<const N: usize>(v: V<N>) -> M<N> {
+fn is_finite<const N: usize>(simd: Simd<N>, v: V<N>) -> M<N> {
     const EXP: u32 = 0x7F80_0000;
-    v.to_bits().and(EXP).eq(U::splat(EXP)).not()
+    v.to_bits().and(EXP).eq(simd.usplat(EXP)).not()
 }
 
 /// model §3 step 1, the position loop: `ω_ref` and the tracking error
 /// `|θ*_m − θ_m| / i`, reported mechanism-side (model §1a).
 #[inline(always)]
-fn position_loop<A: Arith, const N: usize>(p: &Params, th_ref: V<N>, om_ref: V<N>, th: V<N>) -> (V<N>, V<N>) {
+fn position_loop<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, th_ref: V<N>, om_ref: V<N>, th: V<N>) -> (V<N>, V<N>) {
     let err = th_ref - th;
-    let w_ref = V::fma::<A>(V::splat(p.kp_pos), err, V::splat(p.kff_pos) * om_ref);
-    (w_ref, err.abs() * V::splat(p.inv_ratio))
+    let w_ref = V::fma::<A>(simd.splat(p.kp_pos), err, simd.splat(p.kff_pos) * om_ref);
+    (w_ref, err.abs() * simd.splat(p.inv_ratio))
 }
 
 /// model §3 step 2, the velocity loop with conditional integration: `i_q*`
 /// and the integrator `I_v`, held while the reference saturates at `i_max`.
 #[inline(always)]
-fn velocity_loop<A: Arith, const N: usize>(p: &Params, w_ref: V<N>, w: V<N>, i_v: V<N>) -> (V<N>, V<N>) {
+fn velocity_loop<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, w_ref: V<N>, w: V<N>, i_v: V<N>) -> (V<N>, V<N>) {
     let e = w_ref - w;
-    let u = V::fma::<A>(V::splat(p.kp_vel), e, i_v);
-    let sat = u.abs().gt(V::splat(p.i_max));
-    let lim = V::select(V::splat(-p.i_max), V::splat(p.i_max), u.gt(V::splat(0.0)));
-    (V::select(u, lim, sat), V::select(V::fma::<A>(V::splat(p.ki_vel_tv), e, i_v), i_v, sat))
+    let u = V::fma::<A>(simd.splat(p.kp_vel), e, i_v);
+    let sat = u.abs().gt(simd.splat(p.i_max));
+    let lim = V::select(simd.splat(-p.i_max), simd.splat(p.i_max), u.gt(simd.splat(0.0)));
+    (V::select(u, lim, sat), V::select(V::fma::<A>(simd.splat(p.ki_vel_tv), e, i_v), i_v, sat))
 }
 
 /// What the current loops give the plant and keep (WGSL `struct Volts`).
@@ -204,19 +204,19 @@ struct Volts<const N: usize> {
 /// scaled onto the circle `v_lim` (`1/|v|` by Newton steps) and neither
 /// integrator moving while they are.
 #[inline(always)]
-fn current_loop<A: Arith, const N: usize>(p: &Params, iq_ref: V<N>, x: &S<N>, i_d_int: V<N>, i_q_int: V<N>) -> Volts<N> {
+fn current_loop<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, iq_ref: V<N>, x: &S<N>, i_d_int: V<N>, i_q_int: V<N>) -> Volts<N> {
     let ed = -x[ID];
     let eq = iq_ref - x[IQ];
-    let vd = V::fma::<A>(V::splat(p.kp_cur), ed, i_d_int);
-    let vq = V::fma::<A>(V::splat(p.kp_cur), eq, i_q_int);
+    let vd = V::fma::<A>(simd.splat(p.kp_cur), ed, i_d_int);
+    let vq = V::fma::<A>(simd.splat(p.kp_cur), eq, i_q_int);
     let v2 = V::fma::<A>(vd, vd, vq * vq);
-    let over = v2.gt(V::splat(p.v_lim2));
-    let sc = V::splat(p.v_lim) * rsqrt::<A, N>(V::select(V::splat(1.0), v2, over));
+    let over = v2.gt(simd.splat(p.v_lim2));
+    let sc = simd.splat(p.v_lim) * rsqrt::<A, N>(simd, V::select(simd.splat(1.0), v2, over));
     Volts {
         vd: V::select(vd, vd * sc, over),
         vq: V::select(vq, vq * sc, over),
-        i_d_int: V::select(V::fma::<A>(V::splat(p.ki_cur_ti), ed, i_d_int), i_d_int, over),
-        i_q_int: V::select(V::fma::<A>(V::splat(p.ki_cur_ti), eq, i_q_int), i_q_int, over),
+        i_d_int: V::select(V::fma::<A>(simd.splat(p.ki_cur_ti), ed, i_d_int), i_d_int, over),
+        i_q_int: V::select(V::fma::<A>(simd.splat(p.ki_cur_ti), eq, i_q_int), i_q_int, over),
     }
 }
 
@@ -224,65 +224,65 @@ fn current_loop<A: Arith, const N: usize>(p: &Params, iq_ref: V<N>, x: &S<N>, i_
 /// `n_sub` steps with the voltages held, the tick's integrals restarted, θ and
 /// ω by compensated sums (their carries `c_th`, `c_w`).
 #[inline(always)]
-fn plant_step<A: Arith, const N: usize>(p: &Params, tab: &[[f32; 4]], x: &mut S<N>, c_th: &mut V<N>, c_w: &mut V<N>, vd: V<N>, vq: V<N>, cell: &mut Cell<N>) {
-    let z = V::splat(0.0);
+fn plant_step<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, tab: &[[f32; 4]], x: &mut S<N>, c_th: &mut V<N>, c_w: &mut V<N>, vd: V<N>, vq: V<N>, cell: &mut Cell<N>) {
+    let z = simd.splat(0.0);
     x[QD] = z;
     x[QQ] = z;
     x[CU] = z;
     x[FR] = z;
-    let h = V::splat(p.h);
-    let hh = V::splat(p.h_half);
+    let h = simd.splat(p.h);
+    let hh = simd.splat(p.h_half);
     for _ in 0..p.n_sub {
-        let k1 = deriv::<A, N>(p, tab, x, vd, vq, cell);
-        let k2 = deriv::<A, N>(p, tab, &axpy::<A, N>(x, &k1, hh), vd, vq, cell);
-        let k3 = deriv::<A, N>(p, tab, &axpy::<A, N>(x, &k2, hh), vd, vq, cell);
-        let k4 = deriv::<A, N>(p, tab, &axpy::<A, N>(x, &k3, h), vd, vq, cell);
-        (x[TH], *c_th) = kahan_add(x[TH], *c_th, rk4_increment::<A, N>(p, k1[TH], k2[TH], k3[TH], k4[TH]));
-        (x[W], *c_w) = kahan_add(x[W], *c_w, rk4_increment::<A, N>(p, k1[W], k2[W], k3[W], k4[W]));
+        let k1 = deriv::<A, N>(simd, p, tab, x, vd, vq, cell);
+        let k2 = deriv::<A, N>(simd, p, tab, &axpy::<A, N>(x, &k1, hh), vd, vq, cell);
+        let k3 = deriv::<A, N>(simd, p, tab, &axpy::<A, N>(x, &k2, hh), vd, vq, cell);
+        let k4 = deriv::<A, N>(simd, p, tab, &axpy::<A, N>(x, &k3, h), vd, vq, cell);
+        (x[TH], *c_th) = kahan_add(x[TH], *c_th, rk4_increment::<A, N>(simd, p, k1[TH], k2[TH], k3[TH], k4[TH]));
+        (x[W], *c_w) = kahan_add(x[W], *c_w, rk4_increment::<A, N>(simd, p, k1[W], k2[W], k3[W], k4[W]));
         for q in ID..8 {
-            x[q] = rk4_combine::<A, N>(p, x[q], k1[q], k2[q], k3[q], k4[q]);
+            x[q] = rk4_combine::<A, N>(simd, p, x[q], k1[q], k2[q], k3[q], k4[q]);
         }
     }
 }
 
 /// model §4: the energy into the inverter over the tick, `3/2 (v_d ∫i_d + v_q ∫i_q)`.
 #[inline(always)]
-fn inverter_energy<A: Arith, const N: usize>(vd: V<N>, vq: V<N>, x: &S<N>) -> V<N> {
-    V::splat(1.5) * V::fma::<A>(vd, x[QD], vq * x[QQ])
+fn inverter_energy<A: Arith, const N: usize>(simd: Simd<N>, vd: V<N>, vq: V<N>, x: &S<N>) -> V<N> {
+    simd.splat(1.5) * V::fma::<A>(vd, x[QD], vq * x[QQ])
 }
 
 /// model §5, the DC bus in energy form: the capacitor energy after the tick,
 /// the mains energy it took and the brake energy it burnt.
 #[inline(always)]
-pub(super) fn bus<const N: usize>(p: &Params, e_cap: V<N>, e_in: V<N>) -> (V<N>, V<N>, V<N>) {
-    let z = V::splat(0.0);
+pub(super) fn bus<const N: usize>(simd: Simd<N>, p: &Params, e_cap: V<N>, e_in: V<N>) -> (V<N>, V<N>, V<N>) {
+    let z = simd.splat(0.0);
     let pos_in = e_in.gt(z);
     let take = e_cap.min(e_in);
     let grid = V::select(z, e_in - take, pos_in);
     let e_cap_n = V::select(e_cap - e_in, e_cap - take, pos_in);
-    let br_on = e_cap_n.gt(V::splat(p.e_max));
-    let br = V::select(z, e_cap_n - V::splat(p.e_max), br_on);
-    (V::select(e_cap_n, V::splat(p.e_max), br_on), grid, br)
+    let br_on = e_cap_n.gt(simd.splat(p.e_max));
+    let br = V::select(z, e_cap_n - simd.splat(p.e_max), br_on);
+    (V::select(e_cap_n, simd.splat(p.e_max), br_on), grid, br)
 }
 
 /// The divergence check: per lane, a finite state (and bus), and whether
 /// `|i|²` passed `(10 i_max)²`. WGSL returns the status code itself.
 #[inline(always)]
-fn diverged<A: Arith, const N: usize>(p: &Params, x: &S<N>, e_cap: V<N>) -> (M<N>, M<N>) {
+fn diverged<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, x: &S<N>, e_cap: V<N>) -> (M<N>, M<N>) {
     // Branch-free over lanes and values (it vectorises). A loop, not a fold:
     // a closure does not inherit the caller's target features, and `fold`
     // left out of line kept its intrinsics as calls (3x slower, measured).
-    let mut finite = is_finite(e_cap);
+    let mut finite = is_finite(simd, e_cap);
     for v in x {
-        finite = finite.and(is_finite(*v));
+        finite = finite.and(is_finite(simd, *v));
     }
-    (finite, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]).gt(V::splat(p.i_lim2)))
+    (finite, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]).gt(simd.splat(p.i_lim2)))
 }
 
 /// `|M_m|` of a state (model §2).
 #[inline(always)]
-fn torque<A: Arith, const N: usize>(p: &Params, x: &S<N>) -> V<N> {
-    (V::fma::<A>(V::splat(p.k_rel), x[ID], V::splat(p.k_lambda)) * x[IQ]).abs()
+fn torque<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, x: &S<N>) -> V<N> {
+    (V::fma::<A>(simd.splat(p.k_rel), x[ID], simd.splat(p.k_lambda)) * x[IQ]).abs()
 }
 
 /// The sums and maxima of the measured cycle with the carries of their
@@ -311,7 +311,7 @@ struct Sums<const N: usize> {
 /// torque, in lanes `meas`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn accumulate<A: Arith, const N: usize>(p: &Params, s: &Sums<N>, meas: M<N>, grid: V<N>, br: V<N>, e_in: V<N>, x: &S<N>, tq: V<N>) -> Sums<N> {
+fn accumulate<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, s: &Sums<N>, meas: M<N>, grid: V<N>, br: V<N>, e_in: V<N>, x: &S<N>, tq: V<N>) -> Sums<N> {
     // A macro, not a closure: a closure does not inherit the caller's target
     // features, and its intrinsics stayed calls (the kernel ran 3x slower).
     macro_rules! kahan_add_in {
@@ -321,7 +321,7 @@ fn accumulate<A: Arith, const N: usize>(p: &Params, s: &Sums<N>, meas: M<N>, gri
         }};
     }
     let (e_grid, c_e_grid) = kahan_add_in!(s.e_grid, s.c_e_grid, grid, meas);
-    let (copper, c_copper) = kahan_add_in!(s.copper, s.c_copper, V::splat(p.k15r) * x[CU], meas);
+    let (copper, c_copper) = kahan_add_in!(s.copper, s.c_copper, simd.splat(p.k15r) * x[CU], meas);
     let (friction, c_friction) = kahan_add_in!(s.friction, s.c_friction, x[FR], meas);
     let (brake, c_brake) = kahan_add_in!(s.brake, s.c_brake, br, meas);
     let (i2, c_i2) = kahan_add_in!(s.i2, s.c_i2, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]), meas);
@@ -336,7 +336,7 @@ fn accumulate<A: Arith, const N: usize>(p: &Params, s: &Sums<N>, meas: M<N>, gri
 /// proves that this CPU runs `N` lanes. Lanes whose header keeps a trace
 /// write their per-tick inverter energy at `sink.eins[l · stride + k]`.
 #[inline(always)]
-pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink) {
+pub(super) fn cycle<A: Arith, const N: usize>(simd: Simd<N>, bm: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink) {
     let (mi, stride) = (sink.mi, sink.stride);
     let p = &bm.params;
     let tab = &bm.table[..];
@@ -344,31 +344,31 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
     // Per-lane candidate data; unused lanes repeat the last candidate.
     let hd: Vec<Header> = (0..N).map(|l| c.headers[ids[l.min(live - 1)]]).collect();
     // Tick counts as lane vectors: the per-tick masks are vector compares.
-    let total = U::<N>(std::array::from_fn(|l| hd[l].n_ticks * (p.warmup + 1)));
-    let first_measured = U::<N>(std::array::from_fn(|l| hd[l].n_ticks * p.warmup));
-    let max_total = *total.0.iter().max().unwrap();
-    let period = V(std::array::from_fn(|l| hd[l].period));
-    let inv_period = V(std::array::from_fn(|l| hd[l].inv_period));
-    let advance = V(std::array::from_fn(|l| hd[l].advance));
-    let tau = V(std::array::from_fn(|l| hd[l].tau));
+    let total = simd.uvector(std::array::from_fn(|l| hd[l].n_ticks * (p.warmup + 1)));
+    let first_measured = simd.uvector(std::array::from_fn(|l| hd[l].n_ticks * p.warmup));
+    let max_total = *total.to_array().iter().max().unwrap();
+    let period = simd.vector(std::array::from_fn(|l| hd[l].period));
+    let inv_period = simd.vector(std::array::from_fn(|l| hd[l].inv_period));
+    let advance = simd.vector(std::array::from_fn(|l| hd[l].advance));
+    let tau = simd.vector(std::array::from_fn(|l| hd[l].tau));
     let traced: [bool; N] = std::array::from_fn(|l| l < live && hd[l].trace != NO_TRACE);
     let tracing = traced.iter().any(|t| *t);
-    let mut cur = PieceCell::at_start(&hd);
+    let mut cur = PieceCell::at_start(simd, &hd);
 
     // model §6: start at rest in static equilibrium at θ*(0).
-    let (th0, _, _) = law::<A, N>(c, &hd, period, inv_period, advance, V::splat(0.0) - tau, &mut cur);
+    let (th0, _, _) = law::<A, N>(simd, c, &hd, period, inv_period, advance, simd.splat(0.0) - tau, &mut cur);
     // model §1a: the law is mechanism-side; the controller works on the motor shaft.
-    let ratio = V::splat(p.ratio);
+    let ratio = simd.splat(p.ratio);
     let th0 = th0 * ratio;
-    let [_, _, dw0] = mech::<A, N, 3>(p, tab, th0, &mut Cell::default());
-    let iq0 = dw0 * V::splat(p.inv_k_lambda);
-    let z = V::splat(0.0);
+    let [_, _, dw0] = mech::<A, N, 3>(simd, p, tab, th0, &mut Cell::new(simd));
+    let iq0 = dw0 * simd.splat(p.inv_k_lambda);
+    let z = simd.splat(0.0);
     let mut x: S<N> = [z; 8];
     x[TH] = th0;
     x[IQ] = iq0;
     let mut i_v = iq0;
     let mut i_d_int = z;
-    let mut i_q_int = V::splat(p.rs) * iq0;
+    let mut i_q_int = simd.splat(p.rs) * iq0;
     let mut w_ref = z;
     let mut iq_ref = iq0;
     let mut e_cap = z;
@@ -380,51 +380,51 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
     let mut start_cap = z;
     let mut status = [STATUS_OK; N];
     // Lanes whose status is still ok.
-    let mut alive = M::<N>::from_fn(|_| true);
+    let mut alive = simd.mask(|_| true);
     let mut tick_out = [0u32; N];
-    let mut cell = Cell::default();
-    let mut ivm = IntervalMaxima::<N>::new(mi);
+    let mut cell = Cell::new(simd);
+    let mut ivm = IntervalMaxima::new(simd, mi);
 
     for k in 0..max_total {
         // Lanes still running: inside their own tick count and not diverged.
-        let kk = U::splat(k);
+        let kk = simd.usplat(k);
         let run = total.gt(kk).and(alive);
         if !run.any() {
             break;
         }
         let meas = run.and(first_measured.gt(kk).not());
-        let t = V::splat(k as f32) * V::splat(p.t_i);
-        let (th_l, om_l, idx) = law::<A, N>(c, &hd, period, inv_period, advance, t - tau, &mut cur);
+        let t = simd.splat(k as f32) * simd.splat(p.t_i);
+        let (th_l, om_l, idx) = law::<A, N>(simd, c, &hd, period, inv_period, advance, t - tau, &mut cur);
         ivm.enter(idx);
         let th_ref = th_l * ratio;
         let om_ref = om_l * ratio;
         if first_measured.eq(kk).any() {
-            let st = stored::<A, N>(p, tab, &x);
+            let st = stored::<A, N>(simd, p, tab, &x);
             for l in 0..N {
-                if k == first_measured.0[l] {
-                    start.kin.0[l] = st.kin.0[l];
-                    start.pot.0[l] = st.pot.0[l];
-                    start.mag.0[l] = st.mag.0[l];
-                    start_cap.0[l] = e_cap.0[l];
+                if k == first_measured[l] {
+                    start.kin[l] = st.kin[l];
+                    start.pot[l] = st.pot[l];
+                    start.mag[l] = st.mag[l];
+                    start_cap[l] = e_cap[l];
                 }
             }
         }
         if k % p.pos_every == 0 {
-            let (w, ae) = position_loop::<A, N>(p, th_ref, om_ref, x[TH]);
+            let (w, ae) = position_loop::<A, N>(simd, p, th_ref, om_ref, x[TH]);
             w_ref = w;
             track = V::select(track, track.max(ae), meas);
             ivm.track(ae, meas);
         }
         if k % p.vel_every == 0 {
-            (iq_ref, i_v) = velocity_loop::<A, N>(p, w_ref, x[W], i_v);
+            (iq_ref, i_v) = velocity_loop::<A, N>(simd, p, w_ref, x[W], i_v);
         }
-        let v = current_loop::<A, N>(p, iq_ref, &x, i_d_int, i_q_int);
+        let v = current_loop::<A, N>(simd, p, iq_ref, &x, i_d_int, i_q_int);
         (i_d_int, i_q_int) = (v.i_d_int, v.i_q_int);
         let x_old = x;
-        plant_step::<A, N>(p, tab, &mut x, &mut c_th, &mut c_w, v.vd, v.vq, &mut cell);
-        let e_in = inverter_energy::<A, N>(v.vd, v.vq, &x);
-        let (e_cap_n, grid, br) = bus(p, e_cap, e_in);
-        let (finite, over) = diverged::<A, N>(p, &x, e_cap_n);
+        plant_step::<A, N>(simd, p, tab, &mut x, &mut c_th, &mut c_w, v.vd, v.vq, &mut cell);
+        let e_in = inverter_energy::<A, N>(simd, v.vd, v.vq, &x);
+        let (e_cap_n, grid, br) = bus(simd, p, e_cap, e_in);
+        let (finite, over) = diverged::<A, N>(simd, p, &x, e_cap_n);
         // The per-lane decisions only when some lane is out.
         if !finite.all() || over.any() {
             for l in 0..N {
@@ -439,7 +439,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
                     tick_out[l] = k;
                 }
             }
-            alive = M::from_fn(|l| status[l] == STATUS_OK);
+            alive = simd.mask(|l| status[l] == STATUS_OK);
         }
         // A lane that diverged at this tick stops here, before its sums (the
         // WGSL invocation breaks out of its loop at the same point).
@@ -454,33 +454,33 @@ pub(super) fn cycle<A: Arith, const N: usize>(_: Simd<N>, bm: &BatchMachine, c: 
         if tracing {
             for l in 0..N {
                 if traced[l] && ok.lane(l) {
-                    sink.eins[l * stride + k as usize] = e_in.0[l];
+                    sink.eins[l * stride + k as usize] = e_in[l];
                 }
             }
         }
-        let tq = torque::<A, N>(p, &x);
-        sums = accumulate::<A, N>(p, &sums, meas, grid, br, e_in, &x, tq);
+        let tq = torque::<A, N>(simd, p, &x);
+        sums = accumulate::<A, N>(simd, p, &sums, meas, grid, br, e_in, &x, tq);
         ivm.torque(tq, meas);
     }
     let ivl = ivm.finish();
-    let st = stored::<A, N>(p, tab, &x);
+    let st = stored::<A, N>(simd, p, tab, &x);
     for l in 0..live {
         // model §6: RMS phase current, sqrt(mean(i_d² + i_q²)/2)
-        let ms = sums.i2.0[l] * hd[l].inv_2n;
-        let rms = if ms > 0.0 { ms * rsqrt::<A, N>(V::splat(ms)).0[0] } else { 0.0 };
+        let ms = sums.i2[l] * hd[l].inv_2n;
+        let rms = if ms > 0.0 { ms * rsqrt::<A, N>(simd, simd.splat(ms))[0] } else { 0.0 };
         // RMS motor torque, sqrt(mean(M_m²)) = sqrt(2 Σ M² · 1/(2N)).
-        let mt = (sums.t2.0[l] + sums.t2.0[l]) * hd[l].inv_2n;
-        let rmst = if mt > 0.0 { mt * rsqrt::<A, N>(V::splat(mt)).0[0] } else { 0.0 };
+        let mt = (sums.t2[l] + sums.t2[l]) * hd[l].inv_2n;
+        let rmst = if mt > 0.0 { mt * rsqrt::<A, N>(simd, simd.splat(mt))[0] } else { 0.0 };
         sink.o[l] = if status[l] != STATUS_OK {
             Out { status: status[l], tick: tick_out[l], ..Out::zeroed() }
         } else {
             #[rustfmt::skip]
             let out = Out {
-                status: status[l], tick: tick_out[l], energy: sums.e_grid.0[l], peak_torque: sums.peak.0[l],
-                max_track: track.0[l], rms_current: rms, copper: sums.copper.0[l], friction: sums.friction.0[l],
-                brake: sums.brake.0[l], kinetic: st.kin.0[l] - start.kin.0[l], potential: st.pot.0[l] - start.pot.0[l],
-                magnetic: st.mag.0[l] - start.mag.0[l], capacitor: e_cap.0[l] - start_cap.0[l], rms_torque: rmst,
-                inverter: sums.inverter.0[l], pad2: 0.0,
+                status: status[l], tick: tick_out[l], energy: sums.e_grid[l], peak_torque: sums.peak[l],
+                max_track: track[l], rms_current: rms, copper: sums.copper[l], friction: sums.friction[l],
+                brake: sums.brake[l], kinetic: st.kin[l] - start.kin[l], potential: st.pot[l] - start.pot[l],
+                magnetic: st.mag[l] - start.mag[l], capacitor: e_cap[l] - start_cap[l], rms_torque: rmst,
+                inverter: sums.inverter[l], pad2: 0.0,
             };
             out
         };

@@ -130,7 +130,7 @@ pub struct Candidates {
     /// Slots of the per-tick inverter-energy traces of the traced candidates.
     pub trace_len: usize,
     /// Machine candidates of several axes on one bus (model §8), each over
-    /// consecutive traced candidates (`push_machine`).
+    /// consecutive traced candidates (`push_multi`).
     pub buses: Vec<BusHeader>,
     /// The candidates of each machine candidate's axes, in axis order.
     pub bus_axes: Vec<u32>,
@@ -166,7 +166,7 @@ impl Candidates {
     /// axis `(law, machine, tau)` on the batch's machine `machine` (prepared
     /// as `axes_bm[machine]`), all of one cycle and one current period; the bus
     /// whose capacitor clamps at `e_max` [J] sums their inverter energies.
-    pub fn push_machine(&mut self, axes: &[(&MotionLaw, u32, f64)], bms: &[&BatchMachine], e_max: f64) -> Result<()> {
+    pub fn push_multi(&mut self, axes: &[(&MotionLaw, u32, f64)], bms: &[&BatchMachine], e_max: f64) -> Result<()> {
         let first = self.bus_axes.len() as u32;
         let (h0, c0) = (self.headers.len(), self.trace_len);
         let mut ticks: Option<(u32, u32)> = None;

@@ -12,9 +12,11 @@
 //! fixes what `fma` means, so the CPU kernel can reproduce a GPU whose `fma`
 //! is fused (hardware) or not (llvmpipe).
 //!
-//! Safety by construction: this module is private to `sim::batch`, and the
-//! kernel's entry takes a `Simd<N>`, the proof (made only by `Simd::detect`)
-//! that this CPU has the instructions `V<N>`'s operations are made of.
+//! Safety by construction: a `V<N>`, `U<N>` or `M<N>` is made only through a
+//! `Simd<N>`, the proof (made only by `Simd::detect`) that this CPU has the
+//! instructions their operations are made of, or from vectors that exist;
+//! their lanes are private to this module, so no safe code outside it can
+//! make one otherwise.
 
 use std::ops::{Add, Mul, Neg, Sub};
 
@@ -23,7 +25,15 @@ pub const WIDTHS: [usize; 3] = [1, 8, 16];
 
 /// Proof that this CPU runs the operations of `V<N>` (as `pulp`'s tokens):
 /// AVX2 + FMA for 8 lanes and AVX-512F (with AVX2 + FMA) for 16 on x86-64,
-/// nothing for 1 lane or elsewhere (plain loops). Only `detect` makes one.
+/// nothing for 1 lane or elsewhere (plain loops). Only `detect` makes one
+/// (and `SCALAR`, the one-lane proof every CPU has).
+///
+/// The proof is carried by the vectors themselves: `V<N>`, `U<N>` and `M<N>`
+/// keep their lanes private to this module and are made only by the token's
+/// constructors (`splat`, `vector`, `usplat`, `uvector`, `mask`) or by
+/// operations on vectors that exist, so every vector on which an intrinsic of
+/// `x8`/`x16` runs proves that this CPU has it. Safe code cannot build a
+/// `V<8>` on a CPU without AVX2.
 #[derive(Clone, Copy, Debug)]
 pub struct Simd<const N: usize>(());
 
@@ -32,19 +42,51 @@ impl<const N: usize> Simd<N> {
     pub fn detect() -> Option<Simd<N>> {
         #[cfg(target_arch = "x86_64")]
         {
-            let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
-            if (N == 8 && !avx2) || (N == 16 && !(avx2 && is_x86_feature_detected!("avx512f"))) {
-                return None;
+            if N == 8 || N == 16 {
+                let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+                if !avx2 || (N == 16 && !is_x86_feature_detected!("avx512f")) {
+                    return None;
+                }
             }
         }
         Some(Simd(()))
     }
+    /// `x` in every lane.
+    #[inline(always)]
+    pub fn splat(self, x: f32) -> V<N> {
+        V([x; N])
+    }
+    /// The vector of these lanes.
+    #[inline(always)]
+    pub fn vector(self, lanes: [f32; N]) -> V<N> {
+        V(lanes)
+    }
+    /// `x` in every lane of a `U`.
+    #[inline(always)]
+    pub fn usplat(self, x: u32) -> U<N> {
+        U([x; N])
+    }
+    /// The `U` of these lanes.
+    #[inline(always)]
+    pub fn uvector(self, lanes: [u32; N]) -> U<N> {
+        U(lanes)
+    }
+    /// The mask of `f(lane)`.
+    #[inline(always)]
+    pub fn mask(self, f: impl Fn(usize) -> bool) -> M<N> {
+        M(std::array::from_fn(|l| if f(l) { u32::MAX } else { 0 }))
+    }
+}
+
+impl Simd<1> {
+    /// One lane is plain scalar code on every CPU.
+    pub const SCALAR: Simd<1> = Simd(());
 }
 
 /// One f32 per candidate of a chunk of `N`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(32))]
-pub struct V<const N: usize>(pub [f32; N]);
+pub struct V<const N: usize>([f32; N]);
 
 /// Meaning of `fma(a, b, c)`.
 pub trait Arith: Copy + Send + Sync + 'static {
@@ -123,15 +165,35 @@ impl<const N: usize> Neg for V<N> {
     }
 }
 
+macro_rules! lane_index {
+    ($t:ident, $e:ty) => {
+        impl<const N: usize> std::ops::Index<usize> for $t<N> {
+            type Output = $e;
+            #[inline(always)]
+            fn index(&self, l: usize) -> &$e {
+                &self.0[l]
+            }
+        }
+        impl<const N: usize> std::ops::IndexMut<usize> for $t<N> {
+            #[inline(always)]
+            fn index_mut(&mut self, l: usize) -> &mut $e {
+                &mut self.0[l]
+            }
+        }
+    };
+}
+lane_index!(V, f32);
+lane_index!(U, u32);
+
 /// A lane mask: all ones (true) or zero per lane, as SIMD compares give it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(32))]
-pub struct M<const N: usize>(pub [u32; N]);
+pub struct M<const N: usize>([u32; N]);
 
 impl<const N: usize> M<N> {
-    /// The mask of `f(lane)`.
+    /// The mask of `f(lane)`, from vectors that prove the lanes.
     #[inline(always)]
-    pub fn from_fn(f: impl Fn(usize) -> bool) -> M<N> {
+    fn from_fn(f: impl Fn(usize) -> bool) -> M<N> {
         M(std::array::from_fn(|l| if f(l) { u32::MAX } else { 0 }))
     }
     /// Lane `l` is set.
@@ -170,13 +232,13 @@ impl<const N: usize> M<N> {
 /// One u32 per lane (float bits, table indices).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(32))]
-pub struct U<const N: usize>(pub [u32; N]);
+pub struct U<const N: usize>([u32; N]);
 
 impl<const N: usize> U<N> {
-    /// `x` in every lane.
+    /// The lanes.
     #[inline(always)]
-    pub fn splat(x: u32) -> U<N> {
-        U([x; N])
+    pub fn to_array(self) -> [u32; N] {
+        self.0
     }
     /// `self & m` per lane.
     #[inline(always)]
@@ -215,11 +277,6 @@ impl<const N: usize> V<N> {
     #[inline(always)]
     pub fn to_bits(self) -> U<N> {
         U(self.0.map(f32::to_bits))
-    }
-    /// `x` in every lane.
-    #[inline(always)]
-    pub fn splat(x: f32) -> V<N> {
-        V([x; N])
     }
     /// `f` on every lane.
     #[inline(always)]
@@ -318,12 +375,12 @@ mod tests {
     /// Every operation of `V<N>` against the scalar rule it stands for, bit
     /// for bit, on every pair of `VALUES` (rotated): the rules the portable
     /// loops spell out, so the intrinsics of `x8`/`x16` are tested where they run.
-    fn ops_follow_the_scalar_rules<const N: usize>() {
+    fn ops_follow_the_scalar_rules<const N: usize>(simd: Simd<N>) {
         for off in 0..16 / N {
-            let a = V::<N>(std::array::from_fn(|l| VALUES[off * N + l]));
+            let a = simd.vector(std::array::from_fn(|l| VALUES[off * N + l]));
             for k in 0..16 {
-                let b = V::<N>(std::array::from_fn(|l| VALUES[(off * N + l + k) % 16]));
-                let c = V::<N>(std::array::from_fn(|l| VALUES[(off * N + l + 2 * k + 1) % 16]));
+                let b = simd.vector(std::array::from_fn(|l| VALUES[(off * N + l + k) % 16]));
+                let c = simd.vector(std::array::from_fn(|l| VALUES[(off * N + l + 2 * k + 1) % 16]));
                 let lane = |f: &dyn Fn(f32, f32, f32) -> f32| -> [u32; N] { std::array::from_fn(|l| f(a.0[l], b.0[l], c.0[l]).to_bits()) };
                 assert_eq!(bits(a + b), lane(&|x, y, _| x + y), "add {a:?} {b:?}");
                 assert_eq!(bits(a - b), lane(&|x, y, _| x - y), "sub");
@@ -351,31 +408,34 @@ mod tests {
             assert_eq!(bits(a.floor()), a.0.map(|x| x.floor().to_bits()), "floor");
             assert_eq!(a.to_bits().shr1().0, a.0.map(|x| x.to_bits() >> 1), "shift");
             assert_eq!(bits(a.to_bits().to_float()), bits(a), "bits round trip");
-            let nan = V::<N>::splat(f32::NAN);
+            let nan = simd.splat(f32::NAN);
             assert!(!a.gt(nan).any() && !nan.ge(a).any(), "ordered compares are false on NaN");
         }
     }
 
     #[test]
     fn every_lane_width_follows_the_scalar_rules() {
-        ops_follow_the_scalar_rules::<1>();
+        ops_follow_the_scalar_rules(Simd::<1>::SCALAR);
+        match Simd::<8>::detect() {
+            Some(s) => ops_follow_the_scalar_rules(s),
+            None => eprintln!("no AVX2 + FMA here: the 8-lane intrinsics were not run"),
+        }
+        match Simd::<16>::detect() {
+            Some(s) => ops_follow_the_scalar_rules(s),
+            None => eprintln!("no AVX-512F here: the 16-lane intrinsics were not run"),
+        }
+    }
+
+    /// The proof follows the CPU: 8 lanes where it has AVX2 and FMA, 16
+    /// where it also has AVX-512F, on x86-64; always elsewhere.
+    #[test]
+    fn a_token_exists_only_where_the_cpu_has_its_instructions() {
+        assert!(Simd::<1>::detect().is_some());
         #[cfg(target_arch = "x86_64")]
         {
-            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                ops_follow_the_scalar_rules::<8>();
-            } else {
-                eprintln!("no AVX2 + FMA here: the 8-lane intrinsics were not run");
-            }
-            if is_x86_feature_detected!("avx512f") {
-                ops_follow_the_scalar_rules::<16>();
-            } else {
-                eprintln!("no AVX-512F here: the 16-lane intrinsics were not run");
-            }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            ops_follow_the_scalar_rules::<8>();
-            ops_follow_the_scalar_rules::<16>();
+            let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+            assert_eq!(Simd::<8>::detect().is_some(), avx2);
+            assert_eq!(Simd::<16>::detect().is_some(), avx2 && is_x86_feature_detected!("avx512f"));
         }
     }
 }

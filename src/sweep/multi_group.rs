@@ -1,19 +1,19 @@
 //! The points of a sweep over a machine of several axes on one bus (model
 //! §8): each point's baseline (the profiles' laws at the file's phases) on
 //! the f64 reference and, for `optimize`, the joint optimum of every axis's
-//! law and free phase (`opt::machine`). Points run one after another, each
+//! law and free phase (`opt::multi`). Points run one after another, each
 //! with both cores.
 
 use super::{integrity, Action, AxisLaw, Point, Row, Sweep};
 use crate::error::Result;
 use crate::observe::Observer;
-use crate::opt::machine::{optimize_machine, MachineOptions, MachinePick};
-use crate::sim::multi::{simulate_machine, MachineResult};
+use crate::opt::multi::{optimize_multi, MultiOptions, MultiPick};
+use crate::sim::multi::{simulate_multi, MultiResult};
 use crate::sim::{Execution, SimOptions};
 
 /// The row's figures of a machine result: the largest of the axes' peak
 /// torque, tracking error and RMS torque.
-fn worst(r: &MachineResult) -> (f64, f64, f64) {
+fn worst(r: &MultiResult) -> (f64, f64, f64) {
     r.axes.iter().fold((0.0f64, 0.0f64, 0.0f64), |(t, e, q), a| (t.max(a.peak_torque_nm), e.max(a.max_tracking_error_rad), q.max(a.rms_torque_nm)))
 }
 
@@ -35,7 +35,7 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], exec: &Execution, obs: &mut
         };
         let limits: Vec<_> = m.axes.iter().map(|a| sw.limits.on(&a.machine)).collect();
         let grid_limit_w = sw.limits.grid_power_kw.map(|k| k * 1e3);
-        match simulate_machine(&m, &SimOptions::default()) {
+        match simulate_multi(&m, &SimOptions::default()) {
             Err(e) => row.reason = Some(format!("baseline: {e}")),
             Ok(b) => {
                 let laws = m.laws()?;
@@ -62,7 +62,7 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], exec: &Execution, obs: &mut
         }
         if sw.action == Action::Optimize && row.baseline_energy_j.is_some() {
             obs.progress("optimize", 0.0);
-            let mut o = MachineOptions::new(&m);
+            let mut o = MultiOptions::new(&m);
             o.spline = Some(p.spline);
             let (intervals, levels) = crate::opt::run::Levels::parse(&p.intervals.to_string())?;
             o.intervals = intervals;
@@ -73,7 +73,7 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], exec: &Execution, obs: &mut
             // Each point its own stream: results do not depend on grouping or shards.
             o.settings.seed = sw.seed.wrapping_mul(1_000_003).wrapping_add(p.index as u64);
             o.exec = exec.clone();
-            match optimize_machine(&m, &o, obs) {
+            match optimize_multi(&m, &o, obs) {
                 Err(e) => {
                     row.feasible = false;
                     row.reason = Some(format!("optimisation failed: {e}"));
@@ -105,7 +105,7 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], exec: &Execution, obs: &mut
 /// The optimum's files: each axis's law `laws/NNNNNN-<axis>.toml` and the
 /// machine file `laws/NNNNNN-machine.toml` naming them (the axes' machine
 /// files by absolute path), each checksummed in the row.
-fn laws_of(sw: &Sweep, m: &crate::multi::MultiAxis, best: &MachinePick, row: &mut Row) -> Vec<(String, String)> {
+fn laws_of(sw: &Sweep, m: &crate::multi::MultiAxis, best: &MultiPick, row: &mut Row) -> Vec<(String, String)> {
     let mut files = vec![];
     let mut names = vec![];
     let mut opt = m.clone();

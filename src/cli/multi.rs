@@ -5,7 +5,7 @@ use super::args::*;
 use super::out::{diag, out, outln};
 use ecocam::multi::MultiAxis;
 use ecocam::report;
-use ecocam::sim::multi::simulate_machine;
+use ecocam::sim::multi::simulate_multi;
 use ecocam::sim::{Backend, Evaluator, Execution, SimOptions};
 use ecocam::{Error, Result};
 use std::path::Path;
@@ -28,7 +28,7 @@ pub fn multi_axis(path: Option<&Path>) -> Result<Option<MultiAxis>> {
 
 /// The case flags a machine of several axes takes: `--rpm` (one master);
 /// `--profile` and `--stroke-deg` belong to one axis.
-pub fn machine_case(m: MultiAxis, c: &CaseArgs) -> Result<MultiAxis> {
+pub fn multi_case(m: MultiAxis, c: &CaseArgs) -> Result<MultiAxis> {
     if c.profile.is_some() {
         return Err(Error::input("--profile: a machine of several axes names each axis's profile in its [[axis]] tables"));
     }
@@ -42,23 +42,23 @@ pub fn machine_case(m: MultiAxis, c: &CaseArgs) -> Result<MultiAxis> {
 }
 
 pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<()> {
-    let m = machine_case(m, &a.case)?;
+    let m = multi_case(m, &a.case)?;
     if a.law.is_some() || a.intervals.is_some() {
         return Err(Error::input("--law, --intervals: a machine of several axes runs each axis's profile as its file says"));
     }
     let label = format!("machine {} ({} axes)", a.case.machine.as_ref().map_or(String::new(), |p| p.display().to_string()), m.axes.len());
     let (r, backend) = if a.backend == Backend::Reference {
-        (simulate_machine(&m, &SimOptions { trace: a.out.is_some() })?, "reference".to_string())
+        (simulate_multi(&m, &SimOptions { trace: a.out.is_some() })?, "reference".to_string())
     } else {
         let mut ev = Evaluator::open(&Execution { backend: a.backend, ..exec.clone() })?;
-        let r = ev.evaluate_machine(&m);
+        let r = ev.evaluate_multi(&m);
         for n in ev.take_notices() {
             diag!("ecocam: {n}");
         }
         let mut r = r?;
         if a.out.is_some() {
             // The batch kernels keep no trace: the plots and CSV come from the f64 reference.
-            let t = simulate_machine(&m, &SimOptions { trace: true })?;
+            let t = simulate_multi(&m, &SimOptions { trace: true })?;
             r.trace = t.trace;
             for (x, y) in r.axes.iter_mut().zip(t.axes) {
                 x.alone.trace = y.alone.trace;
@@ -66,15 +66,15 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<
         }
         (r, ev.active().to_string())
     };
-    let rep = report::machine::MachineReport::new(&m, &r, &backend, &label);
+    let rep = report::multi::MultiReport::new(&m, &r, &backend, &label);
     let json = serde_json::to_string_pretty(&rep).expect("json");
     if a.json {
         outln!("{json}");
     } else {
-        out!("{}", report::machine::summary(&format!("ecocam simulate: {label} [backend {backend}]"), &m, &r));
+        out!("{}", report::multi::summary(&format!("ecocam simulate: {label} [backend {backend}]"), &m, &r));
     }
     if let Some(dir) = &a.out {
-        let files = report::machine::write_simulation(dir, &m, &r, &json)?;
+        let files = report::multi::write_simulation(dir, &m, &r, &json)?;
         if !a.json {
             for f in files {
                 outln!("wrote {}", f.display());
@@ -85,10 +85,10 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<
 }
 
 pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<()> {
-    use ecocam::opt::machine::{optimize_machine, MachineOptions};
+    use ecocam::opt::multi::{optimize_multi, MultiOptions};
     use super::single::positive;
-    let m = machine_case(m, &a.case)?;
-    let mut o = MachineOptions::new(&m);
+    let m = multi_case(m, &a.case)?;
+    let mut o = MultiOptions::new(&m);
     o.spline = match a.spline {
         None => None,
         Some(SplineArg::Cubic) => Some(ecocam::law::SplineDegree::Cubic),
@@ -113,12 +113,12 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     o.exec = Execution { backend: a.backend, ..exec.clone() };
     let label = format!("machine {} ({} axes)", a.case.machine.as_ref().map_or(String::new(), |p| p.display().to_string()), m.axes.len());
     let mut term = super::out::Term::new("machine", a.json);
-    let r = optimize_machine(&m, &o, &mut term)?;
+    let r = optimize_multi(&m, &o, &mut term)?;
     term.finish();
-    let mut rep = report::machine::OptimizeReport::new(&label, &r, o.grid_limit_w);
+    let mut rep = report::multi::OptimizeReport::new(&label, &r, o.grid_limit_w);
     // The bound beside the result; one that cannot be computed costs the comparison only.
     let limits: Vec<f64> = o.limits.iter().map(|l| l.torque_nm).collect();
-    match ecocam::opt::machine::machine_bound(&m, &limits, &ecocam::opt::bound::BoundSettings::default()) {
+    match ecocam::opt::multi::multi_bound(&m, &limits, &ecocam::opt::bound::BoundSettings::default()) {
         Ok(b) if b.reason.is_none() => rep.ideal_bound_j = Some(b.ideal_bound_j),
         Ok(b) => diag!("ecocam: no ideal-tracking bound for this machine ({})", b.reason.unwrap_or_default()),
         Err(e) => diag!("ecocam: no ideal-tracking bound for this machine ({e})"),
@@ -127,13 +127,13 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     if a.json {
         outln!("{json}");
     } else {
-        out!("{}", report::machine::optimize_table(&format!("ecocam optimize: {label}"), &r));
+        out!("{}", report::multi::optimize_table(&format!("ecocam optimize: {label}"), &r));
         if let Some(b) = rep.ideal_bound_j {
             outln!("ideal-tracking bound (ecocam bound): any laws and phases >= {b:.4} J on that model, the sum of the axes' bounds");
         }
     }
     if let Some(dir) = &a.out {
-        let files = report::machine::write_optimization(dir, &m, &r, &json)?;
+        let files = report::multi::write_optimization(dir, &m, &r, &json)?;
         if !a.json {
             for f in files {
                 outln!("wrote {}", f.display());
@@ -145,14 +145,14 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
 
 pub fn run_bound(a: &BoundArgs, m: MultiAxis) -> Result<()> {
     use ecocam::opt::bound::BoundSettings;
-    let m = machine_case(m, &a.case)?;
+    let m = multi_case(m, &a.case)?;
     if a.law.is_some() {
         return Err(Error::input("--law: a machine of several axes is bounded on its axes' own profiles"));
     }
     let limit = super::single::positive("--torque-limit-nm", a.torque_limit)?;
     let limits: Vec<f64> = m.axes.iter().map(|x| limit.unwrap_or(x.machine.motor.m_max)).collect();
     let settings = BoundSettings { levels: a.discretisation.clone(), ..BoundSettings::default() };
-    let b = ecocam::opt::machine::machine_bound(&m, &limits, &settings)?;
+    let b = ecocam::opt::multi::multi_bound(&m, &limits, &settings)?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&b).expect("json"));
     } else {

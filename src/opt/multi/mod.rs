@@ -15,7 +15,7 @@
 
 mod problem;
 
-pub use problem::{MachineProblem, PhaseVar};
+pub use problem::{MultiProblem, PhaseVar};
 
 use crate::error::{Error, Result};
 use crate::law::{MotionLaw, Profile, SplineDegree};
@@ -26,7 +26,7 @@ use crate::opt::cmaes::RankKey;
 use crate::opt::run::{optimize_designs, Levels, OptOptions, OptResult, OptSettings, Stage};
 use crate::opt::sqp::{sqp, violation, SqpSettings};
 use crate::opt::Problem;
-use crate::sim::multi::{simulate_laws, MachineResult};
+use crate::sim::multi::{simulate_laws, MultiResult};
 use crate::sim::{Evaluator, Execution, SimOptions};
 use nalgebra::DVector;
 use std::sync::atomic::Ordering;
@@ -35,7 +35,7 @@ use std::time::Instant;
 
 /// How a machine is optimised. Every default is written here once.
 #[derive(Clone, Debug)]
-pub struct MachineOptions {
+pub struct MultiOptions {
     /// Every move of every axis becomes a spline of this degree; `None`: the
     /// profiles' spline moves are free as they are, their other moves fixed.
     pub spline: Option<SplineDegree>,
@@ -59,10 +59,10 @@ pub struct MachineOptions {
     pub exec: Execution,
 }
 
-impl MachineOptions {
+impl MultiOptions {
     /// The defaults for `m`.
-    pub fn new(m: &MultiAxis) -> MachineOptions {
-        MachineOptions {
+    pub fn new(m: &MultiAxis) -> MultiOptions {
+        MultiOptions {
             spline: None,
             intervals: 12,
             levels: Levels::Halving,
@@ -78,13 +78,13 @@ impl MachineOptions {
 
 /// One candidate of the machine as the f64 reference measured it.
 #[derive(Clone, Debug, serde::Serialize)]
-pub struct MachinePick {
+pub struct MultiPick {
     /// Where it comes from: `baseline`, `baseline at best phases`, `alone`,
     /// `alone at best phases`, `joint`.
     pub label: String,
     /// The machine's cycle.
     #[serde(flatten)]
-    pub result: MachineResult,
+    pub result: MultiResult,
     /// Every limit holds (each axis's, the peak mains power's).
     pub feasible: bool,
     /// The broken limits, the worst first.
@@ -97,22 +97,22 @@ pub struct MachinePick {
     pub profiles: Vec<Profile>,
 }
 
-/// The result of `optimize_machine`.
+/// The result of `optimize_multi`.
 #[derive(Clone, Debug)]
-pub struct MachineOpt {
+pub struct MultiOpt {
     /// The optimum: the best feasible candidate on the f64 reference.
-    pub best: MachinePick,
+    pub best: MultiPick,
     /// (a) The profiles' own laws at the file's phases.
-    pub baseline: MachinePick,
+    pub baseline: MultiPick,
     /// The baseline laws at their best phases (when a phase is free).
-    pub baseline_best_phase: Option<MachinePick>,
+    pub baseline_best_phase: Option<MultiPick>,
     /// (b) Each axis optimised alone on its own bus, those laws on the
     /// common bus at the file's phases.
-    pub alone: MachinePick,
+    pub alone: MultiPick,
     /// Each axis alone on its own bus (`None`: no free move).
     pub alone_results: Vec<Option<OptResult>>,
     /// Every candidate checked, best first.
-    pub candidates: Vec<MachinePick>,
+    pub candidates: Vec<MultiPick>,
     /// The stages: name, iterations, evaluations (machine points), seconds.
     pub stages: Vec<Stage>,
     /// Axes simulated by the joint stages (the rest came from stored traces).
@@ -122,7 +122,7 @@ pub struct MachineOpt {
 }
 
 /// Optimise the machine: every axis's law and every free phase together.
-pub fn optimize_machine(m: &MultiAxis, o: &MachineOptions, obs: &mut dyn Observer) -> Result<MachineOpt> {
+pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -> Result<MultiOpt> {
     let t0 = Instant::now();
     if o.limits.len() != m.axes.len() {
         return Err(Error::input(format!("{} limits for {} axes", o.limits.len(), m.axes.len())));
@@ -131,7 +131,7 @@ pub fn optimize_machine(m: &MultiAxis, o: &MachineOptions, obs: &mut dyn Observe
     let specs: Vec<CamSpec> = (0..m.axes.len()).map(|a| CamSpec { degree: o.spline.unwrap_or(SplineDegree::Cubic), intervals: o.intervals, limits: Some(o.limits[a]), free }).collect();
     let mut stages = vec![];
     let ev = Arc::new(Mutex::new(Evaluator::open(&o.exec)?));
-    let p = MachineProblem::new(m, &specs, true, o.grid_limit_w, ev.clone())?;
+    let p = MultiProblem::new(m, &specs, true, o.grid_limit_w, ev.clone())?;
     let file_phases: Vec<f64> = m.axes.iter().map(|a| a.phase_deg).collect();
 
     // (a) the baseline.
@@ -213,7 +213,7 @@ pub fn optimize_machine(m: &MultiAxis, o: &MachineOptions, obs: &mut dyn Observe
     }
     candidates.sort_by(|a, b| RankKey::new(a.result.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.result.energy_j, (!b.feasible) as u8 as f64)));
     let best = candidates[0].clone();
-    Ok(MachineOpt { best, baseline, baseline_best_phase, alone, alone_results, candidates, stages, axis_runs: p.axis_runs.load(Ordering::Relaxed), seconds: t0.elapsed().as_secs_f64() })
+    Ok(MultiOpt { best, baseline, baseline_best_phase, alone, alone_results, candidates, stages, axis_runs: p.axis_runs.load(Ordering::Relaxed), seconds: t0.elapsed().as_secs_f64() })
 }
 
 /// Each axis's profile built (named by its axis when it fails).
@@ -224,7 +224,7 @@ fn built(m: &MultiAxis, profiles: &[Profile]) -> Result<Vec<MotionLaw>> {
 /// A candidate on the f64 reference, with the verdict on every limit: each
 /// axis's (its kinematic rows too where its variables are known) and the
 /// peak mains power's.
-fn check(p: &MachineProblem, o: &MachineOptions, label: &str, laws: &[MotionLaw], phases: &[f64], zs: Option<&[Vec<f64>]>, profiles: &[Profile]) -> Result<MachinePick> {
+fn check(p: &MultiProblem, o: &MultiOptions, label: &str, laws: &[MotionLaw], phases: &[f64], zs: Option<&[Vec<f64>]>, profiles: &[Profile]) -> Result<MultiPick> {
     let r = simulate_laws(&p.m, laws, phases, &SimOptions::default())?;
     let mut violated = vec![];
     for (a, ax) in r.axes.iter().enumerate() {
@@ -241,7 +241,7 @@ fn check(p: &MachineProblem, o: &MachineOptions, label: &str, laws: &[MotionLaw]
         Some(z) => (0..laws.len()).map(|a| p.axes[a].points_deg(&z[a])).collect::<Result<_>>()?,
         None => vec![vec![]; laws.len()],
     };
-    Ok(MachinePick { label: label.into(), feasible: violated.is_empty(), violated, result: r, points, profiles: profiles.to_vec() })
+    Ok(MultiPick { label: label.into(), feasible: violated.is_empty(), violated, result: r, points, profiles: profiles.to_vec() })
 }
 
 /// The phases of the free axes that draw the least mains energy with the
@@ -249,10 +249,10 @@ fn check(p: &MachineProblem, o: &MachineOptions, label: &str, laws: &[MotionLaw]
 /// `grid` phases over its range, then a finer one around the best; twice
 /// over all free phases (they interact through the bus). On the incremental
 /// evaluator: a scan point re-simulates only its axis.
-pub fn best_phases(p: &MachineProblem, zs: &[Vec<f64>], start: &[f64], grid: usize) -> Result<Vec<f64>> {
+pub fn best_phases(p: &MultiProblem, zs: &[Vec<f64>], start: &[f64], grid: usize) -> Result<Vec<f64>> {
     let grid = grid.max(2);
     let mut phases = start.to_vec();
-    let key = |r: &Result<MachineResult>| match r {
+    let key = |r: &Result<MultiResult>| match r {
         Ok(r) => RankKey::new(r.energy_j, violation(p, &p.constraints_of(r))),
         Err(_) => RankKey::FAILED,
     };
@@ -291,7 +291,7 @@ pub fn best_phases(p: &MachineProblem, zs: &[Vec<f64>], start: &[f64], grid: usi
 /// bound on that model whatever the phases and the bus: a brake only adds
 /// to what the rectifier must deliver, and sharing only saves what one burns.
 #[derive(Clone, Debug, serde::Serialize)]
-pub struct MachineBound {
+pub struct MultiBound {
     /// The sum of the axes' bounds [J].
     pub ideal_bound_j: f64,
     /// The sum of the profiles' own laws on the ideal model [J].
@@ -306,7 +306,7 @@ pub struct MachineBound {
     pub axes: Vec<AxisBound>,
 }
 
-/// One axis's part of `MachineBound`.
+/// One axis's part of `MultiBound`.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AxisBound {
     /// The axis.
@@ -324,7 +324,7 @@ pub struct AxisBound {
 }
 
 /// The bound of `m` with each axis's torque limit `limits[a]` [N m].
-pub fn machine_bound(m: &MultiAxis, limits: &[f64], settings: &crate::opt::bound::BoundSettings) -> Result<MachineBound> {
+pub fn multi_bound(m: &MultiAxis, limits: &[f64], settings: &crate::opt::bound::BoundSettings) -> Result<MultiBound> {
     use rayon::prelude::*;
     let axes: Vec<AxisBound> = m
         .axes
@@ -341,7 +341,7 @@ pub fn machine_bound(m: &MultiAxis, limits: &[f64], settings: &crate::opt::bound
         })
         .collect::<Result<_>>()?;
     let reason = axes.iter().find_map(|a| a.reason.as_ref().map(|r| format!("axis `{}`: {r}", a.name)));
-    Ok(MachineBound {
+    Ok(MultiBound {
         ideal_bound_j: axes.iter().map(|a| a.ideal_bound_j).sum(),
         ideal_baseline_j: axes.iter().map(|a| a.ideal_baseline_j).sum(),
         converged: axes.iter().all(|a| a.converged),

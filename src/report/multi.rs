@@ -6,17 +6,17 @@ use super::svg::{Figure, Panel, Series, COLORS};
 use super::{trace_csv, write_file};
 use crate::error::Result;
 use crate::multi::MultiAxis;
-use crate::sim::multi::{BusRow, MachineResult};
+use crate::sim::multi::{BusRow, MultiResult};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 /// `ecocam simulate --machine <several axes> --json`: the machine's figures,
 /// its axes, the backend and the case.
 #[derive(Clone, Debug, Serialize)]
-pub struct MachineReport<'a> {
+pub struct MultiReport<'a> {
     /// The result (`energy_j`, `brake_j`, `peak_grid_power_w`, …, `axes[]`).
     #[serde(flatten)]
-    pub result: &'a MachineResult,
+    pub result: &'a MultiResult,
     /// What sharing the bus saves against buses of their own [J].
     pub sharing_saves_j: f64,
     /// The backend that ran.
@@ -42,10 +42,10 @@ pub struct BusInfo {
     pub vbrake_v: f64,
 }
 
-impl<'a> MachineReport<'a> {
+impl<'a> MultiReport<'a> {
     /// The report of `r`, a cycle of `m`.
-    pub fn new(m: &MultiAxis, r: &'a MachineResult, backend: &'a str, case: &str) -> MachineReport<'a> {
-        MachineReport {
+    pub fn new(m: &MultiAxis, r: &'a MultiResult, backend: &'a str, case: &str) -> MultiReport<'a> {
+        MultiReport {
             result: r,
             sharing_saves_j: r.separate_bus_energy_j - r.energy_j,
             backend,
@@ -58,7 +58,7 @@ impl<'a> MachineReport<'a> {
 }
 
 /// The readable summary of one cycle of a machine.
-pub fn summary(title: &str, m: &MultiAxis, r: &MachineResult) -> String {
+pub fn summary(title: &str, m: &MultiAxis, r: &MultiResult) -> String {
     let mut s = format!("{title}\n");
     s += &format!(
         "  {} axes from one master at {} rpm: cycle {:.1}° = {:.4} s, {} current ticks; common bus {:.0} µF, {} V, brake at {} V\n",
@@ -100,7 +100,7 @@ pub fn bus_csv(rows: &[BusRow]) -> String {
 
 /// Mains, brake and every axis's inverter power against the master angle,
 /// as means over blocks of `block` ticks.
-pub fn power_figure(title: &str, m: &MultiAxis, r: &MachineResult, block: usize) -> Figure {
+pub fn power_figure(title: &str, m: &MultiAxis, r: &MultiResult, block: usize) -> Figure {
     let block = block.max(1);
     let cycle = m.cycle_deg();
     let mut bus = Panel { y_label: format!("bus power [W], mean of {block} ticks"), series: vec![] };
@@ -123,7 +123,7 @@ pub fn power_figure(title: &str, m: &MultiAxis, r: &MachineResult, block: usize)
 /// `--out DIR` of `simulate` for a machine: `trace-<axis>.csv` per axis
 /// (its rows; mains power and bus voltage are the common bus's), `bus.csv`,
 /// `power.svg` and `result.json`.
-pub fn write_simulation(dir: &Path, m: &MultiAxis, r: &MachineResult, json: &str) -> Result<Vec<PathBuf>> {
+pub fn write_simulation(dir: &Path, m: &MultiAxis, r: &MultiResult, json: &str) -> Result<Vec<PathBuf>> {
     let mut files = vec![];
     for a in &r.axes {
         let p = dir.join(format!("trace-{}.csv", a.name));
@@ -187,7 +187,7 @@ pub struct PickReport<'a> {
 
 impl<'a> PickReport<'a> {
     /// The report of one candidate.
-    pub fn new(p: &'a crate::opt::machine::MachinePick) -> PickReport<'a> {
+    pub fn new(p: &'a crate::opt::multi::MultiPick) -> PickReport<'a> {
         let r = &p.result;
         PickReport {
             label: &p.label,
@@ -241,7 +241,7 @@ pub struct OptimizeReport<'a> {
 
 impl<'a> OptimizeReport<'a> {
     /// The report of `o`.
-    pub fn new(case: &'a str, o: &'a crate::opt::machine::MachineOpt, grid_power_limit_w: Option<f64>) -> OptimizeReport<'a> {
+    pub fn new(case: &'a str, o: &'a crate::opt::multi::MultiOpt, grid_power_limit_w: Option<f64>) -> OptimizeReport<'a> {
         OptimizeReport {
             case,
             results: vec![PickReport::new(&o.best)],
@@ -261,10 +261,10 @@ impl<'a> OptimizeReport<'a> {
 }
 
 /// The text report of `optimize` on a machine.
-pub fn optimize_table(title: &str, o: &crate::opt::machine::MachineOpt) -> String {
+pub fn optimize_table(title: &str, o: &crate::opt::multi::MultiOpt) -> String {
     let mut s = format!("{title}\n");
     s += "candidate                      energy      brake   peak kW   separate buses   feasible\n";
-    let row = |p: &crate::opt::machine::MachinePick| {
+    let row = |p: &crate::opt::multi::MultiPick| {
         format!(
             "{:<28} {:>9.4} J {:>8} J {:>8.3} {:>12.4} J   {}\n",
             p.label,
@@ -303,7 +303,7 @@ pub fn optimize_table(title: &str, o: &crate::opt::machine::MachineOpt) -> Strin
 /// (`<axis>-optimal.toml`), the machine file with those laws and the chosen
 /// phases (`machine-optimal.toml`, which `simulate --machine` reads back to
 /// the bit) and `results.json`.
-pub fn write_optimization(dir: &Path, m: &MultiAxis, o: &crate::opt::machine::MachineOpt, json: &str) -> Result<Vec<PathBuf>> {
+pub fn write_optimization(dir: &Path, m: &MultiAxis, o: &crate::opt::multi::MultiOpt, json: &str) -> Result<Vec<PathBuf>> {
     let mut files = vec![];
     let mut names = vec![];
     let mut best = m.clone();

@@ -15,7 +15,7 @@ use crate::opt::{Eval, Problem};
 use crate::sim::backend::Traced;
 use crate::sim::batch::layout::BusHeader;
 use crate::sim::batch::{bus_over, BatchMachine};
-use crate::sim::multi::{assemble, simulate_laws, AxisResult, MachineResult};
+use crate::sim::multi::{assemble, simulate_laws, AxisResult, MultiResult};
 use crate::sim::{Backend, Evaluator, SimOptions, F32_LEDGER_REL_TOL};
 use nalgebra::{DMatrix, DVector};
 use std::collections::HashMap;
@@ -52,7 +52,7 @@ const CACHE_ENTRIES: usize = 4096;
 
 /// The joint problem. Variables: each axis's `z` (its `CamProblem`'s, in axis
 /// order), then each free phase as a fraction of the master cycle.
-pub struct MachineProblem {
+pub struct MultiProblem {
     /// The machine.
     pub m: MultiAxis,
     /// Each axis's cam problem (its variables, limits, kinematic rows).
@@ -73,10 +73,10 @@ pub struct MachineProblem {
     pub axis_runs: AtomicUsize,
 }
 
-impl MachineProblem {
+impl MultiProblem {
     /// The problem of `m` with one `CamSpec` per axis; `free_phases`: the
     /// optimiser may move the phases the file declares free.
-    pub fn new(m: &MultiAxis, specs: &[CamSpec], free_phases: bool, grid_limit_w: Option<f64>, evaluator: Arc<Mutex<Evaluator>>) -> Result<MachineProblem> {
+    pub fn new(m: &MultiAxis, specs: &[CamSpec], free_phases: bool, grid_limit_w: Option<f64>, evaluator: Arc<Mutex<Evaluator>>) -> Result<MultiProblem> {
         let mut axes = vec![];
         let mut offsets = vec![];
         let mut dim = 0;
@@ -101,7 +101,7 @@ impl MachineProblem {
         }
         let _ = cycle;
         let bms = axes.iter().map(|p| Arc::new(p.batch_machine().clone())).collect();
-        Ok(MachineProblem { m: m.clone(), axes, offsets, phases, grid_limit_w, dim, bms, evaluator, cache: Mutex::default(), evaluations: AtomicUsize::new(0), axis_runs: AtomicUsize::new(0) })
+        Ok(MultiProblem { m: m.clone(), axes, offsets, phases, grid_limit_w, dim, bms, evaluator, cache: Mutex::default(), evaluations: AtomicUsize::new(0), axis_runs: AtomicUsize::new(0) })
     }
 
     /// Axis `a`'s slice of `x`.
@@ -142,7 +142,7 @@ impl MachineProblem {
 
     /// The machine's cycle at each point on the evaluator's backend: the
     /// axes whose law and phase the cache holds are not simulated again.
-    pub fn simulate(&self, xs: &[DVector<f64>]) -> Vec<Result<MachineResult>> {
+    pub fn simulate(&self, xs: &[DVector<f64>]) -> Vec<Result<MultiResult>> {
         self.evaluations.fetch_add(xs.len(), Ordering::Relaxed);
         let reference = self.evaluator.lock().expect("evaluator").backend == Backend::Reference;
         if reference {
@@ -205,7 +205,7 @@ impl MachineProblem {
     }
 
     /// The common bus over the axes' traces (model §8), and the machine's result.
-    fn bus_of(&self, phases: &[f64], axes: &[Arc<Result<Traced>>]) -> Result<MachineResult> {
+    fn bus_of(&self, phases: &[f64], axes: &[Arc<Result<Traced>>]) -> Result<MultiResult> {
         let mut results = vec![];
         for (a, t) in axes.iter().enumerate() {
             match t.as_ref() {
@@ -226,7 +226,7 @@ impl MachineProblem {
     /// The constraints of a result (≤ 0 where they hold): each axis's (its
     /// `CamProblem`'s, the search's torque back-off included), then the peak
     /// mains power against its limit.
-    pub fn constraints_of(&self, r: &MachineResult) -> Vec<f64> {
+    pub fn constraints_of(&self, r: &MultiResult) -> Vec<f64> {
         let mut c: Vec<f64> = self.axes.iter().zip(&r.axes).flat_map(|(p, a)| p.search_constraints_of(&a.alone)).collect();
         if let Some(lim) = self.grid_limit_w {
             c.push(r.peak_grid_power_w / lim - 1.0);
@@ -235,7 +235,7 @@ impl MachineProblem {
     }
 }
 
-impl Problem for MachineProblem {
+impl Problem for MultiProblem {
     fn dim(&self) -> usize {
         self.dim
     }
