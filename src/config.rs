@@ -45,7 +45,7 @@ pub fn short_num(v: f64) -> String {
 }
 
 impl Rule {
-    fn check(self, v: f64) -> Option<String> {
+    fn violation(self, v: f64) -> Option<String> {
         if !v.is_finite() {
             return Some("must be a finite number".into());
         }
@@ -112,11 +112,11 @@ impl<'a> Source<'a> {
                 let (key, v, factor) = given[0];
                 let v = v.as_ref().unwrap();
                 let field = format!("{section}.{key}");
-                if let Some(why) = rule.check(*v.get_ref()) {
+                if let Some(why) = rule.violation(*v.get_ref()) {
                     return Err(self.err_at(v.span(), &field, format!("value {} {why}", short_num(*v.get_ref()))));
                 }
                 let si = v.get_ref() * factor;
-                if let Some(why) = rule.check(si) {
+                if let Some(why) = rule.violation(si) {
                     return Err(self.err_at(v.span(), &field, format!("value {} {why}", short_num(*v.get_ref()))));
                 }
                 Ok(si)

@@ -160,14 +160,14 @@ pub const MAX_CANDIDATES: usize = 1 << 21;
 pub const BYTES_PER_CANDIDATE: usize = 3700;
 
 /// Refuse a run that cannot finish in reason, with its estimate.
-pub fn check_size(n: usize) -> crate::error::Result<()> {
+pub fn validate_size(n: usize) -> crate::error::Result<()> {
     if n == 0 {
-        return Err(crate::Error::input("--candidates 0: run at least one candidate"));
+        return Err(crate::Error::input("setting `candidates` = 0: run at least one candidate"));
     }
     if n > MAX_CANDIDATES {
         let gb = (n as f64) * BYTES_PER_CANDIDATE as f64 / 1e9;
         return Err(crate::Error::input(format!(
-            "--candidates {n}: above the cap of {MAX_CANDIDATES}; it would hold about {gb:.1} GB of candidates at once and run the CPU kernel for about {} (at 4 900 of its random candidates/s on 2 AMD EPYC cores); throughput figures need far fewer (the device check runs 4 096 and 2^19)",
+            "setting `candidates` = {n}: above the cap of {MAX_CANDIDATES}; it would hold about {gb:.1} GB of candidates at once and run the CPU kernel for about {} (at 4 900 of its random candidates/s on 2 AMD EPYC cores); throughput figures need far fewer (the device check runs 4 096 and 2^19)",
             crate::report::duration(n as f64 / 4900.0)
         )));
     }

@@ -140,13 +140,13 @@ impl MultiAxis {
             axes.push(Axis { name, machine, profile, phase_deg: phase, phase_free_deg: free, files: Some((mf, pf)) });
         }
         let m = MultiAxis { name: f.name.unwrap_or_else(|| "machine".into()), master_rpm, bus, axes };
-        m.checked().map_err(|e| Error::input(format!("{}: {}", src.file, e.message())))
+        m.validated().map_err(|e| Error::input(format!("{}: {}", src.file, e.message())))
     }
 
     /// The machine with its rules checked: one master cycle and current
     /// period for every axis, phases normalised into one cycle, each axis's
     /// free range within one cycle and holding its phase.
-    pub fn checked(mut self) -> Result<MultiAxis> {
+    pub fn validated(mut self) -> Result<MultiAxis> {
         let rpm = self.master_rpm;
         let mut cycle: Option<(f64, String)> = None;
         for (i, a) in self.axes.iter_mut().enumerate() {
@@ -213,7 +213,7 @@ impl MultiAxis {
     pub fn with_rpm(mut self, rpm: f64) -> Result<MultiAxis> {
         Profile::reference().with_rpm(rpm)?;
         self.master_rpm = rpm;
-        self.checked()
+        self.validated()
     }
 
     /// The delay `τ = φ/(6 n_master)` [s] of a phase `phase_deg` [master deg].

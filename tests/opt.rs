@@ -1,7 +1,7 @@
 //! The solvers on problems with known optima.
 
 use ecocam::opt::sqp::{sqp, SqpSettings};
-use ecocam::opt::{Eval, Problem};
+use ecocam::opt::{Eval, EvalError, Problem};
 use nalgebra::{DMatrix, DVector};
 
 struct Hs {
@@ -31,7 +31,7 @@ impl Problem for Hs {
     fn linear(&self) -> (DMatrix<f64>, DVector<f64>) {
         (self.a.clone(), self.b.clone())
     }
-    fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, String>> {
+    fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, EvalError>> {
         xs.iter().map(|x| Ok((self.f)(x))).collect()
     }
 }
@@ -152,7 +152,7 @@ impl Problem for Recorded {
     fn dim(&self) -> usize {
         3
     }
-    fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, String>> {
+    fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, EvalError>> {
         self.calls.lock().unwrap().push(xs.to_vec());
         xs.iter().map(|x| Ok(Eval { f: (0..2).map(|i| 100.0 * (x[i + 1] - x[i] * x[i]).powi(2) + (1.0 - x[i]).powi(2)).sum(), c: vec![] })).collect()
     }

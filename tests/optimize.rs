@@ -299,7 +299,7 @@ fn a_start_that_breaks_a_limit_gets_the_longer_population_stage() {
         let mut a = o.clone();
         a.problem.limits = Some(Limits { torque_nm, ..Limits::of_motor(&Machine::reference().motor) });
         let r = run(&a);
-        assert_eq!(r.stages[0].name, "cma-es");
+        assert_eq!(r.stages[0].name.name(), "cma-es");
         r.stages[0].evaluations
     };
     // The 3-4-5 law (z = 0) peaks at 53.2 N m on the reference case (`ecocam simulate`).

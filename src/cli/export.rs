@@ -118,7 +118,7 @@ pub fn run(a: &ExportArgs) -> Result<()> {
         ratio: sub.machine.ratio(),
         phase_deg: ecocam::multi::wrap_phase(sub.phase_deg, law.cycle_deg),
     };
-    frame.check()?;
+    frame.validate()?;
     let size = match (a.points, a.step_deg) {
         (Some(n), _) => Some(n),
         (None, Some(d)) => Some(table::intervals_of_step(&law, d, "--step-deg")?),
@@ -129,7 +129,7 @@ pub fn run(a: &ExportArgs) -> Result<()> {
         if format == Some(Format::Segments) || interp == Some(Interp::Segments) {
             return Err(Error::input(format!("{flag}: segments are the law's own pieces ({}), not a table of a chosen size", table::min_intervals(&law))));
         }
-        table::check_intervals(&law, n, flag)?;
+        table::validate_intervals(&law, n, flag)?;
     }
     let tol = match a.max_energy_loss_pct {
         Some(p) if !(p.is_finite() && p >= 0.0) => return Err(Error::input(format!("--max-energy-loss-pct {p}: must be a finite number >= 0"))),

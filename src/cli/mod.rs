@@ -32,7 +32,7 @@ fn env_count(name: &str, default: usize) -> Result<usize> {
 /// `ECOCAM_ADAPTER`, `ECOCAM_NO_PASSTHROUGH` and `ECOCAM_GPU_CHUNK`.
 fn execution(cli: &Cli) -> Result<Execution> {
     if let Some(w) = cli.lanes {
-        ecocam::sim::batch::check_lanes(w)?;
+        ecocam::sim::batch::validate_lanes(w)?;
     }
     let gpu = GpuSettings {
         adapter: std::env::var("ECOCAM_ADAPTER").ok(),

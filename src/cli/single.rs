@@ -106,7 +106,7 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution) -> Result<()> {
 }
 
 pub fn run_doctor(a: &DoctorArgs, exec: &Execution) -> Result<()> {
-    ecocam::doctor::check_size(a.candidates)?;
+    ecocam::doctor::validate_size(a.candidates)?;
     let mut term = Term::new("doctor", a.json);
     let rep = ecocam::doctor::run(a.candidates, exec, &mut term);
     term.finish();

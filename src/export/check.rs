@@ -5,7 +5,7 @@
 
 use super::rebuild::{from_table, Interp};
 use super::segments;
-use super::table::{check_intervals, min_intervals, Frame, Table};
+use super::table::{validate_intervals, min_intervals, Frame, Table};
 use crate::error::{Error, Result};
 use crate::law::MotionLaw;
 use crate::machine::Machine;
@@ -155,7 +155,7 @@ impl Target<'_> {
                 segments::rebuild(&p, self.law, &self.frame)
             }
             _ => {
-                check_intervals(self.law, n, "--points")?;
+                validate_intervals(self.law, n, "setting `points`")?;
                 from_table(&Table::sample(self.law, n, self.frame.phase_deg), interp)
             }
         }
@@ -226,7 +226,7 @@ impl Target<'_> {
     /// passes every rung a tighter one does, so its answer is never larger.
     pub fn coarsest(&self, interp: Interp, tol_pct: f64, designed: &Figures) -> Result<Coarsest> {
         if !(tol_pct.is_finite() && tol_pct >= 0.0) {
-            return Err(Error::input(format!("--max-energy-loss-pct {tol_pct}: must be a finite number >= 0")));
+            return Err(Error::input(format!("setting `max_energy_loss_pct` = {tol_pct}: must be a finite number >= 0")));
         }
         let cap = self.cap();
         if !designed.feasible {

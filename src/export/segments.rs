@@ -38,7 +38,7 @@ fn reexpand(c: &[f64; 6], u0: f64, s: f64) -> [f64; 6] {
 pub fn pieces(law: &MotionLaw, f: &Frame) -> Result<Vec<SegmentPiece>> {
     let raw = law.pieces().map_err(|si| {
         Error::input(format!(
-            "--format segments: segment {} is a classic law that is not a polynomial (cycloidal, modified trapezoid or modified sine); export it as a table (--format points, iec-st, kas or rockwell)",
+            "setting `format` = segments: segment {} is a classic law that is not a polynomial (cycloidal, modified trapezoid or modified sine); export it as a table (setting `format` points, iec-st, kas or rockwell)",
             si + 1
         ))
     })?;

@@ -72,19 +72,19 @@ impl Frame {
     }
 
     /// Values a user gives are finite, scales positive.
-    pub fn check(&self) -> Result<()> {
+    pub fn validate(&self) -> Result<()> {
         if let Some(u) = self.master_per_cycle {
             if !(u.is_finite() && u > 0.0) {
-                return Err(Error::input(format!("--master-units {u}: master units per cycle must be a finite number > 0")));
+                return Err(Error::input(format!("setting `master_units` = {u}: master units per cycle must be a finite number > 0")));
             }
         }
         if let Some(s) = self.slave_scale {
             if !(s.is_finite() && s != 0.0) {
-                return Err(Error::input(format!("--slave-scale {s}: slave units per degree must be a finite number other than 0")));
+                return Err(Error::input(format!("setting `slave_scale` = {s}: slave units per degree must be a finite number other than 0")));
             }
         }
         if !self.phase_deg.is_finite() {
-            return Err(Error::input(format!("--phase-deg {}: must be a finite number of master degrees", self.phase_deg)));
+            return Err(Error::input(format!("setting `phase_deg` = {}: must be a finite number of master degrees", self.phase_deg)));
         }
         if !(self.ratio.is_finite() && self.ratio > 0.0) {
             return Err(Error::input(format!("gear ratio {}: must be a finite number > 0", self.ratio)));
@@ -102,7 +102,7 @@ pub fn min_intervals(law: &MotionLaw) -> usize {
 
 /// Refuse a table size `law` cannot take: below its own intervals, or above
 /// `MAX_CAM_ROWS`.
-pub fn check_intervals(law: &MotionLaw, n: usize, flag: &str) -> Result<()> {
+pub fn validate_intervals(law: &MotionLaw, n: usize, flag: &str) -> Result<()> {
     let min = min_intervals(law);
     if n < min {
         return Err(Error::input(format!(

@@ -80,7 +80,7 @@ impl Format {
             return Ok(());
         }
         let names: Vec<&str> = self.takes().iter().map(|i| i.name()).collect();
-        Err(Error::input(format!("--check-interp {}: a {} file carries {} interpolation only", i.name(), self.name(), names.join(" or "))))
+        Err(Error::input(format!("setting `check_interp` = {}: a {} file carries {} interpolation only", i.name(), self.name(), names.join(" or "))))
     }
 }
 
@@ -138,12 +138,12 @@ fn st_real(x: f64) -> String {
 }
 
 /// A structured-text identifier: a letter or `_`, then letters, digits, `_`.
-pub fn check_identifier(name: &str) -> Result<()> {
+pub fn validate_identifier(name: &str) -> Result<()> {
     let ok = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') && !name.contains("__");
     if ok {
         Ok(())
     } else {
-        Err(Error::input(format!("--name {name:?}: an IEC 61131-3 identifier is a letter or `_` followed by letters, digits and single `_`")))
+        Err(Error::input(format!("setting `name` = {name:?}: an IEC 61131-3 identifier is a letter or `_` followed by letters, digits and single `_`")))
     }
 }
 
@@ -155,7 +155,7 @@ pub fn check_identifier(name: &str) -> Result<()> {
 /// accelerations per master unit.
 pub fn iec_st(t: &Table, f: &Frame, interp: Interp, name: &str, title: &str) -> Result<String> {
     Format::IecSt.check_interp(interp)?;
-    check_identifier(name)?;
+    validate_identifier(name)?;
     let func = if interp == Interp::Linear { "MOTIONFUNCTYPE_POLYNOM1" } else { "MOTIONFUNCTYPE_POLYNOM5_MM" };
     let rows: Vec<[f64; 6]> = (0..=t.intervals()).map(|i| t.row(i, f)).collect();
     // A derivative within 1e-12 of the table's largest counts as zero.
@@ -196,13 +196,13 @@ pub fn iec_st(t: &Table, f: &Frame, interp: Interp, name: &str, title: &str) -> 
 pub fn kas_csv(t: &Table, f: &Frame) -> Result<String> {
     let n = t.intervals();
     if n < 4 {
-        return Err(Error::input(format!("--format kas: KAS takes at least 4 spline segments, got {n} table intervals")));
+        return Err(Error::input(format!("setting `format` = kas: KAS takes at least 4 spline segments, got {n} table intervals")));
     }
     let rows: Vec<[f64; 6]> = (0..=n).map(|i| t.row(i, f)).collect();
     let ymax = rows.iter().map(|r| r[1]).fold(f64::NEG_INFINITY, f64::max);
     if !(ymax > 0.0) {
         return Err(Error::input(format!(
-            "--format kas: the largest slave value is {ymax}; KAS divides every value by the largest, so it must be > 0 (shift the profile's start_deg, or flip the sign with --slave-scale -1)"
+            "setting `format` = kas: the largest slave value is {ymax}; KAS divides every value by the largest, so it must be > 0 (shift the profile's start_deg, or flip the sign with setting `slave_scale` -1)"
         )));
     }
     let mut s = String::from("CYCLIC;YES;\nTABLE_BEGIN;;\n");
@@ -238,6 +238,6 @@ mod tests {
         assert_eq!(st_real(2.5e-7), "2.5E-7");
         assert_eq!(st_real(100.0), "100.0");
         assert_eq!(st_real(-0.25), "-0.25");
-        assert!(check_identifier("cam_1").is_ok() && check_identifier("1cam").is_err() && check_identifier("a__b").is_err());
+        assert!(validate_identifier("cam_1").is_ok() && validate_identifier("1cam").is_err() && validate_identifier("a__b").is_err());
     }
 }

@@ -266,12 +266,12 @@ impl Profile {
             segments.push(ProfileSegment { master_deg, spec });
         }
         let p = Profile { master_rpm, start_deg, segments, limits };
-        p.check().map_err(|m| src.err("profile", m))?;
+        p.validate().map_err(|m| src.err("profile", m))?;
         Ok(p)
     }
 
     /// Rules a profile must satisfy, as a message.
-    fn check(&self) -> std::result::Result<(), String> {
+    fn validate(&self) -> std::result::Result<(), String> {
         let mut at = self.start_deg;
         for (i, s) in self.segments.iter().enumerate() {
             if let SegmentSpec::Move { to_deg, .. } = s.spec {
@@ -295,10 +295,10 @@ impl Profile {
     /// Override the master speed.
     pub fn with_rpm(mut self, rpm: f64) -> Result<Profile> {
         if rpm.is_finite() && rpm > 1e6 {
-            return Err(Error::input(format!("--rpm {rpm:e}: above 1e6 rpm no drive samples a cam")));
+            return Err(Error::input(format!("setting `rpm` = {rpm:e}: above 1e6 rpm no drive samples a cam")));
         }
         if !(rpm.is_finite() && rpm > 0.0) {
-            return Err(Error::input(format!("--rpm {rpm}: the master speed must be a finite number > 0")));
+            return Err(Error::input(format!("setting `rpm` = {rpm}: the master speed must be a finite number > 0")));
         }
         self.master_rpm = rpm;
         Ok(self)
@@ -309,11 +309,11 @@ impl Profile {
     /// (all strokes by the same factor, which keeps the cycle periodic).
     pub fn with_stroke(mut self, stroke_deg: f64) -> Result<Profile> {
         if !(stroke_deg.is_finite() && stroke_deg > 0.0) {
-            return Err(Error::input(format!("--stroke-deg {stroke_deg:e}: the stroke must be a finite number > 0")));
+            return Err(Error::input(format!("setting `stroke_deg` = {stroke_deg:e}: the stroke must be a finite number > 0")));
         }
         if !(MIN_STROKE_DEG..=MAX_STROKE_DEG).contains(&stroke_deg) {
             return Err(Error::input(format!(
-                "--stroke-deg {stroke_deg:e}: the stroke must lie in [{MIN_STROKE_DEG:e}, {MAX_STROKE_DEG:e}] degrees (an encoder's resolution to 100 turns)"
+                "setting `stroke_deg` = {stroke_deg:e}: the stroke must lie in [{MIN_STROKE_DEG:e}, {MAX_STROKE_DEG:e}] degrees (an encoder's resolution to 100 turns)"
             )));
         }
         let mut at = self.start_deg;
@@ -325,10 +325,10 @@ impl Profile {
             }
         }
         if max == 0.0 {
-            return Err(Error::input("--stroke-deg: the profile has no move to scale"));
+            return Err(Error::input("setting `stroke_deg`: the profile has no move to scale"));
         }
         if at != self.start_deg {
-            return Err(Error::input("--stroke-deg: the profile advances by whole turns per cycle; scaling its strokes would break that"));
+            return Err(Error::input("setting `stroke_deg`: the profile advances by whole turns per cycle; scaling its strokes would break that"));
         }
         let f = stroke_deg / max;
         let start = self.start_deg;
@@ -355,7 +355,7 @@ impl Profile {
 
     /// The motion law in SI.
     pub fn build(&self) -> Result<MotionLaw> {
-        self.check().map_err(Error::input)?;
+        self.validate().map_err(Error::input)?;
         let deg = std::f64::consts::PI / 180.0;
         let sec_per_master_deg = 1.0 / (6.0 * self.master_rpm);
         let cycle_deg: f64 = self.segments.iter().map(|s| s.master_deg).sum();

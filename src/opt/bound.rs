@@ -154,17 +154,17 @@ pub const MAX_BOUND_INTERVALS: usize = 1024;
 impl BoundSettings {
     /// Levels that refine: at least 2 intervals, ascending, at most
     /// `MAX_BOUND_INTERVALS`; a positive finite tolerance.
-    pub fn check(&self) -> Result<()> {
+    pub fn validate(&self) -> Result<()> {
         if self.levels.is_empty() {
-            return Err(Error::input("--discretisation: give at least one level (intervals per move)"));
+            return Err(Error::input("setting `discretisation`: give at least one level (intervals per move)"));
         }
         for (k, &n) in self.levels.iter().enumerate() {
             if !(2..=MAX_BOUND_INTERVALS).contains(&n) {
-                return Err(Error::input(format!("--discretisation {n}: intervals per move must lie in [2, {MAX_BOUND_INTERVALS}] (the bound's matrices grow as the square)")));
+                return Err(Error::input(format!("setting `discretisation` = {n}: intervals per move must lie in [2, {MAX_BOUND_INTERVALS}] (the bound's matrices grow as the square)")));
             }
             if k > 0 && n <= self.levels[k - 1] {
                 return Err(Error::input(format!(
-                    "--discretisation {}: levels refine, coarse to fine: {n} after {} is not finer",
+                    "setting `discretisation` = {}: levels refine, coarse to fine: {n} after {} is not finer",
                     self.levels.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(","),
                     self.levels[k - 1]
                 )));
@@ -179,7 +179,7 @@ impl BoundSettings {
 
 /// The least ideal energy of `profile`'s moves under `torque_limit_nm`.
 pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, settings: &BoundSettings) -> Result<Bound> {
-    settings.check()?;
+    settings.validate()?;
     let template = profile.build()?;
     let move_segs: Vec<usize> = (0..template.segments.len()).filter(|&i| template.segments[i].is_move()).collect();
     if move_segs.is_empty() {
@@ -244,10 +244,10 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
     } else if !gn_stopped {
         Some(format!("Gauss-Newton stopped at its cap of {} iterations on a move of the finest level ({} intervals): the minimum was not reached", settings.max_iter, levels.last().map_or(0, |l| l.intervals)))
     } else if levels.len() < 2 {
-        Some("one discretisation level cannot show convergence: give at least two (--discretisation 24,48)".into())
+        Some("one discretisation level cannot show convergence: give at least two (setting `discretisation` 24,48)".into())
     } else if !met_tol {
         Some(format!(
-            "the discretisation did not converge: the last refinement changed the energy by {change:.2e} relative, above the tolerance {:.0e} (add a finer level to --discretisation)",
+            "the discretisation did not converge: the last refinement changed the energy by {change:.2e} relative, above the tolerance {:.0e} (add a finer level to setting `discretisation`)",
             settings.rel_tol
         ))
     } else {

@@ -6,7 +6,7 @@
 //! Variables are scaled: `z = (q − q_345) / stroke`, so the 3-4-5 start is
 //! `z = 0` and one unit is one stroke of the move.
 
-use super::{Eval, Problem};
+use super::{evals_of, Eval, EvalError, Problem};
 use crate::error::{Error, Result};
 use crate::law::limits::spline_limits;
 use crate::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
@@ -379,15 +379,8 @@ impl Problem for CamProblem {
     fn linear(&self) -> (DMatrix<f64>, DVector<f64>) {
         (self.a.clone(), self.b.clone())
     }
-    fn eval(&self, xs: &[DVector<f64>]) -> Vec<std::result::Result<Eval, String>> {
-        self.simulate(xs)
-            .into_iter()
-            .map(|r| match r {
-                Ok(r) if r.energy_j.is_finite() => Ok(Eval { f: r.energy_j, c: self.search_constraints_of(&r) }),
-                Ok(_) => Err("non-finite energy".into()),
-                Err(e) => Err(e.to_string()),
-            })
-            .collect()
+    fn eval(&self, xs: &[DVector<f64>]) -> Vec<std::result::Result<Eval, EvalError>> {
+        evals_of(self.simulate(xs), |r| r.energy_j, |r| self.search_constraints_of(r))
     }
     fn hessian_guess(&self, x: &DVector<f64>) -> Option<DMatrix<f64>> {
         self.copper_gauss_newton(x.as_slice())

@@ -30,6 +30,65 @@ pub struct CmaesSettings {
     pub broken_start_budget: Option<usize>,
 }
 
+impl CmaesSettings {
+    /// Every setting within its rule, or the first that is not, named by field
+    /// (Clarabel's `validate`): nothing is clamped silently.
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |field: &str, v: String, rule: &str| Err(crate::Error::input(format!("CmaesSettings.{field} = {v}: {rule}")));
+        if self.population < MIN_POPULATION {
+            return bad("population", self.population.to_string(), "a generation needs at least 4 points (half of them recombine)");
+        }
+        if self.budget == 0 {
+            return Err(crate::Error::input("setting `budget` = 0: the population stage needs at least one generation's evaluations"));
+        }
+        if let Some(s) = self.sigma0 {
+            if !(s.is_finite() && s > 0.0) {
+                return bad("sigma0", s.to_string(), "the initial step must be a finite number > 0 (or None: the problem's own)");
+            }
+        }
+        if self.broken_start_budget == Some(0) {
+            return bad("broken_start_budget", "0".into(), "must be at least 1 (or None: the budget)");
+        }
+        Ok(())
+    }
+}
+
+/// The fewest points of a generation: μ = λ/2 of them recombine.
+pub const MIN_POPULATION: usize = 4;
+
+/// Why a population stage stopped before its budget (argmin's typed
+/// termination): its JSON and text are the words of `Display`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CmaesStop {
+    /// No improvement above `rel` relative in `generations` generations.
+    Stagnation {
+        /// The window [generations].
+        generations: usize,
+        /// The relative improvement that counts.
+        rel: f64,
+        /// Evaluations used.
+        used: usize,
+        /// The stage's budget of evaluations.
+        budget: usize,
+    },
+}
+
+impl std::fmt::Display for CmaesStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CmaesStop::Stagnation { generations, rel, used, budget } => {
+                write!(f, "stagnation: no improvement above {rel:e} relative in {generations} generations ({used} of its budget of {budget} evaluations used)")
+            }
+        }
+    }
+}
+
+impl serde::Serialize for CmaesStop {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
 impl Default for CmaesSettings {
     fn default() -> Self {
         CmaesSettings { population: 64, budget: 20_000, sigma0: None, broken_start_budget: None }
@@ -97,12 +156,14 @@ pub struct Cmaes {
 impl Cmaes {
     /// A distribution centred on `x0` with step `sigma0`, inside the box
     /// `bounds` (lower, upper), `settings.population` points per generation
-    /// (at least 4), drawing from the stream `seed`.
+    /// (at least `MIN_POPULATION`: `CmaesSettings::validate`), drawing from
+    /// the stream `seed`.
     pub fn new(x0: &[f64], sigma0: f64, bounds: (Vec<f64>, Vec<f64>), settings: &CmaesSettings, seed: u64) -> Cmaes {
         let (lo, hi) = bounds;
         let sigma = sigma0;
         let n = x0.len();
-        let lambda = settings.population.max(4);
+        debug_assert!(settings.population >= MIN_POPULATION, "CmaesSettings::validate");
+        let lambda = settings.population;
         let mu = lambda / 2;
         let mut w: Vec<f64> = (0..mu).map(|i| ((mu as f64) + 0.5).ln() - ((i + 1) as f64).ln()).collect();
         let sw: f64 = w.iter().sum();

@@ -31,6 +31,38 @@ pub struct Eval {
     pub c: Vec<f64>,
 }
 
+/// Why a point could not be evaluated.
+#[derive(Clone, Debug, PartialEq)]
+pub enum EvalError {
+    /// Its simulation failed: diverged, not resolved, or bad input.
+    Simulation(crate::Error),
+    /// Its cost came out non-finite.
+    NonFiniteCost,
+}
+
+impl std::fmt::Display for EvalError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EvalError::Simulation(e) => write!(f, "{e}"),
+            EvalError::NonFiniteCost => write!(f, "non-finite energy"),
+        }
+    }
+}
+
+/// The evaluations of simulated points: cost `energy` and constraints
+/// `constraints` of each result, or why it has none (the cam problem's and
+/// the machine problem's `eval`).
+pub fn evals_of<R>(results: Vec<crate::Result<R>>, energy: impl Fn(&R) -> f64, constraints: impl Fn(&R) -> Vec<f64>) -> Vec<Result<Eval, EvalError>> {
+    results
+        .into_iter()
+        .map(|r| match r {
+            Ok(r) if energy(&r).is_finite() => Ok(Eval { f: energy(&r), c: constraints(&r) }),
+            Ok(_) => Err(EvalError::NonFiniteCost),
+            Err(e) => Err(EvalError::Simulation(e)),
+        })
+        .collect()
+}
+
 /// A smooth constrained problem whose evaluations come in batches.
 pub trait Problem: Sync {
     /// Number of variables.
@@ -52,7 +84,7 @@ pub trait Problem: Sync {
         (DMatrix::zeros(0, self.dim()), DVector::zeros(0))
     }
     /// Evaluate many points at once; an `Err` marks a point that could not be evaluated.
-    fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, String>>;
+    fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, EvalError>>;
     /// A positive definite guess of the cost's Hessian at `x`, to start the
     /// SQP's quasi-Newton model from. Default `None`: a scaled identity.
     fn hessian_guess(&self, _x: &DVector<f64>) -> Option<DMatrix<f64>> {

@@ -40,7 +40,7 @@ pub const F32_LEDGER_REL_TOL: f64 = 1e-4;
 /// Refuse a law the machine cannot meaningfully run: a move shorter than
 /// `MIN_POSITION_TICKS_PER_MOVE` position ticks, or a cycle of more than
 /// `MAX_TICKS` ticks.
-pub fn check_resolution(m: &Machine, law: &MotionLaw) -> Result<()> {
+pub fn validate_resolution(m: &Machine, law: &MotionLaw) -> Result<()> {
     let t_p = m.drive.t_p();
     for (i, s) in law.segments.iter().enumerate() {
         if s.is_move() && s.dt / t_p < MIN_POSITION_TICKS_PER_MOVE {

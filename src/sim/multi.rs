@@ -142,7 +142,7 @@ pub struct MultiResult {
 impl MultiResult {
     /// The machine's ledger must close (model §8), each axis's own too;
     /// `tol` is the relative tolerance of the arithmetic (f64 or f32).
-    pub fn check_ledger(&self, tol: f64, floor: f64) -> Result<()> {
+    pub fn require_closed_ledger(&self, tol: f64, floor: f64) -> Result<()> {
         let terms: Vec<f64> = self.axes.iter().flat_map(|a| [a.copper_j, a.friction_j, a.kinetic_j, a.potential_j, a.magnetic_j]).chain([self.brake_j, self.capacitor_j, self.energy_j]).collect();
         let scale: f64 = terms.iter().map(|v| v.abs()).sum();
         if !(self.ledger_residual_j.abs() <= tol * scale + floor) {
@@ -248,11 +248,11 @@ pub fn simulate_laws(m: &MultiAxis, laws: &[MotionLaw], phases_deg: &[f64], opt:
     let mut axes = vec![];
     for (a, (r, b)) in runs.into_iter().zip(&own).enumerate() {
         let alone = r.finish(b);
-        alone.check_ledger().map_err(|err| named(a, err))?;
+        alone.require_closed_ledger().map_err(|err| named(a, err))?;
         axes.push(AxisResult::of(&m.axes[a].name, phases_deg[a], alone));
     }
     let mut r = assemble(m, common.e_grid, common.brake, common.peak_grid, common.e_cap - common.start_cap, common.e_range, axes, n, Some(separate_peak / t_i));
     r.trace = trace;
-    r.check_ledger(LEDGER_REL_TOL, 1e-9)?;
+    r.require_closed_ledger(LEDGER_REL_TOL, 1e-9)?;
     Ok(r)
 }

@@ -214,7 +214,7 @@ pub fn simulate_phased(m: &Machine, law: &MotionLaw, tau: f64, opt: &SimOptions)
         axis.record(k, e_in, grid, &bus);
     }
     let r = axis.finish(&bus);
-    r.check_ledger()?;
+    r.require_closed_ledger()?;
     Ok(r)
 }
 
@@ -259,7 +259,7 @@ pub(crate) struct AxisRun<'a> {
 impl<'a> AxisRun<'a> {
     /// At rest in static equilibrium at `θ*(0)` of the law delayed by `tau` (model §6, §8).
     pub(crate) fn new(m: &'a Machine, law: &'a MotionLaw, tau: f64, trace: bool) -> Result<AxisRun<'a>> {
-        check_resolution(m, law)?;
+        validate_resolution(m, law)?;
         let mo = &m.motor;
         let plant = Plant { m, p: mo.p(), lambda: mo.lambda() };
         let n = ticks_per_cycle(m, law);
@@ -465,7 +465,7 @@ impl BusRun {
 
 impl SimResult {
     /// model §6: the ledger must close; a run whose does not is not a result.
-    pub(crate) fn check_ledger(&self) -> Result<()> {
+    pub(crate) fn require_closed_ledger(&self) -> Result<()> {
         let (led, e_grid, residual) = (&self.ledger, self.energy_j, self.ledger_residual_j);
         let scale = led.magnitude(e_grid);
         if !(residual.abs() <= LEDGER_REL_TOL * scale + 1e-9) {

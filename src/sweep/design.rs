@@ -289,7 +289,7 @@ impl Designs {
 
     /// Check one axis on its own: its path exists in the machine file's
     /// schema and every value is one the file would accept.
-    pub fn check_axis(&self, a: &DesignAxis) -> Result<()> {
+    pub fn validate_axis(&self, a: &DesignAxis) -> Result<()> {
         let n = a.len();
         for k in 0..n {
             let mut d = Design::new();

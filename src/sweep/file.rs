@@ -163,7 +163,7 @@ impl Sweep {
     /// Parse a sweep of at most `max_points` points from TOML.
     pub fn from_toml_capped(src: Source, dir: Option<&Path>, max_points: usize) -> Result<Sweep> {
         let f: SweepFile = src.parse()?;
-        super::integrity::check_name(src.file, &f.name)?;
+        super::integrity::validate_name(src.file, &f.name)?;
         let rel = |p: &str| dir.map_or_else(|| Path::new(p).to_path_buf(), |d| d.join(p));
         // The machine file's text too: design axes rewrite its keys. A
         // machine of several axes (`[[axis]]`) brings each axis's profile.
@@ -354,7 +354,7 @@ impl Sweep {
                 Some(m) => super::design::Designs::new_multi(design_axes, catalogues, &machine_file, &machine_text, machine_dir.as_deref(), m)?,
             };
             for a in &d.axes {
-                d.check_axis(a).map_err(|e| Error::input(format!("{}: {}", src.file, e.message())))?;
+                d.validate_axis(a).map_err(|e| Error::input(format!("{}: {}", src.file, e.message())))?;
             }
             Some(d)
         };

@@ -130,7 +130,7 @@ pub fn verify_row(r: &Row, dir: &Path, what: &Path) -> Result<()> {
 
 /// A sweep's `name`: it becomes the folder `out/<name>` and a word in
 /// scripts, so ASCII letters, digits, `-`, `_` and `.` only, not `.` or `..`.
-pub fn check_name(file: &str, name: &str) -> Result<()> {
+pub fn validate_name(file: &str, name: &str) -> Result<()> {
     let bad = name.is_empty() || name == "." || name == ".." || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
     if bad {
         return Err(Error::input(format!(
@@ -194,7 +194,7 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
         let clash = (whole && other.starts_with("shard-")) || (name.starts_with("shard-") && other == "all") || other == "merge" || name == "merge";
         if clash {
             return Err(Error::input(format!(
-                "{}: {} (pid {pid}) is writing this folder; a {} cannot run beside it: wait for it, or use another --out",
+                "{}: {} (pid {pid}) is writing this folder; a {} cannot run beside it: wait for it, or use another setting `out`",
                 dir.display(),
                 describe_writer(&other),
                 describe_writer(name)
@@ -204,14 +204,14 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
     let idf = dir.join(IDENTITY_FILE);
     let refuse = |why: String| {
         Error::input(format!(
-            "{}: holds another run ({why}); its sweep file is {}; a folder holds one run: use another --out, or recompute the whole folder as this run (--resume --recompute, without --shard)",
+            "{}: holds another run ({why}); its sweep file is {}; a folder holds one run: use another setting `out`, or recompute the whole folder as this run (setting `resume` setting `recompute`, without setting `shard`)",
             dir.display(),
             dir.join("sweep.toml").display()
         ))
     };
     match std::fs::read_to_string(&idf) {
         Ok(text) => {
-            let found: Identity = serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: not a sweep folder's identity ({e}); remove the folder or use another --out", idf.display())))?;
+            let found: Identity = serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: not a sweep folder's identity ({e}); remove the folder or use another setting `out`", idf.display())))?;
             let why = found.fingerprint.differs(want).or_else(|| {
                 (found.points != mine.points || found.points_sha256 != mine.points_sha256)
                     .then(|| format!("its axes make {} points (sha256 {}…), this sweep's {} (sha256 {}…)", found.points, &found.points_sha256[..12], mine.points, &mine.points_sha256[..12]))
@@ -224,7 +224,7 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
                 }
                 crate::report::write_file(&dir.join("sweep.toml"), &sw.text)?;
                 crate::report::write_file(&idf, &serde_json::to_string_pretty(&mine).expect("json"))?;
-                let n = format!("{}: held another run ({why}); --recompute makes it this run's, every point recomputed", dir.display());
+                let n = format!("{}: held another run ({why}); setting `recompute` makes it this run's, every point recomputed", dir.display());
                 own.notice = Some(own.notice.take().map_or(n.clone(), |o| format!("{o}; {n}")));
             }
         }
@@ -346,7 +346,7 @@ impl Lock {
                     pid = read_pid(&path);
                 }
                 return Err(Error::input(format!(
-                    "{}: another ecocam ({}) is writing this folder ({}); wait for it, or use another --out",
+                    "{}: another ecocam ({}) is writing this folder ({}); wait for it, or use another setting `out`",
                     dir.display(),
                     pid.map_or("pid not yet written".to_string(), |p| format!("pid {p}")),
                     path.display()

@@ -222,7 +222,7 @@ pub struct Shard {
 impl Shard {
     /// Parse `K/N`.
     pub fn parse(s: &str) -> Result<Shard> {
-        let bad = || Error::input(format!("--shard {s}: expected K/N with 1 <= K <= N"));
+        let bad = || Error::input(format!("setting `shard` = {s}: expected K/N with 1 <= K <= N"));
         let (k, n) = s.split_once('/').ok_or_else(bad)?;
         let (k, n): (usize, usize) = (k.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
         if k == 0 || n == 0 || k > n {
@@ -305,7 +305,7 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
             Some(r) if o.resume => done[p.index] = Some(Box::new(r)),
             Some(_) => {
                 return Err(Error::input(format!(
-                    "{}: already holds results of this sweep; pass --resume to continue it, or another --out",
+                    "{}: already holds results of this sweep; pass setting `resume` to continue it, or another setting `out`",
                     o.out.display()
                 )))
             }

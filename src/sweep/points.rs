@@ -27,7 +27,7 @@ pub(super) fn points_fit(src: &Source, field: &str, n: usize) -> Result<()> {
     match available_memory() {
         Some(free) if need > free => Err(src.err(
             field,
-            format!("{n} points would hold about {:.1} GB over the run ({} bytes each), more than the {:.1} GB this machine has free; split the sweep (--shard K/N runs a part, `merge` assembles them) or take fewer values", need as f64 / 1e9, BYTES_PER_POINT, free as f64 / 1e9),
+            format!("{n} points would hold about {:.1} GB over the run ({} bytes each), more than the {:.1} GB this machine has free; split the sweep (setting `shard` K/N runs a part, `merge` assembles them) or take fewer values", need as f64 / 1e9, BYTES_PER_POINT, free as f64 / 1e9),
         )),
         _ => Ok(()),
     }

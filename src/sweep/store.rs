@@ -44,7 +44,7 @@ pub(super) fn finished(out: &Path, p: &Point, want: &Fingerprint, recompute: boo
             notes.push(format!("{e}; recomputing point {}", p.index));
             Ok(None)
         }
-        Err(Error::Input(m)) => Err(Error::Input(format!("{m}; pass --recompute to recompute such points, or use another --out"))),
+        Err(Error::Input(m)) => Err(Error::Input(format!("{m}; pass setting `recompute` to recompute such points, or use another setting `out`"))),
         Err(e) => Err(e),
     }
 }

@@ -23,7 +23,7 @@ use crate::multi::MultiAxis;
 use crate::observe::Observer;
 use crate::opt::cam::{CamSpec, FreeMoves, Limits};
 use crate::opt::cmaes::RankKey;
-use crate::opt::run::{optimize_designs, Levels, OptOptions, OptResult, OptSettings, Stage};
+use crate::opt::run::{optimize_designs, Levels, OptOptions, OptResult, OptSettings, Stage, StageKind};
 use crate::opt::sqp::{sqp, violation, SqpSettings};
 use crate::opt::Problem;
 use crate::sim::multi::{simulate_laws, MultiResult};
@@ -124,6 +124,8 @@ pub struct MultiOpt {
 /// Optimise the machine: every axis's law and every free phase together.
 pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -> Result<MultiOpt> {
     let t0 = Instant::now();
+    o.settings.validate()?;
+    o.joint.validate()?;
     if o.limits.len() != m.axes.len() {
         return Err(Error::input(format!("{} limits for {} axes", o.limits.len(), m.axes.len())));
     }
@@ -138,7 +140,7 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
     obs.progress("baseline (f64)", 0.0);
     let base_laws = m.laws()?;
     let base_profiles: Vec<Profile> = m.axes.iter().map(|a| a.profile.clone()).collect();
-    let baseline = check(&p, o, "baseline", &base_laws, &file_phases, None, &base_profiles)?;
+    let baseline = verify(&p, o, "baseline", &base_laws, &file_phases, None, &base_profiles)?;
     // The baseline's variables: the 3-4-5 samples (every move a spline), or
     // the profiles' own spline points.
     let z_base: Vec<Vec<f64>> = p.axes.iter().enumerate().map(|(a, c)| if free == FreeMoves::All { Ok(vec![0.0; c.dim()]) } else { c.z_prolonged(&m.axes[a].profile) }).collect::<Result<_>>()?;
@@ -167,12 +169,12 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         alone_results[*a] = Some(r.map_err(|e| Error::input(format!("axis `{}` alone: {}", m.axes[*a].name, e.message())))?);
     }
     let evals: usize = alone_results.iter().flatten().map(|r| r.evaluations).sum();
-    stages.push(Stage { name: "each axis alone".into(), iterations: jobs.len(), evaluations: evals, seconds: t.elapsed().as_secs_f64(), stop: None });
+    stages.push(Stage { name: StageKind::EachAxisAlone, iterations: jobs.len(), evaluations: evals, seconds: t.elapsed().as_secs_f64(), stop: None });
     let z_alone: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| alone_results[a].as_ref().map_or_else(|| z_base[a].clone(), |r| r.z.clone())).collect();
     // The f64 check runs each law as its profile file will give it back.
     let alone_profiles: Vec<Profile> = (0..m.axes.len()).map(|a| p.axes[a].profile_at(&z_alone[a])).collect();
     let alone_laws = built(m, &alone_profiles)?;
-    let alone = check(&p, o, "alone", &alone_laws, &file_phases, Some(&z_alone), &alone_profiles)?;
+    let alone = verify(&p, o, "alone", &alone_laws, &file_phases, Some(&z_alone), &alone_profiles)?;
     let mut candidates = vec![baseline.clone(), alone.clone()];
 
     // The best phases of both.
@@ -184,11 +186,11 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         let before = p.evaluations.load(Ordering::Relaxed);
         ph_base = best_phases(&p, &z_base, &file_phases, o.phase_grid)?;
         ph_alone = best_phases(&p, &z_alone, &file_phases, o.phase_grid)?;
-        stages.push(Stage { name: "phase scans".into(), iterations: 2, evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64(), stop: None });
-        let b = check(&p, o, "baseline at best phases", &base_laws, &ph_base, None, &base_profiles)?;
+        stages.push(Stage { name: StageKind::PhaseScans, iterations: 2, evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64(), stop: None });
+        let b = verify(&p, o, "baseline at best phases", &base_laws, &ph_base, None, &base_profiles)?;
         baseline_best_phase = Some(b.clone());
         candidates.push(b);
-        candidates.push(check(&p, o, "alone at best phases", &alone_laws, &ph_alone, Some(&z_alone), &alone_profiles)?);
+        candidates.push(verify(&p, o, "alone at best phases", &alone_laws, &ph_alone, Some(&z_alone), &alone_profiles)?);
     }
 
     // The joint SQP from the alone optima and from the baseline, each at its best phases.
@@ -198,14 +200,14 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         let before = p.evaluations.load(Ordering::Relaxed);
         let seeds = vec![p.x_of(&z_alone, &ph_alone), p.x_of(&z_base, &ph_base)];
         let refined = sqp(&p, &seeds, &o.joint);
-        stages.push(Stage { name: "joint sqp".into(), iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0), evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64(), stop: None });
+        stages.push(Stage { name: StageKind::JointSqp, iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0), evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64(), stop: None });
         let mut ranked: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
         ranked.sort_by(|a, b| a.0.cmp(&b.0));
         for (_, x) in ranked {
             let zs: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| p.z_of(&x, a).to_vec()).collect();
             let profiles: Vec<Profile> = (0..m.axes.len()).map(|a| p.axes[a].profile_at(&zs[a])).collect();
             let laws = built(m, &profiles)?;
-            candidates.push(check(&p, o, "joint", &laws, &p.phases_at(&x), Some(&zs), &profiles)?);
+            candidates.push(verify(&p, o, "joint", &laws, &p.phases_at(&x), Some(&zs), &profiles)?);
         }
     }
     for n in ev.lock().expect("evaluator").take_notices() {
@@ -224,7 +226,7 @@ fn built(m: &MultiAxis, profiles: &[Profile]) -> Result<Vec<MotionLaw>> {
 /// A candidate on the f64 reference, with the verdict on every limit: each
 /// axis's (its kinematic rows too where its variables are known) and the
 /// peak mains power's.
-fn check(p: &MultiProblem, o: &MultiOptions, label: &str, laws: &[MotionLaw], phases: &[f64], zs: Option<&[Vec<f64>]>, profiles: &[Profile]) -> Result<MultiPick> {
+fn verify(p: &MultiProblem, o: &MultiOptions, label: &str, laws: &[MotionLaw], phases: &[f64], zs: Option<&[Vec<f64>]>, profiles: &[Profile]) -> Result<MultiPick> {
     let r = simulate_laws(&p.m, laws, phases, &SimOptions::default())?;
     let mut violated = vec![];
     for (a, ax) in r.axes.iter().enumerate() {

@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 use crate::law::MotionLaw;
 use crate::multi::MultiAxis;
 use crate::opt::cam::{CamProblem, CamSpec};
-use crate::opt::{Eval, Problem};
+use crate::opt::{evals_of, Eval, EvalError, Problem};
 use crate::sim::backend::Traced;
 use crate::sim::batch::layout::BusHeader;
 use crate::sim::batch::{bus_over, BatchMachine};
@@ -219,7 +219,7 @@ impl MultiProblem {
         let b = bus_over(&bh, &traces);
         let ax: Vec<AxisResult> = results.iter().enumerate().map(|(a, t)| AxisResult::of(&self.m.axes[a].name, phases[a], t.result.clone())).collect();
         let r = assemble(&self.m, b.energy as f64, b.brake as f64, b.peak_grid as f64, b.capacitor as f64, (b.e_low as f64, b.e_high as f64), ax, n as usize, None);
-        r.check_ledger(F32_LEDGER_REL_TOL, 1e-6)?;
+        r.require_closed_ledger(F32_LEDGER_REL_TOL, 1e-6)?;
         Ok(r)
     }
 
@@ -269,15 +269,8 @@ impl Problem for MultiProblem {
         }
         (a, b)
     }
-    fn eval(&self, xs: &[DVector<f64>]) -> Vec<std::result::Result<Eval, String>> {
-        self.simulate(xs)
-            .into_iter()
-            .map(|r| match r {
-                Ok(r) if r.energy_j.is_finite() => Ok(Eval { f: r.energy_j, c: self.constraints_of(&r) }),
-                Ok(_) => Err("non-finite energy".into()),
-                Err(e) => Err(e.to_string()),
-            })
-            .collect()
+    fn eval(&self, xs: &[DVector<f64>]) -> Vec<std::result::Result<Eval, EvalError>> {
+        evals_of(self.simulate(xs), |r| r.energy_j, |r| self.constraints_of(r))
     }
     fn hessian_guess(&self, x: &DVector<f64>) -> Option<DMatrix<f64>> {
         // Block-diagonal: each axis's copper Gauss-Newton guess; the phases

@@ -1,13 +1,13 @@
 //! One resolution level of many design points: their population stages in
 //! shared batch calls, then each point's SQP refinement and f64 check.
 
-use super::check::{checked_in_rank_order, f64_check, F64Check};
-use super::{OptOptions, OptResult, Stage, Start};
+use super::verify::{verified_in_rank_order, f64_verify, F64Verdict};
+use super::{OptOptions, OptResult, Stage, StageKind, Start};
 use crate::error::Result;
 use crate::law::{MotionLaw, Profile};
 use crate::machine::Machine;
 use crate::opt::cam::CamProblem;
-use crate::opt::cmaes::{Cmaes, RankKey};
+use crate::opt::cmaes::{Cmaes, CmaesStop, RankKey};
 use crate::opt::sqp::{sqp, violation};
 use crate::opt::Problem;
 use crate::sim::backend::in_order;
@@ -38,7 +38,7 @@ struct Job {
     /// The best key so far and the generation that found it (stagnation).
     best: (RankKey, usize),
     /// Why the stage stopped before its budget.
-    stop: Option<String>,
+    stop: Option<CmaesStop>,
 }
 
 /// Generations without a real improvement after which a population stage
@@ -100,10 +100,7 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
             j.active &= j.used.saturating_add(j.es.lambda) <= budget(j) && j.es.spread() > 1e-6;
             if j.active && j.es.generation >= j.best.1 + STAGNATION_GENERATIONS {
                 j.active = false;
-                j.stop = Some(format!(
-                    "stagnation: no improvement above {STAGNATION_REL:e} relative in {STAGNATION_GENERATIONS} generations ({} of its budget of {} evaluations used)",
-                    j.used, j.budget
-                ));
+                j.stop = Some(CmaesStop::Stagnation { generations: STAGNATION_GENERATIONS, rel: STAGNATION_REL, used: j.used, budget: j.budget });
             }
         }
         let live: Vec<usize> = (0..js.len()).filter(|&i| js[i].1.active).collect();
@@ -219,7 +216,7 @@ fn finish(j: Job) -> Result<OptResult> {
     let machine = &p.machine;
     let n = p.dim();
     let z0: Vec<f64> = start.as_ref().map_or_else(|| vec![0.0; n], |s| s.as_slice().to_vec());
-    let mut stages = vec![Stage { name: "cma-es".into(), iterations: es.generation, evaluations: used, seconds: cma_seconds, stop }];
+    let mut stages = vec![Stage { name: StageKind::Cmaes, iterations: es.generation, evaluations: used, seconds: cma_seconds, stop }];
     // Best distinct points (∞-distance above 1 % of a stroke) go on to SQP.
     let distinct = |seeds: &[Vec<f64>], z: &[f64]| seeds.iter().all(|s| s.iter().zip(z).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01);
     let mut seeds: Vec<Vec<f64>> = vec![];
@@ -244,7 +241,7 @@ fn finish(j: Job) -> Result<OptResult> {
     let before = p.evaluations.load(Ordering::Relaxed);
     let refined = sqp(&p, &seeds, &o.settings.sqp);
     stages.push(Stage {
-        name: "sqp".into(),
+        name: StageKind::Sqp,
         iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0),
         evaluations: p.evaluations.load(Ordering::Relaxed) - before,
         seconds: t.elapsed().as_secs_f64(),
@@ -260,13 +257,13 @@ fn finish(j: Job) -> Result<OptResult> {
     // coarser optimum, prolonged exactly, is checked too: the finer level then
     // never ends worse on the f64 reference (f32 ranking can err by ~1e-5).
     let t = Instant::now();
-    let mut checked = checked_in_rank_order(&cands, |z| f64_check(machine, &p, z), |c| c.feasible)?;
+    let mut checked = verified_in_rank_order(&cands, |z| f64_verify(machine, &p, z), |c| c.feasible)?;
     if start.is_some() && checked.iter().all(|c| c.z != z0) {
-        checked.push(f64_check(machine, &p, &z0)?);
+        checked.push(f64_verify(machine, &p, &z0)?);
     }
-    stages.push(Stage { name: "f64 check".into(), iterations: 1, evaluations: checked.len(), seconds: t.elapsed().as_secs_f64(), stop: None });
+    stages.push(Stage { name: StageKind::F64Verify, iterations: 1, evaluations: checked.len(), seconds: t.elapsed().as_secs_f64(), stop: None });
     checked.sort_by(|a, b| RankKey::new(a.r.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.r.energy_j, (!b.feasible) as u8 as f64)));
-    let F64Check { z, prof, r, feasible, violated } = checked.swap_remove(0);
+    let F64Verdict { z, prof, r, feasible, violated } = checked.swap_remove(0);
     let zv = DVector::from_column_slice(&z);
     let batch = p.simulate(std::slice::from_ref(&zv)).pop().expect("one")?;
     let points = p.points_deg(&z)?;

@@ -36,7 +36,7 @@ impl Levels {
     /// Parse `--intervals`: `N`, `N1,N2,…` or `auto`.
     pub fn parse(s: &str) -> Result<(usize, Levels)> {
         let max = crate::law::spline::MAX_INTERVALS;
-        let bad = |why: &str| crate::Error::input(format!("--intervals {s}: {why}"));
+        let bad = |why: &str| crate::Error::input(format!("setting `intervals` = {s}: {why}"));
         if s.trim() == "auto" {
             return Ok((12, Levels::AUTO));
         }

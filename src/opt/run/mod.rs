@@ -2,7 +2,7 @@
 //! distinct points refined side by side by SQP, the winner checked on the f64
 //! reference.
 
-mod check;
+mod verify;
 mod level;
 mod levels;
 mod options;
@@ -48,6 +48,9 @@ pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], obs: &mut dyn 
 /// failed): a sweep's rows need the whole baseline result anyway.
 pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines: &[Option<f64>], obs: &mut dyn Observer) -> Result<Vec<Result<OptResult>>> {
     assert_eq!(baselines.len(), jobs.len(), "one baseline per job");
+    for (_, _, o) in jobs {
+        o.settings.validate()?;
+    }
     let mut best: Vec<Option<Result<OptResult>>> = (0..jobs.len()).map(|_| None).collect();
     for level in 0.. {
         // The jobs with a level `level`, at their intervals, started from their last optimum.
@@ -63,7 +66,7 @@ pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines
                 // A given start is a finest-level optimum: that level alone.
                 if level == 0 {
                     if matches!(o.levels, Levels::Auto { .. }) {
-                        best[k] = Some(Err(crate::Error::input("a start point needs a fixed resolution (--intervals N or a list), not `auto`")));
+                        best[k] = Some(Err(crate::Error::input("a start point needs a fixed resolution (setting `intervals` N or a list), not `auto`")));
                         continue;
                     }
                     run.push((k, machine, profile.clone(), o.clone(), Start::Variables(z.clone())));

@@ -47,6 +47,18 @@ pub const REFINE_BUDGET: usize = 0;
 /// 1.2 % above the 27.66 J that 200 reach; the SQP then stops by itself (153).
 pub const REFINE_ITERATIONS: usize = 200;
 
+impl OptSettings {
+    /// Every setting within its rule, or the first that is not, named by field.
+    pub fn validate(&self) -> crate::Result<()> {
+        self.cmaes.validate()?;
+        self.sqp.validate()?;
+        if self.seeds == 0 {
+            return Err(crate::Error::input("OptSettings.seeds = 0: the refinement needs at least one seed"));
+        }
+        Ok(())
+    }
+}
+
 impl Default for OptSettings {
     fn default() -> Self {
         OptSettings { cmaes: CmaesSettings::default(), sqp: SqpSettings::default(), seeds: 3, seed: 1, refine_budget: REFINE_BUDGET, refine_iterations: REFINE_ITERATIONS, refine_345: false }
@@ -90,20 +102,63 @@ pub(super) enum Start {
     Variables(Vec<f64>),
 }
 
+/// The kind of a stage of an optimisation (its JSON `name`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum StageKind {
+    /// The population search (`cma-es`).
+    #[serde(rename = "cma-es")]
+    Cmaes,
+    /// The local refinement (`sqp`).
+    #[serde(rename = "sqp")]
+    Sqp,
+    /// The candidates re-simulated on the f64 reference (`f64 check`).
+    #[serde(rename = "f64 check")]
+    F64Verify,
+    /// Several axes: each axis optimised alone on its own bus.
+    #[serde(rename = "each axis alone")]
+    EachAxisAlone,
+    /// Several axes: the scans of every free phase.
+    #[serde(rename = "phase scans")]
+    PhaseScans,
+    /// Several axes: the SQP over every axis's variables and phases.
+    #[serde(rename = "joint sqp")]
+    JointSqp,
+}
+
+impl StageKind {
+    /// The stage's name in reports and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            StageKind::Cmaes => "cma-es",
+            StageKind::Sqp => "sqp",
+            StageKind::F64Verify => "f64 check",
+            StageKind::EachAxisAlone => "each axis alone",
+            StageKind::PhaseScans => "phase scans",
+            StageKind::JointSqp => "joint sqp",
+        }
+    }
+}
+
+impl std::fmt::Display for StageKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
 /// Iterations, evaluations and time of one stage.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Stage {
-    /// `cma-es`, `sqp` or `f64 check`.
-    pub name: String,
+    /// Which stage.
+    pub name: StageKind,
     /// Generations or iterations.
     pub iterations: usize,
     /// Points evaluated.
     pub evaluations: usize,
     /// Wall time [s].
     pub seconds: f64,
-    /// Why the stage stopped before its budget (stagnation), if it did.
+    /// Why the stage stopped before its budget, if it did (JSON: its words).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub stop: Option<String>,
+    pub stop: Option<crate::opt::cmaes::CmaesStop>,
 }
 
 /// The optimal law of one spline degree and what it measured.

@@ -14,7 +14,7 @@ mod subproblem;
 
 pub use settings::*;
 
-use super::{Eval, Problem};
+use super::{Eval, EvalError, Problem};
 use subproblem::{bfgs_update, qp_step, soc_point};
 use nalgebra::{DMatrix, DVector};
 use std::collections::BTreeMap;
@@ -47,7 +47,7 @@ pub fn violation(p: &dyn Problem, c: &[f64]) -> f64 {
     c.iter().enumerate().map(|(i, v)| if i < ne { v.abs() } else { v.max(0.0) }).sum()
 }
 
-fn eval_or_inf(e: Result<Eval, String>, m: usize) -> Eval {
+fn eval_or_inf(e: Result<Eval, EvalError>, m: usize) -> Eval {
     e.unwrap_or(Eval { f: f64::INFINITY, c: vec![f64::INFINITY; m] })
 }
 

@@ -88,7 +88,7 @@ impl BatchOut {
         let scale = ledger.magnitude(o.energy as f64);
         if !(residual.abs() <= F32_LEDGER_REL_TOL * scale + 1e-6) {
             return Err(Error::Diverged(format!(
-                "candidate {shown}: the f32 energy ledger does not close: mains {:.6e} J − (copper {:.6e} + friction {:.6e} + brake {:.6e} + Δkinetic {:.6e} + Δpotential {:.6e} + Δmagnetic {:.6e} + Δcapacitor {:.6e}) = residual {residual:.3e} J, beyond {F32_LEDGER_REL_TOL:e} of the terms: the f32 kernel does not resolve this cycle of {} ticks (`--backend reference` simulates it in f64)",
+                "candidate {shown}: the f32 energy ledger does not close: mains {:.6e} J − (copper {:.6e} + friction {:.6e} + brake {:.6e} + Δkinetic {:.6e} + Δpotential {:.6e} + Δmagnetic {:.6e} + Δcapacitor {:.6e}) = residual {residual:.3e} J, beyond {F32_LEDGER_REL_TOL:e} of the terms: the f32 kernel does not resolve this cycle of {} ticks (`setting `backend` reference` simulates it in f64)",
                 o.energy, ledger.copper_j, ledger.friction_j, ledger.brake_j, ledger.kinetic_j, ledger.potential_j, ledger.magnetic_j, ledger.capacitor_j, h.n_ticks
             )));
         }
@@ -171,7 +171,7 @@ impl BatchOut {
         }
         let b = &self.buses[g];
         let r = assemble(m, b.energy as f64, b.brake as f64, b.peak_grid as f64, b.capacitor as f64, (b.e_low as f64, b.e_high as f64), axes, bh.n_ticks as usize, None);
-        r.check_ledger(F32_LEDGER_REL_TOL, 1e-6).map_err(|e| Error::Diverged(format!("machine candidate {g}: {}", e.message())))?;
+        r.require_closed_ledger(F32_LEDGER_REL_TOL, 1e-6).map_err(|e| Error::Diverged(format!("machine candidate {g}: {}", e.message())))?;
         Ok(r)
     }
 }

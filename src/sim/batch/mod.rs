@@ -43,4 +43,4 @@ pub use decode::BatchOut;
 pub use layout::{Header, Loop, Out, Params, Piece, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 pub use lanes::WIDTHS;
 pub use prepare::{BatchMachine, Candidates, TABLE_NODES};
-pub use runner::{avx512, best_lanes, check_lanes, cpu_model, lane_path, run_cpu, run_cpu_on, run_cpu_width, ArithMode, Avx512Check};
+pub use runner::{avx512, best_lanes, validate_lanes, cpu_model, lane_path, run_cpu, run_cpu_on, run_cpu_width, ArithMode, Avx512Check};

@@ -207,7 +207,7 @@ impl Candidates {
     pub fn push_axis(&mut self, law: &MotionLaw, t_i: f64, machine: u32, tau: f64, trace: Option<u32>) -> Result<()> {
         let first = self.pieces.len() as u32;
         let pieces = law.pieces().map_err(|si| {
-            Error::input(format!("segment {}: the batch backends take piecewise polynomials (345 or splines); use --backend reference for the other classic laws", si + 1))
+            Error::input(format!("segment {}: the batch backends take piecewise polynomials (345 or splines); use setting `backend` reference for the other classic laws", si + 1))
         })?;
         for (_, t0, h, c) in pieces {
             let mut cf = [0f32; 6];

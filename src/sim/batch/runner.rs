@@ -32,11 +32,11 @@ impl Default for ArithMode {
 }
 
 /// Refuse a lane width the kernel does not run (`--lanes`).
-pub fn check_lanes(width: usize) -> Result<()> {
+pub fn validate_lanes(width: usize) -> Result<()> {
     if WIDTHS.contains(&width) {
         Ok(())
     } else {
-        Err(Error::input(format!("--lanes {width}: the CPU kernel runs 1, 8 or 16 lanes")))
+        Err(Error::input(format!("setting `lanes` = {width}: the CPU kernel runs 1, 8 or 16 lanes")))
     }
 }
 

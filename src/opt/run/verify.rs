@@ -14,13 +14,13 @@ use nalgebra::DVector;
 /// peak torque can sit ~1e-3 below the f64 one where the current saturates:
 /// a winner over the limit on f64 by 0.12 % was seen (1000 rpm / 66.7° of the
 /// map) beside feasible runners-up.
-pub(super) fn checked_in_rank_order<T>(cands: &[(RankKey, Vec<f64>)], mut check: impl FnMut(&[f64]) -> Result<T>, holds: impl Fn(&T) -> bool) -> Result<Vec<T>> {
+pub(super) fn verified_in_rank_order<T>(cands: &[(RankKey, Vec<f64>)], mut verify: impl FnMut(&[f64]) -> Result<T>, holds: impl Fn(&T) -> bool) -> Result<Vec<T>> {
     let mut out: Vec<T> = vec![];
     for (i, (k, z)) in cands.iter().enumerate() {
         if i > 0 && k.infeasible {
             continue;
         }
-        out.push(check(z)?);
+        out.push(verify(z)?);
         if holds(out.last().expect("pushed")) {
             break;
         }
@@ -29,7 +29,7 @@ pub(super) fn checked_in_rank_order<T>(cands: &[(RankKey, Vec<f64>)], mut check:
 }
 
 /// A point simulated on the f64 reference as its profile file gives it back.
-pub(super) struct F64Check {
+pub(super) struct F64Verdict {
     pub(super) z: Vec<f64>,
     pub(super) prof: Profile,
     pub(super) r: SimResult,
@@ -37,13 +37,13 @@ pub(super) struct F64Check {
     pub(super) violated: Option<String>,
 }
 
-pub(super) fn f64_check(machine: &Machine, p: &CamProblem, z: &[f64]) -> Result<F64Check> {
+pub(super) fn f64_verify(machine: &Machine, p: &CamProblem, z: &[f64]) -> Result<F64Verdict> {
     let prof = p.profile_at(z);
     let law = prof.build()?;
     let r = simulate(machine, &law, &SimOptions::default())?;
     let v = p.limits.verdict_with(&law, &r, p.lin_violation(&DVector::from_column_slice(z)));
     let (feasible, violated) = (v.feasible, v.violated());
-    Ok(F64Check { z: z.to_vec(), prof, r, feasible, violated })
+    Ok(F64Verdict { z: z.to_vec(), prof, r, feasible, violated })
 }
 
 #[cfg(test)]
@@ -58,7 +58,7 @@ mod tests {
         let cands: Vec<(RankKey, Vec<f64>)> = vec![(key(false, 1.0), vec![0.0]), (key(false, 2.0), vec![1.0]), (key(true, 0.5), vec![2.0]), (key(false, 3.0), vec![3.0]), (key(false, 4.0), vec![4.0])];
         let run = |holds_on_f64: &[f64]| {
             let mut seen = vec![];
-            let out = checked_in_rank_order(
+            let out = verified_in_rank_order(
                 &cands,
                 |z| {
                     seen.push(z[0]);
