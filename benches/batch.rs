@@ -33,7 +33,9 @@ fn backends(cr: &mut Criterion) {
     // Each lane width (`--lanes`), the same bits; the CPU model names the figure.
     eprintln!("CPU: {}", ecocam::sim::batch::cpu_model());
     for w in ecocam::sim::batch::WIDTHS {
-        g.bench_function(format!("cpu_batch_lanes_{w} [{}]", lane_path(w)), |b| b.iter(|| run_cpu_width(&[&bm], &c, ArithMode::default(), w).out[0].energy));
+        g.bench_function(format!("cpu_batch_lanes_{w} [{}]", lane_path(w)), |b| {
+            b.iter(|| run_cpu_width(&[&bm], &c, ArithMode::default(), w).out[0].energy)
+        });
     }
     // One SQP iteration of one seed on a cubic n = 12 law: 36 central
     // differences then 4 line-search trials (two narrow tail chunks).
@@ -46,7 +48,9 @@ fn backends(cr: &mut Criterion) {
     g.throughput(Throughput::Elements(4));
     g.bench_function("cpu_batch_4_candidates", |b| b.iter(|| run_cpu(&bm, &c4, ArithMode::default()).out[0].energy));
     g.throughput(Throughput::Elements(40));
-    g.bench_function("cpu_sqp_iteration_36_plus_4", |b| b.iter(|| run_cpu(&bm, &c36, ArithMode::default()).out[0].energy + run_cpu(&bm, &c4, ArithMode::default()).out[0].energy));
+    g.bench_function("cpu_sqp_iteration_36_plus_4", |b| {
+        b.iter(|| run_cpu(&bm, &c36, ArithMode::default()).out[0].energy + run_cpu(&bm, &c4, ArithMode::default()).out[0].energy)
+    });
     match Gpu::new() {
         Ok(mut gpu) => {
             let n = if gpu.info.device_type == "Cpu" { 256 } else { 65536 };

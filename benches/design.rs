@@ -31,7 +31,15 @@ fn bench(c: &mut Criterion) {
         g.bench_function(name, |b| {
             b.iter(|| {
                 let d = tempfile::tempdir().unwrap();
-                let o = RunOptions { out: d.path().to_path_buf(), resume: false, shard: None, exec: ecocam::sim::Execution::default(), backend: Some(Backend::Cpu), group: 16, recompute: false };
+                let o = RunOptions {
+                    out: d.path().to_path_buf(),
+                    resume: false,
+                    shard: None,
+                    exec: ecocam::sim::Execution::default(),
+                    backend: Some(Backend::Cpu),
+                    group: 16,
+                    recompute: false,
+                };
                 run(sw, &o, &mut ecocam::observe::Quiet).unwrap().len()
             })
         });

@@ -14,7 +14,9 @@ const BIG: &str = "name = \"big\"\naction = \"simulate\"\n[axes]\nrpm = { from =
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("checks");
     g.sample_size(10).measurement_time(Duration::from_secs(10)).warm_up_time(Duration::from_secs(1));
-    g.bench_function("load_sweep_100k_points", |b| b.iter(|| Sweep::from_toml(Source { file: "big.toml", text: BIG }, None).unwrap().count()));
+    g.bench_function("load_sweep_100k_points", |b| {
+        b.iter(|| Sweep::from_toml(Source { file: "big.toml", text: BIG }, None).unwrap().count())
+    });
     let sw = Sweep::from_toml(Source { file: "big.toml", text: BIG }, None).unwrap();
     let fp = Fingerprint::of(&sw, "f64 reference");
     g.bench_function("folder_identity_100k_points", |b| b.iter(|| Identity::of(&sw, &fp).points));
@@ -23,7 +25,9 @@ fn bench(c: &mut Criterion) {
     for i in 0..4096 {
         csv += &format!("{:?},{:?},{:?},{:?}\n", i as f64 * 360.0 / 4096.0, t.j[i], t.dj[i], t.dw[i]);
     }
-    g.bench_function("mechanism_table_4096_rows_parse_and_dj_check", |b| b.iter(|| ecocam::machine::file::parse_table("t.csv", &csv).unwrap().j.len()));
+    g.bench_function("mechanism_table_4096_rows_parse_and_dj_check", |b| {
+        b.iter(|| ecocam::machine::file::parse_table("t.csv", &csv).unwrap().j.len())
+    });
     g.finish();
 }
 

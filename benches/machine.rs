@@ -25,7 +25,8 @@ fn bench(c: &mut Criterion) {
     // one-axis candidates on their own buses.
     let n = 342;
     let base = MultiPoint::of(&line).unwrap();
-    let points: Vec<MultiPoint> = (0..n).map(|k| MultiPoint { phases_deg: vec![0.0, 2.19 * k as f64, 750.0 - 1.3 * k as f64], ..base.clone() }).collect();
+    let points: Vec<MultiPoint> =
+        (0..n).map(|k| MultiPoint { phases_deg: vec![0.0, 2.19 * k as f64, 750.0 - 1.3 * k as f64], ..base.clone() }).collect();
     let mb = MultiBatch::new(&line);
     let mut ev = Evaluator::new(Backend::Cpu).unwrap();
     g.throughput(Throughput::Elements(3 * n as u64));
@@ -38,7 +39,9 @@ fn bench(c: &mut Criterion) {
             one.push_axis(l, line.axes[a].machine.drive.t_i, a as u32, line.tau_s(p.phases_deg[a]), None).unwrap();
         }
     }
-    g.bench_function("batch_1026_one_axis_candidates_cpu [candidates]", |b| b.iter(|| ecocam::sim::batch::run_cpu_on(&refs, &one, ArithMode::default()).out.len()));
+    g.bench_function("batch_1026_one_axis_candidates_cpu [candidates]", |b| {
+        b.iter(|| ecocam::sim::batch::run_cpu_on(&refs, &one, ArithMode::default()).out.len())
+    });
     g.finish();
 
     let mut g = c.benchmark_group("machine_optimize");
@@ -48,19 +51,31 @@ fn bench(c: &mut Criterion) {
     o.settings.cmaes.budget = 640;
     o.joint.max_iter = 20;
     o.exec = Execution::on(Backend::Cpu);
-    g.bench_function("line_3_axes_cubic_cma640_joint20_cpu", |b| b.iter(|| optimize_multi(&line, &o, &mut ecocam::observe::Quiet).unwrap().best.result.energy_j));
-    let text = std::fs::read_to_string(root.join("line.toml")).unwrap().replace("action = \"optimize\"", "action = \"simulate\"").replace("[30.0, 60.0, 120.0, 250.0, 500.0, 1000.0, 2000.0]", "[60.0, 500.0, 2000.0]");
+    g.bench_function("line_3_axes_cubic_cma640_joint20_cpu", |b| {
+        b.iter(|| optimize_multi(&line, &o, &mut ecocam::observe::Quiet).unwrap().best.result.energy_j)
+    });
+    let text = std::fs::read_to_string(root.join("line.toml"))
+        .unwrap()
+        .replace("action = \"optimize\"", "action = \"simulate\"")
+        .replace("[30.0, 60.0, 120.0, 250.0, 500.0, 1000.0, 2000.0]", "[60.0, 500.0, 2000.0]");
     assert!(text.contains("[60.0, 500.0, 2000.0]"), "sweeps/line.toml changed: update this benchmark");
     let sw = Sweep::from_toml(ecocam::config::Source { file: "line.toml", text: &text }, Some(&root)).unwrap();
     g.bench_function("line_capacitor_sweep_3_points_simulate", |b| {
         b.iter(|| {
             let d = tempfile::tempdir().unwrap();
-            let o = RunOptions { out: d.path().to_path_buf(), resume: false, shard: None, exec: Execution::default(), backend: Some(Backend::Cpu), group: 16, recompute: false };
+            let o = RunOptions {
+                out: d.path().to_path_buf(),
+                resume: false,
+                shard: None,
+                exec: Execution::default(),
+                backend: Some(Backend::Cpu),
+                group: 16,
+                recompute: false,
+            };
             run(&sw, &o, &mut ecocam::observe::Quiet).unwrap().len()
         })
     });
     g.finish();
-
 }
 
 criterion_group!(benches, bench);

@@ -23,7 +23,8 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("optimize");
     g.sample_size(10).measurement_time(Duration::from_secs(20)).warm_up_time(Duration::from_secs(1));
     g.bench_function("cubic_cma2560_sqp_cpu", |b| b.iter(|| optimize(&m, &p, &o, &mut ecocam::observe::Quiet).unwrap().energy_j));
-    let prob = CamProblem::new(&m, &p, &CamSpec::new(SplineDegree::Cubic), Arc::new(Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
+    let prob =
+        CamProblem::new(&m, &p, &CamSpec::new(SplineDegree::Cubic), Arc::new(Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
     let z0 = vec![vec![0.0; prob.dim()]];
     for (name, guess) in [("sqp_from_345_hessian_guess", true), ("sqp_from_345_scaled_identity", false)] {
         let s = SqpSettings { hessian_guess: guess, ..SqpSettings::default() };

@@ -155,7 +155,11 @@ pub fn read(path: &std::path::Path) -> Result<String> {
     let text = String::from_utf8(bytes).map_err(|e| {
         let at = e.utf8_error().valid_up_to();
         let line = e.as_bytes()[..at].iter().filter(|b| **b == b'\n').count() + 1;
-        Error::input(format!("{}: not UTF-8 text: invalid byte 0x{:02x} at byte offset {at} (line {line}); save the file as UTF-8", path.display(), e.as_bytes()[at]))
+        Error::input(format!(
+            "{}: not UTF-8 text: invalid byte 0x{:02x} at byte offset {at} (line {line}); save the file as UTF-8",
+            path.display(),
+            e.as_bytes()[at]
+        ))
     })?;
     // A byte-order mark (editors on Windows write one) is not content.
     Ok(text.strip_prefix('\u{feff}').map(str::to_string).unwrap_or(text))

@@ -1,10 +1,10 @@
 //! `ecocam doctor`: which backends this machine has, whether CPU and GPU give
 //! the same bits, how far f32 is from the f64 reference, and how fast each is.
 
-use crate::machine::Machine;
 use crate::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
-use crate::rng::Rng;
+use crate::machine::Machine;
 use crate::observe::Observer;
+use crate::rng::Rng;
 use crate::sim::batch::{cpu_model, lane_path, run_cpu, run_cpu_width, ArithMode, BatchMachine, BatchOut, Candidates};
 use crate::sim::gpu::{adapters, AdapterSummary, Gpu};
 use crate::sim::Execution;
@@ -189,11 +189,19 @@ pub fn run(n: usize, exec: &Execution, obs: &mut dyn Observer) -> Report {
     obs.progress("f64 reference", 0.0);
     let t = Instant::now();
     let k_ref = n.min(REFERENCE_CANDIDATES);
-    let reference: Vec<SimResult> = laws[..k_ref].par_iter().map(|l| simulate(&m, l, &SimOptions::default()).expect("random laws simulate")).collect();
+    let reference: Vec<SimResult> =
+        laws[..k_ref].par_iter().map(|l| simulate(&m, l, &SimOptions::default()).expect("random laws simulate")).collect();
     let secs = t.elapsed().as_secs_f64();
     backends.insert(
         "reference".into(),
-        BackendReport { candidates_per_s: k_ref as f64 / secs, seconds: secs, max_rel_diff_vs_reference: None, rel_diff_vs_reference: None, rel_diff_inside_torque_limit: None, arith: None },
+        BackendReport {
+            candidates_per_s: k_ref as f64 / secs,
+            seconds: secs,
+            max_rel_diff_vs_reference: None,
+            rel_diff_vs_reference: None,
+            rel_diff_inside_torque_limit: None,
+            arith: None,
+        },
     );
     obs.progress("CPU batch", 0.25);
     let ran = exec.lane_width();
@@ -220,9 +228,22 @@ pub fn run(n: usize, exec: &Execution, obs: &mut dyn Observer) -> Report {
     let base = &runs.iter().find(|r| r.0 == ran).expect("the width in force is one of WIDTHS").1;
     let widths = runs
         .iter()
-        .map(|(w, o, secs)| WidthReport { lanes: *w, path: lane_path(*w), candidates: k, candidates_per_s: k as f64 / secs, bit_mismatches: o.mismatches(base).0 })
+        .map(|(w, o, secs)| WidthReport {
+            lanes: *w,
+            path: lane_path(*w),
+            candidates: k,
+            candidates_per_s: k as f64 / secs,
+            bit_mismatches: o.mismatches(base).0,
+        })
         .collect();
-    let cpu_report = CpuReport { model: cpu_model(), threads: rayon::current_num_threads(), lanes: ran, path: lane_path(ran), widths, avx512: crate::sim::batch::avx512() };
+    let cpu_report = CpuReport {
+        model: cpu_model(),
+        threads: rayon::current_num_threads(),
+        lanes: ran,
+        path: lane_path(ran),
+        widths,
+        avx512: crate::sim::batch::avx512(),
+    };
     let (mut gpu_report, mut gpu_error, mut bit_mismatches, mut first_mismatch) = (None, None, None, None);
     obs.progress("GPU", 0.75);
     match Gpu::open(&exec.gpu) {
@@ -248,7 +269,17 @@ pub fn run(n: usize, exec: &Execution, obs: &mut dyn Observer) -> Report {
             gpu_report = Some(GpuReport { adapter: g.info.clone(), arith: g.arith, exact_spirv: g.exact, chunk: g.chunk, chunks });
         }
     }
-    Report { candidates: n, reference_candidates: k_ref, cpu: cpu_report, adapters: adapters().0, gpu: gpu_report, gpu_error, bit_mismatches, first_mismatch, backends }
+    Report {
+        candidates: n,
+        reference_candidates: k_ref,
+        cpu: cpu_report,
+        adapters: adapters().0,
+        gpu: gpu_report,
+        gpu_error,
+        bit_mismatches,
+        first_mismatch,
+        backends,
+    }
 }
 
 impl Report {
@@ -257,7 +288,11 @@ impl Report {
     pub fn disagreement(&self) -> Option<String> {
         let mut why = vec![];
         if let Some(k) = self.bit_mismatches.filter(|k| *k > 0) {
-            why.push(format!("CPU and GPU differ on {k} of {} candidates (first: {})", self.candidates, self.first_mismatch.as_deref().unwrap_or("?")));
+            why.push(format!(
+                "CPU and GPU differ on {k} of {} candidates (first: {})",
+                self.candidates,
+                self.first_mismatch.as_deref().unwrap_or("?")
+            ));
         }
         for w in self.cpu.widths.iter().filter(|w| w.bit_mismatches > 0) {
             why.push(format!("{} lanes differ from {} lanes on {} candidates", w.lanes, self.cpu.lanes, w.bit_mismatches));
@@ -284,7 +319,12 @@ impl Report {
             );
         }
         match c.avx512 {
-            Some(a) if a.same_bits => s += &format!("  AVX-512F start-up check: same bits as 8 lanes; 16 lanes {} on its calibration batch\n", if a.faster { "faster" } else { "slower" }),
+            Some(a) if a.same_bits => {
+                s += &format!(
+                    "  AVX-512F start-up check: same bits as 8 lanes; 16 lanes {} on its calibration batch\n",
+                    if a.faster { "faster" } else { "slower" }
+                )
+            }
             Some(_) => s += "  AVX-512F start-up check FAILED: other bits than 8 lanes, 16 lanes run as two 8-lane halves\n",
             None => {}
         }
@@ -293,21 +333,29 @@ impl Report {
             s += &format!("  {} [{} {}] {}\n", a.name, a.backend, a.device_type, a.driver);
         }
         match (&self.gpu, &self.gpu_error) {
-            (Some(g), _) => s += &format!(
-                "GPU in use: {} (fma {}, denormals {}, kernel {}; chunks of up to {} candidates, this batch in {})\n",
-                g.adapter.name,
-                if g.arith.fused_fma { "fused" } else { "unfused" },
-                if g.arith.flush_denormals { "flushed" } else { "kept" },
-                if g.exact_spirv { "SPIR-V with NoContraction" } else { "WGSL (driver may contract)" },
-                g.chunk,
-                g.chunks
-            ),
+            (Some(g), _) => {
+                s += &format!(
+                    "GPU in use: {} (fma {}, denormals {}, kernel {}; chunks of up to {} candidates, this batch in {})\n",
+                    g.adapter.name,
+                    if g.arith.fused_fma { "fused" } else { "unfused" },
+                    if g.arith.flush_denormals { "flushed" } else { "kept" },
+                    if g.exact_spirv { "SPIR-V with NoContraction" } else { "WGSL (driver may contract)" },
+                    g.chunk,
+                    g.chunks
+                )
+            }
             (None, Some(e)) => s += &format!("GPU: none ({e})\n"),
             _ => {}
         }
         match self.bit_mismatches {
             Some(0) => s += &format!("CPU vs GPU: all {} candidates equal bit for bit\n", self.candidates),
-            Some(k) => s += &format!("CPU vs GPU: {k} of {} candidates differ; first: {}\n", self.candidates, self.first_mismatch.as_deref().unwrap_or("?")),
+            Some(k) => {
+                s += &format!(
+                    "CPU vs GPU: {k} of {} candidates differ; first: {}\n",
+                    self.candidates,
+                    self.first_mismatch.as_deref().unwrap_or("?")
+                )
+            }
             None => s += "CPU vs GPU: not compared (no GPU)\n",
         }
         s += &format!("{} random candidates (100-1000 rpm, strokes 20-160°, cubic and quintic splines):\n", self.candidates);
@@ -320,7 +368,12 @@ impl Report {
                         b.candidates_per_s, d.energy, d.peak_torque, d.tracking_error, i.energy, i.peak_torque
                     )
                 }
-                _ => s += &format!("  {name:<10} {:>8.0}   (the reference, on the first {} candidates)\n", b.candidates_per_s, self.reference_candidates),
+                _ => {
+                    s += &format!(
+                        "  {name:<10} {:>8.0}   (the reference, on the first {} candidates)\n",
+                        b.candidates_per_s, self.reference_candidates
+                    )
+                }
             }
         }
         s

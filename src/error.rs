@@ -69,7 +69,9 @@ impl Error {
 impl PartialEq for Error {
     fn eq(&self, o: &Error) -> bool {
         match (self, o) {
-            (Error::Io { what: a, source: x }, Error::Io { what: b, source: y }) => a == b && x.kind() == y.kind() && x.to_string() == y.to_string(),
+            (Error::Io { what: a, source: x }, Error::Io { what: b, source: y }) => {
+                a == b && x.kind() == y.kind() && x.to_string() == y.to_string()
+            }
             _ => std::mem::discriminant(self) == std::mem::discriminant(o) && self.message() == o.message(),
         }
     }

@@ -17,7 +17,8 @@ fn main() {
         Err(e) => {
             use clap::error::ErrorKind;
             let text = e.render().to_string();
-            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand)
+            {
                 // Help asked for goes to standard output; a failed write is an error.
                 if let Err(w) = stdout(&text) {
                     diag!("ecocam: {w}");

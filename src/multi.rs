@@ -107,10 +107,18 @@ impl MultiAxis {
             let sec = format!("axis[{}]", i + 1);
             let name = a.name.get_ref().trim().to_string();
             if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
-                return Err(src.err_at(a.name.span(), &format!("{sec}.name"), format!("`{}`: an axis name is letters, digits, `-` and `_` (it names files and sweep keys)", a.name.get_ref())));
+                return Err(src.err_at(
+                    a.name.span(),
+                    &format!("{sec}.name"),
+                    format!("`{}`: an axis name is letters, digits, `-` and `_` (it names files and sweep keys)", a.name.get_ref()),
+                ));
             }
             if let Some(o) = axes.iter().position(|x| x.name == name) {
-                return Err(src.err_at(a.name.span(), &format!("{sec}.name"), format!("`{name}` is also the name of axis[{}]: names must be unique", o + 1)));
+                return Err(src.err_at(
+                    a.name.span(),
+                    &format!("{sec}.name"),
+                    format!("`{name}` is also the name of axis[{}]: names must be unique", o + 1),
+                ));
             }
             let (mf, pf) = (rel(a.machine.get_ref()), rel(a.profile.get_ref()));
             let machine = match machines.and_then(|ms| ms.get(i)) {
@@ -118,22 +126,36 @@ impl MultiAxis {
                 None => {
                     let text = read(&mf)?;
                     if is_multi_axis(&text) {
-                        return Err(src.err_at(a.machine.span(), &format!("{sec}.machine"), format!("{} is itself a machine of several axes: an axis names a one-axis machine file", mf.display())));
+                        return Err(src.err_at(
+                            a.machine.span(),
+                            &format!("{sec}.machine"),
+                            format!("{} is itself a machine of several axes: an axis names a one-axis machine file", mf.display()),
+                        ));
                     }
                     Machine::from_toml(Source { file: &mf.display().to_string(), text: &text }, mf.parent())?
                 }
             };
             let profile = Profile::from_file(&pf)?;
-            let phase = src.num(&sec, "phase_deg", &a.phase_deg, Rule::Range(-crate::law::profile::MAX_ANGLE_DEG, crate::law::profile::MAX_ANGLE_DEG), Some(0.0))?;
+            let phase = src.num(
+                &sec,
+                "phase_deg",
+                &a.phase_deg,
+                Rule::Range(-crate::law::profile::MAX_ANGLE_DEG, crate::law::profile::MAX_ANGLE_DEG),
+                Some(0.0),
+            )?;
             let free = match &a.phase_free_deg {
                 None => None,
                 Some(v) => {
                     let field = format!("{sec}.phase_free_deg");
                     match v.get_ref().as_slice() {
                         [lo, hi] if lo.is_finite() && hi.is_finite() && lo <= hi => Some((*lo, *hi)),
-                        [lo, hi] if lo.is_finite() && hi.is_finite() => return Err(src.err_at(v.span(), &field, format!("[{lo}, {hi}]: the range must run from low to high"))),
+                        [lo, hi] if lo.is_finite() && hi.is_finite() => {
+                            return Err(src.err_at(v.span(), &field, format!("[{lo}, {hi}]: the range must run from low to high")))
+                        }
                         [_, _] => return Err(src.err_at(v.span(), &field, "both ends must be finite numbers")),
-                        other => return Err(src.err_at(v.span(), &field, format!("{} values: give [low, high] in master degrees", other.len()))),
+                        other => {
+                            return Err(src.err_at(v.span(), &field, format!("{} values: give [low, high] in master degrees", other.len())))
+                        }
                     }
                 }
             };
@@ -162,10 +184,16 @@ impl MultiAxis {
             }
             if let Some((lo, hi)) = a.phase_free_deg {
                 if hi - lo > c {
-                    return Err(Error::input(format!("{sec}: phase_free_deg = [{lo}, {hi}] spans {}°, more than the cycle of {c}° (a phase is within one cycle)", hi - lo)));
+                    return Err(Error::input(format!(
+                        "{sec}: phase_free_deg = [{lo}, {hi}] spans {}°, more than the cycle of {c}° (a phase is within one cycle)",
+                        hi - lo
+                    )));
                 }
                 if a.phase_deg < lo || a.phase_deg > hi {
-                    return Err(Error::input(format!("{sec}: phase_deg = {} lies outside phase_free_deg = [{lo}, {hi}]: the given phase is the optimiser's start", a.phase_deg)));
+                    return Err(Error::input(format!(
+                        "{sec}: phase_deg = {} lies outside phase_free_deg = [{lo}, {hi}]: the given phase is the optimiser's start",
+                        a.phase_deg
+                    )));
                 }
             }
         }
@@ -241,7 +269,10 @@ impl MultiAxis {
     /// The machine file of this machine, naming `files[a]` (machine, profile)
     /// for axis `a`, relative to the file's folder.
     pub fn to_toml(&self, title: &str, files: &[(String, String)]) -> String {
-        let mut s = format!("# {title}\nname = {:?}\nmaster_rpm = {:?}\n\n[bus]\ncapacitance_f = {:?}\nvdc_v = {:?}\nvbrake_v = {:?}\n", self.name, self.master_rpm, self.bus.c, self.bus.vdc, self.bus.vbrake);
+        let mut s = format!(
+            "# {title}\nname = {:?}\nmaster_rpm = {:?}\n\n[bus]\ncapacitance_f = {:?}\nvdc_v = {:?}\nvbrake_v = {:?}\n",
+            self.name, self.master_rpm, self.bus.c, self.bus.vdc, self.bus.vbrake
+        );
         for (a, (mf, pf)) in self.axes.iter().zip(files) {
             s += &format!("\n[[axis]]\nname = {:?}\nmachine = {mf:?}\nprofile = {pf:?}\nphase_deg = {:?}\n", a.name, a.phase_deg);
             if let Some((lo, hi)) = a.phase_free_deg {

@@ -2,9 +2,9 @@
 //! invariance, agreement with the f64 reference, divergence reports.
 
 mod common;
+use ecocam::doctor::random_laws;
 use ecocam::law::{LawSpec, Profile};
 use ecocam::machine::Machine;
-use ecocam::doctor::random_laws;
 use ecocam::sim::batch::*;
 use ecocam::sim::{simulate, SimOptions};
 use std::mem::size_of;
@@ -34,7 +34,12 @@ fn wgsl_layout(module: &naga::Module, layouter: &naga::proc::Layouter, name: &st
 /// out; the structs' sizes agree.
 #[test]
 fn shared_struct_layouts_match_the_shader() {
-    let module = naga::front::wgsl::parse_str(concat!(include_str!("../shaders/arith.wgsl"), include_str!("../shaders/cycle.wgsl"), include_str!("../shaders/bus.wgsl"))).expect("the shader parses");
+    let module = naga::front::wgsl::parse_str(concat!(
+        include_str!("../shaders/arith.wgsl"),
+        include_str!("../shaders/cycle.wgsl"),
+        include_str!("../shaders/bus.wgsl")
+    ))
+    .expect("the shader parses");
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).expect("layout");
     use ecocam::sim::batch::layout::{BusHeader, BusLoop, BusOut};
@@ -77,7 +82,8 @@ fn cycle_body(src: &str) -> &str {
 }
 
 /// The named steps of one tick (model §3-7), in the order both kernels call them.
-const STEPS: [&str; 9] = ["position_loop", "velocity_loop", "current_loop", "plant_step", "inverter_energy", "bus", "diverged", "torque", "accumulate"];
+const STEPS: [&str; 9] =
+    ["position_loop", "velocity_loop", "current_loop", "plant_step", "inverter_energy", "bus", "diverged", "torque", "accumulate"];
 
 /// Calls of the tick's steps inside `cycle`, in textual order.
 fn step_calls(body: &str) -> Vec<&'static str> {
@@ -120,7 +126,12 @@ fn cpu_kernel_mirrors_the_shader_function_for_function() {
     let (wb, rb) = (include_str!("../shaders/bus.wgsl"), include_str!("../src/sim/batch/bus.rs"));
     assert_eq!(fn_names(wb), fn_names(rb), "src/sim/batch/bus.rs and shaders/bus.wgsl");
     assert_eq!(fn_names(wb), ["bus_cycle"]);
-    let calls = |src: &str| -> Vec<String> { ["bus(", "kahan_add("].iter().flat_map(|c| std::iter::repeat_n(c.to_string(), cycle_body_of(src, "bus_cycle").matches(c).count())).collect() };
+    let calls = |src: &str| -> Vec<String> {
+        ["bus(", "kahan_add("]
+            .iter()
+            .flat_map(|c| std::iter::repeat_n(c.to_string(), cycle_body_of(src, "bus_cycle").matches(c).count()))
+            .collect()
+    };
     assert_eq!(calls(wb), calls(rb), "both buses call the kernel's bus and compensated sums alike");
     assert_eq!(calls(wb).len(), 3, "one bus step, two compensated sums a tick");
 }
@@ -172,7 +183,12 @@ fn f32_batch_agrees_with_the_f64_reference() {
             let dt = (b.max_tracking_error_rad - r.max_tracking_error_rad).abs();
             assert!(de < tol, "candidate {i}: energy {} vs {}", b.energy_j, r.energy_j);
             assert!(dp < tol, "candidate {i}: peak torque {} vs {}", b.peak_torque_nm, r.peak_torque_nm);
-            assert!(dt < tol_t * r.max_tracking_error_rad || dt < 1e-6, "candidate {i}: tracking {} vs {}", b.max_tracking_error_rad, r.max_tracking_error_rad);
+            assert!(
+                dt < tol_t * r.max_tracking_error_rad || dt < 1e-6,
+                "candidate {i}: tracking {} vs {}",
+                b.max_tracking_error_rad,
+                r.max_tracking_error_rad
+            );
             assert!((b.rms_current_a - r.rms_current_a).abs() < tol * r.rms_current_a);
             // The ledger closes in f32 too, to f32 summation error.
             assert!(b.ledger_residual_j.abs() < 2e-5 * b.energy_j, "candidate {i}: residual {}", b.ledger_residual_j);
@@ -210,7 +226,13 @@ fn f32_batch_holds_its_accuracy_at_slow_master_speeds() {
         for mode in [ArithMode::default(), ArithMode { fused_fma: false, flush_denormals: false }] {
             let b = run_cpu(&bm, &c, mode).result(0, &c).unwrap();
             let rel = |x: f64, y: f64| (x - y).abs() / y.abs();
-            let terms = b.ledger.copper_j.abs() + b.ledger.friction_j.abs() + b.ledger.brake_j.abs() + b.ledger.kinetic_j.abs() + b.ledger.potential_j.abs() + b.ledger.magnetic_j.abs() + b.ledger.capacitor_j.abs();
+            let terms = b.ledger.copper_j.abs()
+                + b.ledger.friction_j.abs()
+                + b.ledger.brake_j.abs()
+                + b.ledger.kinetic_j.abs()
+                + b.ledger.potential_j.abs()
+                + b.ledger.magnetic_j.abs()
+                + b.ledger.capacitor_j.abs();
             eprintln!(
                 "{rpm} rpm {mode:?}: energy {:.1e}, copper {:.1e}, peak torque {:.1e}, tracking {:.1e}, RMS current {:.1e}, ledger residual {:.1e} of its terms",
                 rel(b.energy_j, r.energy_j),
@@ -225,7 +247,12 @@ fn f32_batch_holds_its_accuracy_at_slow_master_speeds() {
             assert!(rel(b.rms_current_a, r.rms_current_a) < 2e-5, "{rpm} rpm: RMS current {} vs {}", b.rms_current_a, r.rms_current_a);
             // The torque floor of `f32_batch_agrees_with_the_f64_reference` (one
             // f32 ulp of θ is ≈ 6e-4 N m of torque reference): measured 4.8e-4 N m at 30 rpm.
-            assert!(((b.peak_torque_nm - r.peak_torque_nm).abs() - 2e-3).max(0.0) < 1e-4 * r.peak_torque_nm, "{rpm} rpm: peak torque {} vs {}", b.peak_torque_nm, r.peak_torque_nm);
+            assert!(
+                ((b.peak_torque_nm - r.peak_torque_nm).abs() - 2e-3).max(0.0) < 1e-4 * r.peak_torque_nm,
+                "{rpm} rpm: peak torque {} vs {}",
+                b.peak_torque_nm,
+                r.peak_torque_nm
+            );
             assert!(b.ledger_residual_j.abs() < 2e-5 * terms, "{rpm} rpm: ledger residual {} of {terms} J", b.ledger_residual_j);
         }
     }
@@ -333,7 +360,9 @@ fn every_lane_width_gives_the_same_bits() {
     let m = Machine::reference();
     let laws = random_laws(37, 17);
     let (bm, c) = batch(&m, &laws);
-    for mode in [ArithMode::default(), ArithMode { fused_fma: false, flush_denormals: false }, ArithMode { fused_fma: true, flush_denormals: true }] {
+    for mode in
+        [ArithMode::default(), ArithMode { fused_fma: false, flush_denormals: false }, ArithMode { fused_fma: true, flush_denormals: true }]
+    {
         let w8 = run_cpu_width(&[&bm], &c, mode, 8);
         for w in [1, 16] {
             let o = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap().install(|| run_cpu_width(&[&bm], &c, mode, w));

@@ -27,10 +27,11 @@ fn bound_is_below_every_law_on_the_ideal_model() {
     let m = Machine::reference();
     let p = Profile::reference();
     let b = ideal_bound(&m, &p, m.motor.m_max, &BoundSettings::default()).unwrap();
-    let mut laws: Vec<(String, ecocam::law::MotionLaw)> = [ClassicLaw::Poly345, ClassicLaw::Cycloidal, ClassicLaw::ModifiedSine, ClassicLaw::ModifiedTrapezoid]
-        .iter()
-        .map(|l| (l.name().to_string(), p.clone().with_law(&LawSpec::Classic(*l)).build().unwrap()))
-        .collect();
+    let mut laws: Vec<(String, ecocam::law::MotionLaw)> =
+        [ClassicLaw::Poly345, ClassicLaw::Cycloidal, ClassicLaw::ModifiedSine, ClassicLaw::ModifiedTrapezoid]
+            .iter()
+            .map(|l| (l.name().to_string(), p.clone().with_law(&LawSpec::Classic(*l)).build().unwrap()))
+            .collect();
     // Cubic and quintic splines through perturbed 3-4-5 samples.
     for (k, spec) in ["cubic-spline", "quintic-spline"].iter().enumerate() {
         for seed in 0..4u64 {
@@ -112,7 +113,8 @@ fn a_bound_that_breaks_its_limit_or_did_not_converge_is_not_a_bound() {
     let tight = ideal_bound(&m, &Profile::reference(), 1.0, &BoundSettings::default()).unwrap();
     assert!(!tight.feasible && tight.ideal.peak_torque_nm > 30.0);
     assert!(tight.reason.as_deref().unwrap().contains("torque limit 1 N m"), "{:?}", tight.reason);
-    let one = ideal_bound(&m, &Profile::reference(), m.motor.m_max, &BoundSettings { levels: vec![24], ..BoundSettings::default() }).unwrap();
+    let one =
+        ideal_bound(&m, &Profile::reference(), m.motor.m_max, &BoundSettings { levels: vec![24], ..BoundSettings::default() }).unwrap();
     assert!(!one.converged && one.reason.as_deref().unwrap().contains("at least two"));
     let run = |args: &[&str]| std::process::Command::new(env!("CARGO_BIN_EXE_ecocam")).arg("bound").args(args).output().unwrap();
     let o = run(&["--torque-limit-nm", "1", "--json"]);

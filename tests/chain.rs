@@ -64,7 +64,15 @@ fn chained_bits_survive_threads_resume_and_shards() {
     ok(&sweep(&f, &whole, &[]));
     // One thread, one chain at a time.
     let one = d.path().join("one");
-    ok(&ecocam().env("RAYON_NUM_THREADS", "1").arg("sweep").arg(&f).arg("--out").arg(&one).args(["--quiet", "--group", "1"]).output().unwrap());
+    ok(&ecocam()
+        .env("RAYON_NUM_THREADS", "1")
+        .arg("sweep")
+        .arg(&f)
+        .arg("--out")
+        .arg(&one)
+        .args(["--quiet", "--group", "1"])
+        .output()
+        .unwrap());
     assert_eq!(rows(&one), rows(&whole));
     // A lost point in the middle of a chain: the resumed run redoes it from
     // its predecessor's file and keeps its successor.
@@ -74,7 +82,10 @@ fn chained_bits_survive_threads_resume_and_shards() {
     std::fs::remove_file(cut.join("laws/000001-cubic.toml")).unwrap();
     ok(&sweep(&f, &cut, &["--resume"]));
     assert_eq!(rows(&cut), rows(&whole));
-    assert_eq!(std::fs::read_to_string(cut.join("laws/000001-cubic.toml")).unwrap(), std::fs::read_to_string(whole.join("laws/000001-cubic.toml")).unwrap());
+    assert_eq!(
+        std::fs::read_to_string(cut.join("laws/000001-cubic.toml")).unwrap(),
+        std::fs::read_to_string(whole.join("laws/000001-cubic.toml")).unwrap()
+    );
     // Shards take whole chains: 1/2 the 300 rpm chain, 2/2 the 600 rpm one.
     let (a, b) = (d.path().join("a"), d.path().join("b"));
     ok(&sweep(&f, &a, &["--shard", "1/2"]));
@@ -118,7 +129,15 @@ fn a_spine_chains_the_first_points_and_shards_still_merge_into_the_whole() {
     assert_eq!(rows(&merged), r);
     // One thread, one chain at a time; and a lost spine point redone on resume.
     let one = d.path().join("one");
-    ok(&ecocam().env("RAYON_NUM_THREADS", "1").arg("sweep").arg(&f).arg("--out").arg(&one).args(["--quiet", "--group", "1"]).output().unwrap());
+    ok(&ecocam()
+        .env("RAYON_NUM_THREADS", "1")
+        .arg("sweep")
+        .arg(&f)
+        .arg("--out")
+        .arg(&one)
+        .args(["--quiet", "--group", "1"])
+        .output()
+        .unwrap());
     assert_eq!(rows(&one), r);
     std::fs::remove_file(one.join("points/000003.json")).unwrap();
     std::fs::remove_file(one.join("points/000000.json")).unwrap();
@@ -131,7 +150,14 @@ fn a_chained_folder_is_not_resumed_by_another_chain_or_a_cold_sweep() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("o");
     ok(&sweep(&chained(d.path(), CHAIN), &out, &[]));
-    for other in ["", "[chain]\niterations = 7\ninfeasible_iterations = 4", "[chain]\naxis = \"rpm\"\niterations = 6\ninfeasible_iterations = 4", &format!("{CHAIN}\nspine = \"rpm\""), &format!("{CHAIN}\nrefine_345 = true"), &format!("{CHAIN}\nbroken_start_budget = 100")] {
+    for other in [
+        "",
+        "[chain]\niterations = 7\ninfeasible_iterations = 4",
+        "[chain]\naxis = \"rpm\"\niterations = 6\ninfeasible_iterations = 4",
+        &format!("{CHAIN}\nspine = \"rpm\""),
+        &format!("{CHAIN}\nrefine_345 = true"),
+        &format!("{CHAIN}\nbroken_start_budget = 100"),
+    ] {
         let o = sweep(&chained(d.path(), other), &out, &["--resume"]);
         let e = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{other}: {e}");
@@ -211,12 +237,25 @@ fn the_default_chain_axis_is_the_last_and_the_shipped_map_chains_its_strokes() {
     assert_eq!(sw.chain.as_ref().unwrap().axis, "stroke_deg");
     // Axes listed the other way round: the last is rpm.
     let f = d.path().join("r.toml");
-    std::fs::write(&f, "name = \"r\"\naction = \"optimize\"\n[axes]\nstroke_deg = [60.0, 80.0]\nrpm = [300.0, 600.0, 900.0]\n[chain]\n").unwrap();
+    std::fs::write(&f, "name = \"r\"\naction = \"optimize\"\n[axes]\nstroke_deg = [60.0, 80.0]\nrpm = [300.0, 600.0, 900.0]\n[chain]\n")
+        .unwrap();
     let sw = Sweep::from_file(&f).unwrap();
     assert_eq!(sw.chain.as_ref().unwrap().axis, "rpm");
     assert_eq!(chains(&sw, &sw.points()), vec![vec![0, 2, 4], vec![1, 3, 5]]);
     let map = Sweep::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/map.toml")).unwrap();
-    assert_eq!(map.chain, Some(ChainSpec { axis: "stroke_deg".into(), budget: 0, iterations: 100, infeasible_iterations: 25, seeds: 1, spine: Some(Spine { axis: "rpm".into(), from_last: true }), refine_345: true, broken_start_budget: Some(6000) }));
+    assert_eq!(
+        map.chain,
+        Some(ChainSpec {
+            axis: "stroke_deg".into(),
+            budget: 0,
+            iterations: 100,
+            infeasible_iterations: 25,
+            seeds: 1,
+            spine: Some(Spine { axis: "rpm".into(), from_last: true }),
+            refine_345: true,
+            broken_start_budget: Some(6000)
+        })
+    );
     let points = map.points();
     let ch = chains(&map, &points);
     // One spine: the 20° points from 1000 rpm down.

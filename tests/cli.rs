@@ -62,7 +62,11 @@ fn doctor_json_reports_backends() {
 #[test]
 fn doctor_checks_the_chunked_gpu_path_and_names_a_bad_chunk_setting() {
     let doctor = |chunk: &str| {
-        let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_GPU_CHUNK", chunk).args(["doctor", "--candidates", "24", "--json"]).output().unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_ecocam"))
+            .env("ECOCAM_GPU_CHUNK", chunk)
+            .args(["doctor", "--candidates", "24", "--json"])
+            .output()
+            .unwrap();
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
         (o.status.code().unwrap(), v, String::from_utf8_lossy(&o.stderr).to_string())
     };
@@ -97,11 +101,19 @@ fn optimize_rejects_bad_flags() {
 
 #[test]
 fn gpu_backend_without_adapter_is_a_clear_error_and_auto_falls_back() {
-    let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_ADAPTER", "no-such-adapter").args(["simulate", "--backend", "gpu"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_ecocam"))
+        .env("ECOCAM_ADAPTER", "no-such-adapter")
+        .args(["simulate", "--backend", "gpu"])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(4));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no GPU adapter"));
     let (code, v, _) = {
-        let o = Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_ADAPTER", "no-such-adapter").args(["simulate", "--backend", "auto", "--json"]).output().unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_ecocam"))
+            .env("ECOCAM_ADAPTER", "no-such-adapter")
+            .args(["simulate", "--backend", "auto", "--json"])
+            .output()
+            .unwrap();
         (o.status.code().unwrap(), serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap(), ())
     };
     assert_eq!(code, 0);

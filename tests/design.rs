@@ -26,12 +26,19 @@ const HEAD: &str = "name = \"d\"\nmachine = \"gear/machine.toml\"\naction = \"si
 
 #[test]
 fn a_machine_key_axis_crosses_the_duty_axes_with_designs_innermost() {
-    let sw = sweep_of(&format!("{HEAD}[axes]\nrpm = [300.0, 500.0]\ngear.ratio = [1.0, 2.5]\n\"bus.capacitance_uf\" = [470.0, 1000.0]\n")).unwrap();
+    let sw = sweep_of(&format!("{HEAD}[axes]\nrpm = [300.0, 500.0]\ngear.ratio = [1.0, 2.5]\n\"bus.capacitance_uf\" = [470.0, 1000.0]\n"))
+        .unwrap();
     let pts = sw.points();
     assert_eq!(pts.len(), 8);
     // Designs innermost, axes in file order (the last fastest).
-    assert_eq!(pts[0].key(), "rpm=300.0;stroke_deg=profile;dwell_deg=profile;spline=cubic;intervals=12;gear.ratio=1.0;bus.capacitance_uf=470.0");
-    assert_eq!(pts[3].key(), "rpm=300.0;stroke_deg=profile;dwell_deg=profile;spline=cubic;intervals=12;gear.ratio=2.5;bus.capacitance_uf=1000.0");
+    assert_eq!(
+        pts[0].key(),
+        "rpm=300.0;stroke_deg=profile;dwell_deg=profile;spline=cubic;intervals=12;gear.ratio=1.0;bus.capacitance_uf=470.0"
+    );
+    assert_eq!(
+        pts[3].key(),
+        "rpm=300.0;stroke_deg=profile;dwell_deg=profile;spline=cubic;intervals=12;gear.ratio=2.5;bus.capacitance_uf=1000.0"
+    );
     assert_eq!(pts[4].rpm, 500.0);
     assert_eq!(pts[0].duty_key(), pts[3].duty_key());
     // Each design's machine is the file with that value and nothing else changed.
@@ -107,9 +114,17 @@ fn the_gear_machine_with_r1_and_ratio_1_is_the_reference() {
     let text = std::fs::read_to_string(root().join("sweeps/gear/machine.toml")).unwrap();
     // With the reference drive's gains in place of the bandwidths (which give
     // K_I^dq = R_s ω_i instead of the reference's 26 000 V/(A s)).
-    let gains = "kp_pos_per_s = 45.0\nkp_vel_as_per_rad = 25.0\nki_vel_a_per_rad = 1900.0\nkp_cur_v_per_a = 50.0\nki_cur_v_per_as = 26000.0\n";
-    let text: String = text.lines().filter(|l| !l.contains("bandwidth_rad_s =") && !l.starts_with("velocity_integral_ratio")).map(|l| if l == "[drive]" { format!("[drive]\n{gains}") } else { format!("{l}\n") }).collect();
-    let lossless = text.replace("inertia_kgm2 = 1.0e-4", "inertia_kgm2 = 0.0").replace("viscous_nms_per_rad = 2.0e-4", "viscous_nms_per_rad = 0.0").replace("coulomb_nm = 0.05 ", "coulomb_nm = 0.0 ");
+    let gains =
+        "kp_pos_per_s = 45.0\nkp_vel_as_per_rad = 25.0\nki_vel_a_per_rad = 1900.0\nkp_cur_v_per_a = 50.0\nki_cur_v_per_as = 26000.0\n";
+    let text: String = text
+        .lines()
+        .filter(|l| !l.contains("bandwidth_rad_s =") && !l.starts_with("velocity_integral_ratio"))
+        .map(|l| if l == "[drive]" { format!("[drive]\n{gains}") } else { format!("{l}\n") })
+        .collect();
+    let lossless = text
+        .replace("inertia_kgm2 = 1.0e-4", "inertia_kgm2 = 0.0")
+        .replace("viscous_nms_per_rad = 2.0e-4", "viscous_nms_per_rad = 0.0")
+        .replace("coulomb_nm = 0.05 ", "coulomb_nm = 0.0 ");
     let m = Machine::from_toml(Source { file: "m.toml", text: &lossless }, None).unwrap();
     assert_eq!(m.gear.friction.mc, 0.0);
     let law = ecocam::law::Profile::reference().build().unwrap();
@@ -118,11 +133,9 @@ fn the_gear_machine_with_r1_and_ratio_1_is_the_reference() {
     assert!((a.energy_j - b.energy_j).abs() < 1e-9 * b.energy_j, "{} vs {}", a.energy_j, b.energy_j);
 }
 
-
 fn run(file: &Path, out: &Path, args: &[&str]) -> std::process::Output {
     ecocam().arg("sweep").arg(file).arg("--out").arg(out).arg("--quiet").args(args).output().unwrap()
 }
-
 
 /// A design sweep file in `dir` with the shipped gear machine and catalogue.
 fn design_file(dir: &Path, action: &str, budget: usize, axes: &str) -> PathBuf {
@@ -150,14 +163,16 @@ fn csv(path: &Path) -> Vec<Vec<String>> {
 #[test]
 fn designs_are_ranked_and_the_pareto_front_is_non_dominated() {
     let d = tempfile::tempdir().unwrap();
-    let f = design_file(d.path(), "simulate", 0, "rpm = [300.0, 500.0]\ngear.ratio = [1.0, 2.0, 3.0, 4.0]\nmotor = { catalogue = \"CAT\" }");
+    let f =
+        design_file(d.path(), "simulate", 0, "rpm = [300.0, 500.0]\ngear.ratio = [1.0, 2.0, 3.0, 4.0]\nmotor = { catalogue = \"CAT\" }");
     let out = d.path().join("out");
     let o = run(&f, &out, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let t = csv(&out.join("designs.csv"));
     let h = &t[0];
     let col = |n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("designs.csv lacks {n}: {h:?}"));
-    let (duty, rank, energy, feasible, ratio, motor) = (col("duty_point"), col("rank"), col("energy_j"), col("feasible"), col("gear.ratio"), col("motor"));
+    let (duty, rank, energy, feasible, ratio, motor) =
+        (col("duty_point"), col("rank"), col("energy_j"), col("feasible"), col("gear.ratio"), col("motor"));
     assert_eq!(t.len(), 1 + 2 * 16);
     let mut seen_excluded = false;
     let mut n_feasible = 0;
@@ -188,8 +203,15 @@ fn designs_are_ranked_and_the_pareto_front_is_non_dominated() {
     assert!(n_feasible >= 4 && n_feasible < 32, "{n_feasible} feasible designs");
     // Pareto: front members are not dominated; every other feasible one is.
     let p = csv(&out.join("pareto.csv"));
-    let (pd, pe, pt, pf, po) = (0, p[0].iter().position(|c| c == "energy_j").unwrap(), p[0].iter().position(|c| c == "peak_torque_nm").unwrap(), p[0].iter().position(|c| c == "feasible").unwrap(), p[0].iter().position(|c| c == "on_front").unwrap());
-    let pts: Vec<(String, f64, f64, bool, bool)> = p[1..].iter().map(|r| (r[pd].clone(), r[pe].parse().unwrap(), r[pt].parse().unwrap(), r[pf] == "true", r[po] == "true")).collect();
+    let (pd, pe, pt, pf, po) = (
+        0,
+        p[0].iter().position(|c| c == "energy_j").unwrap(),
+        p[0].iter().position(|c| c == "peak_torque_nm").unwrap(),
+        p[0].iter().position(|c| c == "feasible").unwrap(),
+        p[0].iter().position(|c| c == "on_front").unwrap(),
+    );
+    let pts: Vec<(String, f64, f64, bool, bool)> =
+        p[1..].iter().map(|r| (r[pd].clone(), r[pe].parse().unwrap(), r[pt].parse().unwrap(), r[pf] == "true", r[po] == "true")).collect();
     for a in pts.iter().filter(|a| a.3) {
         let dominated = pts.iter().any(|b| b.3 && b.0 == a.0 && b.1 <= a.1 && b.2 <= a.2 && (b.1 < a.1 || b.2 < a.2));
         assert_eq!(a.4, !dominated, "{a:?}");
@@ -211,7 +233,12 @@ fn design_sweeps_resume_shard_merge_and_fingerprint_like_the_others() {
     let d = tempfile::tempdir().unwrap();
     let cat = d.path().join("motors.toml");
     std::fs::copy(root().join("sweeps/gear/motors.toml"), &cat).unwrap();
-    let f = design_file(d.path(), "optimize", 192, &format!("rpm = [300.0]\ngear.ratio = [1.0, 2.0]\nmotor = {{ catalogue = \"{}\", names = [\"R-0.5\", \"R-1.0\"] }}", cat.display()));
+    let f = design_file(
+        d.path(),
+        "optimize",
+        192,
+        &format!("rpm = [300.0]\ngear.ratio = [1.0, 2.0]\nmotor = {{ catalogue = \"{}\", names = [\"R-0.5\", \"R-1.0\"] }}", cat.display()),
+    );
     let whole = d.path().join("whole");
     let o = run(&f, &whole, &["--group", "4"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -247,11 +274,14 @@ fn design_sweeps_resume_shard_merge_and_fingerprint_like_the_others() {
 /// visible labels that never overlap one another.
 fn plots_inform(svg: &str, n_points: usize) {
     let texts = |class: &str| -> Vec<(f64, f64, String, String)> {
-        svg.split(&format!("<text class=\"{class}\" ")).skip(1).map(|t| {
-            let attr = |k: &str| t.split(&format!("{k}=\"")).nth(1).and_then(|r| r.split('"').next()).unwrap_or("").to_string();
-            let body = t.split('>').nth(1).unwrap().split('<').next().unwrap().to_string();
-            (attr("x").parse().unwrap(), attr("y").parse().unwrap(), attr("text-anchor"), body)
-        }).collect()
+        svg.split(&format!("<text class=\"{class}\" "))
+            .skip(1)
+            .map(|t| {
+                let attr = |k: &str| t.split(&format!("{k}=\"")).nth(1).and_then(|r| r.split('"').next()).unwrap_or("").to_string();
+                let body = t.split('>').nth(1).unwrap().split('<').next().unwrap().to_string();
+                (attr("x").parse().unwrap(), attr("y").parse().unwrap(), attr("text-anchor"), body)
+            })
+            .collect()
     };
     // Ticks: per axis (same y for x ticks, same x for y ticks) equal 1-2-5 steps.
     let ticks = texts("tick");
@@ -278,11 +308,18 @@ fn plots_inform(svg: &str, n_points: usize) {
     let titled = svg.matches("<title>").count();
     assert!(titled >= n_points, "{titled} tooltips for {n_points} points");
     // Labels (estimated with the placer's own width rule) never overlap.
-    let boxes: Vec<[f64; 4]> = texts("label").iter().map(|(x, y, anchor, t)| {
-        let w = 0.62 * 9.0 * t.chars().count() as f64;
-        let x0 = match anchor.as_str() { "start" => *x, "end" => x - w, _ => x - w / 2.0 };
-        [x0, y - 7.0, x0 + w, y + 1.0]
-    }).collect();
+    let boxes: Vec<[f64; 4]> = texts("label")
+        .iter()
+        .map(|(x, y, anchor, t)| {
+            let w = 0.62 * 9.0 * t.chars().count() as f64;
+            let x0 = match anchor.as_str() {
+                "start" => *x,
+                "end" => x - w,
+                _ => x - w / 2.0,
+            };
+            [x0, y - 7.0, x0 + w, y + 1.0]
+        })
+        .collect();
     assert!(!boxes.is_empty());
     for (i, a) in boxes.iter().enumerate() {
         for b in &boxes[..i] {

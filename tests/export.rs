@@ -53,7 +53,13 @@ fn the_segments_rebuild_the_designed_energy_to_1e_9() {
             let t = target(&m, &law, phase);
             let d = t.designed().unwrap();
             let c = t.check(Interp::Segments, 0, &d).unwrap();
-            assert!(c.energy_change_pct.abs() < 1e-7, "phase {phase}: {} % ({} vs {} J)", c.energy_change_pct, c.rebuilt.energy_j, d.energy_j);
+            assert!(
+                c.energy_change_pct.abs() < 1e-7,
+                "phase {phase}: {} % ({} vs {} J)",
+                c.energy_change_pct,
+                c.rebuilt.energy_j,
+                d.energy_j
+            );
             assert!(c.rebuilt.feasible && c.step_deg.is_none());
             let rebuilt = t.rebuilt(Interp::Segments, 0).unwrap();
             let (dp, dv) = max_diff(&rebuilt, &law, t.frame.tau_s(&law), 4001);
@@ -167,7 +173,11 @@ fn read_st(text: &str) -> Vec<(String, String, [f64; 4])> {
         assert_eq!(f["PointIndex"], (i + 1).to_string());
         assert_eq!(f["RelIndexNextPoint"], "1");
         let v = |k: &str| -> f64 { f[k].parse().unwrap() };
-        out.push((f["FunctionType"].to_string(), f["PointType"].to_string(), [v("MasterPos"), v("SlavePos"), v("SlaveVelo"), v("SlaveAcc")]));
+        out.push((
+            f["FunctionType"].to_string(),
+            f["PointType"].to_string(),
+            [v("MasterPos"), v("SlavePos"), v("SlaveVelo"), v("SlaveAcc")],
+        ));
     }
     out
 }
@@ -295,7 +305,10 @@ fn a_table_that_breaks_a_limit_fails_with_exit_3_and_keeps_the_file() {
     for k in ["energy_j", "peak_torque_nm", "max_tracking_rad", "rms_torque_nm", "feasible"] {
         assert!(v["designed"].get(k).is_some() && v["rebuilt"].get(k).is_some(), "{k}");
     }
-    assert_eq!((v["points"].as_u64(), v["rebuilt"]["feasible"].as_bool(), v["designed"]["feasible"].as_bool()), (Some(25), Some(false), Some(true)));
+    assert_eq!(
+        (v["points"].as_u64(), v["rebuilt"]["feasible"].as_bool(), v["designed"]["feasible"].as_bool()),
+        (Some(25), Some(false), Some(true))
+    );
     assert!(v["energy_change_pct"].as_f64().unwrap() > 100.0);
     assert_eq!(std::fs::read_to_string(&f).unwrap().lines().count(), 27);
 }
@@ -349,7 +362,11 @@ fn bad_export_input_is_named() {
     let out = dir.path().join("x.csv");
     let out = out.to_str().unwrap();
     fails(&["--profile", n12, "--check-interp", "linear", "--step-deg", "7"], 2, &["--step-deg 7", "does not divide the cycle of 750°"]);
-    fails(&["--profile", n12, "--check-interp", "linear", "--points", "20"], 2, &["--points", "20 table intervals", "below the law's own 25 intervals"]);
+    fails(
+        &["--profile", n12, "--check-interp", "linear", "--points", "20"],
+        2,
+        &["--points", "20 table intervals", "below the law's own 25 intervals"],
+    );
     let text = std::fs::read_to_string(n12).unwrap().replacen("[8.466597637794454,", "[nan,", 1);
     let nan = dir.path().join("nan.toml");
     std::fs::write(&nan, text).unwrap();
@@ -357,13 +374,24 @@ fn bad_export_input_is_named() {
     let cyc = dir.path().join("cyc.toml");
     std::fs::write(&cyc, "master_rpm = 500.0\nstart_deg = 0.0\n[[segment]]\ntype = \"move\"\nmaster_deg = 360.0\nto_deg = 90.0\nlaw = \"cycloidal\"\n[[segment]]\ntype = \"move\"\nmaster_deg = 360.0\nto_deg = 0.0\nlaw = \"345\"\n").unwrap();
     fails(&["--profile", cyc.to_str().unwrap(), "--format", "segments", "--out", out], 2, &["segment 1", "not a polynomial"]);
-    fails(&["--profile", n12, "--format", "kas", "--check-interp", "linear", "--points", "100", "--out", out], 2, &["a kas file carries cubic interpolation only"]);
+    fails(
+        &["--profile", n12, "--format", "kas", "--check-interp", "linear", "--points", "100", "--out", out],
+        2,
+        &["a kas file carries cubic interpolation only"],
+    );
     fails(&["--profile", n12, "--format", "points", "--points", "100", "--slave-scale", "0", "--out", out], 2, &["--slave-scale 0"]);
     fails(&["--profile", n12, "--format", "points", "--out", out], 2, &["--points N or --step-deg D"]);
     fails(&["--profile", n12, "--format", "segments", "--points", "100", "--out", out], 2, &["segments are the law's own pieces"]);
-    fails(&["--machine", repo("sweeps/line/line.toml").to_str().unwrap(), "--check-interp", "segments"], 2, &["--axis", "press, pusher, indexer"]);
+    fails(
+        &["--machine", repo("sweeps/line/line.toml").to_str().unwrap(), "--check-interp", "segments"],
+        2,
+        &["--axis", "press, pusher, indexer"],
+    );
     // optimize's cam tables repeat every cycle too.
-    let o = ecocam().args(["optimize", "--cam-step-deg", "0.7", "--budget", "64", "--out", dir.path().join("o").to_str().unwrap()]).output().unwrap();
+    let o = ecocam()
+        .args(["optimize", "--cam-step-deg", "0.7", "--budget", "64", "--out", dir.path().join("o").to_str().unwrap()])
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.code() == Some(2) && err.contains("--cam-step-deg 0.7: the step does not divide the cycle of 750°"), "{err}");
     // A parent that is a file, or a dangling link: named as such, nothing left in the folder.
@@ -373,7 +401,11 @@ fn bad_export_input_is_named() {
     fails(&["--profile", n12, "--format", "segments", "--out", bad.to_str().unwrap()], 2, &["blocker is a file, not a folder"]);
     let link = dir.path().join("gone");
     std::os::unix::fs::symlink(dir.path().join("nowhere"), &link).unwrap();
-    fails(&["--profile", n12, "--format", "segments", "--out", link.join("cam.csv").to_str().unwrap()], 2, &["gone is a link to", "which does not exist"]);
+    fails(
+        &["--profile", n12, "--format", "segments", "--out", link.join("cam.csv").to_str().unwrap()],
+        2,
+        &["gone is a link to", "which does not exist"],
+    );
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     assert!(left.iter().all(|f| !f.ends_with(".tmp")), "{left:?}");
 }

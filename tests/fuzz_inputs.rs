@@ -11,7 +11,8 @@ use ecocam::Error;
 use proptest::prelude::*;
 use std::path::Path;
 
-const NASTY: [&str; 14] = ["0", "-1", "1e300", "-1e300", "1e-300", "nan", "inf", "1e9", "1e-9", "\"x\"", "[]", "99999999999999999999", "0.0001", "-0.0"];
+const NASTY: [&str; 14] =
+    ["0", "-1", "1e300", "-1e300", "1e-300", "nan", "inf", "1e9", "1e-9", "\"x\"", "[]", "99999999999999999999", "0.0001", "-0.0"];
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -59,7 +60,11 @@ fn check_run(m: &Machine, p: &Profile) {
     match simulate(m, &law, &SimOptions::default()) {
         Ok(r) => {
             assert!(r.energy_j.is_finite() && r.peak_torque_nm.is_finite(), "non-finite result {r:?}");
-            assert!(r.ledger_residual_j.abs() <= 1e-6 * r.ledger.total().abs().max(r.energy_j.abs()) + 1e-6, "ledger residual {}", r.ledger_residual_j);
+            assert!(
+                r.ledger_residual_j.abs() <= 1e-6 * r.ledger.total().abs().max(r.energy_j.abs()) + 1e-6,
+                "ledger residual {}",
+                r.ledger_residual_j
+            );
         }
         Err(Error::Input(_)) | Err(Error::Diverged(_)) => {}
         Err(e) => panic!("unexpected error kind: {e}"),

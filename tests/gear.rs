@@ -48,7 +48,12 @@ fn a_gearbox_with_scaled_load_is_the_equivalent_direct_drive() {
         assert!(rel(g.ledger.copper_j, d.ledger.copper_j) < 1e-9, "i = {i}: copper");
         assert!(rel(g.ledger.friction_j, d.ledger.friction_j) < 1e-9, "i = {i}: friction");
         assert!(rel(g.peak_torque_nm, d.peak_torque_nm) < 1e-9, "i = {i}: peak torque");
-        assert!(rel(g.max_tracking_error_rad, d.max_tracking_error_rad / i) < 1e-9, "i = {i}: tracking {} vs {}/i", g.max_tracking_error_rad, d.max_tracking_error_rad);
+        assert!(
+            rel(g.max_tracking_error_rad, d.max_tracking_error_rad / i) < 1e-9,
+            "i = {i}: tracking {} vs {}/i",
+            g.max_tracking_error_rad,
+            d.max_tracking_error_rad
+        );
         assert!(rel(g.rms_torque_nm, d.rms_torque_nm) < 1e-9, "i = {i}: RMS torque");
         // The f32 batch on the geared machine: the same cycle to f32 accuracy.
         let bm = BatchMachine::new(&m);
@@ -102,10 +107,16 @@ fn gearbox_losses_are_friction_and_the_ledger_closes() {
         assert!(x.ledger_residual_j.abs() < 1e-6 * x.energy_j, "ledger residual {} of {} J", x.ledger_residual_j, x.energy_j);
     }
     let t_i = lossy.drive.t_i;
-    let gear_work: f64 = r.trace.as_ref().unwrap().iter().map(|row| {
-        let w_m = i * row.omega_rad_s;
-        lossy.gear.friction.torque(w_m) * w_m * t_i
-    }).sum();
+    let gear_work: f64 = r
+        .trace
+        .as_ref()
+        .unwrap()
+        .iter()
+        .map(|row| {
+            let w_m = i * row.omega_rad_s;
+            lossy.gear.friction.torque(w_m) * w_m * t_i
+        })
+        .sum();
     let extra = r.ledger.friction_j - a.ledger.friction_j;
     assert!(gear_work > 0.5, "the losses are not negligible: {gear_work} J");
     assert!(rel(extra, gear_work) < 0.02, "friction entry grew by {extra} J, gearbox loss work {gear_work} J");
@@ -124,13 +135,24 @@ fn direct_drive_bits_are_unchanged() {
     let src = ecocam::config::Source { file: "gear.toml", text: &with_gear };
     let mg = Machine::from_toml(src, None).unwrap();
     assert_eq!(mg.gear.ratio, 1.0);
-    assert_eq!(run(&mg, &law).energy_j.to_bits(), run(&Machine::from_toml(ecocam::config::Source { file: "m.toml", text: &text }, None).unwrap(), &law).energy_j.to_bits());
+    assert_eq!(
+        run(&mg, &law).energy_j.to_bits(),
+        run(&Machine::from_toml(ecocam::config::Source { file: "m.toml", text: &text }, None).unwrap(), &law).energy_j.to_bits()
+    );
     let mut c = Candidates::default();
     c.push(&law, m.drive.t_i).unwrap();
     let o = run_cpu(&BatchMachine::new(&m), &c, ArithMode::default());
     assert_eq!(o.out[0].energy.to_bits(), 46.45714569091797f32.to_bits());
     let og = run_cpu(&BatchMachine::new(&mg), &c, ArithMode::default());
-    assert_eq!(og.out[0], run_cpu(&BatchMachine::new(&Machine::from_toml(ecocam::config::Source { file: "m.toml", text: &text }, None).unwrap()), &c, ArithMode::default()).out[0]);
+    assert_eq!(
+        og.out[0],
+        run_cpu(
+            &BatchMachine::new(&Machine::from_toml(ecocam::config::Source { file: "m.toml", text: &text }, None).unwrap()),
+            &c,
+            ArithMode::default()
+        )
+        .out[0]
+    );
 }
 
 /// The RMS torque is sqrt(mean M²) over the ticks: for the reference 3-4-5
@@ -190,7 +212,10 @@ fn a_mixed_machine_batch_equals_the_per_machine_batches() {
         let o = run_cpu(bm, &own, ArithMode::default());
         for (j, &k) in idx.iter().enumerate() {
             assert_eq!(o.out[j], mixed.out[k], "machine {mk}, law {k}");
-            let (a, b) = (&o.intervals[j * o.max_intervals..][..own.intervals[j].len()], &mixed.intervals[k * mixed.max_intervals..][..own.intervals[j].len()]);
+            let (a, b) = (
+                &o.intervals[j * o.max_intervals..][..own.intervals[j].len()],
+                &mixed.intervals[k * mixed.max_intervals..][..own.intervals[j].len()],
+            );
             assert_eq!(a, b, "machine {mk}, law {k}: intervals");
         }
     }
@@ -353,7 +378,11 @@ fn gpu_chunks_in_flight_two_at_a_time_give_the_bits_of_one_call() {
     assert_eq!(g.len(), list.len());
     for (k, (a, b)) in g.iter().zip(&cp).enumerate() {
         match (a, b) {
-            (Ok(a), Ok(b)) => assert_eq!((a.energy_j.to_bits(), a.peak_torque_nm.to_bits(), &a.intervals), (b.energy_j.to_bits(), b.peak_torque_nm.to_bits(), &b.intervals), "law {k}"),
+            (Ok(a), Ok(b)) => assert_eq!(
+                (a.energy_j.to_bits(), a.peak_torque_nm.to_bits(), &a.intervals),
+                (b.energy_j.to_bits(), b.peak_torque_nm.to_bits(), &b.intervals),
+                "law {k}"
+            ),
             (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "law {k}"),
             _ => panic!("law {k}: GPU {:?}, CPU {:?}", a.as_ref().map(|r| r.energy_j), b.as_ref().map(|r| r.energy_j)),
         }

@@ -162,7 +162,8 @@ fn bad_command_line_values() {
 
 #[test]
 fn diverging_run_exits_3_and_says_when() {
-    let (code, err) = simulate_with("machine", &machine_with("ld_mh = 10.35", "ld_mh = 0.001").replacen("lq_mh = 10.35", "lq_mh = 0.001", 1), &[]);
+    let (code, err) =
+        simulate_with("machine", &machine_with("ld_mh = 10.35", "ld_mh = 0.001").replacen("lq_mh = 10.35", "lq_mh = 0.001", 1), &[]);
     assert_eq!(code, 3, "{err}");
     assert!(err.contains("diverged") && err.contains("at t = "), "{err}");
 }
@@ -175,6 +176,14 @@ fn bad_gear_and_drive_train_keys() {
     expect("machine", &with("ratio = 3.0\ninertia_kgm2 = -1e-3"), &["gear.inertia_kgm2", "must be >= 0"]);
     expect("machine", &with("ratio = 3.0\nefficiency = 0.9"), &["unknown field `efficiency`"]);
     expect("machine", &with("ratio = 3.0\ncoulomb_smoothing_rad_s = 0.5\ncoulomb_smoothing_rpm = 5.0"), &["gear", "given twice"]);
-    expect("machine", &machine_with("torque_max_nm = 118.8", "torque_max_nm = 118.8\nrated_torque_nm = 150.0"), &["motor", "rated_torque_nm = 150", "cannot exceed the peak"]);
-    expect("machine", &machine_with("torque_max_nm = 118.8", "torque_max_nm = 118.8\nrotor_inertia_kgm2 = -0.1"), &["motor.rotor_inertia_kgm2", "must be >= 0"]);
+    expect(
+        "machine",
+        &machine_with("torque_max_nm = 118.8", "torque_max_nm = 118.8\nrated_torque_nm = 150.0"),
+        &["motor", "rated_torque_nm = 150", "cannot exceed the peak"],
+    );
+    expect(
+        "machine",
+        &machine_with("torque_max_nm = 118.8", "torque_max_nm = 118.8\nrotor_inertia_kgm2 = -0.1"),
+        &["motor.rotor_inertia_kgm2", "must be >= 0"],
+    );
 }

@@ -27,7 +27,12 @@ fn a_full_disk_is_an_io_error_not_a_panic() {
 fn a_closed_pipe_ends_quietly() {
     use std::os::unix::process::ExitStatusExt;
     // The reader is gone before ecocam writes a byte (as `| head -c 10` after its 10 bytes).
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ecocam")).args(["simulate", "--json"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ecocam"))
+        .args(["simulate", "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     drop(c.stdout.take());
     let mut err = String::new();
     c.stderr.take().unwrap().read_to_string(&mut err).unwrap();
@@ -67,7 +72,8 @@ fn a_ledger_that_does_not_close_is_a_divergence_naming_its_terms() {
 fn runaway_sizes_are_refused_before_any_work() {
     let d = tempfile::tempdir().unwrap();
     let f = d.path().join("big.toml");
-    std::fs::write(&f, "name = \"big\"\naction = \"simulate\"\n[axes]\nrpm = { from = 100.0, to = 1000.0, steps = 100000000000 }\n").unwrap();
+    std::fs::write(&f, "name = \"big\"\naction = \"simulate\"\n[axes]\nrpm = { from = 100.0, to = 1000.0, steps = 100000000000 }\n")
+        .unwrap();
     let t = std::time::Instant::now();
     let (code, _, e) = ecocam(&["sweep", f.to_str().unwrap(), "--out", d.path().join("o").to_str().unwrap()]);
     assert_eq!(code, 2, "{e}");
@@ -81,7 +87,11 @@ fn runaway_sizes_are_refused_before_any_work() {
     assert!(e.contains("rows") && e.contains("cap"), "{e}");
     // The cap raised: 4·10⁹ steps are refused by the memory they would hold, before any allocation.
     std::fs::write(&f, "name = \"big\"\naction = \"simulate\"\n[axes]\nrpm = { from = 100.0, to = 1000.0, steps = 4000000000 }\n").unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_MAX_POINTS", "100000000000").args(["sweep", f.to_str().unwrap(), "--out", d.path().join("o").to_str().unwrap()]).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam"))
+        .env("ECOCAM_MAX_POINTS", "100000000000")
+        .args(["sweep", f.to_str().unwrap(), "--out", d.path().join("o").to_str().unwrap()])
+        .output()
+        .unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{e}");
     assert!(e.contains("axes.rpm") && e.contains("4000000000 points") && e.contains("GB") && e.contains("free"), "{e}");
@@ -90,7 +100,11 @@ fn runaway_sizes_are_refused_before_any_work() {
     assert_eq!(code, 2, "{e}");
     assert!(e.contains("--candidates 100000000") && e.contains("370.0 GB") && e.contains("5.7 h"), "{e}");
     for bad in ["lots", "-1", "1e7", "0"] {
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam")).env("ECOCAM_MAX_POINTS", bad).args(["sweep", f.to_str().unwrap()]).output().unwrap();
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam"))
+            .env("ECOCAM_MAX_POINTS", bad)
+            .args(["sweep", f.to_str().unwrap()])
+            .output()
+            .unwrap();
         let e = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{bad}: {e}");
         assert!(e.contains("ECOCAM_MAX_POINTS") && e.contains(bad), "{bad}: {e}");
@@ -118,7 +132,8 @@ fn a_budget_without_end_stops_on_stagnation_and_says_so() {
 #[test]
 fn a_law_the_machine_does_not_follow_is_never_feasible() {
     // 900 rpm, 144°: the torque limit caps the current reference and the slider lags by radians.
-    let (code, out, e) = ecocam(&["optimize", "--backend", "cpu", "--rpm", "900", "--stroke-deg", "144", "--spline", "cubic", "--budget", "128", "--json"]);
+    let (code, out, e) =
+        ecocam(&["optimize", "--backend", "cpu", "--rpm", "900", "--stroke-deg", "144", "--spline", "cubic", "--budget", "128", "--json"]);
     assert_eq!(code, 0, "{e}");
     assert!(e.contains("the baseline law already breaks a limit") && e.contains("tracking"), "{e}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
@@ -193,7 +208,13 @@ fn a_table_whose_dj_disagrees_with_j_is_refused_at_every_size_naming_the_rows() 
         ];
         for (what, dj) in variants {
             let e = parse_table("t.csv", &csv(&*dj)).expect_err(&format!("{n} rows, dj {what}")).to_string();
-            assert!(e.contains("t.csv:") && e.contains("dj_kgm2_per_rad disagrees with j_kgm2") && e.contains("lines ") && e.contains("per radian"), "{n} rows, {what}: {e}");
+            assert!(
+                e.contains("t.csv:")
+                    && e.contains("dj_kgm2_per_rad disagrees with j_kgm2")
+                    && e.contains("lines ")
+                    && e.contains("per radian"),
+                "{n} rows, {what}: {e}"
+            );
         }
     }
     // Through the binary: the rows' lines are named (row i = 3 is line 5).
@@ -263,7 +284,8 @@ fn starved_drives_and_impossible_limits_are_not_successes() {
     let out = d.path().join("o");
     let (code, _, e) = ecocam(&["sweep", s.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
     assert_eq!(code, 0, "{e}");
-    let rows: Vec<serde_json::Value> = std::fs::read_to_string(out.join("results.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let rows: Vec<serde_json::Value> =
+        std::fs::read_to_string(out.join("results.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(rows[0]["feasible"], true);
     assert_eq!(rows[1]["feasible"], false);
     assert!(rows[1]["reason"].as_str().unwrap().contains("position ticks"), "{}", rows[1]);

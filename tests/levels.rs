@@ -52,7 +52,11 @@ fn nested(rpm: Option<f64>, stroke: Option<f64>, feasible: bool) {
     assert_eq!(r.levels.len(), 2);
     assert_eq!(r.intervals, 24);
     let (a, b) = (r.levels[0].energy_j, r.levels[1].energy_j);
-    eprintln!("{rpm:?} rpm {stroke:?} deg: n=12 {a} J, n=24 {b} J; feasible {:?}, violated {:?}", r.levels.iter().map(|l| l.feasible).collect::<Vec<_>>(), r.violated);
+    eprintln!(
+        "{rpm:?} rpm {stroke:?} deg: n=12 {a} J, n=24 {b} J; feasible {:?}, violated {:?}",
+        r.levels.iter().map(|l| l.feasible).collect::<Vec<_>>(),
+        r.violated
+    );
     assert!(b <= a * (1.0 + 1e-12), "the finer level ended worse: {a} -> {b}");
     if feasible {
         assert!(r.levels.iter().all(|l| l.feasible) && r.feasible);
@@ -79,7 +83,8 @@ fn nested_levels_never_increase_the_energy_at_other_sweep_points() {
 #[test]
 fn auto_stops_on_the_gain_below_its_cap_and_says_which() {
     use ecocam::opt::run::Level;
-    let level = |intervals: usize, energy_j: f64| Level { intervals, energy_j, saving_pct: None, feasible: true, evaluations: 0, seconds: 0.0 };
+    let level =
+        |intervals: usize, energy_j: f64| Level { intervals, energy_j, saving_pct: None, feasible: true, evaluations: 0, seconds: 0.0 };
     let base = 46.45713556891679;
     let saving = |e: f64| Some(100.0 * (base - e) / base);
     // The reference case, cubic (docs/benchmarks.md): 31.368, 28.857, 27.656, 27.000, 26.799 J.

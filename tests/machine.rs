@@ -16,7 +16,8 @@ const PROFILE: &str = include_str!("../sweeps/reference/profile.toml");
 
 /// The reference machine file with its bus at `c_uf` µF and `vbrake` V.
 fn axis_text(c_uf: f64, vbrake: f64) -> String {
-    REF.replace("capacitance_uf = 470.0         # C", &format!("capacitance_uf = {c_uf}")).replace("vbrake_v = 820.0               # brake chopper clamp", &format!("vbrake_v = {vbrake}"))
+    REF.replace("capacitance_uf = 470.0         # C", &format!("capacitance_uf = {c_uf}"))
+        .replace("vbrake_v = 820.0               # brake chopper clamp", &format!("vbrake_v = {vbrake}"))
 }
 
 /// A folder with `axis.toml` (own bus `own_uf`, 700 V) and `profile.toml`, and a
@@ -61,7 +62,12 @@ fn half_a_cycle_apart_the_axes_take_the_same_inverter_energy() {
     let r = simulate_multi(&m, &SimOptions { trace: true }).unwrap();
     let (a, b) = (&r.axes[0], &r.axes[1]);
     // One warm-up cycle leaves ~1e-5 of the periodic steady state (model §7).
-    assert!((a.inverter_energy_j - b.inverter_energy_j).abs() < 2e-5 * a.inverter_energy_j, "{} vs {}", a.inverter_energy_j, b.inverter_energy_j);
+    assert!(
+        (a.inverter_energy_j - b.inverter_energy_j).abs() < 2e-5 * a.inverter_energy_j,
+        "{} vs {}",
+        a.inverter_energy_j,
+        b.inverter_energy_j
+    );
     let (ta, tb) = (a.alone.trace.as_ref().unwrap(), b.alone.trace.as_ref().unwrap());
     let n = ta.len();
     let shift = n * 375 / 750;
@@ -114,7 +120,12 @@ fn the_batch_machine_agrees_with_the_f64_reference() {
     let b = Evaluator::new(Backend::Cpu).unwrap().evaluate_multi(&m).unwrap();
     // The peak mains power is one tick's energy where the capacitor runs
     // empty (a threshold): 1e-3, as the saturating candidates' figures.
-    for (x, y, what, tol) in [(b.energy_j, f.energy_j, "energy", 1e-4), (b.separate_bus_energy_j, f.separate_bus_energy_j, "separate", 1e-4), (b.brake_j, f.brake_j, "brake", 1e-4), (b.peak_grid_power_w, f.peak_grid_power_w, "peak power", 1e-3)] {
+    for (x, y, what, tol) in [
+        (b.energy_j, f.energy_j, "energy", 1e-4),
+        (b.separate_bus_energy_j, f.separate_bus_energy_j, "separate", 1e-4),
+        (b.brake_j, f.brake_j, "brake", 1e-4),
+        (b.peak_grid_power_w, f.peak_grid_power_w, "peak power", 1e-3),
+    ] {
         assert!((x - y).abs() < tol * y.abs().max(1.0), "{what}: f32 {x} f64 {y}");
     }
     for (x, y) in b.axes.iter().zip(&f.axes) {
@@ -133,14 +144,19 @@ fn gpu_and_cpu_agree_bit_for_bit_on_machines() {
     let m = MultiAxis::from_file(&machine(d.path(), 30.0, 60.0, &[("a", 0.0), ("b", 90.0), ("c", 431.7)])).unwrap();
     let mb = MultiBatch::new(&m);
     let base = MultiPoint::of(&m).unwrap();
-    let points: Vec<MultiPoint> = (0..7).map(|k| MultiPoint { phases_deg: base.phases_deg.iter().map(|p| p + 37.5 * k as f64).collect(), ..base.clone() }).collect();
+    let points: Vec<MultiPoint> =
+        (0..7).map(|k| MultiPoint { phases_deg: base.phases_deg.iter().map(|p| p + 37.5 * k as f64).collect(), ..base.clone() }).collect();
     let mut g = Evaluator::new(Backend::Gpu).unwrap();
     let mut c = Evaluator::open(&Execution { arith: Some(gpu.arith), ..Execution::on(Backend::Cpu) }).unwrap();
     let (rg, rc) = (g.evaluate_multi_batch(&m, &mb, &points), c.evaluate_multi_batch(&m, &mb, &points));
     assert!(g.take_notices().is_empty(), "the GPU ran");
     for (k, (x, y)) in rg.iter().zip(&rc).enumerate() {
         let (x, y) = (x.as_ref().unwrap(), y.as_ref().unwrap());
-        assert_eq!((x.energy_j.to_bits(), x.brake_j.to_bits(), x.peak_grid_power_w.to_bits(), x.capacitor_j.to_bits()), (y.energy_j.to_bits(), y.brake_j.to_bits(), y.peak_grid_power_w.to_bits(), y.capacitor_j.to_bits()), "point {k}");
+        assert_eq!(
+            (x.energy_j.to_bits(), x.brake_j.to_bits(), x.peak_grid_power_w.to_bits(), x.capacitor_j.to_bits()),
+            (y.energy_j.to_bits(), y.brake_j.to_bits(), y.peak_grid_power_w.to_bits(), y.capacitor_j.to_bits()),
+            "point {k}"
+        );
         for (a, b) in x.axes.iter().zip(&y.axes) {
             assert_eq!(a.inverter_energy_j.to_bits(), b.inverter_energy_j.to_bits(), "point {k} axis {}", a.name);
         }
@@ -192,7 +208,9 @@ fn simulate_reports_the_machine_and_every_axis() {
     for k in ["energy_j", "brake_j", "peak_grid_power_w", "mean_grid_power_w", "separate_bus_energy_j", "axes"] {
         assert!(!v[k].is_null(), "{k}: {v}");
     }
-    for k in ["name", "phase_deg", "inverter_energy_j", "copper_j", "friction_j", "peak_torque_nm", "rms_torque_nm", "max_tracking_error_rad"] {
+    for k in
+        ["name", "phase_deg", "inverter_energy_j", "copper_j", "friction_j", "peak_torque_nm", "rms_torque_nm", "max_tracking_error_rad"]
+    {
         assert!(!v["axes"][1][k].is_null(), "axes[].{k}");
     }
     assert_eq!(v["axes"][1]["phase_deg"], 180.0);

@@ -18,7 +18,9 @@ const PROFILE: &str = include_str!("../sweeps/reference/profile.toml");
 /// Two reference axes on own buses of 30 µF and a common one of 60 µF (700 V
 /// brake), the second's phase free over the whole cycle.
 fn machine(dir: &Path) -> PathBuf {
-    let axis = REF.replace("capacitance_uf = 470.0         # C", "capacitance_uf = 30.0").replace("vbrake_v = 820.0               # brake chopper clamp", "vbrake_v = 700.0");
+    let axis = REF
+        .replace("capacitance_uf = 470.0         # C", "capacitance_uf = 30.0")
+        .replace("vbrake_v = 820.0               # brake chopper clamp", "vbrake_v = 700.0");
     std::fs::write(dir.join("axis.toml"), axis).unwrap();
     std::fs::write(dir.join("profile.toml"), PROFILE).unwrap();
     let s = "name = \"two\"\nmaster_rpm = 500.0\n[bus]\ncapacitance_uf = 60.0\nvdc_v = 565.0\nvbrake_v = 700.0\n\
@@ -46,13 +48,17 @@ fn the_incremental_evaluation_is_exact() {
     x1[3] += 1e-3; // one via-point of axis a
     let mut x2 = x0.clone();
     x2[n - 1] += 1e-3; // the phase of axis b
-    let warm_r: Vec<_> = [x0.clone(), x1.clone(), x2.clone()].iter().map(|x| warm.simulate(std::slice::from_ref(x)).pop().unwrap().unwrap()).collect();
+    let warm_r: Vec<_> =
+        [x0.clone(), x1.clone(), x2.clone()].iter().map(|x| warm.simulate(std::slice::from_ref(x)).pop().unwrap().unwrap()).collect();
     let runs = warm.axis_runs.load(std::sync::atomic::Ordering::Relaxed);
     assert_eq!(runs, 4, "two axes, then one axis each: {runs}");
     let cold = MultiProblem::new(&m, &specs, true, None, ev()).unwrap();
     for (x, w) in [x0, x1, x2].iter().zip(&warm_r) {
         let c = cold.simulate(std::slice::from_ref(x)).pop().unwrap().unwrap();
-        assert_eq!((w.energy_j.to_bits(), w.brake_j.to_bits(), w.peak_grid_power_w.to_bits()), (c.energy_j.to_bits(), c.brake_j.to_bits(), c.peak_grid_power_w.to_bits()));
+        assert_eq!(
+            (w.energy_j.to_bits(), w.brake_j.to_bits(), w.peak_grid_power_w.to_bits()),
+            (c.energy_j.to_bits(), c.brake_j.to_bits(), c.peak_grid_power_w.to_bits())
+        );
         // The batch's own machine candidate: each axis's cycle and the bus kernel.
         let laws = cold.laws_at(x.as_slice()).unwrap();
         let p = MultiPoint { laws, phases_deg: cold.phases_at(x.as_slice()) };
@@ -101,7 +107,10 @@ fn a_grid_power_limit_is_held() {
     o.grid_limit_w = Some(4_500.0);
     o.exec = Execution::on(Backend::Cpu);
     let r = optimize_multi(&m, &o, &mut ecocam::observe::Quiet).unwrap();
-    assert!(!r.baseline.feasible && r.baseline.violated.iter().any(|v| v.contains("peak mains power")), "the 3-4-5 laws in phase need 6.6 kW");
+    assert!(
+        !r.baseline.feasible && r.baseline.violated.iter().any(|v| v.contains("peak mains power")),
+        "the 3-4-5 laws in phase need 6.6 kW"
+    );
     assert!(r.best.feasible, "{:?}", r.best.violated);
     assert!(r.best.result.peak_grid_power_w <= 4_500.0 * (1.0 + 1e-6), "{}", r.best.result.peak_grid_power_w);
 }
@@ -114,7 +123,13 @@ fn optimize_out_files_read_back_to_the_bit() {
     let d = tempfile::tempdir().unwrap();
     let f = machine(d.path());
     let out = d.path().join("o");
-    let o = common::ecocam().args(["optimize", "--spline", "cubic", "--budget", "640", "--backend", "cpu", "--json", "--machine"]).arg(&f).arg("--out").arg(&out).output().unwrap();
+    let o = common::ecocam()
+        .args(["optimize", "--spline", "cubic", "--budget", "640", "--backend", "cpu", "--json", "--machine"])
+        .arg(&f)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let r = &v["results"][0];

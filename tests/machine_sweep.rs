@@ -30,7 +30,10 @@ fn sweep(f: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
 #[test]
 fn a_machine_sweep_varies_the_bus_and_the_phases() {
     let d = tempfile::tempdir().unwrap();
-    let f = line(d.path(), "action = \"simulate\"\n[axes]\n\"bus.capacitance_uf\" = [60.0, 2000.0]\n\"axis.pusher.phase_deg\" = [0.0, 375.0]\n");
+    let f = line(
+        d.path(),
+        "action = \"simulate\"\n[axes]\n\"bus.capacitance_uf\" = [60.0, 2000.0]\n\"axis.pusher.phase_deg\" = [0.0, 375.0]\n",
+    );
     let out = d.path().join("o");
     let o = sweep(&f, &out, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -41,7 +44,11 @@ fn a_machine_sweep_varies_the_bus_and_the_phases() {
             assert!(x[k].as_f64().is_some(), "{k}: {x}");
         }
     }
-    let brake = |c: f64, p: f64| r.iter().find(|x| x["design"]["bus.capacitance_uf"] == c && x["design"]["axis.pusher.phase_deg"] == p).unwrap()["brake_j"].as_f64().unwrap();
+    let brake = |c: f64, p: f64| {
+        r.iter().find(|x| x["design"]["bus.capacitance_uf"] == c && x["design"]["axis.pusher.phase_deg"] == p).unwrap()["brake_j"]
+            .as_f64()
+            .unwrap()
+    };
     assert!(brake(2000.0, 0.0) < brake(60.0, 0.0), "{} vs {}", brake(2000.0, 0.0), brake(60.0, 0.0));
     // The separate buses do not depend on the common capacitor.
     assert_eq!(r[0]["separate_bus_energy_j"], r[2]["separate_bus_energy_j"]);
@@ -56,7 +63,14 @@ fn a_machine_sweep_varies_the_bus_and_the_phases() {
     assert!(sweep(&f, &s2, &["--shard", "2/2"]).status.success());
     let m = ecocam().args(["merge", "--sweep"]).arg(&f).arg(&s1).arg(&s2).arg("--out").arg(d.path().join("m")).output().unwrap();
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
-    let strip = |v: Vec<serde_json::Value>| v.into_iter().map(|mut x| { x.as_object_mut().unwrap().remove("checksum"); x }).collect::<Vec<_>>();
+    let strip = |v: Vec<serde_json::Value>| {
+        v.into_iter()
+            .map(|mut x| {
+                x.as_object_mut().unwrap().remove("checksum");
+                x
+            })
+            .collect::<Vec<_>>()
+    };
     assert_eq!(strip(rows(&d.path().join("m"))), strip(r));
     // An axis's machine file edited: another run, refused on resume.
     let pusher = d.path().join("line/pusher.toml");

@@ -64,7 +64,15 @@ fn hs35() {
         hi: vec![f64::INFINITY; 3],
         a: DMatrix::from_row_slice(1, 3, &[1.0, 1.0, 2.0]),
         b: DVector::from_column_slice(&[3.0]),
-        f: |x| Eval { f: 9.0 - 8.0 * x[0] - 6.0 * x[1] - 4.0 * x[2] + 2.0 * x[0] * x[0] + 2.0 * x[1] * x[1] + x[2] * x[2] + 2.0 * x[0] * x[1] + 2.0 * x[0] * x[2], c: vec![] },
+        f: |x| Eval {
+            f: 9.0 - 8.0 * x[0] - 6.0 * x[1] - 4.0 * x[2]
+                + 2.0 * x[0] * x[0]
+                + 2.0 * x[1] * x[1]
+                + x[2] * x[2]
+                + 2.0 * x[0] * x[1]
+                + 2.0 * x[0] * x[2],
+            c: vec![],
+        },
     };
     check(&p, &[0.5, 0.5, 0.5], &[4.0 / 3.0, 7.0 / 9.0, 4.0 / 9.0], 1.0 / 9.0);
 }
@@ -79,10 +87,7 @@ fn hs71() {
         hi: vec![5.0; 4],
         a: DMatrix::zeros(0, 4),
         b: DVector::zeros(0),
-        f: |x| Eval {
-            f: x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
-            c: vec![x.dot(x) - 40.0, 25.0 - x[0] * x[1] * x[2] * x[3]],
-        },
+        f: |x| Eval { f: x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2], c: vec![x.dot(x) - 40.0, 25.0 - x[0] * x[1] * x[2] * x[3]] },
     };
     check(&p, &[1.0, 5.0, 5.0, 1.0], &[1.0, 4.742_999_63, 3.821_149_98, 1.379_408_29], 17.014_017_3);
 }
@@ -98,7 +103,8 @@ fn hs76() {
         a: DMatrix::from_row_slice(3, 4, &[1.0, 2.0, 1.0, 1.0, 3.0, 1.0, 2.0, -1.0, 0.0, -1.0, -4.0, 0.0]),
         b: DVector::from_column_slice(&[5.0, 4.0, -1.5]),
         f: |x| Eval {
-            f: x[0] * x[0] + 0.5 * x[1] * x[1] + x[2] * x[2] + 0.5 * x[3] * x[3] - x[0] * x[2] + x[2] * x[3] - x[0] - 3.0 * x[1] + x[2] - x[3],
+            f: x[0] * x[0] + 0.5 * x[1] * x[1] + x[2] * x[2] + 0.5 * x[3] * x[3] - x[0] * x[2] + x[2] * x[3] - x[0] - 3.0 * x[1] + x[2]
+                - x[3],
             c: vec![],
         },
     };
@@ -108,7 +114,16 @@ fn hs76() {
 #[test]
 fn infeasible_problem_names_the_violated_constraint() {
     // x ≥ 2 (nonlinear form) inside the box [0, 1]: cannot hold.
-    let p = Hs { n: 1, ne: 0, ni: 1, lo: vec![0.0], hi: vec![1.0], a: DMatrix::zeros(0, 1), b: DVector::zeros(0), f: |x| Eval { f: x[0] * x[0], c: vec![2.0 - x[0]] } };
+    let p = Hs {
+        n: 1,
+        ne: 0,
+        ni: 1,
+        lo: vec![0.0],
+        hi: vec![1.0],
+        a: DMatrix::zeros(0, 1),
+        b: DVector::zeros(0),
+        f: |x| Eval { f: x[0] * x[0], c: vec![2.0 - x[0]] },
+    };
     let r = &sqp(&p, &[vec![0.5]], &smooth())[0];
     assert!(!r.converged() || r.violation > 0.5, "{r:?}");
     assert!((r.violation - 1.0).abs() < 1e-6, "closest point x = 1 violates by 1: {r:?}");
@@ -118,7 +133,8 @@ fn infeasible_problem_names_the_violated_constraint() {
 fn cmaes_solves_rosenbrock_10d() {
     use ecocam::opt::cmaes::{Cmaes, CmaesSettings, RankKey};
     let f = |x: &DVector<f64>| (0..9).map(|i| 100.0 * (x[i + 1] - x[i] * x[i]).powi(2) + (1.0 - x[i]).powi(2)).sum::<f64>();
-    let mut es = Cmaes::new(&[0.0; 10], 0.5, (vec![-5.0; 10], vec![5.0; 10]), &CmaesSettings { population: 64, ..CmaesSettings::default() }, 1);
+    let mut es =
+        Cmaes::new(&[0.0; 10], 0.5, (vec![-5.0; 10], vec![5.0; 10]), &CmaesSettings { population: 64, ..CmaesSettings::default() }, 1);
     let mut best = f64::INFINITY;
     let mut evals = 0;
     while evals < 200_000 && best > 1e-10 {
@@ -154,7 +170,9 @@ impl Problem for Recorded {
     }
     fn eval(&self, xs: &[DVector<f64>]) -> Vec<Result<Eval, EvalError>> {
         self.calls.lock().unwrap().push(xs.to_vec());
-        xs.iter().map(|x| Ok(Eval { f: (0..2).map(|i| 100.0 * (x[i + 1] - x[i] * x[i]).powi(2) + (1.0 - x[i]).powi(2)).sum(), c: vec![] })).collect()
+        xs.iter()
+            .map(|x| Ok(Eval { f: (0..2).map(|i| 100.0 * (x[i + 1] - x[i] * x[i]).powi(2) + (1.0 - x[i]).powi(2)).sum(), c: vec![] }))
+            .collect()
     }
 }
 
@@ -177,5 +195,9 @@ fn a_rejected_step_costs_no_second_differences() {
     }
     assert_eq!(r.evaluations, evaluated, "the count reported is the count evaluated");
     let fd_batches = calls.iter().filter(|c| c.len() == 6).count();
-    assert!(r.iterations > fd_batches, "no step was rejected ({} iterations, {fd_batches} difference batches): the test proves nothing", r.iterations);
+    assert!(
+        r.iterations > fd_batches,
+        "no step was rejected ({} iterations, {fd_batches} difference batches): the test proves nothing",
+        r.iterations
+    );
 }

@@ -39,7 +39,8 @@ fn table2_cubic_saves_at_least_31_percent_and_beats_quintic() {
     assert_eq!(cubic.energy_batch_j.to_bits(), 31.367761611938477f64.to_bits(), "cubic f32 {}", cubic.energy_batch_j);
     assert_eq!(quintic.energy_batch_j.to_bits(), 33.50291061401367f64.to_bits(), "quintic f32 {}", quintic.energy_batch_j);
     // The optimum docs/export.md takes to the drive is this one, to the bit.
-    let fixture = Profile::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps/reference/optimal-cubic-n12.toml"))).unwrap();
+    let fixture =
+        Profile::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps/reference/optimal-cubic-n12.toml"))).unwrap();
     assert_eq!(fixture, cubic.profile, "sweeps/reference/optimal-cubic-n12.toml is no longer the default optimum: regenerate it");
 }
 
@@ -82,16 +83,24 @@ fn finite_difference_gradient_is_consistent_across_steps() {
     // noise/h is small against the gradient.
     let m = Machine::reference();
     let lim = Limits { torque_nm: 118.8, tracking_rad: None, rms_current_a: None, rms_torque_nm: None };
-    let p = CamProblem::new(&m, &Profile::reference(), &CamSpec { limits: Some(lim), ..CamSpec::new(SplineDegree::Cubic) }, std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
+    let p = CamProblem::new(
+        &m,
+        &Profile::reference(),
+        &CamSpec { limits: Some(lim), ..CamSpec::new(SplineDegree::Cubic) },
+        std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap())),
+    )
+    .unwrap();
     let n = p.dim();
     let z0 = DVector::from_element(n, 0.0);
     // Noise: second differences along one axis at a tiny spacing, where the
     // smooth part is negligible.
-    let pts: Vec<DVector<f64>> = (0..40).map(|k| {
-        let mut z = z0.clone();
-        z[3] += k as f64 * 1e-7;
-        z
-    }).collect();
+    let pts: Vec<DVector<f64>> = (0..40)
+        .map(|k| {
+            let mut z = z0.clone();
+            z[3] += k as f64 * 1e-7;
+            z
+        })
+        .collect();
     let f: Vec<f64> = p.eval(&pts).into_iter().map(|e| e.unwrap().f).collect();
     let d2: Vec<f64> = f.windows(3).map(|w| (w[0] - 2.0 * w[1] + w[2]) / 2f64.sqrt() / 2f64.sqrt()).collect();
     let noise = (d2.iter().map(|x| x * x).sum::<f64>() / d2.len() as f64).sqrt();
@@ -178,7 +187,8 @@ fn lockstep_refinement_on_a_gpu_changes_no_bit() {
     o.settings.cmaes.budget = 128;
     o.settings.sqp.max_iter = 3;
     o.exec.backend = Backend::Gpu;
-    let jobs: Vec<(Profile, OptOptions)> = [60.0, 100.0, 140.0].iter().map(|&s| (Profile::reference().with_stroke(s).unwrap(), o.clone())).collect();
+    let jobs: Vec<(Profile, OptOptions)> =
+        [60.0, 100.0, 140.0].iter().map(|&s| (Profile::reference().with_stroke(s).unwrap(), o.clone())).collect();
     let together = optimize_many(&m, &jobs, &mut ecocam::observe::Quiet).unwrap();
     for (k, job) in jobs.iter().enumerate() {
         let alone = optimize_many(&m, std::slice::from_ref(job), &mut ecocam::observe::Quiet).unwrap().pop().unwrap().unwrap();
@@ -315,7 +325,13 @@ fn a_start_that_breaks_a_limit_gets_the_longer_population_stage() {
 #[test]
 fn the_hessian_guess_is_near_the_ideal_copper_energys_second_derivative() {
     let m = Machine::reference();
-    let p = CamProblem::new(&m, &Profile::reference(), &CamSpec::new(SplineDegree::Cubic), std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
+    let p = CamProblem::new(
+        &m,
+        &Profile::reference(),
+        &CamSpec::new(SplineDegree::Cubic),
+        std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap())),
+    )
+    .unwrap();
     let n = p.dim();
     let z0 = DVector::from_element(n, 0.0);
     let g = p.hessian_guess(&z0).expect("a guess");
@@ -352,11 +368,20 @@ fn the_hessian_guess_is_near_the_ideal_copper_energys_second_derivative() {
 fn the_hessian_guess_cuts_the_refinement_at_the_same_optimum() {
     use ecocam::opt::sqp::{sqp, SqpSettings};
     let m = Machine::reference();
-    let p = CamProblem::new(&m, &Profile::reference(), &CamSpec::new(SplineDegree::Cubic), std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap()))).unwrap();
+    let p = CamProblem::new(
+        &m,
+        &Profile::reference(),
+        &CamSpec::new(SplineDegree::Cubic),
+        std::sync::Arc::new(std::sync::Mutex::new(Evaluator::new(Backend::Cpu).unwrap())),
+    )
+    .unwrap();
     let z0 = vec![vec![0.0; p.dim()]];
     let with = sqp(&p, &z0, &SqpSettings::default()).pop().unwrap();
     let without = sqp(&p, &z0, &SqpSettings { hessian_guess: false, ..SqpSettings::default() }).pop().unwrap();
-    eprintln!("guess: {:.6} J, {} evaluations ({:?}); identity: {:.6} J, {} evaluations ({:?})", with.f, with.evaluations, with.status, without.f, without.evaluations, without.status);
+    eprintln!(
+        "guess: {:.6} J, {} evaluations ({:?}); identity: {:.6} J, {} evaluations ({:?})",
+        with.f, with.evaluations, with.status, without.f, without.evaluations, without.status
+    );
     assert!(with.converged(), "{:?}", with.status);
     assert!(with.violation <= 1e-6 && without.violation <= 1e-6);
     assert!(with.f <= without.f * (1.0 + 1e-6), "{} vs {}", with.f, without.f);

@@ -198,7 +198,12 @@ fn linear_map_agrees_with_direct_solve() {
                 let d = direct(deg, n, 0.12, q0, qn, &x);
                 for i in 0..n {
                     for k in 0..6 {
-                        assert!((a[i][k] - d[i][k]).abs() < 1e-9 * (1.0 + d[i][k].abs()), "{deg:?} n={n} piece {i} c{k}: {} vs {}", a[i][k], d[i][k]);
+                        assert!(
+                            (a[i][k] - d[i][k]).abs() < 1e-9 * (1.0 + d[i][k].abs()),
+                            "{deg:?} n={n} piece {i} c{k}: {} vs {}",
+                            a[i][k],
+                            d[i][k]
+                        );
                     }
                 }
             }
@@ -222,7 +227,8 @@ fn limit_inequalities_match_dense_evaluation() {
         let pp = PiecewisePoly { coeffs: b.coeffs(q0, qn, &x) };
         let h = dt / n as f64;
         let m = 2000 * n; // a multiple of n: the knots are among the samples
-        let dense_max = |d: usize| (0..=m).map(|k| pp.eval_u(k as f64 / m as f64 * n as f64)[d].abs() / h.powi(d as i32)).fold(0.0, f64::max);
+        let dense_max =
+            |d: usize| (0..=m).map(|k| pp.eval_u(k as f64 / m as f64 * n as f64)[d].abs() / h.powi(d as i32)).fold(0.0, f64::max);
         let slack = &ineq.b - &ineq.a * DVector::from_column_slice(&x);
         for (d, name, limit) in [(1, "ω", 40.0), (2, "α", 900.0), (3, "jerk", 5e4)] {
             let rows: Vec<usize> = (0..ineq.rows()).filter(|&r| ineq.labels[r].starts_with(name)).collect();
@@ -265,7 +271,9 @@ fn bad_spline_input() {
     let e = p("law = \"345\"\nintervals = 6").unwrap_err().to_string();
     assert!(e.contains("only a spline law has intervals"), "{e}");
     let ok = p("law = \"cubic-spline\"\nintervals = 6\nfree_points_deg = [20.0, 50.0, 80.0]").unwrap();
-    assert!(matches!(&ok.segments[0].spec, SegmentSpec::Move { law: LawSpec::Spline { intervals: 6, free_deg: Some(v), .. }, .. } if v.len() == 3));
+    assert!(
+        matches!(&ok.segments[0].spec, SegmentSpec::Move { law: LawSpec::Spline { intervals: 6, free_deg: Some(v), .. }, .. } if v.len() == 3)
+    );
 }
 
 #[test]
@@ -333,7 +341,11 @@ fn prolongation_to_finer_knots_is_exact_for_both_degrees() {
             }
             // Position and velocity to 1e-12; acceleration and jerk carry the
             // rounding of the spline solves times k² and k³ (measured 3e-13, 2e-12 at k = 4).
-            assert!(worst[0] < 1e-12 && worst[1] < 1e-12 && worst[2] < 1e-10 && worst[3] < 1e-10, "{} {n} -> {fine_n}: {worst:?}", deg.name());
+            assert!(
+                worst[0] < 1e-12 && worst[1] < 1e-12 && worst[2] < 1e-10 && worst[3] < 1e-10,
+                "{} {n} -> {fine_n}: {worst:?}",
+                deg.name()
+            );
         }
         // Only to multiples: 12 -> 18 is refused with the rule.
         let (b, q0, qn, x) = random_spline(deg, 12, &mut rng);

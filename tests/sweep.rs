@@ -6,8 +6,6 @@ use std::process::Stdio;
 mod common;
 use common::{ecocam, rows};
 
-
-
 /// A 4-point sweep file in `dir` (cheap: a short population stage).
 fn tiny(dir: &Path, extra: &str) -> PathBuf {
     let f = dir.join("tiny.toml");
@@ -27,14 +25,26 @@ fn killed_run_resumes_to_the_same_bits() {
     assert!(sweep(&f, &whole, &["--group", "1"]).status.success());
     // Kill -9 once the first point is on disk, then resume.
     let cut = d.path().join("cut");
-    let mut child = ecocam().arg("sweep").arg(&f).arg("--out").arg(&cut).args(["--quiet", "--group", "1"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut child = ecocam()
+        .arg("sweep")
+        .arg(&f)
+        .arg("--out")
+        .arg(&cut)
+        .args(["--quiet", "--group", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     let t0 = std::time::Instant::now();
     while !cut.join("points/000000.json").exists() && t0.elapsed().as_secs() < 120 {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
-    let done = std::fs::read_dir(cut.join("points")).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "json")).count();
+    let done = std::fs::read_dir(cut.join("points"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "json"))
+        .count();
     assert!((1..4).contains(&done), "killed in the middle: {done} points done");
     // Without --resume the folder is refused, not overwritten.
     let again = sweep(&f, &cut, &["--group", "1"]);
@@ -209,7 +219,8 @@ fn a_second_writer_fails_naming_the_holder_and_a_stale_lock_is_taken_over() {
     let out = d.path().join("o");
     std::fs::create_dir_all(&out).unwrap();
     // A live ecocam holds the lock: a child ecocam process that waits on stdin.
-    let mut holder = ecocam().arg("sweep").arg(&f).arg("--out").arg(&out).args(["--quiet"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut holder =
+        ecocam().arg("sweep").arg(&f).arg("--out").arg(&out).args(["--quiet"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let lock = out.join(".lock-all");
     let t0 = std::time::Instant::now();
     while !lock.exists() && t0.elapsed().as_secs() < 30 {
@@ -369,7 +380,16 @@ fn a_folder_holds_one_run_whoever_writes_it_and_whenever() {
     // same run and a shard of another run are refused while it runs.
     let slow = tiny_with(d.path(), "slow.toml", "budget = 256", "budget = 20000");
     let busy = d.path().join("busy");
-    let mut holder = ecocam().arg("sweep").arg(&slow).arg("--out").arg(&busy).args(["--quiet"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut holder = ecocam()
+        .arg("sweep")
+        .arg(&slow)
+        .arg("--out")
+        .arg(&busy)
+        .args(["--quiet"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     let t0 = std::time::Instant::now();
     while !(busy.join(".lock-all").exists() && busy.join("run.json").exists()) && t0.elapsed().as_secs() < 60 {
         std::thread::sleep(std::time::Duration::from_millis(5));
@@ -389,7 +409,9 @@ fn a_folder_holds_one_run_whoever_writes_it_and_whenever() {
 #[test]
 fn no_plot_is_drawn_over_an_axis_of_one_value() {
     let d = tempfile::tempdir().unwrap();
-    for (axes, map, speed) in [("rpm = [500.0]", false, false), ("rpm = [500.0]\nstroke_deg = [60.0, 100.0]", true, false), ("rpm = [300.0, 500.0]", true, true)] {
+    for (axes, map, speed) in
+        [("rpm = [500.0]", false, false), ("rpm = [500.0]\nstroke_deg = [60.0, 100.0]", true, false), ("rpm = [300.0, 500.0]", true, true)]
+    {
         let f = d.path().join("s.toml");
         std::fs::write(&f, format!("name = \"one\"\naction = \"simulate\"\n[axes]\n{axes}\n")).unwrap();
         let out = d.path().join(format!("o{}", axes.len()));
@@ -408,11 +430,27 @@ fn two_runs_started_together_into_one_folder_leave_one_run() {
     let f = tiny(d.path(), "");
     let g = tiny_with(d.path(), "seed.toml", "seed = 3", "seed = 4");
     let out = d.path().join("both");
-    let spawn = |file: &Path, shard: &str| ecocam().arg("sweep").arg(file).arg("--out").arg(&out).args(["--quiet", "--shard", shard]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let spawn = |file: &Path, shard: &str| {
+        ecocam()
+            .arg("sweep")
+            .arg(file)
+            .arg("--out")
+            .arg(&out)
+            .args(["--quiet", "--shard", shard])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
     let (a, b) = (spawn(&f, "1/2"), spawn(&g, "2/2"));
     let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
     let codes = (a.status.code(), b.status.code());
-    assert!(codes == (Some(0), Some(2)) || codes == (Some(2), Some(0)), "{codes:?}: {} / {}", String::from_utf8_lossy(&a.stderr), String::from_utf8_lossy(&b.stderr));
+    assert!(
+        codes == (Some(0), Some(2)) || codes == (Some(2), Some(0)),
+        "{codes:?}: {} / {}",
+        String::from_utf8_lossy(&a.stderr),
+        String::from_utf8_lossy(&b.stderr)
+    );
     let loser = if codes.0 == Some(2) { &a } else { &b };
     let e = String::from_utf8_lossy(&loser.stderr);
     assert!(e.contains("holds another run") && e.contains("the seed differs"), "{e}");

@@ -62,10 +62,15 @@ fn bandwidths_of_the_reference_gains_simulate_the_reference_energy() {
     let (kt, jbar) = (r.motor.torque_per_iq(), r.mean_inertia());
     let w_v = r.drive.kp_vel * kt / jbar;
     let a = r.drive.kp_vel * w_v / r.drive.ki_vel;
-    let m = parse(&with_drive(&["kp_pos_per_s", "kp_vel_as_per_rad", "ki_vel_a_per_rad"], &format!("velocity_bandwidth_rad_s = {w_v:?}\nvelocity_integral_ratio = {a:?}\nposition_bandwidth_rad_s = 45.0\n"))).unwrap();
+    let m = parse(&with_drive(
+        &["kp_pos_per_s", "kp_vel_as_per_rad", "ki_vel_a_per_rad"],
+        &format!("velocity_bandwidth_rad_s = {w_v:?}\nvelocity_integral_ratio = {a:?}\nposition_bandwidth_rad_s = 45.0\n"),
+    ))
+    .unwrap();
     assert!((m.drive.kp_vel - 25.0).abs() < 1e-12 && (m.drive.ki_vel - 1900.0).abs() < 1e-9, "{} {}", m.drive.kp_vel, m.drive.ki_vel);
     let law = Profile::reference().build().unwrap();
-    let (e0, e1) = (simulate(&r, &law, &SimOptions::default()).unwrap().energy_j, simulate(&m, &law, &SimOptions::default()).unwrap().energy_j);
+    let (e0, e1) =
+        (simulate(&r, &law, &SimOptions::default()).unwrap().energy_j, simulate(&m, &law, &SimOptions::default()).unwrap().energy_j);
     assert!((e1 - e0).abs() < 1e-9 * e0, "{e0} J with the gains, {e1} J with their bandwidths");
 }
 
@@ -73,7 +78,9 @@ fn bandwidths_of_the_reference_gains_simulate_the_reference_energy() {
 fn a_geared_design_is_retuned_to_the_inertia_its_motor_sees() {
     let bw = "velocity_bandwidth_rad_s = 700.0\n";
     let direct = parse(&with_drive(&["kp_vel_as_per_rad", "ki_vel_a_per_rad"], bw)).unwrap();
-    let geared = parse(&format!("{}\n[gear]\nratio = 3.0\ninertia_kgm2 = 1e-4\n", with_drive(&["kp_vel_as_per_rad", "ki_vel_a_per_rad"], bw))).unwrap();
+    let geared =
+        parse(&format!("{}\n[gear]\nratio = 3.0\ninertia_kgm2 = 1e-4\n", with_drive(&["kp_vel_as_per_rad", "ki_vel_a_per_rad"], bw)))
+            .unwrap();
     // J̄ = J_rotor-side terms + J_L / i²: the same ω_v needs K_P^v in proportion to J̄.
     let (jd, jg) = (direct.mean_inertia(), geared.mean_inertia());
     assert!(jg < jd, "the gearbox reflects less inertia: {jg} vs {jd}");
@@ -113,7 +120,10 @@ fn a_loop_given_twice_or_a_ratio_without_its_bandwidth_is_refused() {
     let d = tempfile::tempdir().unwrap();
     let f = d.path().join("m.toml");
     std::fs::write(&f, with_drive(&["kp_pos_per_s"], "position_bandwidth_rad_s = 45.0\n")).unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam")).args(["simulate", "--backend", "reference", "--machine", f.to_str().unwrap()]).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam"))
+        .args(["simulate", "--backend", "reference", "--machine", f.to_str().unwrap()])
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(0), "{err}");
     assert!(err.contains("K_P^p = 45.000"), "{err}");

@@ -269,4 +269,3 @@ pub struct SimulateArgs {
     #[command(flatten)]
     pub limits: LimitArgs,
 }
-

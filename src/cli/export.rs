@@ -80,7 +80,11 @@ fn parse_interp(s: &str) -> Result<Interp> {
 }
 
 pub fn run(a: &ExportArgs) -> Result<()> {
-    let format = a.format.as_deref().map(|f| Format::parse(f).ok_or_else(|| Error::input(format!("--format {f}: unknown format; use one of {}", Format::NAMES)))).transpose()?;
+    let format = a
+        .format
+        .as_deref()
+        .map(|f| Format::parse(f).ok_or_else(|| Error::input(format!("--format {f}: unknown format; use one of {}", Format::NAMES))))
+        .transpose()?;
     let interp = a.check_interp.as_deref().map(parse_interp).transpose()?;
     if let (Some(f), Some(i)) = (format, interp) {
         f.check_interp(i)?;
@@ -93,7 +97,9 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     }
     match (format, &a.out) {
         (Some(f), None) => return Err(Error::input(format!("--format {}: name the file to write with --out FILE", f.name()))),
-        (None, Some(o)) => return Err(Error::input(format!("--out {}: name the file's format with --format ({})", o.display(), Format::NAMES))),
+        (None, Some(o)) => {
+            return Err(Error::input(format!("--out {}: name the file's format with --format ({})", o.display(), Format::NAMES)))
+        }
         _ => {}
     }
     if a.derivatives && format != Some(Format::Points) {
@@ -102,7 +108,11 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     let side = match a.slave_side.as_str() {
         "load" => Side::Load,
         "motor" => Side::Motor,
-        s => return Err(Error::input(format!("--slave-side {s}: use load (the mechanism's shaft, as designed) or motor (times the gear ratio)"))),
+        s => {
+            return Err(Error::input(format!(
+                "--slave-side {s}: use load (the mechanism's shaft, as designed) or motor (times the gear ratio)"
+            )))
+        }
     };
     let sub = subject(a)?;
     let law = sub.profile.build()?;
@@ -127,12 +137,17 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     let flag = if a.points.is_some() { "--points" } else { "--step-deg" };
     if let Some(n) = size {
         if format == Some(Format::Segments) || interp == Some(Interp::Segments) {
-            return Err(Error::input(format!("{flag}: segments are the law's own pieces ({}), not a table of a chosen size", table::min_intervals(&law))));
+            return Err(Error::input(format!(
+                "{flag}: segments are the law's own pieces ({}), not a table of a chosen size",
+                table::min_intervals(&law)
+            )));
         }
         table::validate_intervals(&law, n, flag)?;
     }
     let tol = match a.max_energy_loss_pct {
-        Some(p) if !(p.is_finite() && p >= 0.0) => return Err(Error::input(format!("--max-energy-loss-pct {p}: must be a finite number >= 0"))),
+        Some(p) if !(p.is_finite() && p >= 0.0) => {
+            return Err(Error::input(format!("--max-energy-loss-pct {p}: must be a finite number >= 0")))
+        }
         Some(p) => p,
         None => DEFAULT_MAX_ENERGY_LOSS_PCT,
     };
@@ -194,7 +209,8 @@ pub fn run(a: &ExportArgs) -> Result<()> {
             (_, Some(n)) => {
                 let t = Table::sample(&law, n, frame.phase_deg);
                 let table_interp = interp.or(f.interp()).unwrap_or(Interp::Linear);
-                let title = format!("ecocam export: {}, {n} intervals over {}° master at {} rpm", sub.label, law.cycle_deg, sub.profile.master_rpm);
+                let title =
+                    format!("ecocam export: {}, {n} intervals over {}° master at {} rpm", sub.label, law.cycle_deg, sub.profile.master_rpm);
                 let text = match f {
                     Format::Points => write::points_csv(&t, &frame, a.derivatives),
                     Format::IecSt => write::iec_st(&t, &frame, table_interp, &a.name, &title)?,
@@ -223,7 +239,12 @@ pub fn run(a: &ExportArgs) -> Result<()> {
 /// Why a check at a given size is not a success, if it is not.
 fn verdict(c: &Check, tol: Option<f64>) -> Option<String> {
     if !c.rebuilt.feasible {
-        return Some(format!("the law the drive rebuilds ({}, {} intervals) breaks {}", c.interp.name(), c.points, c.rebuilt.violations.join("; ")));
+        return Some(format!(
+            "the law the drive rebuilds ({}, {} intervals) breaks {}",
+            c.interp.name(),
+            c.points,
+            c.rebuilt.violations.join("; ")
+        ));
     }
     match tol {
         Some(p) if c.energy_change_pct.abs() > p => Some(format!(
@@ -248,14 +269,24 @@ fn no_table(c: &Coarsest) -> String {
 /// A change in percent, signed, without a minus sign on a rounded zero.
 fn pct(x: f64) -> String {
     let s = format!("{x:+.3} %");
-    if s == "-0.000 %" { "+0.000 %".into() } else { s }
+    if s == "-0.000 %" {
+        "+0.000 %".into()
+    } else {
+        s
+    }
 }
 
 fn figures_rows(d: &Figures, r: &Figures) -> String {
     let ok = |f: &Figures| if f.feasible { "hold" } else { "BROKEN" };
     let mut s = String::new();
     s += &format!("  {:<20} {:>14} {:>14}\n", "", "designed", "rebuilt");
-    s += &format!("  {:<20} {:>12.4} J {:>12.4} J   ({})\n", "mains energy", d.energy_j, r.energy_j, pct(100.0 * (r.energy_j - d.energy_j) / d.energy_j));
+    s += &format!(
+        "  {:<20} {:>12.4} J {:>12.4} J   ({})\n",
+        "mains energy",
+        d.energy_j,
+        r.energy_j,
+        pct(100.0 * (r.energy_j - d.energy_j) / d.energy_j)
+    );
     s += &format!("  {:<20} {:>10.3} N m {:>10.3} N m\n", "peak torque", d.peak_torque_nm, r.peak_torque_nm);
     s += &format!("  {:<20} {:>10.5} rad {:>10.5} rad\n", "max tracking error", d.max_tracking_rad, r.max_tracking_rad);
     s += &format!("  {:<20} {:>10.3} N m {:>10.3} N m\n", "RMS torque", d.rms_torque_nm, r.rms_torque_nm);
@@ -271,7 +302,13 @@ fn figures_rows(d: &Figures, r: &Figures) -> String {
 fn multi_rows(m: &MultiCheck) -> String {
     format!(
         "  machine, common bus: {:.4} J designed, {:.4} J rebuilt ({}); brake {} / {} J; peak mains power {:.0} / {:.0} W\n",
-        m.designed_energy_j, m.rebuilt_energy_j, pct(m.energy_change_pct), ecocam::report::fixed(m.designed_brake_j, 3), ecocam::report::fixed(m.rebuilt_brake_j, 3), m.designed_peak_grid_power_w, m.rebuilt_peak_grid_power_w
+        m.designed_energy_j,
+        m.rebuilt_energy_j,
+        pct(m.energy_change_pct),
+        ecocam::report::fixed(m.designed_brake_j, 3),
+        ecocam::report::fixed(m.rebuilt_brake_j, 3),
+        m.designed_peak_grid_power_w,
+        m.rebuilt_peak_grid_power_w
     )
 }
 
@@ -287,7 +324,14 @@ fn text(rep: &Report, law: &MotionLaw) -> String {
     }
     if let (Some(c), true) = (&rep.check, rep.coarsest.len() <= 1) {
         match c.step_deg {
-            Some(step) => s += &format!("  table of {} intervals ({} rows), step {step:.6}° master, rebuilt by {} interpolation\n", c.points, c.points + 1, c.interp.name()),
+            Some(step) => {
+                s += &format!(
+                    "  table of {} intervals ({} rows), step {step:.6}° master, rebuilt by {} interpolation\n",
+                    c.points,
+                    c.points + 1,
+                    c.interp.name()
+                )
+            }
             None => s += &format!("  the law's own {} polynomial pieces\n", c.points),
         }
         s += &figures_rows(&c.designed, &c.rebuilt);
@@ -308,7 +352,14 @@ fn text(rep: &Report, law: &MotionLaw) -> String {
             match (&c.points, &c.check) {
                 (Some(n), Some(k)) => {
                     let step = k.step_deg.map_or("(pieces)".to_string(), |d| format!("{d:.5}"));
-                    s += &format!("  {:<14} {:>10} {:>12} {:>12.4} J {:>11}\n", c.interp.name(), n, step, k.rebuilt.energy_j, pct(k.energy_change_pct))
+                    s += &format!(
+                        "  {:<14} {:>10} {:>12} {:>12.4} J {:>11}\n",
+                        c.interp.name(),
+                        n,
+                        step,
+                        k.rebuilt.energy_j,
+                        pct(k.energy_change_pct)
+                    )
                 }
                 _ => s += &format!("  {:<14} none up to {} intervals\n", c.interp.name(), c.cap),
             }

@@ -20,10 +20,14 @@ use ecocam::{Error, Result};
 fn env_count(name: &str, default: usize) -> Result<usize> {
     match std::env::var(name) {
         Err(std::env::VarError::NotPresent) => Ok(default),
-        Err(std::env::VarError::NotUnicode(v)) => Err(Error::input(format!("{name} = {v:?}: not text; set a positive whole number or unset it"))),
+        Err(std::env::VarError::NotUnicode(v)) => {
+            Err(Error::input(format!("{name} = {v:?}: not text; set a positive whole number or unset it")))
+        }
         Ok(v) => match v.trim().parse::<usize>() {
             Ok(n) if n > 0 => Ok(n),
-            _ => Err(Error::input(format!("{name} = {v:?}: must be a positive whole number (digits only), or unset for the default {default}"))),
+            _ => Err(Error::input(format!(
+                "{name} = {v:?}: must be a positive whole number (digits only), or unset for the default {default}"
+            ))),
         },
     }
 }

@@ -33,7 +33,9 @@ pub fn multi_case(m: MultiAxis, c: &CaseArgs) -> Result<MultiAxis> {
         return Err(Error::input("--profile: a machine of several axes names each axis's profile in its [[axis]] tables"));
     }
     if c.stroke_deg.is_some() {
-        return Err(Error::input("--stroke-deg: applies to a one-axis machine; a machine of several axes takes each axis's strokes from its profile"));
+        return Err(Error::input(
+            "--stroke-deg: applies to a one-axis machine; a machine of several axes takes each axis's strokes from its profile",
+        ));
     }
     match c.rpm {
         Some(r) => m.with_rpm(r),
@@ -85,8 +87,8 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<
 }
 
 pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<()> {
-    use ecocam::opt::multi::{optimize_multi, MultiOptions};
     use super::single::positive;
+    use ecocam::opt::multi::{optimize_multi, MultiOptions};
     let m = multi_case(m, &a.case)?;
     let mut o = MultiOptions::new(&m);
     o.spline = match a.spline {
@@ -97,7 +99,10 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     };
     let (intervals, levels) = ecocam::opt::run::Levels::parse(&a.intervals)?;
     if o.spline.is_none() && a.intervals != "12" {
-        return Err(Error::input(format!("--intervals {}: applies with --spline; without it each spline move keeps its profile's intervals", a.intervals)));
+        return Err(Error::input(format!(
+            "--intervals {}: applies with --spline; without it each spline move keeps its profile's intervals",
+            a.intervals
+        )));
     }
     o.intervals = intervals;
     o.levels = levels;

@@ -98,7 +98,10 @@ mod tests {
     /// A setting named by the library reads as its flag, with its value.
     #[test]
     fn library_settings_read_as_their_flags() {
-        assert_eq!(super::in_flag_words("input error: setting `stroke_deg` = 1e9: the stroke must lie in [1, 2]"), "input error: --stroke-deg 1e9: the stroke must lie in [1, 2]");
+        assert_eq!(
+            super::in_flag_words("input error: setting `stroke_deg` = 1e9: the stroke must lie in [1, 2]"),
+            "input error: --stroke-deg 1e9: the stroke must lie in [1, 2]"
+        );
         assert_eq!(super::in_flag_words("use another setting `out`, or setting `resume`"), "use another --out, or --resume");
         assert_eq!(super::in_flag_words("axis `out` of setting `x y`"), "axis `out` of setting `x y`");
     }

@@ -19,7 +19,11 @@ impl Bar {
         let tty = std::io::stderr().is_terminal();
         let bar = (!quiet && tty).then(|| {
             let b = ProgressBar::with_draw_target(Some(1000), ProgressDrawTarget::stderr());
-            b.set_style(ProgressStyle::with_template("{prefix:>16} {msg:<22} [{bar:30}] {percent:>3}% eta {eta}").expect("template").progress_chars("=> "));
+            b.set_style(
+                ProgressStyle::with_template("{prefix:>16} {msg:<22} [{bar:30}] {percent:>3}% eta {eta}")
+                    .expect("template")
+                    .progress_chars("=> "),
+            );
             b.set_prefix(name.to_string());
             b
         });

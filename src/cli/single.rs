@@ -55,7 +55,9 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution) -> Result<()> {
         if let LawSpec::Spline { intervals, .. } = &mut spec {
             *intervals = a.intervals.unwrap_or(ecocam::law::profile::DEFAULT_INTERVALS);
         } else if let Some(n) = a.intervals {
-            return Err(Error::input(format!("--intervals {n}: applies to the splines of --law cubic-spline or quintic-spline, not to --law {l}")));
+            return Err(Error::input(format!(
+                "--intervals {n}: applies to the splines of --law cubic-spline or quintic-spline, not to --law {l}"
+            )));
         }
         case.profile = case.profile.with_law(&spec);
     }
@@ -86,7 +88,13 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution) -> Result<()> {
     a.limits.apply(&mut limits)?;
     let verdict = limits.verdict(&law, &r);
     let text = report::verdict_text(&verdict);
-    let rep = report::json::SimulateReport { result: &r, verdict, backend, adapter, case: report::json::CaseInfo::new(&case.label, &case.profile, &law) };
+    let rep = report::json::SimulateReport {
+        result: &r,
+        verdict,
+        backend,
+        adapter,
+        case: report::json::CaseInfo::new(&case.label, &case.profile, &law),
+    };
     let json = serde_json::to_string_pretty(&rep).expect("json");
     if a.json {
         outln!("{json}");
@@ -148,7 +156,9 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
         return super::multi::run_optimize(a, exec, m);
     }
     if a.grid_power_limit_kw.is_some() {
-        return Err(Error::input("--grid-power-limit-kw: limits the peak mains power of a machine of several axes (a machine file with [[axis]] tables)"));
+        return Err(Error::input(
+            "--grid-power-limit-kw: limits the peak mains power of a machine of several axes (a machine file with [[axis]] tables)",
+        ));
     }
     use ecocam::opt::run::{optimize, OptOptions};
     let case = load_case(&a.case)?;
@@ -165,7 +175,12 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
     }
     // The limit beside the result: the least ideal-tracking energy of any law.
     // A bound that cannot be computed costs the comparison, never the optimisation.
-    let bound = match ecocam::opt::bound::ideal_bound(&case.machine, &case.profile, limits.torque_nm, &ecocam::opt::bound::BoundSettings::default()) {
+    let bound = match ecocam::opt::bound::ideal_bound(
+        &case.machine,
+        &case.profile,
+        limits.torque_nm,
+        &ecocam::opt::bound::BoundSettings::default(),
+    ) {
         Ok(b) if b.reason.is_none() => Some(b),
         Ok(b) => {
             diag!("ecocam: no ideal-tracking bound for this case ({}); optimising without it", b.reason.unwrap_or_default());
@@ -208,7 +223,10 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
         outln!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
         // The paper's columns belong to the paper's case alone: its machine, cycle and speed.
-        let papers_case = a.case.machine.is_none() && a.case.profile.is_none() && a.case.rpm.is_none_or(|r| r == 500.0) && a.case.stroke_deg.is_none_or(|s| s == 100.0);
+        let papers_case = a.case.machine.is_none()
+            && a.case.profile.is_none()
+            && a.case.rpm.is_none_or(|r| r == 500.0)
+            && a.case.stroke_deg.is_none_or(|s| s == 100.0);
         out!("{}", report::optimize_table(&case.label, papers_case, &baseline, &results));
         if let Some(t) = limits.rms_torque_nm {
             let each: Vec<String> = results.iter().map(|r| format!("{} {:.3} N m", r.spline, r.rms_torque_nm)).collect();
@@ -261,7 +279,15 @@ pub fn run_sweep(a: &SweepArgs, exec: &Execution, max_points: usize) -> Result<(
     let sw = Sweep::from_file_capped(&a.file, max_points)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&sw.name));
-    let o = RunOptions { out: out.clone(), resume: a.resume, shard, backend: a.backend, exec: exec.clone(), group: a.group, recompute: a.recompute };
+    let o = RunOptions {
+        out: out.clone(),
+        resume: a.resume,
+        shard,
+        backend: a.backend,
+        exec: exec.clone(),
+        group: a.group,
+        recompute: a.recompute,
+    };
     if !a.quiet {
         // Drives given by bandwidths: the gains each design got (model §3a).
         let machines: Vec<(String, &Machine)> = if sw.design_machines.is_empty() {

@@ -5,7 +5,7 @@
 
 use super::rebuild::{from_table, Interp};
 use super::segments;
-use super::table::{validate_intervals, min_intervals, Frame, Table};
+use super::table::{min_intervals, validate_intervals, Frame, Table};
 use crate::error::{Error, Result};
 use crate::law::MotionLaw;
 use crate::machine::Machine;
@@ -130,8 +130,16 @@ impl Figures {
     fn of(r: &SimResult, limits: &Limits, designed: &MotionLaw, table: bool) -> Figures {
         // The tracking default is the designed law's (25 % of its smallest stroke).
         let v = limits.verdict(designed, r);
-        let violations = if table { v.violations.iter().map(|s| s.replacen("of interval ", "of table interval ", 1)).collect() } else { v.violations };
-        Figures { energy_j: r.energy_j, peak_torque_nm: r.peak_torque_nm, max_tracking_rad: r.max_tracking_error_rad, rms_torque_nm: r.rms_torque_nm, feasible: v.feasible, violations }
+        let violations =
+            if table { v.violations.iter().map(|s| s.replacen("of interval ", "of table interval ", 1)).collect() } else { v.violations };
+        Figures {
+            energy_j: r.energy_j,
+            peak_torque_nm: r.peak_torque_nm,
+            max_tracking_rad: r.max_tracking_error_rad,
+            rms_torque_nm: r.rms_torque_nm,
+            feasible: v.feasible,
+            violations,
+        }
     }
 }
 
@@ -210,7 +218,13 @@ impl Target<'_> {
             Ok(r) => {
                 let f = Figures::of(&r, &self.limits, self.law, true);
                 let pct = change_pct(f.energy_j, designed.energy_j);
-                Ok(Rung { points: n, energy_j: Some(f.energy_j), energy_change_pct: Some(pct), feasible: f.feasible, passes: f.feasible && pct.abs() <= tol_pct })
+                Ok(Rung {
+                    points: n,
+                    energy_j: Some(f.energy_j),
+                    energy_change_pct: Some(pct),
+                    feasible: f.feasible,
+                    passes: f.feasible && pct.abs() <= tol_pct,
+                })
             }
             // A table so coarse the drive loses the law: a failed rung, not a failed search.
             Err(Error::Diverged(_)) => Ok(Rung { points: n, energy_j: None, energy_change_pct: None, feasible: false, passes: false }),
@@ -238,7 +252,15 @@ impl Target<'_> {
         if interp == Interp::Segments {
             let c = self.check(interp, 0, designed)?;
             let pass = c.rebuilt.feasible && c.energy_change_pct.abs() <= tol_pct;
-            return Ok(Coarsest { interp, max_energy_loss_pct: tol_pct, points: pass.then_some(c.points), first_pass: pass.then_some(c.points), check: Some(c), cap, ladder: vec![] });
+            return Ok(Coarsest {
+                interp,
+                max_energy_loss_pct: tol_pct,
+                points: pass.then_some(c.points),
+                first_pass: pass.then_some(c.points),
+                check: Some(c),
+                cap,
+                ladder: vec![],
+            });
         }
         let ladder = ladder(min_intervals(self.law), cap);
         let mut rungs: Vec<Rung> = vec![];

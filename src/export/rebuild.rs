@@ -87,7 +87,12 @@ pub fn from_table(t: &Table, interp: Interp) -> Result<MotionLaw> {
 
 /// A law of one segment over the whole cycle.
 pub(crate) fn one_segment(period: f64, cycle_deg: f64, advance: f64, theta0: f64, motion: Motion, intervals: usize) -> MotionLaw {
-    MotionLaw { period, cycle_deg, advance, segments: vec![Segment { t0: 0.0, dt: period, theta0, theta1: theta0 + advance, motion, intervals }] }
+    MotionLaw {
+        period,
+        cycle_deg,
+        advance,
+        segments: vec![Segment { t0: 0.0, dt: period, theta0, theta1: theta0 + advance, motion, intervals }],
+    }
 }
 
 /// The periodic cubic spline through the rows, per interval in `u`: the

@@ -67,7 +67,11 @@ pub fn pieces(law: &MotionLaw, f: &Frame) -> Result<Vec<SegmentPiece>> {
         } else {
             let us = (cyc - a) / (b - a);
             out.push(SegmentPiece { master_start: a * ms, master_end: cyc * ms, c: scaled(reexpand(&c, 0.0, us), 0.0) });
-            wrapped.push(SegmentPiece { master_start: 0.0, master_end: (b - cyc) * ms, c: scaled(reexpand(&c, us, 1.0 - us), law.advance) });
+            wrapped.push(SegmentPiece {
+                master_start: 0.0,
+                master_end: (b - cyc) * ms,
+                c: scaled(reexpand(&c, us, 1.0 - us), law.advance),
+            });
         }
     }
     wrapped.extend(out);
@@ -91,7 +95,13 @@ pub fn rebuild(pieces: &[SegmentPiece], law: &MotionLaw, f: &Frame) -> Result<Mo
     for (i, p) in pieces.iter().enumerate() {
         let (t0, t1) = (p.master_start * to_t, p.master_end * to_t);
         if !(t1 > t0) || p.c.iter().any(|v| !v.is_finite()) {
-            return Err(Error::input(format!("segment piece {}: master {} to {} with coefficients {:?} is not a piece of positive length with finite coefficients", i + 1, p.master_start, p.master_end, p.c)));
+            return Err(Error::input(format!(
+                "segment piece {}: master {} to {} with coefficients {:?} is not a piece of positive length with finite coefficients",
+                i + 1,
+                p.master_start,
+                p.master_end,
+                p.c
+            )));
         }
         ps.push((t0, t1 - t0, p.c.map(|v| v / ss)));
     }

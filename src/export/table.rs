@@ -80,7 +80,9 @@ impl Frame {
         }
         if let Some(s) = self.slave_scale {
             if !(s.is_finite() && s != 0.0) {
-                return Err(Error::input(format!("setting `slave_scale` = {s}: slave units per degree must be a finite number other than 0")));
+                return Err(Error::input(format!(
+                    "setting `slave_scale` = {s}: slave units per degree must be a finite number other than 0"
+                )));
             }
         }
         if !self.phase_deg.is_finite() {

@@ -80,7 +80,12 @@ impl Format {
             return Ok(());
         }
         let names: Vec<&str> = self.takes().iter().map(|i| i.name()).collect();
-        Err(Error::input(format!("setting `check_interp` = {}: a {} file carries {} interpolation only", i.name(), self.name(), names.join(" or "))))
+        Err(Error::input(format!(
+            "setting `check_interp` = {}: a {} file carries {} interpolation only",
+            i.name(),
+            self.name(),
+            names.join(" or ")
+        )))
     }
 }
 
@@ -139,11 +144,15 @@ fn st_real(x: f64) -> String {
 
 /// A structured-text identifier: a letter or `_`, then letters, digits, `_`.
 pub fn validate_identifier(name: &str) -> Result<()> {
-    let ok = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') && !name.contains("__");
+    let ok = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+        && !name.contains("__");
     if ok {
         Ok(())
     } else {
-        Err(Error::input(format!("setting `name` = {name:?}: an IEC 61131-3 identifier is a letter or `_` followed by letters, digits and single `_`")))
+        Err(Error::input(format!(
+            "setting `name` = {name:?}: an IEC 61131-3 identifier is a letter or `_` followed by letters, digits and single `_`"
+        )))
     }
 }
 

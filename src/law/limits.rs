@@ -90,7 +90,8 @@ pub fn spline_limits(basis: &SplineBasis, q0: f64, qn: f64, dt: f64, lim: &KinLi
             _ => dense,
         };
         for i in 0..basis.n {
-            let mut us: Vec<f64> = if inner == 1 && d == 3 { vec![0.5] } else { (0..=inner).map(|k| k as f64 / (inner + 1) as f64).collect() };
+            let mut us: Vec<f64> =
+                if inner == 1 && d == 3 { vec![0.5] } else { (0..=inner).map(|k| k as f64 / (inner + 1) as f64).collect() };
             if i + 1 == basis.n && !(cubic && d == 3) {
                 us.push(1.0);
             }

@@ -1,9 +1,9 @@
 //! Profile files: a cycle of segments in master degrees at a master speed in rpm.
 //! The user-facing form (degrees); `Profile::build` turns it into a `MotionLaw` (SI).
 
+use super::spline::MAX_INTERVALS;
 use super::*;
 use crate::config::{read, Int, Num, Rule, Source};
-use super::spline::MAX_INTERVALS;
 use crate::error::{Error, Result};
 use serde::Deserialize;
 use std::path::Path;
@@ -176,11 +176,17 @@ impl Profile {
                     })
                 };
                 if l.velocity_max_rad_s.is_some() && l.velocity_max_rpm.is_some() {
-                    return Err(src.err("limits", "the same quantity is given twice (`velocity_max_rad_s` and `velocity_max_rpm`): keep one"));
+                    return Err(
+                        src.err("limits", "the same quantity is given twice (`velocity_max_rad_s` and `velocity_max_rpm`): keep one")
+                    );
                 }
                 let lim = KinLimits {
-                    vel_max: opt("velocity_max_rad_s", &l.velocity_max_rad_s, 1.0, Rule::Positive)?
-                        .or(opt("velocity_max_rpm", &l.velocity_max_rpm, std::f64::consts::TAU / 60.0, Rule::Positive)?),
+                    vel_max: opt("velocity_max_rad_s", &l.velocity_max_rad_s, 1.0, Rule::Positive)?.or(opt(
+                        "velocity_max_rpm",
+                        &l.velocity_max_rpm,
+                        std::f64::consts::TAU / 60.0,
+                        Rule::Positive,
+                    )?),
                     acc_max: opt("acceleration_max_rad_s2", &l.acceleration_max_rad_s2, 1.0, Rule::Positive)?,
                     jerk_max: opt("jerk_max_rad_s3", &l.jerk_max_rad_s3, 1.0, Rule::Positive)?,
                     pos_min: opt("position_min_deg", &l.position_min_deg, deg, Rule::Finite)?,
@@ -207,12 +213,19 @@ impl Profile {
             let sec = format!("segment[{}]", i + 1);
             let master_deg = src.num(&sec, "master_deg", &s.master_deg, Rule::Positive, None)?;
             if master_deg > MAX_ANGLE_DEG {
-                return Err(src.err(&format!("{sec}.master_deg"), format!("value {} must be at most {MAX_ANGLE_DEG}°", crate::config::short_num(master_deg))));
+                return Err(src.err(
+                    &format!("{sec}.master_deg"),
+                    format!("value {} must be at most {MAX_ANGLE_DEG}°", crate::config::short_num(master_deg)),
+                ));
             }
             let spec = match s.kind.get_ref().as_str() {
                 "dwell" => {
                     if let Some(t) = &s.to_deg {
-                        return Err(src.err_at(t.span(), &format!("{sec}.to_deg"), "a dwell has no target angle: it holds the angle reached so far"));
+                        return Err(src.err_at(
+                            t.span(),
+                            &format!("{sec}.to_deg"),
+                            "a dwell has no target angle: it holds the angle reached so far",
+                        ));
                     }
                     if let Some(l) = &s.law {
                         return Err(src.err_at(l.span(), &format!("{sec}.law"), "a dwell has no law"));
@@ -261,7 +274,13 @@ impl Profile {
                     }
                     SegmentSpec::Move { to_deg, law }
                 }
-                other => return Err(src.err_at(s.kind.span(), &format!("{sec}.type"), format!("unknown segment type `{other}`: use `move` or `dwell`"))),
+                other => {
+                    return Err(src.err_at(
+                        s.kind.span(),
+                        &format!("{sec}.type"),
+                        format!("unknown segment type `{other}`: use `move` or `dwell`"),
+                    ))
+                }
             };
             segments.push(ProfileSegment { master_deg, spec });
         }
@@ -276,7 +295,10 @@ impl Profile {
         for (i, s) in self.segments.iter().enumerate() {
             if let SegmentSpec::Move { to_deg, .. } = s.spec {
                 if (to_deg - at).abs() < MIN_STROKE_DEG {
-                    return Err(format!("segment[{}] moves from {at}° to {to_deg}°: a move shorter than {MIN_STROKE_DEG}° (use a dwell)", i + 1));
+                    return Err(format!(
+                        "segment[{}] moves from {at}° to {to_deg}°: a move shorter than {MIN_STROKE_DEG}° (use a dwell)",
+                        i + 1
+                    ));
                 }
                 at = to_deg;
             }
@@ -328,7 +350,9 @@ impl Profile {
             return Err(Error::input("setting `stroke_deg`: the profile has no move to scale"));
         }
         if at != self.start_deg {
-            return Err(Error::input("setting `stroke_deg`: the profile advances by whole turns per cycle; scaling its strokes would break that"));
+            return Err(Error::input(
+                "setting `stroke_deg`: the profile advances by whole turns per cycle; scaling its strokes would break that",
+            ));
         }
         let f = stroke_deg / max;
         let start = self.start_deg;

@@ -142,13 +142,27 @@ impl Machine {
                 if mech.file.is_some() {
                     return Err(src.err(s, "`file` belongs to a `table` mechanism, not a slider-crank"));
                 }
-                let r = src.quantity(s, &[("crank_radius_m", &mech.crank_radius_m, 1.0), ("crank_radius_mm", &mech.crank_radius_mm, 1e-3)], Rule::Positive, None)?;
-                let l = src.quantity(s, &[("rod_length_m", &mech.rod_length_m, 1.0), ("rod_length_mm", &mech.rod_length_mm, 1e-3)], Rule::Positive, None)?;
-                let e = src.quantity(s, &[("offset_m", &mech.offset_m, 1.0), ("offset_mm", &mech.offset_mm, 1e-3)], Rule::Finite, Some(0.0))?;
+                let r = src.quantity(
+                    s,
+                    &[("crank_radius_m", &mech.crank_radius_m, 1.0), ("crank_radius_mm", &mech.crank_radius_mm, 1e-3)],
+                    Rule::Positive,
+                    None,
+                )?;
+                let l = src.quantity(
+                    s,
+                    &[("rod_length_m", &mech.rod_length_m, 1.0), ("rod_length_mm", &mech.rod_length_mm, 1e-3)],
+                    Rule::Positive,
+                    None,
+                )?;
+                let e =
+                    src.quantity(s, &[("offset_m", &mech.offset_m, 1.0), ("offset_mm", &mech.offset_mm, 1e-3)], Rule::Finite, Some(0.0))?;
                 if l <= r + e.abs() {
                     return Err(src.err(
                         s,
-                        format!("rod_length {l} m <= crank_radius {r} m + |offset| {} m: the slider-crank locks (needs l > r + |e|)", e.abs()),
+                        format!(
+                            "rod_length {l} m <= crank_radius {r} m + |offset| {} m: the slider-crank locks (needs l > r + |e|)",
+                            e.abs()
+                        ),
                     ));
                 }
                 Mechanism::SliderCrank(SliderCrank {
@@ -165,7 +179,14 @@ impl Machine {
                 })
             }
             "table" => {
-                let geometry = [&mech.crank_radius_m, &mech.crank_radius_mm, &mech.rod_length_m, &mech.rod_length_mm, &mech.slider_mass_kg, &mech.rod_mass_kg];
+                let geometry = [
+                    &mech.crank_radius_m,
+                    &mech.crank_radius_mm,
+                    &mech.rod_length_m,
+                    &mech.rod_length_mm,
+                    &mech.slider_mass_kg,
+                    &mech.rod_mass_kg,
+                ];
                 if geometry.iter().any(|v| v.is_some()) || mech.slider_axis.is_some() {
                     return Err(src.err(s, "a `table` mechanism takes only `file`: geometry and masses belong to a slider-crank"));
                 }
@@ -174,7 +195,11 @@ impl Machine {
                 Mechanism::Table(load_table(&p)?)
             }
             other => {
-                return Err(src.err_at(mech.kind.span(), "mechanism.type", format!("unknown mechanism type `{other}`: use `slider-crank` or `table`")))
+                return Err(src.err_at(
+                    mech.kind.span(),
+                    "mechanism.type",
+                    format!("unknown mechanism type `{other}`: use `slider-crank` or `table`"),
+                ))
             }
         };
         let friction = match &f.friction {
@@ -186,7 +211,10 @@ impl Machine {
                     mc: src.num(s, "coulomb_nm", &fr.coulomb_nm, Rule::NonNegative, Some(0.0))?,
                     w_eps: src.quantity(
                         s,
-                        &[("coulomb_smoothing_rad_s", &fr.coulomb_smoothing_rad_s, 1.0), ("coulomb_smoothing_rpm", &fr.coulomb_smoothing_rpm, RPM)],
+                        &[
+                            ("coulomb_smoothing_rad_s", &fr.coulomb_smoothing_rad_s, 1.0),
+                            ("coulomb_smoothing_rpm", &fr.coulomb_smoothing_rpm, RPM),
+                        ],
                         Rule::Positive,
                         Some(0.05),
                     )?,
@@ -210,19 +238,42 @@ impl Machine {
         let one_of = |loop_: &str, gains: &[(&str, &Num)], bw: (&str, &Num)| -> Result<Option<f64>> {
             let given: Vec<&str> = gains.iter().filter(|g| g.1.is_some()).map(|g| g.0).collect();
             match (bw.1.is_some(), given.is_empty()) {
-                (true, false) => Err(src.err(s, format!("the {loop_} loop is given twice: `{}` and `{}`; keep the gains or the bandwidth", bw.0, given.join("`, `")))),
+                (true, false) => Err(src.err(
+                    s,
+                    format!("the {loop_} loop is given twice: `{}` and `{}`; keep the gains or the bandwidth", bw.0, given.join("`, `")),
+                )),
                 (true, true) => Ok(Some(src.num(s, bw.0, bw.1, Rule::Positive, None)?)),
                 (false, _) => Ok(None),
             }
         };
-        let w_cur = one_of("current", &[("kp_cur_v_per_a", &d.kp_cur_v_per_a), ("ki_cur_v_per_as", &d.ki_cur_v_per_as)], ("current_bandwidth_rad_s", &d.current_bandwidth_rad_s))?;
-        let w_vel = one_of("velocity", &[("kp_vel_as_per_rad", &d.kp_vel_as_per_rad), ("ki_vel_a_per_rad", &d.ki_vel_a_per_rad)], ("velocity_bandwidth_rad_s", &d.velocity_bandwidth_rad_s))?;
+        let w_cur = one_of(
+            "current",
+            &[("kp_cur_v_per_a", &d.kp_cur_v_per_a), ("ki_cur_v_per_as", &d.ki_cur_v_per_as)],
+            ("current_bandwidth_rad_s", &d.current_bandwidth_rad_s),
+        )?;
+        let w_vel = one_of(
+            "velocity",
+            &[("kp_vel_as_per_rad", &d.kp_vel_as_per_rad), ("ki_vel_a_per_rad", &d.ki_vel_a_per_rad)],
+            ("velocity_bandwidth_rad_s", &d.velocity_bandwidth_rad_s),
+        )?;
         let w_pos = one_of("position", &[("kp_pos_per_s", &d.kp_pos_per_s)], ("position_bandwidth_rad_s", &d.position_bandwidth_rad_s))?;
         if w_vel.is_none() && d.velocity_integral_ratio.is_some() {
             return Err(src.err(s, "`velocity_integral_ratio` belongs to `velocity_bandwidth_rad_s` (model §3a)"));
         }
-        let ratio = src.num(s, "velocity_integral_ratio", &d.velocity_integral_ratio, Rule::Positive, Some(crate::machine::VELOCITY_INTEGRAL_RATIO))?;
-        let gain = |key: &str, v: &Num, bw: Option<f64>| -> Result<f64> { if bw.is_some() { Ok(0.0) } else { src.num(s, key, v, Rule::NonNegative, None) } };
+        let ratio = src.num(
+            s,
+            "velocity_integral_ratio",
+            &d.velocity_integral_ratio,
+            Rule::Positive,
+            Some(crate::machine::VELOCITY_INTEGRAL_RATIO),
+        )?;
+        let gain = |key: &str, v: &Num, bw: Option<f64>| -> Result<f64> {
+            if bw.is_some() {
+                Ok(0.0)
+            } else {
+                src.num(s, key, v, Rule::NonNegative, None)
+            }
+        };
         let drive = Drive {
             kp_pos: gain("kp_pos_per_s", &d.kp_pos_per_s, w_pos)?,
             kff_pos: src.num(s, "kff_pos", &d.kff_pos, Rule::Finite, Some(1.0))?,
@@ -242,7 +293,9 @@ impl Machine {
             }),
         };
         // A bandwidth at or above the Nyquist rate of its loop cannot be sampled.
-        for (key, w, t) in [("current_bandwidth_rad_s", w_cur, t_i), ("velocity_bandwidth_rad_s", w_vel, t_v), ("position_bandwidth_rad_s", w_pos, t_p)] {
+        for (key, w, t) in
+            [("current_bandwidth_rad_s", w_cur, t_i), ("velocity_bandwidth_rad_s", w_vel, t_v), ("position_bandwidth_rad_s", w_pos, t_p)]
+        {
             if let Some(w) = w {
                 if w * t > std::f64::consts::PI {
                     return Err(src.err(s, format!("{key} = {w}: ω T = {:.3} with T = {t:e} s is beyond the loop's Nyquist limit π (lower the bandwidth or the period)", w * t)));
@@ -263,7 +316,10 @@ impl Machine {
                         // model §1a: ω_εg defaults to the mechanism's ω_ε.
                         w_eps: src.quantity(
                             s,
-                            &[("coulomb_smoothing_rad_s", &g.coulomb_smoothing_rad_s, 1.0), ("coulomb_smoothing_rpm", &g.coulomb_smoothing_rpm, RPM)],
+                            &[
+                                ("coulomb_smoothing_rad_s", &g.coulomb_smoothing_rad_s, 1.0),
+                                ("coulomb_smoothing_rpm", &g.coulomb_smoothing_rpm, RPM),
+                            ],
                             Rule::Positive,
                             Some(friction.w_eps),
                         )?,
@@ -284,7 +340,12 @@ impl Machine {
 /// The `[bus]` keys of `section` as a `Bus`.
 pub(crate) fn bus_of(src: &Source, s: &str, b: &BusFile) -> Result<Bus> {
     let bus = Bus {
-        c: src.quantity(s, &[("capacitance_f", &b.capacitance_f, 1.0), ("capacitance_uf", &b.capacitance_uf, 1e-6)], Rule::Positive, None)?,
+        c: src.quantity(
+            s,
+            &[("capacitance_f", &b.capacitance_f, 1.0), ("capacitance_uf", &b.capacitance_uf, 1e-6)],
+            Rule::Positive,
+            None,
+        )?,
         vdc: src.num(s, "vdc_v", &b.vdc_v, Rule::Positive, None)?,
         vbrake: src.num(s, "vbrake_v", &b.vbrake_v, Rule::Positive, None)?,
     };
@@ -304,11 +365,21 @@ pub(crate) fn motor_of(src: &Source, s: &str, m: &MotorFile) -> Result<Motor> {
         kt: src.num(s, "kt_nm_per_a", &m.kt_nm_per_a, Rule::Positive, None)?,
         m_max: src.num(s, "torque_max_nm", &m.torque_max_nm, Rule::Positive, None)?,
         rotor_inertia: src.num(s, "rotor_inertia_kgm2", &m.rotor_inertia_kgm2, Rule::NonNegative, Some(0.0))?,
-        rated_torque: m.rated_torque_nm.as_ref().map(|_| src.num(s, "rated_torque_nm", &m.rated_torque_nm, Rule::Positive, None)).transpose()?,
+        rated_torque: m
+            .rated_torque_nm
+            .as_ref()
+            .map(|_| src.num(s, "rated_torque_nm", &m.rated_torque_nm, Rule::Positive, None))
+            .transpose()?,
     };
     if let Some(r) = motor.rated_torque {
         if r > motor.m_max {
-            return Err(src.err(s, format!("rated_torque_nm = {r} N m is above torque_max_nm = {} N m: the continuous torque cannot exceed the peak", motor.m_max)));
+            return Err(src.err(
+                s,
+                format!(
+                    "rated_torque_nm = {r} N m is above torque_max_nm = {} N m: the continuous torque cannot exceed the peak",
+                    motor.m_max
+                ),
+            ));
         }
     }
     Ok(motor)

@@ -232,7 +232,16 @@ impl Machine {
                 g: 9.81,
             }),
             friction: Friction { b: 0.02, mc: 0.3, w_eps: 0.05 },
-            motor: Motor { pole_pairs: 5, rs: 0.68, ld: 10.35e-3, lq: 10.35e-3, kt: 3.23, m_max: 118.8, rotor_inertia: 0.0, rated_torque: None },
+            motor: Motor {
+                pole_pairs: 5,
+                rs: 0.68,
+                ld: 10.35e-3,
+                lq: 10.35e-3,
+                kt: 3.23,
+                m_max: 118.8,
+                rotor_inertia: 0.0,
+                rated_torque: None,
+            },
             drive: Drive {
                 kp_pos: 45.0,
                 kff_pos: 1.20,

@@ -88,8 +88,24 @@ impl MoveSpline {
         let h = dt / n as f64;
         // m_{i−1} + 4 m_i + m_{i+1} = 3 (θ_{i+1} − θ_{i−1}) / h, m_0 = m_n = 0.
         let k = n - 1;
-        let t = DMatrix::from_fn(k, k, |r, c| if r == c { 4.0 } else if r.abs_diff(c) == 1 { 1.0 } else { 0.0 });
-        let r = DMatrix::from_fn(k, n + 1, |r, c| if c == r + 2 { 3.0 / h } else if c == r { -3.0 / h } else { 0.0 });
+        let t = DMatrix::from_fn(k, k, |r, c| {
+            if r == c {
+                4.0
+            } else if r.abs_diff(c) == 1 {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let r = DMatrix::from_fn(k, n + 1, |r, c| {
+            if c == r + 2 {
+                3.0 / h
+            } else if c == r {
+                -3.0 / h
+            } else {
+                0.0
+            }
+        });
         let inner = t.lu().solve(&r).ok_or_else(|| Error::input("clamped spline system is singular"))?;
         let mut slopes = DMatrix::zeros(n + 1, n + 1);
         slopes.view_mut((1, 0), (k, n + 1)).copy_from(&inner);
@@ -128,7 +144,8 @@ impl MoveSpline {
         ];
         std::array::from_fn(|d| {
             let s = [1.0, 1.0 / h, 1.0 / (h * h)][d];
-            let mut r: DVector<f64> = (self.slopes.row(i).transpose() * (h * b[d][1]) + self.slopes.row(i + 1).transpose() * (h * b[d][3])) * s;
+            let mut r: DVector<f64> =
+                (self.slopes.row(i).transpose() * (h * b[d][1]) + self.slopes.row(i + 1).transpose() * (h * b[d][3])) * s;
             r[i] += s * b[d][0];
             r[i + 1] += s * b[d][2];
             r
@@ -171,7 +188,10 @@ impl BoundSettings {
             }
         }
         if !(self.rel_tol.is_finite() && self.rel_tol >= 0.0) || self.max_iter == 0 {
-            return Err(Error::input(format!("bound settings: rel_tol {} must be >= 0 (0: run every level) and max_iter {} at least 1", self.rel_tol, self.max_iter)));
+            return Err(Error::input(format!(
+                "bound settings: rel_tol {} must be >= 0 (0: run every level) and max_iter {} at least 1",
+                self.rel_tol, self.max_iter
+            )));
         }
         Ok(())
     }
@@ -233,7 +253,8 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
     }
     let (ideal, law) = best.expect("at least one level");
     let k = levels.len();
-    let change = if k >= 2 { (levels[k - 2].energy_j - levels[k - 1].energy_j).abs() / levels[k - 1].energy_j.abs().max(1e-300) } else { f64::NAN };
+    let change =
+        if k >= 2 { (levels[k - 2].energy_j - levels[k - 1].energy_j).abs() / levels[k - 1].energy_j.abs().max(1e-300) } else { f64::NAN };
     let feasible = ideal.peak_torque_nm <= torque_limit_nm * (1.0 + 1e-6);
     let converged = met_tol && gn_stopped;
     let reason = if !feasible {
@@ -242,7 +263,11 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
             ideal.peak_torque_nm
         ))
     } else if !gn_stopped {
-        Some(format!("Gauss-Newton stopped at its cap of {} iterations on a move of the finest level ({} intervals): the minimum was not reached", settings.max_iter, levels.last().map_or(0, |l| l.intervals)))
+        Some(format!(
+            "Gauss-Newton stopped at its cap of {} iterations on a move of the finest level ({} intervals): the minimum was not reached",
+            settings.max_iter,
+            levels.last().map_or(0, |l| l.intervals)
+        ))
     } else if levels.len() < 2 {
         Some("one discretisation level cannot show convergence: give at least two (setting `discretisation` 24,48)".into())
     } else if !met_tol {
@@ -253,13 +278,29 @@ pub fn ideal_bound(m: &Machine, profile: &Profile, torque_limit_nm: f64, setting
     } else {
         None
     };
-    Ok(Bound { ideal_bound_j: ideal.energy_j, discretisation: levels, converged_rel_change: change, converged, feasible, reason, ideal, law })
+    Ok(Bound {
+        ideal_bound_j: ideal.energy_j,
+        discretisation: levels,
+        converged_rel_change: change,
+        converged,
+        feasible,
+        reason,
+        ideal,
+        law,
+    })
 }
 
 /// Gauss-Newton on one move's inner knots `x`; returns the iterations and
 /// whether the last penalty stage stopped by its own tests (a decrease below
 /// rounding or no step that decreases), not at `max_iter`.
-fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec<f64>, torque_limit: f64, max_iter: usize) -> (usize, bool) {
+fn minimise_move(
+    m: &Machine,
+    template: &MotionLaw,
+    mv: &MoveSpline,
+    x: &mut Vec<f64>,
+    torque_limit: f64,
+    max_iter: usize,
+) -> (usize, bool) {
     let seg = &template.segments[mv.seg];
     let kt = m.motor.torque_per_iq();
     let c = 1.5 * m.motor.rs / (kt * kt);
@@ -344,11 +385,14 @@ fn minimise_move(m: &Machine, template: &MotionLaw, mv: &MoveSpline, x: &mut Vec
         }
         // Done when the limit holds (to 1e-6 relative) on the quadrature points.
         let q = mv.knots(x);
-        let peak = rows.iter().map(|r| {
-            let (th, om, al) = (r[0].dot(&q), r[1].dot(&q), r[2].dot(&q));
-            let mp = m.load_point(th);
-            ((mp.j * al + 0.5 * mp.dj * om * om + mp.dw + m.load_friction(om)) / ratio).abs()
-        }).fold(0.0, f64::max);
+        let peak = rows
+            .iter()
+            .map(|r| {
+                let (th, om, al) = (r[0].dot(&q), r[1].dot(&q), r[2].dot(&q));
+                let mp = m.load_point(th);
+                ((mp.j * al + 0.5 * mp.dj * om * om + mp.dw + m.load_friction(om)) / ratio).abs()
+            })
+            .fold(0.0, f64::max);
         if peak <= torque_limit * (1.0 + 1e-6) {
             break;
         }

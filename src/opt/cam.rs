@@ -6,12 +6,12 @@
 //! Variables are scaled: `z = (q − q_345) / stroke`, so the 3-4-5 start is
 //! `z = 0` and one unit is one stroke of the move.
 
+pub use super::limits::{default_tracking_rad, Limits, DEFAULT_TRACKING_FRACTION};
 use super::{evals_of, Eval, EvalError, Problem};
 use crate::error::{Error, Result};
 use crate::law::limits::spline_limits;
 use crate::law::{LawSpec, MotionLaw, Profile, SegmentSpec, SplineBasis, SplineDegree};
 use crate::machine::Machine;
-pub use super::limits::{default_tracking_rad, Limits, DEFAULT_TRACKING_FRACTION};
 use crate::sim::backend::in_order;
 use crate::sim::batch::BatchMachine;
 use crate::sim::{Evaluator, SimResult};
@@ -264,7 +264,9 @@ impl CamProblem {
         let mut z = vec![0.0; self.a.ncols()];
         for mv in &self.moves {
             let fine = &mv.basis;
-            let Some(SegmentSpec::Move { law: LawSpec::Spline { degree, intervals, free_deg }, .. }) = coarse.segments.get(mv.segment).map(|s| &s.spec) else {
+            let Some(SegmentSpec::Move { law: LawSpec::Spline { degree, intervals, free_deg }, .. }) =
+                coarse.segments.get(mv.segment).map(|s| &s.spec)
+            else {
                 return Err(Error::input(format!("segment {}: the coarser law is not a spline move", mv.segment + 1)));
             };
             let cb = SplineBasis::new(*degree, *intervals)?;

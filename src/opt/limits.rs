@@ -50,7 +50,6 @@ impl Verdict {
     pub fn violated(&self) -> Option<String> {
         self.violations.first().cloned()
     }
-
 }
 
 impl Limits {
@@ -71,14 +70,17 @@ impl Limits {
     pub fn untracked(&self, law: &MotionLaw, r: &SimResult) -> Option<String> {
         let lim = self.tracking_check_rad(law);
         (r.max_tracking_error_rad > lim).then(|| {
-            let whose = if self.tracking_rad.is_some() { "the tracking limit" } else { "the default tracking limit (25 % of the smallest stroke)" };
+            let whose =
+                if self.tracking_rad.is_some() { "the tracking limit" } else { "the default tracking limit (25 % of the smallest stroke)" };
             format!("tracking error {:.4} rad exceeds {whose} {lim:.4} rad: the machine does not follow this law", r.max_tracking_error_rad)
         })
     }
 
     /// How many values `values` gives for a law of `n_intervals` intervals.
     pub fn count(&self, n_intervals: usize) -> usize {
-        n_intervals * (1 + self.tracking_rad.is_some() as usize) + self.rms_current_a.is_some() as usize + self.rms_torque_nm.is_some() as usize
+        n_intervals * (1 + self.tracking_rad.is_some() as usize)
+            + self.rms_current_a.is_some() as usize
+            + self.rms_torque_nm.is_some() as usize
     }
 
     /// The limits' values at a result, each relative to its limit (≤ 0 where
@@ -124,8 +126,13 @@ impl Limits {
     /// spline law's via-points), named after the limits and before tracking.
     pub fn verdict_with(&self, law: &MotionLaw, r: &SimResult, lin: f64) -> Verdict {
         let n = r.intervals.len();
-        let mut broken: Vec<(f64, String)> =
-            self.values(r).into_iter().enumerate().filter(|(_, v)| *v > LIMIT_REL_TOL).map(|(i, v)| (v, format!("{} (exceeded by {:.3} %)", self.name(i, n), 100.0 * v))).collect();
+        let mut broken: Vec<(f64, String)> = self
+            .values(r)
+            .into_iter()
+            .enumerate()
+            .filter(|(_, v)| *v > LIMIT_REL_TOL)
+            .map(|(i, v)| (v, format!("{} (exceeded by {:.3} %)", self.name(i, n), 100.0 * v)))
+            .collect();
         broken.sort_by(|a, b| b.0.total_cmp(&a.0));
         let mut violations: Vec<String> = broken.into_iter().map(|b| b.1).collect();
         if lin > 1e-9 {

@@ -5,8 +5,8 @@ pub mod bound;
 pub mod cam;
 pub mod cmaes;
 pub mod limits;
-pub mod multi;
 pub mod lockstep;
+pub mod multi;
 pub mod qp;
 pub mod run;
 pub mod sqp;
@@ -52,7 +52,11 @@ impl std::fmt::Display for EvalError {
 /// The evaluations of simulated points: cost `energy` and constraints
 /// `constraints` of each result, or why it has none (the cam problem's and
 /// the machine problem's `eval`).
-pub fn evals_of<R>(results: Vec<crate::Result<R>>, energy: impl Fn(&R) -> f64, constraints: impl Fn(&R) -> Vec<f64>) -> Vec<Result<Eval, EvalError>> {
+pub fn evals_of<R>(
+    results: Vec<crate::Result<R>>,
+    energy: impl Fn(&R) -> f64,
+    constraints: impl Fn(&R) -> Vec<f64>,
+) -> Vec<Result<Eval, EvalError>> {
     results
         .into_iter()
         .map(|r| match r {

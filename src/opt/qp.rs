@@ -44,7 +44,14 @@ fn csc(m: &DMatrix<f64>, upper_only: bool) -> CscMatrix<f64> {
 }
 
 /// Minimise `½ xᵀ P x + qᵀ x` subject to `A_eq x = b_eq` and `A_in x ≤ b_in`.
-pub fn solve(p: &DMatrix<f64>, q: &DVector<f64>, a_eq: &DMatrix<f64>, b_eq: &DVector<f64>, a_in: &DMatrix<f64>, b_in: &DVector<f64>) -> Result<QpSolution, QpError> {
+pub fn solve(
+    p: &DMatrix<f64>,
+    q: &DVector<f64>,
+    a_eq: &DMatrix<f64>,
+    b_eq: &DVector<f64>,
+    a_in: &DMatrix<f64>,
+    b_in: &DVector<f64>,
+) -> Result<QpSolution, QpError> {
     let n = q.len();
     let (me, mi) = (b_eq.len(), b_in.len());
     let mut a = DMatrix::zeros(me + mi, n);
@@ -65,7 +72,8 @@ pub fn solve(p: &DMatrix<f64>, q: &DVector<f64>, a_eq: &DMatrix<f64>, b_eq: &DVe
         cones.push(SupportedConeT::NonnegativeConeT(mi));
     }
     let settings = DefaultSettingsBuilder::default().verbose(false).max_iter(200).build().map_err(|e| QpError::Failed(format!("{e:?}")))?;
-    let mut solver = DefaultSolver::new(&csc(p, true), q.as_slice(), &csc(&a, false), &b, &cones, settings).map_err(|e| QpError::Failed(format!("{e:?}")))?;
+    let mut solver = DefaultSolver::new(&csc(p, true), q.as_slice(), &csc(&a, false), &b, &cones, settings)
+        .map_err(|e| QpError::Failed(format!("{e:?}")))?;
     solver.solve();
     match solver.solution.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => {}
@@ -88,10 +96,25 @@ mod tests {
         // min x² + y² − 2x − 4y  s.t. x + y ≤ 1  →  x = 0, y = 1, multiplier 2.
         let p = DMatrix::from_row_slice(2, 2, &[2.0, 0.0, 0.0, 2.0]);
         let q = DVector::from_column_slice(&[-2.0, -4.0]);
-        let s = solve(&p, &q, &DMatrix::zeros(0, 2), &DVector::zeros(0), &DMatrix::from_row_slice(1, 2, &[1.0, 1.0]), &DVector::from_column_slice(&[1.0])).unwrap();
+        let s = solve(
+            &p,
+            &q,
+            &DMatrix::zeros(0, 2),
+            &DVector::zeros(0),
+            &DMatrix::from_row_slice(1, 2, &[1.0, 1.0]),
+            &DVector::from_column_slice(&[1.0]),
+        )
+        .unwrap();
         assert!((s.x[0] - 0.0).abs() < 1e-6 && (s.x[1] - 1.0).abs() < 1e-6, "{:?}", s.x);
         assert!((s.y_in[0] - 2.0).abs() < 1e-5);
-        let inf = solve(&p, &q, &DMatrix::zeros(0, 2), &DVector::zeros(0), &DMatrix::from_row_slice(2, 2, &[1.0, 0.0, -1.0, 0.0]), &DVector::from_column_slice(&[-1.0, -1.0]));
+        let inf = solve(
+            &p,
+            &q,
+            &DMatrix::zeros(0, 2),
+            &DVector::zeros(0),
+            &DMatrix::from_row_slice(2, 2, &[1.0, 0.0, -1.0, 0.0]),
+            &DVector::from_column_slice(&[-1.0, -1.0]),
+        );
         assert_eq!(inf.err(), Some(QpError::Infeasible));
     }
 }

@@ -5,8 +5,8 @@
 use crate::law::{MotionLaw, Profile, SegmentSpec};
 use crate::opt::bound::{Bound, BoundLevel};
 use crate::opt::cam::Limits;
-use crate::sim::ideal::IdealResult;
 use crate::opt::run::OptResult;
+use crate::sim::ideal::IdealResult;
 use crate::sim::{Backend, SimResult};
 use serde::Serialize;
 
@@ -112,11 +112,31 @@ pub struct OptimizeReport<'a> {
 
 impl<'a> OptimizeReport<'a> {
     /// The report of `results` against the baseline `base`.
-    pub fn new(case: &'a str, base: &SimResult, results: &'a [OptResult], limits: Limits, backend: Backend, seed: u64) -> OptimizeReport<'a> {
+    pub fn new(
+        case: &'a str,
+        base: &SimResult,
+        results: &'a [OptResult],
+        limits: Limits,
+        backend: Backend,
+        seed: u64,
+    ) -> OptimizeReport<'a> {
         OptimizeReport {
             case,
-            baseline: Baseline { law: "345", energy_j: base.energy_j, peak_torque_nm: base.peak_torque_nm, max_tracking_error_rad: base.max_tracking_error_rad },
-            results: results.iter().map(|r| OptimumReport { result: r, saving_pct: crate::opt::saving_pct(r.energy_j, base.energy_j), ideal_law_j: None, share_of_reachable_saving_pct: None }).collect(),
+            baseline: Baseline {
+                law: "345",
+                energy_j: base.energy_j,
+                peak_torque_nm: base.peak_torque_nm,
+                max_tracking_error_rad: base.max_tracking_error_rad,
+            },
+            results: results
+                .iter()
+                .map(|r| OptimumReport {
+                    result: r,
+                    saving_pct: crate::opt::saving_pct(r.energy_j, base.energy_j),
+                    ideal_law_j: None,
+                    share_of_reachable_saving_pct: None,
+                })
+                .collect(),
             limits,
             backend,
             seed,
@@ -195,14 +215,28 @@ impl<'a> BoundReport<'a> {
 
     /// As text.
     pub fn text(&self) -> String {
-        let mut s = format!("ecocam bound: {}\nideal-tracking model: the law followed exactly, copper 3/2 R_s (M/k_T)^2 + friction, torque <= {:.2} N m\n", self.case, self.torque_limit_nm);
+        let mut s = format!(
+            "ecocam bound: {}\nideal-tracking model: the law followed exactly, copper 3/2 R_s (M/k_T)^2 + friction, torque <= {:.2} N m\n",
+            self.case, self.torque_limit_nm
+        );
         s += "discretisation (intervals per move)   least ideal energy   Gauss-Newton iterations\n";
         for l in self.discretisation {
             s += &format!("  {:>6}                              {:>10.4} J          {:>5}\n", l.intervals, l.energy_j, l.iterations);
         }
-        s += &format!("bound: {:.4} J (last refinement changed it by {:.1e}); its peak torque {:.2} N m", self.ideal_bound_j, self.converged_rel_change, self.bound_peak_torque_nm);
-        s += &if self.bound_brake_j > 0.0 { format!("; the bus would clamp: {} J to the brake\n", super::fixed(self.bound_brake_j, 4)) } else { "; the DC bus never clamps\n".into() };
-        s += &format!("3-4-5 law on the same model: {:.4} J (the saving any law could reach: {:.2} %)\n", self.ideal_baseline_j, crate::opt::saving_pct(self.ideal_bound_j, self.ideal_baseline_j));
+        s += &format!(
+            "bound: {:.4} J (last refinement changed it by {:.1e}); its peak torque {:.2} N m",
+            self.ideal_bound_j, self.converged_rel_change, self.bound_peak_torque_nm
+        );
+        s += &if self.bound_brake_j > 0.0 {
+            format!("; the bus would clamp: {} J to the brake\n", super::fixed(self.bound_brake_j, 4))
+        } else {
+            "; the DC bus never clamps\n".into()
+        };
+        s += &format!(
+            "3-4-5 law on the same model: {:.4} J (the saving any law could reach: {:.2} %)\n",
+            self.ideal_baseline_j,
+            crate::opt::saving_pct(self.ideal_bound_j, self.ideal_baseline_j)
+        );
         if let (Some(l), Some(p)) = (self.ideal_law_j, self.share_of_reachable_saving_pct) {
             s += &format!("given law on the same model: {l:.4} J: it reaches {p:.1} % of the saving any law could reach on this machine\n");
         }
@@ -234,7 +268,8 @@ pub struct IdealSummary {
 impl IdealSummary {
     /// The comparison of `results` with the bound `b` and the baseline `base`.
     pub fn new(b: &Bound, base: &IdealResult, results: &[OptResult], m: &crate::machine::Machine) -> crate::Result<IdealSummary> {
-        let laws: Vec<f64> = results.iter().map(|r| Ok(crate::sim::ideal::ideal_energy(m, &r.profile.build()?).energy_j)).collect::<crate::Result<_>>()?;
+        let laws: Vec<f64> =
+            results.iter().map(|r| Ok(crate::sim::ideal::ideal_energy(m, &r.profile.build()?).energy_j)).collect::<crate::Result<_>>()?;
         Ok(IdealSummary {
             ideal_bound_j: b.ideal_bound_j,
             ideal_baseline_j: base.energy_j,
@@ -254,7 +289,9 @@ impl IdealSummary {
             crate::opt::saving_pct(self.ideal_bound_j, self.ideal_baseline_j)
         );
         for ((name, l), p) in self.splines.iter().zip(&self.ideal_law_j).zip(&self.share_of_reachable_saving_pct) {
-            s += &format!("  optimal {name}: {l:.3} J on that model: it reaches {p:.1} % of the saving any law could reach on this machine\n");
+            s += &format!(
+                "  optimal {name}: {l:.3} J on that model: it reaches {p:.1} % of the saving any law could reach on this machine\n"
+            );
         }
         s
     }

@@ -25,7 +25,11 @@ pub fn create_dir(dir: &Path) -> Result<()> {
             match std::fs::symlink_metadata(a) {
                 Ok(m) if m.file_type().is_symlink() && std::fs::metadata(a).is_err() => {
                     let to = std::fs::read_link(a).map_or("?".into(), |t| t.display().to_string());
-                    return Error::input(format!("{}: cannot create the folder: {} is a link to {to}, which does not exist", dir.display(), a.display()));
+                    return Error::input(format!(
+                        "{}: cannot create the folder: {} is a link to {to}, which does not exist",
+                        dir.display(),
+                        a.display()
+                    ));
                 }
                 Ok(_) if std::fs::metadata(a).is_ok_and(|m| !m.is_dir()) => {
                     return Error::input(format!("{}: cannot create the folder: {} is a file, not a folder", dir.display(), a.display()));
@@ -104,7 +108,13 @@ pub fn summary(title: &str, m: &Machine, law: &MotionLaw, r: &SimResult) -> Stri
     s += &format!("max tracking error       {:>10.5} rad ({:.3}°)\n", r.max_tracking_error_rad, r.max_tracking_error_rad * DEG);
     s += &format!("RMS phase current        {:>10.3} A\n", r.rms_current_a);
     match m.motor.rated_torque {
-        Some(rt) => s += &format!("RMS motor torque         {:>10.3} N m   (rated {rt:.1} N m{})\n", r.rms_torque_nm, if r.rms_torque_nm > rt { ": ABOVE the rating" } else { "" }),
+        Some(rt) => {
+            s += &format!(
+                "RMS motor torque         {:>10.3} N m   (rated {rt:.1} N m{})\n",
+                r.rms_torque_nm,
+                if r.rms_torque_nm > rt { ": ABOVE the rating" } else { "" }
+            )
+        }
         None => s += &format!("RMS motor torque         {:>10.3} N m\n", r.rms_torque_nm),
     }
     if m.gear != crate::machine::Gear::direct() {
@@ -154,10 +164,8 @@ pub fn trace_csv(rows: &[TraceRow]) -> String {
 /// θ, ω, α, jerk of one or more laws against master angle.
 pub fn law_figure(title: &str, laws: &[(&str, &MotionLaw)]) -> Figure {
     let n = 1500;
-    let mut panels: Vec<Panel> = ["θ [deg]", "ω [rad/s]", "α [rad/s²]", "jerk [rad/s³]"]
-        .iter()
-        .map(|l| Panel { y_label: l.to_string(), series: vec![] })
-        .collect();
+    let mut panels: Vec<Panel> =
+        ["θ [deg]", "ω [rad/s]", "α [rad/s²]", "jerk [rad/s³]"].iter().map(|l| Panel { y_label: l.to_string(), series: vec![] }).collect();
     for (li, (name, law)) in laws.iter().enumerate() {
         let mut cols = vec![vec![]; 4];
         for i in 0..=n {
@@ -264,7 +272,14 @@ pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, resul
             s += &format!("  levels: {why}\n");
         }
         for st in &r.stages {
-            s += &format!("  {:<10} {:>4} iterations {:>6} evaluations {:>6.2} s{}\n", st.name, st.iterations, st.evaluations, st.seconds, st.stop.as_ref().map_or(String::new(), |w| format!("  (stopped: {w})")));
+            s += &format!(
+                "  {:<10} {:>4} iterations {:>6} evaluations {:>6.2} s{}\n",
+                st.name,
+                st.iterations,
+                st.evaluations,
+                st.seconds,
+                st.stop.as_ref().map_or(String::new(), |w| format!("  (stopped: {w})"))
+            );
         }
     }
     if reference_case {
@@ -344,7 +359,14 @@ pub fn cam_table(law: &MotionLaw, step_deg: f64) -> String {
 
 /// `--out DIR` of `optimize`: per optimum a profile and a cam table; plots
 /// comparing the laws and their mains power; the results as JSON.
-pub fn write_optimization(dir: &Path, m: &Machine, base_law: &MotionLaw, base: &SimResult, results: &[crate::opt::run::OptResult], cam_step: f64) -> Result<Vec<std::path::PathBuf>> {
+pub fn write_optimization(
+    dir: &Path,
+    m: &Machine,
+    base_law: &MotionLaw,
+    base: &SimResult,
+    results: &[crate::opt::run::OptResult],
+    cam_step: f64,
+) -> Result<Vec<std::path::PathBuf>> {
     let mut out = vec![];
     let mut laws: Vec<(String, MotionLaw)> = vec![("3-4-5".into(), base_law.clone())];
     let mut traces: Vec<(String, Vec<TraceRow>)> = vec![("3-4-5".into(), base.trace.clone().unwrap_or_default())];
@@ -352,7 +374,10 @@ pub fn write_optimization(dir: &Path, m: &Machine, base_law: &MotionLaw, base: &
         let law = r.profile.build()?;
         let name = format!("optimal-{}", r.spline);
         let files = [
-            (format!("{name}.toml"), profile_toml(&r.profile, &format!("{name} spline, n = {}, {:.3} J per cycle", r.intervals, r.energy_j))),
+            (
+                format!("{name}.toml"),
+                profile_toml(&r.profile, &format!("{name} spline, n = {}, {:.3} J per cycle", r.intervals, r.energy_j)),
+            ),
             (format!("cam-{}.csv", r.spline), cam_table(&law, cam_step)),
         ];
         for (f, text) in files {
@@ -368,7 +393,10 @@ pub fn write_optimization(dir: &Path, m: &Machine, base_law: &MotionLaw, base: &
     let tr: Vec<(&str, &[TraceRow])> = traces.iter().map(|(n, t)| (n.as_str(), t.as_slice())).collect();
     for (f, text) in [
         ("laws.svg".to_string(), law_figure("motion laws (cf. the paper's Fig. 6)", &lr).render()),
-        ("power.svg".to_string(), power_figure("mains and inverter power (cf. the paper's Fig. 7)", &tr, m.drive.pos_every as usize).render()),
+        (
+            "power.svg".to_string(),
+            power_figure("mains and inverter power (cf. the paper's Fig. 7)", &tr, m.drive.pos_every as usize).render(),
+        ),
         ("results.json".to_string(), serde_json::to_string_pretty(results).expect("json")),
     ] {
         let p = dir.join(f);

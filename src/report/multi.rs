@@ -71,18 +71,39 @@ pub fn summary(title: &str, m: &MultiAxis, r: &MultiResult) -> String {
         m.bus.vdc,
         m.bus.vbrake
     );
-    s += &format!("mains energy per cycle   {:>10.4} J   (separate buses: {:.4} J, sharing saves {:.4} J)\n", r.energy_j, r.separate_bus_energy_j, r.separate_bus_energy_j - r.energy_j);
-    s += &format!("  brake                  {:>10} J   (separate buses: {} J)\n", super::fixed(r.brake_j, 4), super::fixed(r.separate_bus_brake_j, 4));
+    s += &format!(
+        "mains energy per cycle   {:>10.4} J   (separate buses: {:.4} J, sharing saves {:.4} J)\n",
+        r.energy_j,
+        r.separate_bus_energy_j,
+        r.separate_bus_energy_j - r.energy_j
+    );
+    s += &format!(
+        "  brake                  {:>10} J   (separate buses: {} J)\n",
+        super::fixed(r.brake_j, 4),
+        super::fixed(r.separate_bus_brake_j, 4)
+    );
     s += &format!("  Δ capacitor            {:>10} J\n", super::fixed(r.capacitor_j, 4));
     s += &format!("  ledger residual        {:>10.2e} J\n", r.ledger_residual_j);
-    s += &format!("peak mains power         {:>10.1} W{}\n", r.peak_grid_power_w, r.separate_bus_peak_grid_power_w.map_or(String::new(), |p| format!("   (separate buses: {p:.1} W)")));
+    s += &format!(
+        "peak mains power         {:>10.1} W{}\n",
+        r.peak_grid_power_w,
+        r.separate_bus_peak_grid_power_w.map_or(String::new(), |p| format!("   (separate buses: {p:.1} W)"))
+    );
     s += &format!("mean mains power         {:>10.1} W\n", r.mean_grid_power_w);
     s += &format!("bus voltage              {:>10.1} … {:.1} V (swing {:.1} V)\n", r.bus_voltage_min_v, r.bus_voltage_max_v, r.bus_swing_v);
     s += "axis          phase°   inverter J   copper J  friction J   peak N m   RMS N m   track rad   alone on its bus J\n";
     for a in &r.axes {
         s += &format!(
             "{:<12} {:>7.2} {:>12.4} {:>10.4} {:>11.4} {:>10.3} {:>9.3} {:>11.5} {:>12.4}\n",
-            a.name, a.phase_deg, a.inverter_energy_j, a.copper_j, a.friction_j, a.peak_torque_nm, a.rms_torque_nm, a.max_tracking_error_rad, a.separate_bus_energy_j
+            a.name,
+            a.phase_deg,
+            a.inverter_energy_j,
+            a.copper_j,
+            a.friction_j,
+            a.peak_torque_nm,
+            a.rms_torque_nm,
+            a.max_tracking_error_rad,
+            a.separate_bus_energy_j
         );
     }
     s
@@ -106,14 +127,19 @@ pub fn power_figure(title: &str, m: &MultiAxis, r: &MultiResult, block: usize) -
     let mut bus = Panel { y_label: format!("bus power [W], mean of {block} ticks"), series: vec![] };
     let mut axes = Panel { y_label: format!("inverter power per axis [W], mean of {block} ticks"), series: vec![] };
     if let Some(rows) = &r.trace {
-        let mean = |f: fn(&BusRow) -> f64| -> Vec<(f64, f64)> { rows.chunks(block).map(|c| (c[0].master_deg, c.iter().map(f).sum::<f64>() / c.len() as f64)).collect() };
+        let mean = |f: fn(&BusRow) -> f64| -> Vec<(f64, f64)> {
+            rows.chunks(block).map(|c| (c[0].master_deg, c.iter().map(f).sum::<f64>() / c.len() as f64)).collect()
+        };
         bus.series.push(Series { name: "mains".into(), points: mean(|b| b.p_mains_w), color: COLORS[0] });
         bus.series.push(Series { name: "brake".into(), points: mean(|b| b.p_brake_w), color: COLORS[1 % COLORS.len()] });
         bus.series.push(Series { name: "all inverters".into(), points: mean(|b| b.p_inverters_w), color: COLORS[2 % COLORS.len()] });
     }
     for (i, a) in r.axes.iter().enumerate() {
         if let Some(rows) = &a.alone.trace {
-            let pts = rows.chunks(block).map(|c| (c[0].t_s / r.period_s * cycle, c.iter().map(|x| x.p_inverter_w).sum::<f64>() / c.len() as f64)).collect();
+            let pts = rows
+                .chunks(block)
+                .map(|c| (c[0].t_s / r.period_s * cycle, c.iter().map(|x| x.p_inverter_w).sum::<f64>() / c.len() as f64))
+                .collect();
             axes.series.push(Series { name: a.name.clone(), points: pts, color: COLORS[i % COLORS.len()] });
         }
     }
@@ -202,7 +228,15 @@ impl<'a> PickReport<'a> {
                 .axes
                 .iter()
                 .zip(&p.points)
-                .map(|(a, pts)| AxisPick { name: &a.name, phase_deg: a.phase_deg, inverter_energy_j: a.inverter_energy_j, peak_torque_nm: a.peak_torque_nm, rms_torque_nm: a.rms_torque_nm, max_tracking_error_rad: a.max_tracking_error_rad, points: pts })
+                .map(|(a, pts)| AxisPick {
+                    name: &a.name,
+                    phase_deg: a.phase_deg,
+                    inverter_energy_j: a.inverter_energy_j,
+                    peak_torque_nm: a.peak_torque_nm,
+                    rms_torque_nm: a.rms_torque_nm,
+                    max_tracking_error_rad: a.max_tracking_error_rad,
+                    points: pts,
+                })
                 .collect(),
         }
     }
@@ -290,7 +324,10 @@ pub fn optimize_table(title: &str, o: &crate::opt::multi::MultiOpt) -> String {
     );
     s += "axis          phase°   inverter J   peak N m   RMS N m   track rad\n";
     for x in &o.best.result.axes {
-        s += &format!("{:<12} {:>7.2} {:>12.4} {:>10.3} {:>9.3} {:>11.5}\n", x.name, x.phase_deg, x.inverter_energy_j, x.peak_torque_nm, x.rms_torque_nm, x.max_tracking_error_rad);
+        s += &format!(
+            "{:<12} {:>7.2} {:>12.4} {:>10.3} {:>9.3} {:>11.5}\n",
+            x.name, x.phase_deg, x.inverter_energy_j, x.peak_torque_nm, x.rms_torque_nm, x.max_tracking_error_rad
+        );
     }
     for st in &o.stages {
         s += &format!("  {:<18} {:>6} iterations {:>8} evaluations {:>8.2} s\n", st.name, st.iterations, st.evaluations, st.seconds);
@@ -317,7 +354,10 @@ pub fn write_optimization(dir: &Path, m: &MultiAxis, o: &crate::opt::multi::Mult
         names.push((mf, name));
         best.axes[a].phase_deg = o.best.result.axes[a].phase_deg;
     }
-    for (name, text) in [("machine-optimal.toml", best.to_toml(&format!("{}: {} (ecocam optimize)", m.name, o.best.label), &names)), ("results.json", json.to_string())] {
+    for (name, text) in [
+        ("machine-optimal.toml", best.to_toml(&format!("{}: {} (ecocam optimize)", m.name, o.best.label), &names)),
+        ("results.json", json.to_string()),
+    ] {
         let p = dir.join(name);
         write_file(&p, &text)?;
         files.push(p);

@@ -88,7 +88,10 @@ impl Figure {
         let (w, ph, left, right, top, gap) = (900.0, 200.0, 80.0, 170.0, 40.0, 30.0);
         let h = top + self.panels.len() as f64 * (ph + gap) + 30.0;
         let mut s = String::new();
-        let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#);
+        let _ = writeln!(
+            s,
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#
+        );
         let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
         let _ = writeln!(s, r#"<text x="{}" y="22" font-size="15" text-anchor="middle">{}</text>"#, w / 2.0, esc(&self.title));
         let (x0, x1) = range(self.panels.iter().flat_map(|p| p.series.iter().flat_map(|s| s.points.iter().map(|p| p.0))));
@@ -102,13 +105,19 @@ impl Figure {
             for t in ticks(y0, y1, 5) {
                 let y = sy(t);
                 let _ = writeln!(s, r##"<line x1="{left}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}" stroke="#ddd"/>"##, left + pw);
-                let _ = writeln!(s, r#"<text class="tick" x="{:.2}" y="{:.2}" text-anchor="end">{}</text>"#, left - 5.0, y + 4.0, fmt_tick(t));
+                let _ =
+                    writeln!(s, r#"<text class="tick" x="{:.2}" y="{:.2}" text-anchor="end">{}</text>"#, left - 5.0, y + 4.0, fmt_tick(t));
             }
             for t in ticks(x0, x1, 10) {
                 let x = sx(t);
                 let _ = writeln!(s, r##"<line x1="{x:.2}" y1="{py}" x2="{x:.2}" y2="{:.2}" stroke="#eee"/>"##, py + ph);
                 if pi + 1 == self.panels.len() {
-                    let _ = writeln!(s, r#"<text class="tick" x="{x:.2}" y="{:.2}" text-anchor="middle">{}</text>"#, py + ph + 15.0, fmt_tick(t));
+                    let _ = writeln!(
+                        s,
+                        r#"<text class="tick" x="{x:.2}" y="{:.2}" text-anchor="middle">{}</text>"#,
+                        py + ph + 15.0,
+                        fmt_tick(t)
+                    );
                 }
             }
             let _ = writeln!(
@@ -127,12 +136,29 @@ impl Figure {
                 // Markers where the points are few enough to tell apart (a series of one point is visible too).
                 if ser.points.len() <= 200 {
                     for &(x, y) in ser.points.iter().filter(|(x, y)| x.is_finite() && y.is_finite()) {
-                        let _ = writeln!(s, r#"<circle cx="{:.2}" cy="{:.2}" r="2.5" fill="{}"><title>{}: {} {}, {}</title></circle>"#, sx(x), sy(y), ser.color, esc(&ser.name), esc(&self.x_label), fmt_tick_exact(x), fmt_tick_exact(y));
+                        let _ = writeln!(
+                            s,
+                            r#"<circle cx="{:.2}" cy="{:.2}" r="2.5" fill="{}"><title>{}: {} {}, {}</title></circle>"#,
+                            sx(x),
+                            sy(y),
+                            ser.color,
+                            esc(&ser.name),
+                            esc(&self.x_label),
+                            fmt_tick_exact(x),
+                            fmt_tick_exact(y)
+                        );
                     }
                 }
                 let ly = py + 15.0 + si as f64 * 16.0;
                 let lx = left + pw + 10.0;
-                let _ = writeln!(s, r#"<line x1="{lx}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{}" stroke-width="2"/>"#, ly - 4.0, lx + 18.0, ly - 4.0, ser.color);
+                let _ = writeln!(
+                    s,
+                    r#"<line x1="{lx}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{}" stroke-width="2"/>"#,
+                    ly - 4.0,
+                    lx + 18.0,
+                    ly - 4.0,
+                    ser.color
+                );
                 let _ = writeln!(s, r#"<text x="{:.1}" y="{ly:.1}">{}</text>"#, lx + 23.0, esc(&ser.name));
             }
         }
@@ -215,7 +241,11 @@ mod tests {
             let (cx, cy) = (100.0 + (k % 5) as f64 * 3.0, 100.0 + (k / 5) as f64 * 2.0);
             if let Some((x, y, anchor)) = l.place(cx, cy, "3.0 / R-1.0", 10.0) {
                 let w = text_width(11, 10.0);
-                let x0 = match anchor { "start" => x, "end" => x - w, _ => x - w / 2.0 };
+                let x0 = match anchor {
+                    "start" => x,
+                    "end" => x - w,
+                    _ => x - w / 2.0,
+                };
                 boxes.push([x0, y - 10.0, x0 + w, y + 2.0]);
             }
         }

@@ -2,7 +2,7 @@
 //! CPU batch), `gpu`, `cpu` (the f32 batch kernel on rayon) and `reference`
 //! (the f64 simulator, one law per rayon task).
 
-use super::batch::{avx512, best_lanes, validate_lanes, run_cpu_width, ArithMode, BatchMachine, BatchOut, Candidates};
+use super::batch::{avx512, best_lanes, run_cpu_width, validate_lanes, ArithMode, BatchMachine, BatchOut, Candidates};
 use super::gpu::{ChunkSource, Gpu, GpuSettings};
 use super::{simulate, SimOptions, SimResult};
 use crate::error::{Error, Result};
@@ -102,7 +102,8 @@ struct Built {
 impl Built {
     fn new(ms: &[&Machine], laws: &[(usize, &MotionLaw)]) -> Built {
         let mut c = Candidates::default();
-        let built = laws.iter().map(|&(k, l)| super::validate_resolution(ms[k], l).and_then(|_| c.push_on(l, ms[k].drive.t_i, k as u32))).collect();
+        let built =
+            laws.iter().map(|&(k, l)| super::validate_resolution(ms[k], l).and_then(|_| c.push_on(l, ms[k].drive.t_i, k as u32))).collect();
         Built { c, built }
     }
 }
@@ -343,7 +344,12 @@ impl Evaluator {
     /// candidate with its trace, each point's bus over them; the f64
     /// reference runs each point as `sim::multi::simulate_laws`. Each result
     /// is its own.
-    pub fn evaluate_multi_batch(&mut self, m: &crate::multi::MultiAxis, mb: &MultiBatch, points: &[MultiPoint]) -> Vec<Result<super::multi::MultiResult>> {
+    pub fn evaluate_multi_batch(
+        &mut self,
+        m: &crate::multi::MultiAxis,
+        mb: &MultiBatch,
+        points: &[MultiPoint],
+    ) -> Vec<Result<super::multi::MultiResult>> {
         use super::multi::simulate_laws;
         if self.backend == Backend::Reference {
             return points.par_iter().map(|p| simulate_laws(m, &p.laws, &p.phases_deg, &SimOptions::default())).collect();
@@ -354,9 +360,11 @@ impl Evaluator {
             .iter()
             .map(|p| {
                 for (a, law) in p.laws.iter().enumerate() {
-                    super::validate_resolution(&m.axes[a].machine, law).map_err(|e| Error::input(format!("axis `{}`: {}", m.axes[a].name, e.message())))?;
+                    super::validate_resolution(&m.axes[a].machine, law)
+                        .map_err(|e| Error::input(format!("axis `{}`: {}", m.axes[a].name, e.message())))?;
                 }
-                let axes: Vec<(&MotionLaw, u32, f64)> = p.laws.iter().enumerate().map(|(a, l)| (l, a as u32, m.tau_s(p.phases_deg[a]))).collect();
+                let axes: Vec<(&MotionLaw, u32, f64)> =
+                    p.laws.iter().enumerate().map(|(a, l)| (l, a as u32, m.tau_s(p.phases_deg[a]))).collect();
                 c.push_multi(&axes, &bms, m.bus.e_max())
             })
             .collect();
@@ -395,9 +403,20 @@ impl Evaluator {
     /// Laws on machines (`(machine, law, tau)`, `machines[k]` prepared as
     /// `bms[k]`) in one batch call, each with its trace (model §8); each result
     /// is its own. Batch backends only.
-    pub fn evaluate_traced(&mut self, machines: &[&Machine], bms: &[&BatchMachine], items: &[(usize, &MotionLaw, f64)]) -> Vec<Result<Traced>> {
+    pub fn evaluate_traced(
+        &mut self,
+        machines: &[&Machine],
+        bms: &[&BatchMachine],
+        items: &[(usize, &MotionLaw, f64)],
+    ) -> Vec<Result<Traced>> {
         let mut c = Candidates { keep_traces: true, ..Candidates::default() };
-        let built: Vec<Result<()>> = items.iter().map(|&(k, l, tau)| super::validate_resolution(machines[k], l).and_then(|_| c.push_axis(l, machines[k].drive.t_i, k as u32, tau, Some(bms[k].params.warmup)))).collect();
+        let built: Vec<Result<()>> = items
+            .iter()
+            .map(|&(k, l, tau)| {
+                super::validate_resolution(machines[k], l)
+                    .and_then(|_| c.push_axis(l, machines[k].drive.t_i, k as u32, tau, Some(bms[k].params.warmup)))
+            })
+            .collect();
         let out = match self.gpu.as_mut().map(|g| g.run_on(bms, &c)) {
             Some(Ok(o)) => o,
             Some(Err(e)) => {

@@ -92,7 +92,10 @@ impl Ledger {
     /// Σ of the entries' magnitudes and the mains energy's: the scale a
     /// residual is judged against.
     pub fn magnitude(&self, mains_j: f64) -> f64 {
-        [self.copper_j, self.friction_j, self.brake_j, self.kinetic_j, self.potential_j, self.magnetic_j, self.capacitor_j, mains_j].iter().map(|v| v.abs()).sum()
+        [self.copper_j, self.friction_j, self.brake_j, self.kinetic_j, self.potential_j, self.magnetic_j, self.capacitor_j, mains_j]
+            .iter()
+            .map(|v| v.abs())
+            .sum()
     }
 }
 

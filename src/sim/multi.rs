@@ -97,7 +97,11 @@ impl BusRow {
     pub const HEADER: &'static str = "t_s,master_deg,p_inverters_w,p_mains_w,p_brake_w,v_bus_v";
     /// The row as CSV (9 significant digits).
     pub fn csv(&self) -> String {
-        [self.t_s, self.master_deg, self.p_inverters_w, self.p_mains_w, self.p_brake_w, self.v_bus_v].iter().map(|x| format!("{x:.9e}")).collect::<Vec<_>>().join(",")
+        [self.t_s, self.master_deg, self.p_inverters_w, self.p_mains_w, self.p_brake_w, self.v_bus_v]
+            .iter()
+            .map(|x| format!("{x:.9e}"))
+            .collect::<Vec<_>>()
+            .join(",")
     }
 }
 
@@ -143,7 +147,12 @@ impl MultiResult {
     /// The machine's ledger must close (model §8), each axis's own too;
     /// `tol` is the relative tolerance of the arithmetic (f64 or f32).
     pub fn require_closed_ledger(&self, tol: f64, floor: f64) -> Result<()> {
-        let terms: Vec<f64> = self.axes.iter().flat_map(|a| [a.copper_j, a.friction_j, a.kinetic_j, a.potential_j, a.magnetic_j]).chain([self.brake_j, self.capacitor_j, self.energy_j]).collect();
+        let terms: Vec<f64> = self
+            .axes
+            .iter()
+            .flat_map(|a| [a.copper_j, a.friction_j, a.kinetic_j, a.potential_j, a.magnetic_j])
+            .chain([self.brake_j, self.capacitor_j, self.energy_j])
+            .collect();
         let scale: f64 = terms.iter().map(|v| v.abs()).sum();
         if !(self.ledger_residual_j.abs() <= tol * scale + floor) {
             return Err(Error::Diverged(format!(
@@ -157,9 +166,19 @@ impl MultiResult {
         }
         for a in &self.axes {
             let r = a.inverter_energy_j - a.axis_ledger_j();
-            let s = a.copper_j.abs() + a.friction_j.abs() + a.kinetic_j.abs() + a.potential_j.abs() + a.magnetic_j.abs() + a.inverter_energy_j.abs();
+            let s = a.copper_j.abs()
+                + a.friction_j.abs()
+                + a.kinetic_j.abs()
+                + a.potential_j.abs()
+                + a.magnetic_j.abs()
+                + a.inverter_energy_j.abs();
             if !(r.abs() <= tol * s + floor) {
-                return Err(Error::Diverged(format!("axis `{}`: its inverter energy {:.6e} J does not match its ledger {:.6e} J (residual {r:.3e} J)", a.name, a.inverter_energy_j, a.axis_ledger_j())));
+                return Err(Error::Diverged(format!(
+                    "axis `{}`: its inverter energy {:.6e} J does not match its ledger {:.6e} J (residual {r:.3e} J)",
+                    a.name,
+                    a.inverter_energy_j,
+                    a.axis_ledger_j()
+                )));
             }
         }
         Ok(())
@@ -168,7 +187,17 @@ impl MultiResult {
 
 /// The machine's result from its bus's figures and its axes (each run alone).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn assemble(m: &MultiAxis, e_grid: f64, brake: f64, peak_grid: f64, capacitor: f64, e_range: (f64, f64), axes: Vec<AxisResult>, ticks: usize, separate_peak: Option<f64>) -> MultiResult {
+pub(crate) fn assemble(
+    m: &MultiAxis,
+    e_grid: f64,
+    brake: f64,
+    peak_grid: f64,
+    capacitor: f64,
+    e_range: (f64, f64),
+    axes: Vec<AxisResult>,
+    ticks: usize,
+    separate_peak: Option<f64>,
+) -> MultiResult {
     let t_i = m.axes[0].machine.drive.t_i;
     let period = m.period_s();
     let (v_lo, v_hi) = (m.bus.voltage(e_range.0.max(0.0)), m.bus.voltage(e_range.1.max(0.0)));
@@ -214,7 +243,10 @@ pub fn simulate_laws(m: &MultiAxis, laws: &[MotionLaw], phases_deg: &[f64], opt:
     }
     let (total, first, n) = (runs[0].total, runs[0].first, runs[0].n);
     if let Some((a, r)) = runs.iter().enumerate().find(|(_, r)| r.total != total) {
-        return Err(Error::input(format!("axis `{}`: {} ticks with its warm-up, axis `{}` {}: the axes share one master cycle (model §8)", m.axes[a].name, r.total, m.axes[0].name, total)));
+        return Err(Error::input(format!(
+            "axis `{}`: {} ticks with its warm-up, axis `{}` {}: the axes share one master cycle (model §8)",
+            m.axes[a].name, r.total, m.axes[0].name, total
+        )));
     }
     let t_i = m.axes[0].machine.drive.t_i;
     let mut common = BusRun::new(&m.bus, first, t_i);
@@ -241,7 +273,14 @@ pub fn simulate_laws(m: &MultiAxis, laws: &[MotionLaw], phases_deg: &[f64], opt:
             separate_peak = separate_peak.max(separate);
             if let Some(tr) = trace.as_mut() {
                 let t = ((k - first) as f64 * t_i).min(m.period_s());
-                tr.push(BusRow { t_s: t, master_deg: t / m.period_s() * m.cycle_deg(), p_inverters_w: e_in / t_i, p_mains_w: grid / t_i, p_brake_w: brake / t_i, v_bus_v: common.voltage() });
+                tr.push(BusRow {
+                    t_s: t,
+                    master_deg: t / m.period_s() * m.cycle_deg(),
+                    p_inverters_w: e_in / t_i,
+                    p_mains_w: grid / t_i,
+                    p_brake_w: brake / t_i,
+                    v_bus_v: common.voltage(),
+                });
             }
         }
     }
@@ -251,7 +290,17 @@ pub fn simulate_laws(m: &MultiAxis, laws: &[MotionLaw], phases_deg: &[f64], opt:
         alone.require_closed_ledger().map_err(|err| named(a, err))?;
         axes.push(AxisResult::of(&m.axes[a].name, phases_deg[a], alone));
     }
-    let mut r = assemble(m, common.e_grid, common.brake, common.peak_grid, common.e_cap - common.start_cap, common.e_range, axes, n, Some(separate_peak / t_i));
+    let mut r = assemble(
+        m,
+        common.e_grid,
+        common.brake,
+        common.peak_grid,
+        common.e_cap - common.start_cap,
+        common.e_range,
+        axes,
+        n,
+        Some(separate_peak / t_i),
+    );
     r.trace = trace;
     r.require_closed_ledger(LEDGER_REL_TOL, 1e-9)?;
     Ok(r)

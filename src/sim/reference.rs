@@ -40,7 +40,16 @@ macro_rules! each_field {
 impl State {
     /// The named state's fields (model §4), for the divergence message.
     fn fields(&self) -> [(&'static str, f64); 8] {
-        [("theta", self.th), ("omega", self.w), ("i_d", self.id), ("i_q", self.iq), ("energy integral", self.qd), ("energy integral", self.qq), ("energy integral", self.cu), ("energy integral", self.fr)]
+        [
+            ("theta", self.th),
+            ("omega", self.w),
+            ("i_d", self.id),
+            ("i_q", self.iq),
+            ("energy integral", self.qd),
+            ("energy integral", self.qq),
+            ("energy integral", self.cu),
+            ("energy integral", self.fr),
+        ]
     }
 }
 
@@ -271,7 +280,15 @@ impl<'a> AxisRun<'a> {
         let imax = law
             .intervals()
             .iter()
-            .map(|iv| IntervalMax { segment: iv.segment, index: iv.index, t_start_s: iv.t_start, t_end_s: iv.t_end, peak_torque_nm: 0.0, max_tracking_error_rad: 0.0, tracking_samples: 0 })
+            .map(|iv| IntervalMax {
+                segment: iv.segment,
+                index: iv.index,
+                t_start_s: iv.t_start,
+                t_end_s: iv.t_end,
+                peak_torque_nm: 0.0,
+                max_tracking_error_rad: 0.0,
+                tracking_samples: 0,
+            })
             .collect();
         Ok(AxisRun {
             m,
@@ -335,7 +352,14 @@ impl<'a> AxisRun<'a> {
         let v = current_loop(d, self.v_lim, self.iq_ref, &self.x, self.i_d_int, self.i_q_int);
         (self.i_d_int, self.i_q_int) = (v.i_d_int, v.i_q_int);
         self.plant.plant_step(&mut self.x, v.vd, v.vq);
-        self.at = LawSample { th_ref_rad: th_ref_l - cyc * law.advance, om_ref_rad_s: kin.vel, interval: iv, cycles: cyc, vd_v: v.vd, vq_v: v.vq };
+        self.at = LawSample {
+            th_ref_rad: th_ref_l - cyc * law.advance,
+            om_ref_rad_s: kin.vel,
+            interval: iv,
+            cycles: cyc,
+            vd_v: v.vd,
+            vq_v: v.vq,
+        };
         let e_in = inverter_energy(&v, &self.x);
         diverged(&self.x, k, t + d.t_i, law, self.i_max)?;
         Ok(e_in)
@@ -436,7 +460,17 @@ pub(crate) struct BusRun {
 impl BusRun {
     /// An empty capacitor (`e = 0`), measuring from tick `first`.
     pub(crate) fn new(bus: &Bus, first: usize, _t_i: f64) -> BusRun {
-        BusRun { bus: bus.clone(), e_max: bus.e_max(), first, e_cap: 0.0, start_cap: 0.0, e_grid: 0.0, brake: 0.0, peak_grid: 0.0, e_range: (f64::INFINITY, f64::NEG_INFINITY) }
+        BusRun {
+            bus: bus.clone(),
+            e_max: bus.e_max(),
+            first,
+            e_cap: 0.0,
+            start_cap: 0.0,
+            e_grid: 0.0,
+            brake: 0.0,
+            peak_grid: 0.0,
+            e_range: (f64::INFINITY, f64::NEG_INFINITY),
+        }
     }
 
     /// Tick `k` with `e_in` into the inverters: the mains energy it takes and
@@ -460,7 +494,6 @@ impl BusRun {
     pub(crate) fn voltage(&self) -> f64 {
         self.bus.voltage(self.e_cap)
     }
-
 }
 
 impl SimResult {

@@ -109,7 +109,13 @@ pub fn no_contraction(words: &[u32]) -> Vec<u32> {
 mod tests {
     #[test]
     fn kernel_compiles_and_every_float_op_is_decorated() {
-        let w = super::compile(concat!(include_str!("../../shaders/arith.wgsl"), include_str!("../../shaders/cycle.wgsl")), "cycle.wgsl", "cycle", &[0, 1, 2, 3, 4, 5, 6, 7]).unwrap();
+        let w = super::compile(
+            concat!(include_str!("../../shaders/arith.wgsl"), include_str!("../../shaders/cycle.wgsl")),
+            "cycle.wgsl",
+            "cycle",
+            &[0, 1, 2, 3, 4, 5, 6, 7],
+        )
+        .unwrap();
         assert_eq!(w[0], 0x0723_0203, "SPIR-V magic");
         let mut decorated = 0;
         let mut float_ops = 0;

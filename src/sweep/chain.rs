@@ -81,7 +81,10 @@ pub struct Spine {
 impl ChainSpec {
     /// The fingerprint's text of a chain.
     pub fn describe(&self) -> String {
-        let mut d = format!("axis={};budget={};iterations={};infeasible_iterations={};seeds={}", self.axis, self.budget, self.iterations, self.infeasible_iterations, self.seeds);
+        let mut d = format!(
+            "axis={};budget={};iterations={};infeasible_iterations={};seeds={}",
+            self.axis, self.budget, self.iterations, self.infeasible_iterations, self.seeds
+        );
         // Without a spine the text is what it was before spines: old folders still resume.
         if let Some(sp) = &self.spine {
             d += &format!(";spine={};spine_from={}", sp.axis, if sp.from_last { "last" } else { "first" });
@@ -188,10 +191,24 @@ pub(super) fn parse(src: &Source, c: &ChainFile, action: Action, axes: &toml::Ta
     let axis = match &c.axis {
         Some(a) if chainable.contains(a) => a.clone(),
         Some(a) if UNCHAINABLE.contains(&a.as_str()) => {
-            return Err(src.err("chain.axis", format!("`{a}` cannot chain: a neighbour's optimum has other variables (chain along one of: {})", chainable.join(", "))))
+            return Err(src.err(
+                "chain.axis",
+                format!("`{a}` cannot chain: a neighbour's optimum has other variables (chain along one of: {})", chainable.join(", ")),
+            ))
         }
-        Some(a) => return Err(src.err("chain.axis", format!("`{a}` is not an axis of this sweep (chainable axes: {})", if chainable.is_empty() { "none".to_string() } else { chainable.join(", ") }))),
-        None => chainable.last().cloned().ok_or_else(|| src.err("chain", "no axis to chain along: give rpm, stroke_deg, dwell_deg or a design axis under [axes]"))?,
+        Some(a) => {
+            return Err(src.err(
+                "chain.axis",
+                format!(
+                    "`{a}` is not an axis of this sweep (chainable axes: {})",
+                    if chainable.is_empty() { "none".to_string() } else { chainable.join(", ") }
+                ),
+            ))
+        }
+        None => chainable
+            .last()
+            .cloned()
+            .ok_or_else(|| src.err("chain", "no axis to chain along: give rpm, stroke_deg, dwell_deg or a design axis under [axes]"))?,
     };
     let count = |k: &str, v: Option<i64>, min: i64, default: usize| -> Result<usize> {
         match v {
@@ -202,18 +219,33 @@ pub(super) fn parse(src: &Source, c: &ChainFile, action: Action, axes: &toml::Ta
     };
     let spine = match (&c.spine, &c.spine_from) {
         (None, None) => None,
-        (None, Some(_)) => return Err(src.err("chain.spine_from", "needs a spine: give chain.spine, the axis along which the chains' first points chain")),
-        (Some(a), _) if *a == axis => return Err(src.err("chain.spine", format!("`{a}` is the chain's own axis: a spine runs along another one"))),
+        (None, Some(_)) => {
+            return Err(src.err("chain.spine_from", "needs a spine: give chain.spine, the axis along which the chains' first points chain"))
+        }
+        (Some(a), _) if *a == axis => {
+            return Err(src.err("chain.spine", format!("`{a}` is the chain's own axis: a spine runs along another one")))
+        }
         (Some(a), _) if !chainable.contains(a) => {
             let others: Vec<&str> = chainable.iter().filter(|x| **x != axis).map(String::as_str).collect();
-            return Err(src.err("chain.spine", format!("`{a}` cannot carry a spine (axes it can run along: {})", if others.is_empty() { "none".to_string() } else { others.join(", ") })));
+            return Err(src.err(
+                "chain.spine",
+                format!(
+                    "`{a}` cannot carry a spine (axes it can run along: {})",
+                    if others.is_empty() { "none".to_string() } else { others.join(", ") }
+                ),
+            ));
         }
         (Some(a), from) => Some(Spine {
             axis: a.clone(),
             from_last: match from.as_deref() {
                 None | Some("first") => false,
                 Some("last") => true,
-                Some(x) => return Err(src.err("chain.spine_from", format!("`{x}`: must be \"first\" or \"last\" (the end of the spine axis, as the file lists it, that starts cold)"))),
+                Some(x) => {
+                    return Err(src.err(
+                        "chain.spine_from",
+                        format!("`{x}`: must be \"first\" or \"last\" (the end of the spine axis, as the file lists it, that starts cold)"),
+                    ))
+                }
             },
         }),
     };

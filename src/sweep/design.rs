@@ -171,13 +171,26 @@ pub struct Designs {
 impl Designs {
     /// Design axes over the machine file `base_text` (named `base_file`, its
     /// table mechanism relative to `base_dir`).
-    pub fn new(axes: Vec<DesignAxis>, catalogues: Vec<(String, Catalogue)>, base_file: &str, base_text: &str, base_dir: Option<&Path>) -> Result<Designs> {
+    pub fn new(
+        axes: Vec<DesignAxis>,
+        catalogues: Vec<(String, Catalogue)>,
+        base_file: &str,
+        base_text: &str,
+        base_dir: Option<&Path>,
+    ) -> Result<Designs> {
         Ok(Designs { axes, catalogues, target: Target::Machine(Base::new(base_file, base_text, base_dir)?) })
     }
 
     /// Design axes over the machine of several axes `m`, read from the file
     /// `base_file` (text `base_text`): its own keys and its axes' machine files.
-    pub fn new_multi(axes: Vec<DesignAxis>, catalogues: Vec<(String, Catalogue)>, base_file: &str, base_text: &str, base_dir: Option<&Path>, m: &MultiAxis) -> Result<Designs> {
+    pub fn new_multi(
+        axes: Vec<DesignAxis>,
+        catalogues: Vec<(String, Catalogue)>,
+        base_file: &str,
+        base_text: &str,
+        base_dir: Option<&Path>,
+        m: &MultiAxis,
+    ) -> Result<Designs> {
         let mut ax = vec![];
         for a in &m.axes {
             let (mf, _) = a.files.as_ref().ok_or_else(|| Error::input(format!("axis `{}`: its machine file is not known", a.name)))?;
@@ -217,7 +230,9 @@ impl Designs {
 
     /// The catalogue entry `d` names for the motor axis `key`, if any.
     fn motor_entry(&self, d: &Design, key: &str) -> Result<Option<toml::Table>> {
-        let (Some(serde_json::Value::String(name)), Some((_, cat))) = (d.get(key), self.catalogues.iter().find(|(k, _)| k == key)) else { return Ok(None) };
+        let (Some(serde_json::Value::String(name)), Some((_, cat))) = (d.get(key), self.catalogues.iter().find(|(k, _)| k == key)) else {
+            return Ok(None);
+        };
         let k = cat.names.iter().position(|n| n == name).ok_or_else(|| Error::input(format!("{}: no motor named `{name}`", cat.file)))?;
         Ok(Some(cat.tables[k].clone()))
     }
@@ -253,7 +268,11 @@ impl Designs {
             if let Some(t) = self.motor_entry(d, &format!("{prefix}motor"))? {
                 adoc.insert("motor".into(), toml::Value::Table(t));
             }
-            let own: Vec<(String, &serde_json::Value)> = d.iter().filter_map(|(k, v)| k.strip_prefix(&prefix).map(|rest| (rest.to_string(), v))).filter(|(k, _)| k != "motor" && k != "phase_deg").collect();
+            let own: Vec<(String, &serde_json::Value)> = d
+                .iter()
+                .filter_map(|(k, v)| k.strip_prefix(&prefix).map(|rest| (rest.to_string(), v)))
+                .filter(|(k, _)| k != "motor" && k != "phase_deg")
+                .collect();
             for (k, v) in &own {
                 set_path(&mut adoc, k, value_of(k, v))?;
             }
@@ -262,18 +281,32 @@ impl Designs {
         for (k, v) in d {
             if let Some(key) = k.strip_prefix("bus.") {
                 let t = doc.entry("bus").or_insert_with(|| toml::Value::Table(toml::Table::new()));
-                t.as_table_mut().ok_or_else(|| Error::input("`bus` is not a section"))?.insert(key.to_string(), toml::Value::Float(v.as_f64().unwrap_or(f64::NAN)));
+                t.as_table_mut()
+                    .ok_or_else(|| Error::input("`bus` is not a section"))?
+                    .insert(key.to_string(), toml::Value::Float(v.as_f64().unwrap_or(f64::NAN)));
             } else if let Some(rest) = k.strip_prefix("axis.") {
                 let (name, key) = rest.split_once('.').unwrap_or((rest, ""));
                 if !axes.iter().any(|(n, _)| n == name) {
-                    return Err(Error::input(format!("design key `{k}`: the machine has no axis `{name}` (axes: {})", axes.iter().map(|a| a.0.as_str()).collect::<Vec<_>>().join(", "))));
+                    return Err(Error::input(format!(
+                        "design key `{k}`: the machine has no axis `{name}` (axes: {})",
+                        axes.iter().map(|a| a.0.as_str()).collect::<Vec<_>>().join(", ")
+                    )));
                 }
                 if key == "phase_deg" {
-                    let list = doc.get_mut("axis").and_then(|a| a.as_array_mut()).ok_or_else(|| Error::input("the machine file has no [[axis]] tables"))?;
-                    let entry = list.iter_mut().filter_map(|t| t.as_table_mut()).find(|t| t.get("name").and_then(|n| n.as_str()).map(str::trim) == Some(name)).expect("named axis");
+                    let list = doc
+                        .get_mut("axis")
+                        .and_then(|a| a.as_array_mut())
+                        .ok_or_else(|| Error::input("the machine file has no [[axis]] tables"))?;
+                    let entry = list
+                        .iter_mut()
+                        .filter_map(|t| t.as_table_mut())
+                        .find(|t| t.get("name").and_then(|n| n.as_str()).map(str::trim) == Some(name))
+                        .expect("named axis");
                     entry.insert("phase_deg".into(), toml::Value::Float(v.as_f64().unwrap_or(f64::NAN)));
                 } else if key.is_empty() {
-                    return Err(Error::input(format!("design key `{k}`: name a key of the axis (`axis.{name}.phase_deg`, `axis.{name}.gear.ratio`, `axis.{name}.motor`)")));
+                    return Err(Error::input(format!(
+                        "design key `{k}`: name a key of the axis (`axis.{name}.phase_deg`, `axis.{name}.gear.ratio`, `axis.{name}.motor`)"
+                    )));
                 }
             } else if k != MOTOR_AXIS {
                 return Err(Error::input(format!("design key `{k}`: on a machine of several axes a design axis is `bus.<key>`, `axis.<name>.phase_deg`, `axis.<name>.<section>.<key>` or `axis.<name>.motor`")));
@@ -333,10 +366,15 @@ fn strip_position(m: &str, label: &str) -> String {
 /// Write `value` at `section.key`; the section is created if the file has none.
 fn set_path(doc: &mut toml::Table, path: &str, value: toml::Value) -> Result<()> {
     let Some((sec, key)) = path.split_once('.').filter(|(s, k)| !s.is_empty() && !k.is_empty() && !k.contains('.')) else {
-        return Err(Error::input(format!("machine key `{path}`: a design axis names a machine-file key as `section.key` (e.g. `gear.ratio`)")));
+        return Err(Error::input(format!(
+            "machine key `{path}`: a design axis names a machine-file key as `section.key` (e.g. `gear.ratio`)"
+        )));
     };
     if !KNOWN_SECTIONS.contains(&sec) {
-        return Err(Error::input(format!("machine key `{path}`: the machine file has no section [{sec}] (sections: {})", KNOWN_SECTIONS.join(", "))));
+        return Err(Error::input(format!(
+            "machine key `{path}`: the machine file has no section [{sec}] (sections: {})",
+            KNOWN_SECTIONS.join(", ")
+        )));
     }
     let t = doc.entry(sec.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
     match t.as_table_mut() {
@@ -350,4 +388,3 @@ fn set_path(doc: &mut toml::Table, path: &str, value: toml::Value) -> Result<()>
 
 /// The sections of a machine file.
 pub const KNOWN_SECTIONS: [&str; 7] = ["mechanism", "friction", "motor", "drive", "bus", "gear", "simulation"];
-

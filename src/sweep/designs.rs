@@ -80,8 +80,18 @@ pub fn rank_by<'a>(sw: &Sweep, rows: &'a [Row], front: Front) -> Vec<Ranked<'a>>
             duty_keys.len() - 1
         });
         let lim = sw.limits_of(p);
-        let (energy_j, peak_torque_nm) = if r.energy_j.is_some() { (r.energy_j, front.of(r, true)) } else { (r.baseline_energy_j, front.of(r, false)) };
-        out.push(Ranked { duty, row: r, rank: None, energy_j, peak_torque_nm, torque_limit_nm: lim.torque_nm, rated_torque_nm: lim.rms_torque_nm, on_front: false });
+        let (energy_j, peak_torque_nm) =
+            if r.energy_j.is_some() { (r.energy_j, front.of(r, true)) } else { (r.baseline_energy_j, front.of(r, false)) };
+        out.push(Ranked {
+            duty,
+            row: r,
+            rank: None,
+            energy_j,
+            peak_torque_nm,
+            torque_limit_nm: lim.torque_nm,
+            rated_torque_nm: lim.rms_torque_nm,
+            on_front: false,
+        });
     }
     let key = |x: &Ranked| (x.energy_j.unwrap_or(f64::INFINITY), x.peak_torque_nm.unwrap_or(f64::INFINITY), x.row.index);
     out.sort_by(|a, b| {
@@ -106,7 +116,8 @@ pub fn rank_by<'a>(sw: &Sweep, rows: &'a [Row], front: Front) -> Vec<Ranked<'a>>
     }
     // Pareto front of the feasible designs: no other is at least as good in
     // both energy and peak torque and better in one.
-    let feasible: Vec<(usize, f64, f64)> = out.iter().filter(|x| x.rank.is_some()).map(|x| (x.duty, x.energy_j.unwrap(), x.peak_torque_nm.unwrap_or(f64::INFINITY))).collect();
+    let feasible: Vec<(usize, f64, f64)> =
+        out.iter().filter(|x| x.rank.is_some()).map(|x| (x.duty, x.energy_j.unwrap(), x.peak_torque_nm.unwrap_or(f64::INFINITY))).collect();
     for x in out.iter_mut().filter(|x| x.rank.is_some()) {
         let (e, t) = (x.energy_j.unwrap(), x.peak_torque_nm.unwrap_or(f64::INFINITY));
         x.on_front = !feasible.iter().any(|&(d, e2, t2)| d == x.duty && e2 <= e && t2 <= t && (e2 < e || t2 < t));
@@ -123,7 +134,10 @@ fn axes_of(sw: &Sweep) -> Vec<String> {
 }
 
 fn design_cells(r: &Row, axes: &[String]) -> String {
-    axes.iter().map(|a| r.design.get(a).map_or(String::new(), |v| v.as_str().map_or_else(|| v.to_string(), str::to_string))).map(|c| format!(",{c}")).collect()
+    axes.iter()
+        .map(|a| r.design.get(a).map_or(String::new(), |v| v.as_str().map_or_else(|| v.to_string(), str::to_string)))
+        .map(|c| format!(",{c}"))
+        .collect()
 }
 
 /// `designs.csv`: per duty-cycle point the designs that meet every limit,
@@ -179,7 +193,11 @@ pub fn designs_csv(sw: &Sweep, rows: &[Row]) -> String {
 /// torque (peak mains power) and whether it is on the front of its duty point.
 pub fn pareto_csv(sw: &Sweep, rows: &[Row], front: Front) -> String {
     let axes = axes_of(sw);
-    let mut s = format!("duty_point{},energy_j,{},feasible,on_front,excluded_by,index\n", axes.iter().map(|a| format!(",{a}")).collect::<String>(), front.column());
+    let mut s = format!(
+        "duty_point{},energy_j,{},feasible,on_front,excluded_by,index\n",
+        axes.iter().map(|a| format!(",{a}")).collect::<String>(),
+        front.column()
+    );
     for x in rank_by(sw, rows, front) {
         let _ = writeln!(
             s,
@@ -225,8 +243,16 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
     let (pw, ph, left, top, gap) = (620.0, 300.0, 80.0, 40.0, 60.0);
     let (w, h) = (left + pw + 220.0, top + n_duty.max(1) as f64 * (ph + gap));
     let mut s = String::new();
-    let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11"><rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(s, r#"<text x="10" y="20" font-size="13">{}: designs, mains energy per cycle against {} (front: feasible, not dominated)</text>"#, esc(&sw.name), front.label());
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11"><rect width="100%" height="100%" fill="white"/>"#
+    );
+    let _ = writeln!(
+        s,
+        r#"<text x="10" y="20" font-size="13">{}: designs, mains energy per cycle against {} (front: feasible, not dominated)</text>"#,
+        esc(&sw.name),
+        front.label()
+    );
     for d in 0..n_duty {
         let pts: Vec<&Ranked> = ranked.iter().filter(|x| x.duty == d && x.energy_j.is_some() && x.peak_torque_nm.is_some()).collect();
         let py = top + d as f64 * (ph + gap);
@@ -246,17 +272,46 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
         let sy = |y: f64| py + ph - (y - y0) / (y1 - y0) * ph;
         let _ = writeln!(s, r##"<rect x="{left}" y="{py}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##);
         if let Some(r) = pts.first() {
-            let _ = writeln!(s, r#"<text x="{left}" y="{:.1}">duty point {d}: {} rpm, stroke {}, {} n = {}</text>"#, py - 6.0, r.row.rpm, r.row.stroke_deg.map_or("of the profile".into(), |v| format!("{v}°")), r.row.spline, r.row.intervals);
+            let _ = writeln!(
+                s,
+                r#"<text x="{left}" y="{:.1}">duty point {d}: {} rpm, stroke {}, {} n = {}</text>"#,
+                py - 6.0,
+                r.row.rpm,
+                r.row.stroke_deg.map_or("of the profile".into(), |v| format!("{v}°")),
+                r.row.spline,
+                r.row.intervals
+            );
         }
         for xv in svg::ticks(x0, x1, 6) {
-            let _ = writeln!(s, r##"<line x1="{x:.1}" y1="{py}" x2="{x:.1}" y2="{:.1}" stroke="#eee"/><text class="tick" x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##, py + ph, py + ph + 14.0, svg::fmt_tick(xv), x = sx(xv));
+            let _ = writeln!(
+                s,
+                r##"<line x1="{x:.1}" y1="{py}" x2="{x:.1}" y2="{:.1}" stroke="#eee"/><text class="tick" x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
+                py + ph,
+                py + ph + 14.0,
+                svg::fmt_tick(xv),
+                x = sx(xv)
+            );
         }
         for yv in svg::ticks(y0, y1, 5) {
-            let _ = writeln!(s, r##"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#eee"/><text class="tick" x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##, left + pw, left - 4.0, sy(yv) + 4.0, svg::fmt_tick(yv), y = sy(yv));
+            let _ = writeln!(
+                s,
+                r##"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#eee"/><text class="tick" x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##,
+                left + pw,
+                left - 4.0,
+                sy(yv) + 4.0,
+                svg::fmt_tick(yv),
+                y = sy(yv)
+            );
         }
         let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, left + pw / 2.0, py + ph + 30.0, front.label());
-        let _ = writeln!(s, r#"<text x="16" y="{:.1}" transform="rotate(-90 16 {:.1})" text-anchor="middle">energy [J]</text>"#, py + ph / 2.0, py + ph / 2.0);
-        let mut front: Vec<(f64, f64)> = pts.iter().filter(|x| x.on_front).map(|x| (x.peak_torque_nm.unwrap(), x.energy_j.unwrap())).collect();
+        let _ = writeln!(
+            s,
+            r#"<text x="16" y="{:.1}" transform="rotate(-90 16 {:.1})" text-anchor="middle">energy [J]</text>"#,
+            py + ph / 2.0,
+            py + ph / 2.0
+        );
+        let mut front: Vec<(f64, f64)> =
+            pts.iter().filter(|x| x.on_front).map(|x| (x.peak_torque_nm.unwrap(), x.energy_j.unwrap())).collect();
         front.sort_by(|a, b| a.0.total_cmp(&b.0));
         let line: String = front.iter().map(|(x, y)| format!("{:.1},{:.1} ", sx(*x), sy(*y))).collect();
         let _ = writeln!(s, r##"<polyline fill="none" stroke="#d62728" stroke-width="1.5" points="{}"/>"##, line.trim_end());
@@ -277,9 +332,20 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
             let short = short_label(&x.row.design);
             if x.rank.is_some() {
                 let fill = if x.on_front { "#d62728" } else { "#1f77b4" };
-                let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{fill}"><title>{} — {:.3} J, {:.2} {unit}, rank {}</title></circle>"#, esc(&label), x.energy_j.unwrap(), x.peak_torque_nm.unwrap(), x.rank.unwrap());
+                let _ = writeln!(
+                    s,
+                    r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{fill}"><title>{} — {:.3} J, {:.2} {unit}, rank {}</title></circle>"#,
+                    esc(&label),
+                    x.energy_j.unwrap(),
+                    x.peak_torque_nm.unwrap(),
+                    x.rank.unwrap()
+                );
                 if let Some((lx, ly, anchor)) = labels.place(cx, cy, &short, 9.0) {
-                    let _ = writeln!(s, r#"<text class="label" x="{lx:.1}" y="{ly:.1}" text-anchor="{anchor}" font-size="9">{}</text>"#, esc(&short));
+                    let _ = writeln!(
+                        s,
+                        r#"<text class="label" x="{lx:.1}" y="{ly:.1}" text-anchor="{anchor}" font-size="9">{}</text>"#,
+                        esc(&short)
+                    );
                 }
             } else {
                 let why = excluded_by(x.row.reason.as_deref());
@@ -295,20 +361,48 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
                 );
                 let text = format!("{short}: {why}");
                 if let Some((lx, ly, anchor)) = labels.place(cx, cy, &text, 9.0) {
-                    let _ = writeln!(s, r##"<text class="label" x="{lx:.1}" y="{ly:.1}" text-anchor="{anchor}" fill="#999" font-size="9">{}</text>"##, esc(&text));
+                    let _ = writeln!(
+                        s,
+                        r##"<text class="label" x="{lx:.1}" y="{ly:.1}" text-anchor="{anchor}" fill="#999" font-size="9">{}</text>"##,
+                        esc(&text)
+                    );
                 }
             }
         }
         let lx = left + pw + 12.0;
-        let _ = writeln!(s, r##"<circle cx="{lx}" cy="{:.1}" r="4" fill="#d62728"/><text x="{:.1}" y="{:.1}">on the front</text>"##, py + 12.0, lx + 10.0, py + 16.0);
-        let _ = writeln!(s, r##"<circle cx="{lx}" cy="{:.1}" r="4" fill="#1f77b4"/><text x="{:.1}" y="{:.1}">feasible, dominated</text>"##, py + 30.0, lx + 10.0, py + 34.0);
-        let _ = writeln!(s, r##"<path d="M{:.1},{:.1}l7,7m0,-7l-7,7" stroke="#999" stroke-width="1.5"/><text x="{:.1}" y="{:.1}">excluded (the limit named)</text>"##, lx - 3.5, py + 44.5, lx + 10.0, py + 52.0);
+        let _ = writeln!(
+            s,
+            r##"<circle cx="{lx}" cy="{:.1}" r="4" fill="#d62728"/><text x="{:.1}" y="{:.1}">on the front</text>"##,
+            py + 12.0,
+            lx + 10.0,
+            py + 16.0
+        );
+        let _ = writeln!(
+            s,
+            r##"<circle cx="{lx}" cy="{:.1}" r="4" fill="#1f77b4"/><text x="{:.1}" y="{:.1}">feasible, dominated</text>"##,
+            py + 30.0,
+            lx + 10.0,
+            py + 34.0
+        );
+        let _ = writeln!(
+            s,
+            r##"<path d="M{:.1},{:.1}l7,7m0,-7l-7,7" stroke="#999" stroke-width="1.5"/><text x="{:.1}" y="{:.1}">excluded (the limit named)</text>"##,
+            lx - 3.5,
+            py + 44.5,
+            lx + 10.0,
+            py + 52.0
+        );
         if let Some(r) = pts.first() {
             let axes: Vec<&str> = r.row.design.iter().map(|(k, _)| k.as_str()).collect();
             let _ = writeln!(s, r#"<text x="{lx}" y="{:.1}" font-size="10">labels: {}</text>"#, py + 70.0, esc(&axes.join(" / ")));
         }
         for (k, x) in pts.iter().filter(|x| x.on_front).enumerate().take(12) {
-            let _ = writeln!(s, r#"<text x="{lx}" y="{:.1}" font-size="10">{}</text>"#, py + 86.0 + 14.0 * k as f64, esc(&super::design::describe(&x.row.design)));
+            let _ = writeln!(
+                s,
+                r#"<text x="{lx}" y="{:.1}" font-size="10">{}</text>"#,
+                py + 86.0 + 14.0 * k as f64,
+                esc(&super::design::describe(&x.row.design))
+            );
         }
     }
     s.push_str("</svg>\n");
@@ -319,4 +413,3 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
 fn short_label(d: &super::design::Design) -> String {
     d.iter().map(|(_, v)| v.as_str().map_or_else(|| v.to_string(), str::to_string)).collect::<Vec<_>>().join(" / ")
 }
-

@@ -176,10 +176,18 @@ impl Sweep {
                     let m = MultiAxis::from_toml(Source { file: &name, text: &text }, path.parent())?;
                     (m.axes[0].machine.clone(), Some(m), text, name, path.parent().map(Path::to_path_buf))
                 } else {
-                    (Machine::from_toml(Source { file: &name, text: &text }, path.parent())?, None, text, name, path.parent().map(Path::to_path_buf))
+                    (
+                        Machine::from_toml(Source { file: &name, text: &text }, path.parent())?,
+                        None,
+                        text,
+                        name,
+                        path.parent().map(Path::to_path_buf),
+                    )
                 }
             }
-            None => (Machine::reference(), None, super::design::REFERENCE_MACHINE_TOML.to_string(), "the reference machine".to_string(), None),
+            None => {
+                (Machine::reference(), None, super::design::REFERENCE_MACHINE_TOML.to_string(), "the reference machine".to_string(), None)
+            }
         };
         if let Some(m) = &multi {
             if f.profile.is_some() {
@@ -195,7 +203,10 @@ impl Sweep {
         let typed = |name: &str| axes.get(name).cloned();
         let as_axis = |name: &str| -> Result<Option<AxisFile>> {
             typed(name)
-                .map(|v| v.try_into::<AxisFile>().map_err(|_| src.err(&format!("axes.{name}"), "expected a list of numbers or { from, to, steps }")))
+                .map(|v| {
+                    v.try_into::<AxisFile>()
+                        .map_err(|_| src.err(&format!("axes.{name}"), "expected a list of numbers or { from, to, steps }"))
+                })
                 .transpose()
         };
         let profile = match (&f.profile, &multi) {
@@ -212,7 +223,10 @@ impl Sweep {
                         return Err(src.err(&format!("axes.{name}"), "steps must be >= 1"));
                     }
                     if *steps > max_points {
-                        return Err(src.err(&format!("axes.{name}"), format!("steps = {steps} is above the cap of {} points per sweep (ECOCAM_MAX_POINTS raises it)", max_points)));
+                        return Err(src.err(
+                            &format!("axes.{name}"),
+                            format!("steps = {steps} is above the cap of {} points per sweep (ECOCAM_MAX_POINTS raises it)", max_points),
+                        ));
                     }
                     super::points::points_fit(&src, &format!("axes.{name}"), *steps)?;
                     if *steps == 1 {
@@ -234,14 +248,19 @@ impl Sweep {
         let rpm = axis("rpm", &as_axis("rpm")?, true)?.unwrap_or(vec![profile.master_rpm]);
         let stroke_deg = axis("stroke_deg", &as_axis("stroke_deg")?, true)?.map_or(vec![None], |v| v.into_iter().map(Some).collect());
         let dwell_deg = axis("dwell_deg", &as_axis("dwell_deg")?, true)?.map_or(vec![None], |v| v.into_iter().map(Some).collect());
-        let spline_v: Option<Vec<String>> = typed("spline").map(|v| v.try_into().map_err(|_| src.err("axes.spline", "expected a list of names (cubic, quintic)"))).transpose()?;
-        let intervals_v: Option<Vec<i64>> = typed("intervals").map(|v| v.try_into().map_err(|_| src.err("axes.intervals", "expected a list of integers"))).transpose()?;
+        let spline_v: Option<Vec<String>> = typed("spline")
+            .map(|v| v.try_into().map_err(|_| src.err("axes.spline", "expected a list of names (cubic, quintic)")))
+            .transpose()?;
+        let intervals_v: Option<Vec<i64>> =
+            typed("intervals").map(|v| v.try_into().map_err(|_| src.err("axes.intervals", "expected a list of integers"))).transpose()?;
         let spline = match &spline_v {
             None => vec![SplineDegree::Cubic],
             Some(v) if v.is_empty() => return Err(src.err("axes.spline", "an axis needs at least one value")),
             Some(v) => v
                 .iter()
-                .map(|s| SplineDegree::parse(s).ok_or_else(|| src.err("axes.spline", format!("unknown spline `{s}`: use cubic or quintic"))))
+                .map(|s| {
+                    SplineDegree::parse(s).ok_or_else(|| src.err("axes.spline", format!("unknown spline `{s}`: use cubic or quintic")))
+                })
                 .collect::<Result<_>>()?,
         };
         no_repeats(&src, "axes.spline", &spline.iter().map(|d| d.name().to_string()).collect::<Vec<_>>())?;
@@ -267,7 +286,8 @@ impl Sweep {
         let mut design_axes = vec![];
         // Each motor axis's catalogue file and names (empty: every entry).
         let mut motors: Vec<(String, Option<String>, Vec<String>)> = vec![];
-        let mut pending: Vec<(String, toml::Value)> = axes.iter().filter(|(k, _)| !DUTY_AXES.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect();
+        let mut pending: Vec<(String, toml::Value)> =
+            axes.iter().filter(|(k, _)| !DUTY_AXES.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect();
         let is_motor = |k: &str| k == super::design::MOTOR_AXIS || k.ends_with(".motor");
         while let Some((key, v)) = pending.first().cloned() {
             pending.remove(0);
@@ -276,12 +296,19 @@ impl Sweep {
                 let (cat, names) = match v {
                     toml::Value::Array(a) => {
                         let names: Option<Vec<String>> = a.iter().map(|x| x.as_str().map(str::to_string)).collect();
-                        (None, names.filter(|n| !n.is_empty()).ok_or_else(|| src.err(&field, "expected a list of motor names, or { catalogue = \"motors.toml\", names = [...] }"))?)
+                        (
+                            None,
+                            names.filter(|n| !n.is_empty()).ok_or_else(|| {
+                                src.err(&field, "expected a list of motor names, or { catalogue = \"motors.toml\", names = [...] }")
+                            })?,
+                        )
                     }
                     toml::Value::Table(t) if t.contains_key("catalogue") || t.contains_key("names") => {
                         for k in t.keys() {
                             if k != "catalogue" && k != "names" {
-                                return Err(src.err(&field, format!("unknown key `{k}`: the motor axis takes `catalogue` and optionally `names`")));
+                                return Err(
+                                    src.err(&field, format!("unknown key `{k}`: the motor axis takes `catalogue` and optionally `names`"))
+                                );
                             }
                         }
                         let cat = match t.get("catalogue") {
@@ -290,8 +317,11 @@ impl Sweep {
                         };
                         let names = match t.get("names") {
                             Some(n) => {
-                                let names: Option<Vec<String>> = n.as_array().and_then(|a| a.iter().map(|x| x.as_str().map(str::to_string)).collect());
-                                names.filter(|n| !n.is_empty()).ok_or_else(|| src.err(&field, "`names` must be a non-empty list of motor names"))?
+                                let names: Option<Vec<String>> =
+                                    n.as_array().and_then(|a| a.iter().map(|x| x.as_str().map(str::to_string)).collect());
+                                names
+                                    .filter(|n| !n.is_empty())
+                                    .ok_or_else(|| src.err(&field, "`names` must be a non-empty list of motor names"))?
                             }
                             None => vec![],
                         };
@@ -318,11 +348,19 @@ impl Sweep {
                     pending.splice(0..0, keys);
                 }
                 _ if !key.contains('.') => {
-                    let hint = if multi.is_some() { "`bus.<key>`, `axis.<name>.phase_deg`, `axis.<name>.<section>.<key>` or `axis.<name>.motor`" } else { "`motor` or a machine-file key as `section.key` (e.g. `gear.ratio`)" };
-                    return Err(src.err(&field, format!("unknown field `{key}`: the duty-cycle axes are {}; a design axis is {hint}", DUTY_AXES.join(", "))));
+                    let hint = if multi.is_some() {
+                        "`bus.<key>`, `axis.<name>.phase_deg`, `axis.<name>.<section>.<key>` or `axis.<name>.motor`"
+                    } else {
+                        "`motor` or a machine-file key as `section.key` (e.g. `gear.ratio`)"
+                    };
+                    return Err(src.err(
+                        &field,
+                        format!("unknown field `{key}`: the duty-cycle axes are {}; a design axis is {hint}", DUTY_AXES.join(", ")),
+                    ));
                 }
                 _ => {
-                    let a: AxisFile = v.clone().try_into().map_err(|_| src.err(&field, "expected a list of numbers or { from, to, steps }"))?;
+                    let a: AxisFile =
+                        v.clone().try_into().map_err(|_| src.err(&field, "expected a list of numbers or { from, to, steps }"))?;
                     let values = axis(&key, &Some(a), false)?.expect("given");
                     design_axes.push(super::design::DesignAxis::Key { path: key, values });
                 }
@@ -344,14 +382,18 @@ impl Sweep {
             }
         }
         if f.catalogue.is_some() && catalogues.is_empty() {
-            return Err(src.err("catalogue", "a catalogue is given but no `motor` axis uses it (add `motor = { catalogue = ... }` under [axes])"));
+            return Err(
+                src.err("catalogue", "a catalogue is given but no `motor` axis uses it (add `motor = { catalogue = ... }` under [axes])")
+            );
         }
         let designs = if design_axes.is_empty() {
             None
         } else {
             let d = match &multi {
                 None => super::design::Designs::new(design_axes, catalogues, &machine_file, &machine_text, machine_dir.as_deref())?,
-                Some(m) => super::design::Designs::new_multi(design_axes, catalogues, &machine_file, &machine_text, machine_dir.as_deref(), m)?,
+                Some(m) => {
+                    super::design::Designs::new_multi(design_axes, catalogues, &machine_file, &machine_text, machine_dir.as_deref(), m)?
+                }
             };
             for a in &d.axes {
                 d.validate_axis(a).map_err(|e| Error::input(format!("{}: {}", src.file, e.message())))?;
@@ -359,9 +401,14 @@ impl Sweep {
             Some(d)
         };
         let n_designs = designs.as_ref().map_or(1, |d| d.count());
-        let count = [rpm.len(), stroke_deg.len(), dwell_deg.len(), spline.len(), intervals.len(), n_designs].iter().fold(1usize, |a, b| a.saturating_mul(*b));
+        let count = [rpm.len(), stroke_deg.len(), dwell_deg.len(), spline.len(), intervals.len(), n_designs]
+            .iter()
+            .fold(1usize, |a, b| a.saturating_mul(*b));
         if count > max_points {
-            return Err(src.err("axes", format!("the axes make {count} points, above the cap of {} per sweep (ECOCAM_MAX_POINTS raises it)", max_points)));
+            return Err(src.err(
+                "axes",
+                format!("the axes make {count} points, above the cap of {} per sweep (ECOCAM_MAX_POINTS raises it)", max_points),
+            ));
         }
         super::points::points_fit(&src, "axes", count)?;
         let backend = match f.backend.as_deref() {
@@ -381,7 +428,9 @@ impl Sweep {
             Some(l) => {
                 let pos = |k: &str, v: Option<f64>| -> Result<Option<f64>> {
                     match v {
-                        Some(x) if !(x.is_finite() && x > 0.0) => Err(src.err(&format!("limits.{k}"), format!("value {x} must be a finite number > 0"))),
+                        Some(x) if !(x.is_finite() && x > 0.0) => {
+                            Err(src.err(&format!("limits.{k}"), format!("value {x} must be a finite number > 0")))
+                        }
                         _ => Ok(v),
                     }
                 };
@@ -395,14 +444,21 @@ impl Sweep {
             }
         };
         if limits.grid_power_kw.is_some() && multi.is_none() {
-            return Err(src.err("limits.grid_power_kw", "limits the peak mains power of a machine of several axes (a machine file with [[axis]] tables)"));
+            return Err(src.err(
+                "limits.grid_power_kw",
+                "limits the peak mains power of a machine of several axes (a machine file with [[axis]] tables)",
+            ));
         }
         if multi.is_some() && f.chain.is_some() {
-            return Err(src.err("chain", "a sweep over a machine of several axes runs every point cold (its starts are the axes' own optima)"));
+            return Err(
+                src.err("chain", "a sweep over a machine of several axes runs every point cold (its starts are the axes' own optima)")
+            );
         }
         let chain = f.chain.as_ref().map(|c| super::chain::parse(&src, c, f.action, axes, designs.as_ref())).transpose()?;
         // Every design's machine, built once (an invalid combination is an input error now).
-        let named = |x: &super::design::Design, e: Error| Error::input(format!("{}: design {}: {}", src.file, super::design::describe(x), e.message()));
+        let named = |x: &super::design::Design, e: Error| {
+            Error::input(format!("{}: design {}: {}", src.file, super::design::describe(x), e.message()))
+        };
         let (design_machines, design_multis) = match &designs {
             None => (vec![], vec![]),
             Some(d) if d.is_multi() => (vec![], d.all().iter().map(|x| d.multi(x).map_err(|e| named(x, e))).collect::<Result<_>>()?),
@@ -464,7 +520,10 @@ impl Sweep {
 fn no_repeats(src: &Source, field: &str, values: &[String]) -> Result<()> {
     for (i, v) in values.iter().enumerate() {
         if values[..i].contains(v) {
-            return Err(src.err(field, format!("the value {v} is given twice: each point would be computed twice under one key; list each value once")));
+            return Err(src.err(
+                field,
+                format!("the value {v} is given twice: each point would be computed twice under one key; list each value once"),
+            ));
         }
     }
     Ok(())

@@ -7,9 +7,9 @@ use super::integrity;
 use super::{Action, Point, Row, Sweep};
 use crate::error::{Error, Result};
 use crate::law::{Profile, SegmentSpec};
+use crate::observe::Observer;
 use crate::opt::cam::Limits;
 use crate::opt::run::{optimize_designs_from, OptOptions};
-use crate::observe::Observer;
 use crate::sim::{simulate, Backend, Execution, SimOptions};
 
 /// The arithmetic the sweep's evaluations will run in, for the fingerprint.
@@ -19,7 +19,12 @@ pub fn arith_of(sw: &Sweep, exec: &Execution) -> Result<String> {
     }
     let ev = crate::sim::Evaluator::open(exec)?;
     let m = ev.cpu_mode;
-    Ok(format!("f32 {}{}, kernel {}", if m.fused_fma { "fused" } else { "unfused" }, if m.flush_denormals { "+ftz" } else { "" }, crate::sim::batch::KERNEL_REVISION))
+    Ok(format!(
+        "f32 {}{}, kernel {}",
+        if m.fused_fma { "fused" } else { "unfused" },
+        if m.flush_denormals { "+ftz" } else { "" },
+        crate::sim::batch::KERNEL_REVISION
+    ))
 }
 
 /// The profile of a point: base profile at its speed, stroke and dwell.
@@ -43,7 +48,13 @@ pub fn point_profile(base: &Profile, p: &Point) -> Result<Profile> {
 
 /// Baselines and optima of a group of points; each row with its law files
 /// (name in the output folder, text).
-pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>], exec: &Execution, obs: &mut dyn Observer) -> Result<Vec<(Row, Vec<(String, String)>)>> {
+pub(super) fn run_group(
+    sw: &Sweep,
+    group: &[Point],
+    starts: &[Option<Chained>],
+    exec: &Execution,
+    obs: &mut dyn Observer,
+) -> Result<Vec<(Row, Vec<(String, String)>)>> {
     if sw.multi.is_some() {
         return super::multi_group::run_group(sw, group, exec, obs);
     }
@@ -53,8 +64,11 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], starts: &[Option<Chained>],
     let limits: Vec<Limits> = group.iter().map(|p| sw.limits_of(p)).collect();
     let profiles: Vec<Result<Profile>> = group.iter().map(|p| point_profile(&sw.profile, p)).collect();
     // Baselines (the base profile's laws) on the f64 reference, each on its point's machine.
-    let base: Vec<Result<crate::sim::SimResult>> =
-        profiles.par_iter().zip(&machines).map(|(p, m)| p.as_ref().map_err(|e| e.clone()).and_then(|p| simulate(m, &p.build()?, &SimOptions::default()))).collect();
+    let base: Vec<Result<crate::sim::SimResult>> = profiles
+        .par_iter()
+        .zip(&machines)
+        .map(|(p, m)| p.as_ref().map_err(|e| e.clone()).and_then(|p| simulate(m, &p.build()?, &SimOptions::default())))
+        .collect();
     let mut rows: Vec<Row> = group
         .iter()
         .zip(&base)

@@ -111,18 +111,32 @@ pub fn row_checksum(r: &Row) -> String {
 /// Check a point file's own checksum and its law file's; `what` names the file.
 pub fn verify_row(r: &Row, dir: &Path, what: &Path) -> Result<()> {
     match &r.checksum {
-        None => return Err(Error::input(format!("{}: has no checksum (written by an older ecocam): rerun the point or the sweep", what.display()))),
+        None => {
+            return Err(Error::input(format!(
+                "{}: has no checksum (written by an older ecocam): rerun the point or the sweep",
+                what.display()
+            )))
+        }
         Some(c) if *c != row_checksum(r) => {
-            return Err(Error::input(format!("{}: its content does not match its checksum: the file was edited or corrupted", what.display())))
+            return Err(Error::input(format!(
+                "{}: its content does not match its checksum: the file was edited or corrupted",
+                what.display()
+            )))
         }
         Some(_) => {}
     }
-    let files = r.law_file.iter().map(|l| (l, r.law_checksum.as_deref())).chain(r.axis_laws.iter().map(|a| (&a.file, Some(a.checksum.as_str()))));
+    let files =
+        r.law_file.iter().map(|l| (l, r.law_checksum.as_deref())).chain(r.axis_laws.iter().map(|a| (&a.file, Some(a.checksum.as_str()))));
     for (l, sum) in files {
         let p = dir.join(l);
-        let text = std::fs::read_to_string(&p).map_err(|_| Error::input(format!("{}: names the law file {}, which is missing or unreadable", what.display(), p.display())))?;
+        let text = std::fs::read_to_string(&p)
+            .map_err(|_| Error::input(format!("{}: names the law file {}, which is missing or unreadable", what.display(), p.display())))?;
         if sum != Some(sha256(&text).as_str()) {
-            return Err(Error::input(format!("{}: the law file {} does not match the point's checksum: it was edited or replaced", what.display(), p.display())));
+            return Err(Error::input(format!(
+                "{}: the law file {} does not match the point's checksum: it was edited or replaced",
+                what.display(),
+                p.display()
+            )));
         }
     }
     Ok(())
@@ -191,7 +205,8 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
         if other == "folder" || other == name {
             continue;
         }
-        let clash = (whole && other.starts_with("shard-")) || (name.starts_with("shard-") && other == "all") || other == "merge" || name == "merge";
+        let clash =
+            (whole && other.starts_with("shard-")) || (name.starts_with("shard-") && other == "all") || other == "merge" || name == "merge";
         if clash {
             return Err(Error::input(format!(
                 "{}: {} (pid {pid}) is writing this folder; a {} cannot run beside it: wait for it, or use another setting `out`",
@@ -211,10 +226,22 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
     };
     match std::fs::read_to_string(&idf) {
         Ok(text) => {
-            let found: Identity = serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: not a sweep folder's identity ({e}); remove the folder or use another setting `out`", idf.display())))?;
+            let found: Identity = serde_json::from_str(&text).map_err(|e| {
+                Error::input(format!(
+                    "{}: not a sweep folder's identity ({e}); remove the folder or use another setting `out`",
+                    idf.display()
+                ))
+            })?;
             let why = found.fingerprint.differs(want).or_else(|| {
-                (found.points != mine.points || found.points_sha256 != mine.points_sha256)
-                    .then(|| format!("its axes make {} points (sha256 {}…), this sweep's {} (sha256 {}…)", found.points, &found.points_sha256[..12], mine.points, &mine.points_sha256[..12]))
+                (found.points != mine.points || found.points_sha256 != mine.points_sha256).then(|| {
+                    format!(
+                        "its axes make {} points (sha256 {}…), this sweep's {} (sha256 {}…)",
+                        found.points,
+                        &found.points_sha256[..12],
+                        mine.points,
+                        &mine.points_sha256[..12]
+                    )
+                })
             });
             if let Some(why) = why {
                 // Only a whole-folder run that recomputes every point may make
@@ -224,7 +251,8 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
                 }
                 crate::report::write_file(&dir.join("sweep.toml"), &sw.text)?;
                 crate::report::write_file(&idf, &serde_json::to_string_pretty(&mine).expect("json"))?;
-                let n = format!("{}: held another run ({why}); setting `recompute` makes it this run's, every point recomputed", dir.display());
+                let n =
+                    format!("{}: held another run ({why}); setting `recompute` makes it this run's, every point recomputed", dir.display());
                 own.notice = Some(own.notice.take().map_or(n.clone(), |o| format!("{o}; {n}")));
             }
         }
@@ -332,7 +360,8 @@ impl Lock {
     pub fn take(dir: &Path, name: &str) -> Result<Lock> {
         use std::io::{Seek, Write};
         let path = dir.join(format!(".lock-{name}"));
-        let mut file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(|e| Error::io(&path, e))?;
+        let mut file =
+            std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(|e| Error::io(&path, e))?;
         match file.try_lock() {
             Ok(()) => {}
             Err(std::fs::TryLockError::WouldBlock) => {
@@ -355,8 +384,18 @@ impl Lock {
             Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
         }
         let me = std::process::id();
-        let notice = read_pid(&path).filter(|&p| p != me).map(|p| format!("{}: took over the lock {} of pid {p}, which ended without releasing it (a stale lock of a killed run)", dir.display(), path.display()));
-        file.set_len(0).and_then(|_| file.rewind()).and_then(|_| file.write_all(format!("{me}\n").as_bytes())).and_then(|_| file.flush()).map_err(|e| Error::io(&path, e))?;
+        let notice = read_pid(&path).filter(|&p| p != me).map(|p| {
+            format!(
+                "{}: took over the lock {} of pid {p}, which ended without releasing it (a stale lock of a killed run)",
+                dir.display(),
+                path.display()
+            )
+        });
+        file.set_len(0)
+            .and_then(|_| file.rewind())
+            .and_then(|_| file.write_all(format!("{me}\n").as_bytes()))
+            .and_then(|_| file.flush())
+            .map_err(|e| Error::io(&path, e))?;
         Ok(Lock { file, notice })
     }
 
@@ -365,7 +404,9 @@ impl Lock {
         let t0 = std::time::Instant::now();
         loop {
             match Lock::take(dir, name) {
-                Err(Error::Input(m)) if t0.elapsed() < patience && m.contains("another ecocam") => std::thread::sleep(std::time::Duration::from_millis(20)),
+                Err(Error::Input(m)) if t0.elapsed() < patience && m.contains("another ecocam") => {
+                    std::thread::sleep(std::time::Duration::from_millis(20))
+                }
                 r => return r,
             }
         }

@@ -11,17 +11,17 @@ pub mod design;
 pub mod designs;
 pub mod file;
 mod group;
-mod multi_group;
 pub mod integrity;
-mod points;
+mod multi_group;
 mod output;
 pub mod plot;
+mod points;
 mod store;
 
 use crate::error::{Error, Result};
 use crate::law::SplineDegree;
-use crate::report::write_file;
 use crate::observe::Observer;
+use crate::report::write_file;
 use crate::sim::{Backend, Execution};
 use chain::Chained;
 use serde::{Deserialize, Serialize};
@@ -68,7 +68,14 @@ impl Point {
     /// The key of the duty cycle alone (the designs of one duty point share it).
     pub fn duty_key(&self) -> String {
         let o = |v: Option<f64>| v.map_or("profile".to_string(), |x| format!("{x:?}"));
-        format!("rpm={:?};stroke_deg={};dwell_deg={};spline={};intervals={}", self.rpm, o(self.stroke_deg), o(self.dwell_deg), self.spline.name(), self.intervals)
+        format!(
+            "rpm={:?};stroke_deg={};dwell_deg={};spline={};intervals={}",
+            self.rpm,
+            o(self.stroke_deg),
+            o(self.dwell_deg),
+            self.spline.name(),
+            self.intervals
+        )
     }
 }
 
@@ -288,7 +295,13 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
     let exec = Execution { backend: o.backend.unwrap_or(sw.backend), ..o.exec.clone() };
     let want = Fingerprint::of(sw, &arith_of(sw, &exec)?);
     // One folder, one run: its identity is checked (or fixed) before any point is written.
-    let lock = integrity::claim(&o.out, sw, &want, &o.shard.map_or("all".to_string(), |s| format!("shard-{}-of-{}", s.k, s.n)), o.recompute && o.resume)?;
+    let lock = integrity::claim(
+        &o.out,
+        sw,
+        &want,
+        &o.shard.map_or("all".to_string(), |s| format!("shard-{}-of-{}", s.k, s.n)),
+        o.recompute && o.resume,
+    )?;
     if let Some(n) = &lock.notice {
         obs.notice(n);
     }
@@ -328,7 +341,12 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
                     continue;
                 }
                 // The nearest earlier feasible point of the chain, as its file holds it.
-                let start = ch[..step].iter().rev().filter_map(|&j| done[j].as_ref()).find(|r| r.feasible).and_then(|r| r.variables.clone().map(|z| Chained { from: r.index, z }));
+                let start = ch[..step]
+                    .iter()
+                    .rev()
+                    .filter_map(|&j| done[j].as_ref())
+                    .find(|r| r.feasible)
+                    .and_then(|r| r.variables.clone().map(|z| Chained { from: r.index, z }));
                 todo.push(sw.point(i));
                 starts.push(start);
             }
@@ -347,7 +365,10 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
                 let cold = group::run_group(sw, &pts, &vec![None; pts.len()], &exec, &mut at)?;
                 for (k, c) in retry.into_iter().zip(cold) {
                     let chained = &new[k].0;
-                    let better = |a: &Row, b: &Row| (a.feasible && !b.feasible) || (a.feasible == b.feasible && a.energy_j.unwrap_or(f64::INFINITY) < b.energy_j.unwrap_or(f64::INFINITY));
+                    let better = |a: &Row, b: &Row| {
+                        (a.feasible && !b.feasible)
+                            || (a.feasible == b.feasible && a.energy_j.unwrap_or(f64::INFINITY) < b.energy_j.unwrap_or(f64::INFINITY))
+                    };
                     let spent = chained.evaluations + c.0.evaluations;
                     if better(&c.0, chained) {
                         new[k] = c;
@@ -370,7 +391,8 @@ pub fn run(sw: &Sweep, o: &RunOptions, obs: &mut dyn Observer) -> Result<Vec<Row
                     write_file(&point_file(&o.out, r.index), &text)?;
                 }
                 // The chain goes on from the file's content, as a resumed run would.
-                let back: Row = serde_json::from_str(&text).map_err(|e| Error::input(format!("point {}: its file does not read back ({e})", r.index)))?;
+                let back: Row = serde_json::from_str(&text)
+                    .map_err(|e| Error::input(format!("point {}: its file does not read back ({e})", r.index)))?;
                 let i = back.index;
                 done[i] = Some(Box::new(back));
             }

@@ -14,11 +14,18 @@ use crate::sim::{Execution, SimOptions};
 /// The row's figures of a machine result: the largest of the axes' peak
 /// torque, tracking error and RMS torque.
 fn worst(r: &MultiResult) -> (f64, f64, f64) {
-    r.axes.iter().fold((0.0f64, 0.0f64, 0.0f64), |(t, e, q), a| (t.max(a.peak_torque_nm), e.max(a.max_tracking_error_rad), q.max(a.rms_torque_nm)))
+    r.axes
+        .iter()
+        .fold((0.0f64, 0.0f64, 0.0f64), |(t, e, q), a| (t.max(a.peak_torque_nm), e.max(a.max_tracking_error_rad), q.max(a.rms_torque_nm)))
 }
 
 /// The group's rows, each with its law files (name, text).
-pub(super) fn run_group(sw: &Sweep, group: &[Point], exec: &Execution, obs: &mut dyn Observer) -> Result<Vec<(Row, Vec<(String, String)>)>> {
+pub(super) fn run_group(
+    sw: &Sweep,
+    group: &[Point],
+    exec: &Execution,
+    obs: &mut dyn Observer,
+) -> Result<Vec<(Row, Vec<(String, String)>)>> {
     let mut out = vec![];
     for p in group {
         let t0 = std::time::Instant::now();
@@ -113,7 +120,12 @@ fn laws_of(sw: &Sweep, m: &crate::multi::MultiAxis, best: &MultiPick, row: &mut 
         let rel = format!("{:06}-{}.toml", row.index, ax.name);
         let text = crate::report::profile_toml(prof, &format!("sweep {} point {}: axis {}", sw.name, row.index, ax.name));
         let phase = best.result.axes[a].phase_deg;
-        row.axis_laws.push(AxisLaw { axis: ax.name.clone(), phase_deg: phase, file: format!("laws/{rel}"), checksum: integrity::sha256(&text) });
+        row.axis_laws.push(AxisLaw {
+            axis: ax.name.clone(),
+            phase_deg: phase,
+            file: format!("laws/{rel}"),
+            checksum: integrity::sha256(&text),
+        });
         files.push((format!("laws/{rel}"), text));
         let mf = ax.files.as_ref().map(|f| f.0.canonicalize().unwrap_or_else(|_| f.0.clone()).display().to_string()).unwrap_or_default();
         names.push((mf, rel));

@@ -56,11 +56,15 @@ pub const MACHINE_DESIGN_FILES: [&str; 2] = ["pareto_power.csv", "pareto_power.s
 /// it (`energy_vs_speed.svg` two speeds, `saving_map.svg` two speeds or two
 /// strokes); a plot of one value would be an empty frame.
 pub fn result_files(sw: &Sweep) -> Vec<&'static str> {
-    let mut v: Vec<&str> = RESULT_FILES.iter().copied().filter(|f| match *f {
-        "energy_vs_speed.svg" => sw.rpm.len() > 1,
-        "saving_map.svg" => sw.rpm.len() > 1 || sw.stroke_deg.len() > 1,
-        _ => true,
-    }).collect();
+    let mut v: Vec<&str> = RESULT_FILES
+        .iter()
+        .copied()
+        .filter(|f| match *f {
+            "energy_vs_speed.svg" => sw.rpm.len() > 1,
+            "saving_map.svg" => sw.rpm.len() > 1 || sw.stroke_deg.len() > 1,
+            _ => true,
+        })
+        .collect();
     if sw.designs.is_some() {
         v.extend(DESIGN_FILES);
         if sw.multi.is_some() {
@@ -79,10 +83,24 @@ pub fn design_csv(sw: &Sweep, rows: &[Row]) -> String {
     let base = csv(rows);
     let mut lines = base.lines();
     let bus = if multi { ",peak_grid_power_w,brake_j,separate_bus_energy_j,baseline_peak_grid_power_w" } else { "" };
-    let mut s = format!("{},rms_torque_nm{bus}{}\n", lines.next().unwrap_or(CSV_HEADER), axes.iter().map(|a| format!(",{a}")).collect::<String>());
+    let mut s =
+        format!("{},rms_torque_nm{bus}{}\n", lines.next().unwrap_or(CSV_HEADER), axes.iter().map(|a| format!(",{a}")).collect::<String>());
     for (line, r) in lines.zip(rows) {
-        let cells: String = axes.iter().map(|a| format!(",{}", r.design.get(a).map_or(String::new(), |v| v.as_str().map_or_else(|| v.to_string(), str::to_string)))).collect();
-        let bus = if multi { format!(",{},{},{},{}", opt(&r.peak_grid_power_w), opt(&r.brake_j), opt(&r.separate_bus_energy_j), opt(&r.baseline_peak_grid_power_w)) } else { String::new() };
+        let cells: String = axes
+            .iter()
+            .map(|a| format!(",{}", r.design.get(a).map_or(String::new(), |v| v.as_str().map_or_else(|| v.to_string(), str::to_string))))
+            .collect();
+        let bus = if multi {
+            format!(
+                ",{},{},{},{}",
+                opt(&r.peak_grid_power_w),
+                opt(&r.brake_j),
+                opt(&r.separate_bus_energy_j),
+                opt(&r.baseline_peak_grid_power_w)
+            )
+        } else {
+            String::new()
+        };
         s += &format!("{line},{}{bus}{cells}\n", opt(&r.rms_torque_nm));
     }
     s
@@ -108,7 +126,11 @@ pub fn write_results(out: &Path, sw: &Sweep, rows: &[Row]) -> Result<Vec<PathBuf
     }
     if sw.designs.is_some() {
         use designs::Front;
-        let mut written = vec![("designs.csv", designs::designs_csv(sw, rows)), ("pareto.csv", designs::pareto_csv(sw, rows, Front::PeakTorque)), ("pareto.svg", designs::pareto_svg(sw, rows, Front::PeakTorque))];
+        let mut written = vec![
+            ("designs.csv", designs::designs_csv(sw, rows)),
+            ("pareto.csv", designs::pareto_csv(sw, rows, Front::PeakTorque)),
+            ("pareto.svg", designs::pareto_svg(sw, rows, Front::PeakTorque)),
+        ];
         if sw.multi.is_some() {
             written.push(("pareto_power.csv", designs::pareto_csv(sw, rows, Front::PeakGridPower)));
             written.push(("pareto_power.svg", designs::pareto_svg(sw, rows, Front::PeakGridPower)));

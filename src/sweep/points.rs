@@ -44,7 +44,9 @@ impl Sweep {
     /// How many points the axes make.
     pub fn count(&self) -> usize {
         let nd = self.design_list.len();
-        [self.rpm.len(), self.stroke_deg.len(), self.dwell_deg.len(), self.spline.len(), self.intervals.len(), nd].iter().fold(1usize, |a, b| a.saturating_mul(*b))
+        [self.rpm.len(), self.stroke_deg.len(), self.dwell_deg.len(), self.spline.len(), self.intervals.len(), nd]
+            .iter()
+            .fold(1usize, |a, b| a.saturating_mul(*b))
     }
 
     /// The points of `points`, one at a time (index order), without holding

@@ -19,7 +19,13 @@ fn read_point(f: &Path, dir: &Path, p: &Point) -> Result<Row> {
     let text = std::fs::read_to_string(f).map_err(|e| Error::io(f, e))?;
     let row: Row = serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: not a point result ({e})", f.display())))?;
     if row.key != p.key() {
-        return Err(Error::input(format!("{}: holds point `{}`, but this sweep's point {} is `{}`: another sweep wrote this folder", f.display(), row.key, p.index, p.key())));
+        return Err(Error::input(format!(
+            "{}: holds point `{}`, but this sweep's point {} is `{}`: another sweep wrote this folder",
+            f.display(),
+            row.key,
+            p.index,
+            p.key()
+        )));
     }
     integrity::verify_row(&row, dir, f)?;
     Ok(row)
@@ -44,11 +50,12 @@ pub(super) fn finished(out: &Path, p: &Point, want: &Fingerprint, recompute: boo
             notes.push(format!("{e}; recomputing point {}", p.index));
             Ok(None)
         }
-        Err(Error::Input(m)) => Err(Error::Input(format!("{m}; pass setting `recompute` to recompute such points, or use another setting `out`"))),
+        Err(Error::Input(m)) => {
+            Err(Error::Input(format!("{m}; pass setting `recompute` to recompute such points, or use another setting `out`")))
+        }
         Err(e) => Err(e),
     }
 }
-
 
 /// Gather the point files of several output folders (shards): each must
 /// belong to this sweep (fingerprint: machine, profile, action, seed, budget,
@@ -63,7 +70,8 @@ pub fn merge(sw: &Sweep, dirs: &[PathBuf]) -> Result<(Vec<Row>, Vec<String>)> {
     for d in dirs {
         let pd = d.join("points");
         let rd = std::fs::read_dir(&pd).map_err(|e| Error::io(&pd, e))?;
-        let mut names: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
+        let mut names: Vec<PathBuf> =
+            rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
         names.sort();
         for f in names {
             let text = std::fs::read_to_string(&f).map_err(|e| Error::io(&f, e))?;
@@ -78,12 +86,21 @@ pub fn merge(sw: &Sweep, dirs: &[PathBuf]) -> Result<(Vec<Row>, Vec<String>)> {
             // The sweep file fixes every field but the arithmetic, which the first file sets for all.
             let (w, wf) = want.get_or_insert_with(|| (Fingerprint::of(sw, &fp.arith), f.clone()));
             if let Some(why) = fp.differs(w) {
-                return Err(Error::input(format!("{}: does not belong to this sweep's run ({why}; reference {})", f.display(), wf.display())));
+                return Err(Error::input(format!(
+                    "{}: does not belong to this sweep's run ({why}; reference {})",
+                    f.display(),
+                    wf.display()
+                )));
             }
             let idx = row.index;
             match &rows[idx] {
                 Some((old, of)) if old.untimed() != row.untimed() => {
-                    return Err(Error::input(format!("point {} is in {} and {} with different results", row.index, of.display(), f.display())))
+                    return Err(Error::input(format!(
+                        "point {} is in {} and {} with different results",
+                        row.index,
+                        of.display(),
+                        f.display()
+                    )))
                 }
                 Some((_, of)) => notes.push(format!("point {} is in both {} and {} (identical)", row.index, of.display(), f.display())),
                 None => rows[idx] = Some((row, f.clone())),

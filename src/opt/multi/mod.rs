@@ -130,7 +130,9 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         return Err(Error::input(format!("{} limits for {} axes", o.limits.len(), m.axes.len())));
     }
     let free = if o.spline.is_some() { FreeMoves::All } else { FreeMoves::ProfileSplines };
-    let specs: Vec<CamSpec> = (0..m.axes.len()).map(|a| CamSpec { degree: o.spline.unwrap_or(SplineDegree::Cubic), intervals: o.intervals, limits: Some(o.limits[a]), free }).collect();
+    let specs: Vec<CamSpec> = (0..m.axes.len())
+        .map(|a| CamSpec { degree: o.spline.unwrap_or(SplineDegree::Cubic), intervals: o.intervals, limits: Some(o.limits[a]), free })
+        .collect();
     let mut stages = vec![];
     let ev = Arc::new(Mutex::new(Evaluator::open(&o.exec)?));
     let p = MultiProblem::new(m, &specs, true, o.grid_limit_w, ev.clone())?;
@@ -143,7 +145,12 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
     let baseline = verify(&p, o, "baseline", &base_laws, &file_phases, None, &base_profiles)?;
     // The baseline's variables: the 3-4-5 samples (every move a spline), or
     // the profiles' own spline points.
-    let z_base: Vec<Vec<f64>> = p.axes.iter().enumerate().map(|(a, c)| if free == FreeMoves::All { Ok(vec![0.0; c.dim()]) } else { c.z_prolonged(&m.axes[a].profile) }).collect::<Result<_>>()?;
+    let z_base: Vec<Vec<f64>> = p
+        .axes
+        .iter()
+        .enumerate()
+        .map(|(a, c)| if free == FreeMoves::All { Ok(vec![0.0; c.dim()]) } else { c.z_prolonged(&m.axes[a].profile) })
+        .collect::<Result<_>>()?;
 
     // (b) each axis alone on its own bus.
     obs.progress("each axis alone", 0.0);
@@ -162,15 +169,23 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
             (a, oo)
         })
         .collect();
-    let design_jobs: Vec<(&crate::machine::Machine, Profile, OptOptions)> = jobs.iter().map(|(a, oo)| (&m.axes[*a].machine, m.axes[*a].profile.clone(), oo.clone())).collect();
+    let design_jobs: Vec<(&crate::machine::Machine, Profile, OptOptions)> =
+        jobs.iter().map(|(a, oo)| (&m.axes[*a].machine, m.axes[*a].profile.clone(), oo.clone())).collect();
     let done = optimize_designs(&design_jobs, obs)?;
     let mut alone_results: Vec<Option<OptResult>> = vec![None; m.axes.len()];
     for ((a, _), r) in jobs.iter().zip(done) {
         alone_results[*a] = Some(r.map_err(|e| Error::input(format!("axis `{}` alone: {}", m.axes[*a].name, e.message())))?);
     }
     let evals: usize = alone_results.iter().flatten().map(|r| r.evaluations).sum();
-    stages.push(Stage { name: StageKind::EachAxisAlone, iterations: jobs.len(), evaluations: evals, seconds: t.elapsed().as_secs_f64(), stop: None });
-    let z_alone: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| alone_results[a].as_ref().map_or_else(|| z_base[a].clone(), |r| r.z.clone())).collect();
+    stages.push(Stage {
+        name: StageKind::EachAxisAlone,
+        iterations: jobs.len(),
+        evaluations: evals,
+        seconds: t.elapsed().as_secs_f64(),
+        stop: None,
+    });
+    let z_alone: Vec<Vec<f64>> =
+        (0..m.axes.len()).map(|a| alone_results[a].as_ref().map_or_else(|| z_base[a].clone(), |r| r.z.clone())).collect();
     // The f64 check runs each law as its profile file will give it back.
     let alone_profiles: Vec<Profile> = (0..m.axes.len()).map(|a| p.axes[a].profile_at(&z_alone[a])).collect();
     let alone_laws = built(m, &alone_profiles)?;
@@ -186,7 +201,13 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         let before = p.evaluations.load(Ordering::Relaxed);
         ph_base = best_phases(&p, &z_base, &file_phases, o.phase_grid)?;
         ph_alone = best_phases(&p, &z_alone, &file_phases, o.phase_grid)?;
-        stages.push(Stage { name: StageKind::PhaseScans, iterations: 2, evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64(), stop: None });
+        stages.push(Stage {
+            name: StageKind::PhaseScans,
+            iterations: 2,
+            evaluations: p.evaluations.load(Ordering::Relaxed) - before,
+            seconds: t.elapsed().as_secs_f64(),
+            stop: None,
+        });
         let b = verify(&p, o, "baseline at best phases", &base_laws, &ph_base, None, &base_profiles)?;
         baseline_best_phase = Some(b.clone());
         candidates.push(b);
@@ -200,8 +221,15 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         let before = p.evaluations.load(Ordering::Relaxed);
         let seeds = vec![p.x_of(&z_alone, &ph_alone), p.x_of(&z_base, &ph_base)];
         let refined = sqp(&p, &seeds, &o.joint);
-        stages.push(Stage { name: StageKind::JointSqp, iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0), evaluations: p.evaluations.load(Ordering::Relaxed) - before, seconds: t.elapsed().as_secs_f64(), stop: None });
-        let mut ranked: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
+        stages.push(Stage {
+            name: StageKind::JointSqp,
+            iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0),
+            evaluations: p.evaluations.load(Ordering::Relaxed) - before,
+            seconds: t.elapsed().as_secs_f64(),
+            stop: None,
+        });
+        let mut ranked: Vec<(RankKey, Vec<f64>)> =
+            refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
         ranked.sort_by(|a, b| a.0.cmp(&b.0));
         for (_, x) in ranked {
             let zs: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| p.z_of(&x, a).to_vec()).collect();
@@ -213,9 +241,21 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
     for n in ev.lock().expect("evaluator").take_notices() {
         obs.notice(&n);
     }
-    candidates.sort_by(|a, b| RankKey::new(a.result.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.result.energy_j, (!b.feasible) as u8 as f64)));
+    candidates.sort_by(|a, b| {
+        RankKey::new(a.result.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.result.energy_j, (!b.feasible) as u8 as f64))
+    });
     let best = candidates[0].clone();
-    Ok(MultiOpt { best, baseline, baseline_best_phase, alone, alone_results, candidates, stages, axis_runs: p.axis_runs.load(Ordering::Relaxed), seconds: t0.elapsed().as_secs_f64() })
+    Ok(MultiOpt {
+        best,
+        baseline,
+        baseline_best_phase,
+        alone,
+        alone_results,
+        candidates,
+        stages,
+        axis_runs: p.axis_runs.load(Ordering::Relaxed),
+        seconds: t0.elapsed().as_secs_f64(),
+    })
 }
 
 /// Each axis's profile built (named by its axis when it fails).
@@ -226,7 +266,15 @@ fn built(m: &MultiAxis, profiles: &[Profile]) -> Result<Vec<MotionLaw>> {
 /// A candidate on the f64 reference, with the verdict on every limit: each
 /// axis's (its kinematic rows too where its variables are known) and the
 /// peak mains power's.
-fn verify(p: &MultiProblem, o: &MultiOptions, label: &str, laws: &[MotionLaw], phases: &[f64], zs: Option<&[Vec<f64>]>, profiles: &[Profile]) -> Result<MultiPick> {
+fn verify(
+    p: &MultiProblem,
+    o: &MultiOptions,
+    label: &str,
+    laws: &[MotionLaw],
+    phases: &[f64],
+    zs: Option<&[Vec<f64>]>,
+    profiles: &[Profile],
+) -> Result<MultiPick> {
     let r = simulate_laws(&p.m, laws, phases, &SimOptions::default())?;
     let mut violated = vec![];
     for (a, ax) in r.axes.iter().enumerate() {
@@ -336,10 +384,18 @@ pub fn multi_bound(m: &MultiAxis, limits: &[f64], settings: &crate::opt::bound::
             let named = |e: Error| Error::input(format!("axis `{}`: {}", a.name, e.message()));
             // A capacitor of 1 F holds ~1e5 J above the rectifier level at
             // 565/820 V: no cycle of these machines comes near.
-            let never_clamps = crate::machine::Machine { bus: crate::machine::Bus { c: 1.0, ..a.machine.bus.clone() }, ..a.machine.clone() };
+            let never_clamps =
+                crate::machine::Machine { bus: crate::machine::Bus { c: 1.0, ..a.machine.bus.clone() }, ..a.machine.clone() };
             let b = crate::opt::bound::ideal_bound(&never_clamps, &a.profile, lim, settings).map_err(named)?;
             let base = crate::sim::ideal::ideal_energy(&never_clamps, &a.profile.build().map_err(named)?);
-            Ok(AxisBound { name: a.name.clone(), ideal_bound_j: b.ideal_bound_j, ideal_baseline_j: base.energy_j, converged: b.converged, feasible: b.feasible, reason: b.reason })
+            Ok(AxisBound {
+                name: a.name.clone(),
+                ideal_bound_j: b.ideal_bound_j,
+                ideal_baseline_j: base.energy_j,
+                converged: b.converged,
+                feasible: b.feasible,
+                reason: b.reason,
+            })
         })
         .collect::<Result<_>>()?;
     let reason = axes.iter().find_map(|a| a.reason.as_ref().map(|r| format!("axis `{}`: {r}", a.name)));

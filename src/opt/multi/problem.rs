@@ -76,7 +76,13 @@ pub struct MultiProblem {
 impl MultiProblem {
     /// The problem of `m` with one `CamSpec` per axis; `free_phases`: the
     /// optimiser may move the phases the file declares free.
-    pub fn new(m: &MultiAxis, specs: &[CamSpec], free_phases: bool, grid_limit_w: Option<f64>, evaluator: Arc<Mutex<Evaluator>>) -> Result<MultiProblem> {
+    pub fn new(
+        m: &MultiAxis,
+        specs: &[CamSpec],
+        free_phases: bool,
+        grid_limit_w: Option<f64>,
+        evaluator: Arc<Mutex<Evaluator>>,
+    ) -> Result<MultiProblem> {
         let mut axes = vec![];
         let mut offsets = vec![];
         let mut dim = 0;
@@ -101,7 +107,19 @@ impl MultiProblem {
         }
         let _ = cycle;
         let bms = axes.iter().map(|p| Arc::new(p.batch_machine().clone())).collect();
-        Ok(MultiProblem { m: m.clone(), axes, offsets, phases, grid_limit_w, dim, bms, evaluator, cache: Mutex::default(), evaluations: AtomicUsize::new(0), axis_runs: AtomicUsize::new(0) })
+        Ok(MultiProblem {
+            m: m.clone(),
+            axes,
+            offsets,
+            phases,
+            grid_limit_w,
+            dim,
+            bms,
+            evaluator,
+            cache: Mutex::default(),
+            evaluations: AtomicUsize::new(0),
+            axis_runs: AtomicUsize::new(0),
+        })
     }
 
     /// Axis `a`'s slice of `x`.
@@ -147,13 +165,21 @@ impl MultiProblem {
         let reference = self.evaluator.lock().expect("evaluator").backend == Backend::Reference;
         if reference {
             use rayon::prelude::*;
-            return xs.par_iter().map(|x| self.laws_at(x.as_slice()).and_then(|laws| simulate_laws(&self.m, &laws, &self.phases_at(x.as_slice()), &SimOptions::default()))).collect();
+            return xs
+                .par_iter()
+                .map(|x| {
+                    self.laws_at(x.as_slice())
+                        .and_then(|laws| simulate_laws(&self.m, &laws, &self.phases_at(x.as_slice()), &SimOptions::default()))
+                })
+                .collect();
         }
         let keys: Vec<Vec<Key>> = xs
             .iter()
             .map(|x| {
                 let ph = self.phases_at(x.as_slice());
-                (0..self.axes.len()).map(|a| (a, self.z_of(x.as_slice(), a).iter().chain(std::iter::once(&ph[a])).map(|v| v.to_bits()).collect())).collect()
+                (0..self.axes.len())
+                    .map(|a| (a, self.z_of(x.as_slice(), a).iter().chain(std::iter::once(&ph[a])).map(|v| v.to_bits()).collect()))
+                    .collect()
             })
             .collect();
         let mut cache = self.cache.lock().expect("cache");
@@ -214,11 +240,31 @@ impl MultiProblem {
             }
         }
         let n = results[0].result.ticks_per_cycle as u32;
-        let bh = BusHeader { first: 0, n_axes: results.len() as u32, n_ticks: n, warmup: self.m.axes[0].machine.warmup_cycles, e_max: self.m.bus.e_max() as f32, count: 1, slice: 0, pad1: 0 };
+        let bh = BusHeader {
+            first: 0,
+            n_axes: results.len() as u32,
+            n_ticks: n,
+            warmup: self.m.axes[0].machine.warmup_cycles,
+            e_max: self.m.bus.e_max() as f32,
+            count: 1,
+            slice: 0,
+            pad1: 0,
+        };
         let traces: Vec<&[f32]> = results.iter().map(|t| t.trace.as_slice()).collect();
         let b = bus_over(&bh, &traces);
-        let ax: Vec<AxisResult> = results.iter().enumerate().map(|(a, t)| AxisResult::of(&self.m.axes[a].name, phases[a], t.result.clone())).collect();
-        let r = assemble(&self.m, b.energy as f64, b.brake as f64, b.peak_grid as f64, b.capacitor as f64, (b.e_low as f64, b.e_high as f64), ax, n as usize, None);
+        let ax: Vec<AxisResult> =
+            results.iter().enumerate().map(|(a, t)| AxisResult::of(&self.m.axes[a].name, phases[a], t.result.clone())).collect();
+        let r = assemble(
+            &self.m,
+            b.energy as f64,
+            b.brake as f64,
+            b.peak_grid as f64,
+            b.capacitor as f64,
+            (b.e_low as f64, b.e_high as f64),
+            ax,
+            n as usize,
+            None,
+        );
         r.require_closed_ledger(F32_LEDGER_REL_TOL, 1e-6)?;
         Ok(r)
     }

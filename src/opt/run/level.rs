@@ -1,17 +1,17 @@
 //! One resolution level of many design points: their population stages in
 //! shared batch calls, then each point's SQP refinement and f64 check.
 
-use super::verify::{verified_in_rank_order, f64_verify, F64Verdict};
+use super::verify::{f64_verify, verified_in_rank_order, F64Verdict};
 use super::{OptOptions, OptResult, Stage, StageKind, Start};
 use crate::error::Result;
 use crate::law::{MotionLaw, Profile};
 use crate::machine::Machine;
+use crate::observe::Observer;
 use crate::opt::cam::CamProblem;
 use crate::opt::cmaes::{Cmaes, CmaesStop, RankKey};
 use crate::opt::sqp::{sqp, violation};
 use crate::opt::Problem;
 use crate::sim::backend::in_order;
-use crate::observe::Observer;
 use crate::sim::{Evaluator, SimResult};
 use nalgebra::DVector;
 use std::sync::atomic::Ordering;
@@ -52,11 +52,13 @@ pub const STAGNATION_GENERATIONS: usize = 200;
 /// reference, and neighbouring candidates differ by its rounding).
 pub const STAGNATION_REL: f64 = 1e-6;
 
-
 /// One resolution level of many design points: each job at its intervals,
 /// started from the 3-4-5 samples or from a coarser optimum (a profile whose
 /// spline moves are prolonged exactly to the job's intervals).
-pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Start)], obs: &mut dyn Observer) -> Result<Vec<Result<OptResult>>> {
+pub(super) fn optimize_level(
+    jobs: &[(usize, &Machine, Profile, OptOptions, Start)],
+    obs: &mut dyn Observer,
+) -> Result<Vec<Result<OptResult>>> {
     let Some((_, _, _, o0, _)) = jobs.first() else { return Ok(vec![]) };
     let ev = Evaluator::open(&o0.exec)?;
     let ev = Arc::new(Mutex::new(ev));
@@ -76,7 +78,9 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
                 Start::Law345 => None,
                 Start::Prolonged(c) => Some(p.z_prolonged(c)?),
                 Start::Variables(z) if z.len() == p.dim() && z.iter().all(|x| x.is_finite()) => Some(z.clone()),
-                Start::Variables(z) if z.len() != p.dim() => return Err(crate::Error::input(format!("the start point has {} variables, this problem {}", z.len(), p.dim()))),
+                Start::Variables(z) if z.len() != p.dim() => {
+                    return Err(crate::Error::input(format!("the start point has {} variables, this problem {}", z.len(), p.dim())))
+                }
                 Start::Variables(_) => return Err(crate::Error::input("the start point has a non-finite variable")),
             };
             Ok((p, start.map(DVector::from_vec)))
@@ -89,7 +93,24 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
                 let sigma = cs.sigma0.filter(|s| *s > 0.0).unwrap_or_else(|| p.suggested_sigma());
                 let x0 = start.clone().unwrap_or_else(|| DVector::zeros(n));
                 let es = Cmaes::new(x0.as_slice(), sigma, p.bounds(), cs, o.settings.seed);
-                js.push((k, Job { start, p, mi, o: o.clone(), es, archive: vec![], used: 0, budget: o.settings.cmaes.budget, t0: Instant::now(), cma_seconds: 0.0, active: true, best: (RankKey::FAILED, 0), stop: None }));
+                js.push((
+                    k,
+                    Job {
+                        start,
+                        p,
+                        mi,
+                        o: o.clone(),
+                        es,
+                        archive: vec![],
+                        used: 0,
+                        budget: o.settings.cmaes.budget,
+                        t0: Instant::now(),
+                        cma_seconds: 0.0,
+                        active: true,
+                        best: (RankKey::FAILED, 0),
+                        stop: None,
+                    },
+                ));
             }
         }
     }
@@ -100,7 +121,12 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
             j.active &= j.used.saturating_add(j.es.lambda) <= budget(j) && j.es.spread() > 1e-6;
             if j.active && j.es.generation >= j.best.1 + STAGNATION_GENERATIONS {
                 j.active = false;
-                j.stop = Some(CmaesStop::Stagnation { generations: STAGNATION_GENERATIONS, rel: STAGNATION_REL, used: j.used, budget: j.budget });
+                j.stop = Some(CmaesStop::Stagnation {
+                    generations: STAGNATION_GENERATIONS,
+                    rel: STAGNATION_REL,
+                    used: j.used,
+                    budget: j.budget,
+                });
             }
         }
         let live: Vec<usize> = (0..js.len()).filter(|&i| js[i].1.active).collect();
@@ -122,8 +148,12 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
                 a
             })
             .collect();
-        let laws: Vec<Result<(usize, MotionLaw)>> =
-            live.iter().zip(&asks).flat_map(|(&i, a)| a.iter().map(move |z| (i, z))).map(|(i, z)| js[i].1.p.law_at(z.as_slice()).map(|l| (js[i].1.mi, l))).collect();
+        let laws: Vec<Result<(usize, MotionLaw)>> = live
+            .iter()
+            .zip(&asks)
+            .flat_map(|(&i, a)| a.iter().map(move |z| (i, z)))
+            .map(|(i, z)| js[i].1.p.law_at(z.as_slice()).map(|l| (js[i].1.mi, l)))
+            .collect();
         // One batch preparation per machine (the first job's of that machine).
         let prepared: Vec<(&Machine, Option<&crate::sim::batch::BatchMachine>)> =
             machines.iter().enumerate().map(|(k, m)| (*m, js.iter().find(|(_, j)| j.mi == k).map(|(_, j)| j.p.batch_machine()))).collect();
@@ -132,7 +162,8 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
             ev.lock().expect("evaluator").evaluate_on(&prepared, &on)
         })
         .into_iter();
-        let per: Vec<Vec<Result<SimResult>>> = asks.iter().map(|a| a.iter().map(|_| results.next().expect("one result per point")).collect()).collect();
+        let per: Vec<Vec<Result<SimResult>>> =
+            asks.iter().map(|a| a.iter().map(|_| results.next().expect("one result per point")).collect()).collect();
         let dt = t.elapsed().as_secs_f64() / live.len() as f64;
         for (li, &i) in live.iter().enumerate() {
             let j = &mut js[i].1;
@@ -141,7 +172,9 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
                 .iter()
                 .zip(&per[li])
                 .map(|(z, r)| match r {
-                    Ok(r) if r.energy_j.is_finite() => RankKey::new(r.energy_j, violation(&j.p, &j.p.search_constraints_of(r)) + j.p.lin_violation(z)),
+                    Ok(r) if r.energy_j.is_finite() => {
+                        RankKey::new(r.energy_j, violation(&j.p, &j.p.search_constraints_of(r)) + j.p.lin_violation(z))
+                    }
                     _ => RankKey::FAILED,
                 })
                 .collect();
@@ -151,7 +184,8 @@ pub(super) fn optimize_level(jobs: &[(usize, &Machine, Profile, OptOptions, Star
             j.archive.sort_by(|x, y| x.0.cmp(&y.0));
             if let Some(&(k, _)) = j.archive.first() {
                 let (b, _) = j.best;
-                let better = (b.infeasible && !k.infeasible) || (b.infeasible == k.infeasible && k.value < b.value - STAGNATION_REL * b.value.abs().max(1e-300));
+                let better = (b.infeasible && !k.infeasible)
+                    || (b.infeasible == k.infeasible && k.value < b.value - STAGNATION_REL * b.value.abs().max(1e-300));
                 if better || !b.value.is_finite() {
                     j.best = (k, j.es.generation + 1);
                 }
@@ -218,7 +252,8 @@ fn finish(j: Job) -> Result<OptResult> {
     let z0: Vec<f64> = start.as_ref().map_or_else(|| vec![0.0; n], |s| s.as_slice().to_vec());
     let mut stages = vec![Stage { name: StageKind::Cmaes, iterations: es.generation, evaluations: used, seconds: cma_seconds, stop }];
     // Best distinct points (∞-distance above 1 % of a stroke) go on to SQP.
-    let distinct = |seeds: &[Vec<f64>], z: &[f64]| seeds.iter().all(|s| s.iter().zip(z).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01);
+    let distinct =
+        |seeds: &[Vec<f64>], z: &[f64]| seeds.iter().all(|s| s.iter().zip(z).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01);
     let mut seeds: Vec<Vec<f64>> = vec![];
     for (_, z) in &archive {
         if seeds.len() >= o.settings.seeds {
@@ -248,7 +283,8 @@ fn finish(j: Job) -> Result<OptResult> {
         stop: None,
     });
     // Winner: feasible first, then energy (the CMA-ES best competes too).
-    let mut cands: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
+    let mut cands: Vec<(RankKey, Vec<f64>)> =
+        refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
     if let Some((k, z)) = archive.first() {
         cands.push((*k, z.as_slice().to_vec()));
     }
@@ -261,8 +297,16 @@ fn finish(j: Job) -> Result<OptResult> {
     if start.is_some() && checked.iter().all(|c| c.z != z0) {
         checked.push(f64_verify(machine, &p, &z0)?);
     }
-    stages.push(Stage { name: StageKind::F64Verify, iterations: 1, evaluations: checked.len(), seconds: t.elapsed().as_secs_f64(), stop: None });
-    checked.sort_by(|a, b| RankKey::new(a.r.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.r.energy_j, (!b.feasible) as u8 as f64)));
+    stages.push(Stage {
+        name: StageKind::F64Verify,
+        iterations: 1,
+        evaluations: checked.len(),
+        seconds: t.elapsed().as_secs_f64(),
+        stop: None,
+    });
+    checked.sort_by(|a, b| {
+        RankKey::new(a.r.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.r.energy_j, (!b.feasible) as u8 as f64))
+    });
     let F64Verdict { z, prof, r, feasible, violated } = checked.swap_remove(0);
     let zv = DVector::from_column_slice(&z);
     let batch = p.simulate(std::slice::from_ref(&zv)).pop().expect("one")?;
@@ -288,4 +332,3 @@ fn finish(j: Job) -> Result<OptResult> {
         levels_stop: None,
     })
 }
-

@@ -40,13 +40,20 @@ impl Levels {
         if s.trim() == "auto" {
             return Ok((12, Levels::AUTO));
         }
-        let list: Vec<usize> = s.split(',').map(|x| x.trim().parse::<usize>()).collect::<std::result::Result<_, _>>().map_err(|_| bad("expected N, a list N1,N2,… or auto"))?;
+        let list: Vec<usize> = s
+            .split(',')
+            .map(|x| x.trim().parse::<usize>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| bad("expected N, a list N1,N2,… or auto"))?;
         for (i, &n) in list.iter().enumerate() {
             if n <= 3 || n > max {
                 return Err(bad(&format!("{n} intervals: needs 3 < n <= {max}")));
             }
             if i > 0 && (n <= list[i - 1] || n % list[i - 1] != 0) {
-                return Err(bad(&format!("{n} follows {}: each level must be a larger multiple of the one before (the coarser optimum is prolonged exactly)", list[i - 1])));
+                return Err(bad(&format!(
+                    "{n} follows {}: each level must be a larger multiple of the one before (the coarser optimum is prolonged exactly)",
+                    list[i - 1]
+                )));
             }
         }
         match list.as_slice() {
@@ -96,7 +103,12 @@ fn auto_next(cap: usize, min_gain_pct: f64, done: &[Level], saving: &dyn Fn(f64)
             return Err("the profile's own law does not simulate: no saving to compare levels by".into());
         };
         if b - a < min_gain_pct {
-            return Err(format!("stopped on the gain: n = {} → {} gained {:.2} points of saving (< {min_gain_pct})", prev.intervals, last.intervals, b - a));
+            return Err(format!(
+                "stopped on the gain: n = {} → {} gained {:.2} points of saving (< {min_gain_pct})",
+                prev.intervals,
+                last.intervals,
+                b - a
+            ));
         }
     }
     let next = 2 * last.intervals;
@@ -105,4 +117,3 @@ fn auto_next(cap: usize, min_gain_pct: f64, done: &[Level], saving: &dyn Fn(f64)
     }
     Ok(next)
 }
-

@@ -2,10 +2,10 @@
 //! distinct points refined side by side by SQP, the winner checked on the f64
 //! reference.
 
-mod verify;
 mod level;
 mod levels;
 mod options;
+mod verify;
 
 pub use levels::Levels;
 pub use options::*;
@@ -46,7 +46,11 @@ pub fn optimize_designs(jobs: &[(&Machine, Profile, OptOptions)], obs: &mut dyn 
 /// `optimize_designs` for a caller that has simulated each job's profile on
 /// the f64 reference already (`baselines[k]`: its energy, `None` if it
 /// failed): a sweep's rows need the whole baseline result anyway.
-pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines: &[Option<f64>], obs: &mut dyn Observer) -> Result<Vec<Result<OptResult>>> {
+pub fn optimize_designs_from(
+    jobs: &[(&Machine, Profile, OptOptions)],
+    baselines: &[Option<f64>],
+    obs: &mut dyn Observer,
+) -> Result<Vec<Result<OptResult>>> {
     assert_eq!(baselines.len(), jobs.len(), "one baseline per job");
     for (_, _, o) in jobs {
         o.settings.validate()?;
@@ -66,7 +70,9 @@ pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines
                 // A given start is a finest-level optimum: that level alone.
                 if level == 0 {
                     if matches!(o.levels, Levels::Auto { .. }) {
-                        best[k] = Some(Err(crate::Error::input("a start point needs a fixed resolution (setting `intervals` N or a list), not `auto`")));
+                        best[k] = Some(Err(crate::Error::input(
+                            "a start point needs a fixed resolution (setting `intervals` N or a list), not `auto`",
+                        )));
                         continue;
                     }
                     run.push((k, machine, profile.clone(), o.clone(), Start::Variables(z.clone())));
@@ -118,4 +124,3 @@ pub fn optimize_designs_from(jobs: &[(&Machine, Profile, OptOptions)], baselines
     }
     Ok(best.into_iter().map(|r| r.expect("every job has a result")).collect())
 }
-

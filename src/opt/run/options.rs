@@ -61,7 +61,15 @@ impl OptSettings {
 
 impl Default for OptSettings {
     fn default() -> Self {
-        OptSettings { cmaes: CmaesSettings::default(), sqp: SqpSettings::default(), seeds: 3, seed: 1, refine_budget: REFINE_BUDGET, refine_iterations: REFINE_ITERATIONS, refine_345: false }
+        OptSettings {
+            cmaes: CmaesSettings::default(),
+            sqp: SqpSettings::default(),
+            seeds: 3,
+            seed: 1,
+            refine_budget: REFINE_BUDGET,
+            refine_iterations: REFINE_ITERATIONS,
+            refine_345: false,
+        }
     }
 }
 
@@ -87,7 +95,13 @@ pub struct OptOptions {
 impl OptOptions {
     /// The defaults for moves of the given spline degree.
     pub fn new(degree: SplineDegree) -> OptOptions {
-        OptOptions { problem: CamSpec::new(degree), levels: Levels::Halving, settings: OptSettings::default(), exec: Execution::default(), start: None }
+        OptOptions {
+            problem: CamSpec::new(degree),
+            levels: Levels::Halving,
+            settings: OptSettings::default(),
+            exec: Execution::default(),
+            start: None,
+        }
     }
 }
 
@@ -236,4 +250,3 @@ impl Level {
         }
     }
 }
-

@@ -14,7 +14,11 @@ use nalgebra::DVector;
 /// peak torque can sit ~1e-3 below the f64 one where the current saturates:
 /// a winner over the limit on f64 by 0.12 % was seen (1000 rpm / 66.7° of the
 /// map) beside feasible runners-up.
-pub(super) fn verified_in_rank_order<T>(cands: &[(RankKey, Vec<f64>)], mut verify: impl FnMut(&[f64]) -> Result<T>, holds: impl Fn(&T) -> bool) -> Result<Vec<T>> {
+pub(super) fn verified_in_rank_order<T>(
+    cands: &[(RankKey, Vec<f64>)],
+    mut verify: impl FnMut(&[f64]) -> Result<T>,
+    holds: impl Fn(&T) -> bool,
+) -> Result<Vec<T>> {
     let mut out: Vec<T> = vec![];
     for (i, (k, z)) in cands.iter().enumerate() {
         if i > 0 && k.infeasible {
@@ -55,7 +59,13 @@ mod tests {
     #[test]
     fn runners_up_are_checked_on_f64_only_when_the_winner_fails_there() {
         let key = |infeasible: bool, v: f64| RankKey { infeasible, value: v };
-        let cands: Vec<(RankKey, Vec<f64>)> = vec![(key(false, 1.0), vec![0.0]), (key(false, 2.0), vec![1.0]), (key(true, 0.5), vec![2.0]), (key(false, 3.0), vec![3.0]), (key(false, 4.0), vec![4.0])];
+        let cands: Vec<(RankKey, Vec<f64>)> = vec![
+            (key(false, 1.0), vec![0.0]),
+            (key(false, 2.0), vec![1.0]),
+            (key(true, 0.5), vec![2.0]),
+            (key(false, 3.0), vec![3.0]),
+            (key(false, 4.0), vec![4.0]),
+        ];
         let run = |holds_on_f64: &[f64]| {
             let mut seen = vec![];
             let out = verified_in_rank_order(
@@ -76,4 +86,3 @@ mod tests {
         assert_eq!(run(&[]), vec![0.0, 1.0, 3.0, 4.0], "none holds: every f32-feasible one is checked");
     }
 }
-

@@ -15,9 +15,9 @@ mod subproblem;
 pub use settings::*;
 
 use super::{Eval, EvalError, Problem};
-use subproblem::{bfgs_update, qp_step, soc_point};
 use nalgebra::{DMatrix, DVector};
 use std::collections::BTreeMap;
+use subproblem::{bfgs_update, qp_step, soc_point};
 struct Seed {
     x: DVector<f64>,
     ev: Eval,
@@ -106,7 +106,8 @@ impl Sqp<'_> {
     /// The seeds clamped into the bounds and evaluated (one batch).
     fn start(&self, x0s: &[Vec<f64>]) -> Vec<Seed> {
         let (n, m) = (self.n, self.m);
-        let starts: Vec<DVector<f64>> = x0s.iter().map(|x| DVector::from_iterator(n, (0..n).map(|i| x[i].clamp(self.lo[i], self.hi[i])))).collect();
+        let starts: Vec<DVector<f64>> =
+            x0s.iter().map(|x| DVector::from_iterator(n, (0..n).map(|i| x[i].clamp(self.lo[i], self.hi[i])))).collect();
         let first = self.p.eval(&starts);
         starts
             .into_iter()
@@ -301,4 +302,3 @@ impl Sqp<'_> {
         }
     }
 }
-

@@ -50,7 +50,13 @@ impl SqpSettings {
         if self.max_iter == 0 && self.infeasible_iter == 0 {
             return Err(crate::Error::input("setting `sqp_iterations` = 0: the refinement needs at least one iteration"));
         }
-        for (field, v, pos) in [("fd_step", self.fd_step, true), ("trust0", self.trust0, true), ("xtol", self.xtol, false), ("ctol", self.ctol, false), ("ftol", self.ftol, false)] {
+        for (field, v, pos) in [
+            ("fd_step", self.fd_step, true),
+            ("trust0", self.trust0, true),
+            ("xtol", self.xtol, false),
+            ("ctol", self.ctol, false),
+            ("ftol", self.ftol, false),
+        ] {
             if !v.is_finite() || v < 0.0 || (pos && v == 0.0) {
                 return bad(field, v, if pos { "must be a finite number > 0" } else { "must be a finite number >= 0" });
             }
@@ -61,7 +67,16 @@ impl SqpSettings {
 
 impl Default for SqpSettings {
     fn default() -> Self {
-        SqpSettings { max_iter: 40, infeasible_iter: 0, fd_step: 1e-4, trust0: 0.05, xtol: 1e-6, ctol: 1e-6, ftol: 1e-7, hessian_guess: true }
+        SqpSettings {
+            max_iter: 40,
+            infeasible_iter: 0,
+            fd_step: 1e-4,
+            trust0: 0.05,
+            xtol: 1e-6,
+            ctol: 1e-6,
+            ftol: 1e-7,
+            hessian_guess: true,
+        }
     }
 }
 

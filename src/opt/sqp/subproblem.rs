@@ -40,7 +40,15 @@ pub(super) fn bfgs_update(s: &mut Seed, g: &DVector<f64>, jac: &DMatrix<f64>) {
 /// `x + d + d_soc` with `d_soc = −Jᵀ(J Jᵀ)⁻¹ r`, `r` the constraints' curvature
 /// residual at the full step, over the equalities and the inequalities that
 /// the QP step made active. `None` if it leaves the bounds or linear constraints.
-pub(super) fn soc_point(p: &dyn Problem, s: &Seed, e1: &Eval, a_lin: &DMatrix<f64>, b_lin: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Option<DVector<f64>> {
+pub(super) fn soc_point(
+    p: &dyn Problem,
+    s: &Seed,
+    e1: &Eval,
+    a_lin: &DMatrix<f64>,
+    b_lin: &DVector<f64>,
+    lo: &[f64],
+    hi: &[f64],
+) -> Option<DVector<f64>> {
     let n = p.dim();
     let ne = p.n_eq();
     let lin = &s.jac * &s.d;
@@ -59,7 +67,14 @@ pub(super) fn soc_point(p: &dyn Problem, s: &Seed, e1: &Eval, a_lin: &DMatrix<f6
 
 /// The elastic QP: min ½dᵀBd + gᵀd + ρΣt s.t. |c_e + J_e d| ≤ t_e,
 /// c_i + J_i d ≤ t_i, t ≥ 0, A(x + d) ≤ b, bounds and trust region on d.
-pub(super) fn qp_step(p: &dyn Problem, s: &Seed, a_lin: &DMatrix<f64>, b_lin: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<(DVector<f64>, DVector<f64>), SqpStatus> {
+pub(super) fn qp_step(
+    p: &dyn Problem,
+    s: &Seed,
+    a_lin: &DMatrix<f64>,
+    b_lin: &DVector<f64>,
+    lo: &[f64],
+    hi: &[f64],
+) -> Result<(DVector<f64>, DVector<f64>), SqpStatus> {
     let n = p.dim();
     let ne = p.n_eq();
     let m = ne + p.n_ineq();
@@ -136,4 +151,3 @@ pub(super) fn qp_step(p: &dyn Problem, s: &Seed, a_lin: &DMatrix<f64>, b_lin: &D
     }
     Ok((d, lam))
 }
-

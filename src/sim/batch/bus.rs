@@ -50,5 +50,14 @@ pub fn bus_over(bh: &BusHeader, traces: &[&[f32]]) -> BusOut {
             e_high = e_high.max(e_cap);
         }
     }
-    BusOut { energy: e_grid[0], brake: brake[0], peak_grid: peak[0], capacitor: (e_cap - start_cap)[0], e_low: e_low[0], e_high: e_high[0], pad1: 0.0, pad2: 0.0 }
+    BusOut {
+        energy: e_grid[0],
+        brake: brake[0],
+        peak_grid: peak[0],
+        capacitor: (e_cap - start_cap)[0],
+        e_low: e_low[0],
+        e_high: e_high[0],
+        pad1: 0.0,
+        pad2: 0.0,
+    }
 }

@@ -5,8 +5,8 @@
 //! values the per-lane loads would give, so no bit changes (`docs/kernel.md`
 //! lists these differences).
 
-use super::layout::{Header, Out, Params};
 use super::lanes::{Simd, M, U, V};
+use super::layout::{Header, Out, Params};
 use super::prepare::Candidates;
 
 /// The table cell each lane used last, as lane vectors: consecutive RK4
@@ -66,7 +66,15 @@ pub(super) struct PieceCell<const N: usize> {
 impl<const N: usize> PieceCell<N> {
     /// Each lane at its law's first piece, loaded at the first `seek` (t0 = +inf).
     pub(super) fn at_start(simd: Simd<N>, hd: &[Header]) -> Self {
-        PieceCell { k: std::array::from_fn(|l| hd[l].first_piece), idx: simd.usplat(0), t0: simd.splat(f32::INFINITY), t1: simd.splat(0.0), inv_h: simd.splat(0.0), c: [simd.splat(0.0); 6], dc: [simd.splat(0.0); 5] }
+        PieceCell {
+            k: std::array::from_fn(|l| hd[l].first_piece),
+            idx: simd.usplat(0),
+            t0: simd.splat(f32::INFINITY),
+            t1: simd.splat(0.0),
+            inv_h: simd.splat(0.0),
+            c: [simd.splat(0.0); 6],
+            dc: [simd.splat(0.0); 5],
+        }
     }
 
     /// Move each lane to the piece holding its `tm`: forward (ticks come in

@@ -6,7 +6,6 @@ use super::prepare::Candidates;
 use crate::error::{Error, Result};
 use crate::sim::{IntervalMax, Ledger, SimResult, F32_LEDGER_REL_TOL};
 
-
 /// Output of a batch: one `Out` per candidate and `max_intervals` pairs
 /// (peak torque, max tracking error) per candidate.
 #[derive(Clone, Debug, PartialEq)]
@@ -29,8 +28,20 @@ impl BatchOut {
     /// first difference and the count of differing candidates.
     pub fn mismatches(&self, o: &BatchOut) -> (usize, Option<(usize, &'static str)>) {
         const F: [&str; 14] = [
-            "status", "tick", "energy", "peak_torque", "max_track", "rms_current", "copper", "friction", "brake", "kinetic", "potential", "magnetic",
-            "capacitor", "rms_torque",
+            "status",
+            "tick",
+            "energy",
+            "peak_torque",
+            "max_track",
+            "rms_current",
+            "copper",
+            "friction",
+            "brake",
+            "kinetic",
+            "potential",
+            "magnetic",
+            "capacitor",
+            "rms_torque",
         ];
         let mut count = 0;
         let mut first = None;
@@ -39,7 +50,10 @@ impl BatchOut {
             let b: &[u32] = bytemuck::cast_slice(std::slice::from_ref(&o.out[i]));
             let mut diff = a[..14].iter().zip(&b[..14]).position(|(x, y)| x != y).map(|f| F[f]);
             if diff.is_none() {
-                let (ia, ib) = (&self.intervals[i * self.max_intervals..(i + 1) * self.max_intervals], &o.intervals[i * o.max_intervals..(i + 1) * o.max_intervals]);
+                let (ia, ib) = (
+                    &self.intervals[i * self.max_intervals..(i + 1) * self.max_intervals],
+                    &o.intervals[i * o.max_intervals..(i + 1) * o.max_intervals],
+                );
                 if ia.iter().zip(ib).any(|(x, y)| x[0].to_bits() != y[0].to_bits() || x[1].to_bits() != y[1].to_bits()) {
                     diff = Some("intervals");
                 }
@@ -72,7 +86,11 @@ impl BatchOut {
         let h = &cands.headers[i];
         if o.status != STATUS_OK {
             let what = if o.status == STATUS_NONFINITE { "a state became non-finite" } else { "current beyond 10x the limit" };
-            return Err(Error::Diverged(format!("candidate {shown}: {what} at tick {} (t = {:.6} s)", o.tick, o.tick as f64 * h.period as f64 / h.n_ticks as f64)));
+            return Err(Error::Diverged(format!(
+                "candidate {shown}: {what} at tick {} (t = {:.6} s)",
+                o.tick,
+                o.tick as f64 * h.period as f64 / h.n_ticks as f64
+            )));
         }
         let ledger = Ledger {
             copper_j: o.copper as f64,
@@ -141,12 +159,21 @@ mod tests {
         o.energy = 10.0;
         o.copper = 9.0;
         o.friction = 1.0;
-        let mut b = BatchOut { out: vec![o], intervals: vec![[0.0; 2]; c.max_intervals().max(1)], max_intervals: c.max_intervals().max(1), eins: vec![], buses: vec![] };
+        let mut b = BatchOut {
+            out: vec![o],
+            intervals: vec![[0.0; 2]; c.max_intervals().max(1)],
+            max_intervals: c.max_intervals().max(1),
+            eins: vec![],
+            buses: vec![],
+        };
         let r = b.result_as(0, &c, 7).expect("closes: 10 = 9 + 1");
         assert_eq!(r.ledger_residual_j, 0.0);
         b.out[0].friction = 0.99;
         let e = b.result_as(0, &c, 7).unwrap_err().to_string();
-        assert!(e.contains("candidate 7") && e.contains("ledger does not close") && e.contains("1e-4") && e.contains("residual 1.000e-2 J"), "{e}");
+        assert!(
+            e.contains("candidate 7") && e.contains("ledger does not close") && e.contains("1e-4") && e.contains("residual 1.000e-2 J"),
+            "{e}"
+        );
         b.out[0].energy = f32::NAN;
         assert!(b.result_as(0, &c, 7).is_err(), "a NaN energy is no result");
     }
@@ -157,7 +184,13 @@ impl BatchOut {
     /// at `phases_deg`, in SI f64: each axis's result on its own bus and the
     /// common bus's figures; a divergence or a ledger that does not close
     /// (the machine's or an axis's, f32 tolerance) is an error.
-    pub fn machine(&self, g: usize, cands: &Candidates, m: &crate::multi::MultiAxis, phases_deg: &[f64]) -> Result<crate::sim::multi::MultiResult> {
+    pub fn machine(
+        &self,
+        g: usize,
+        cands: &Candidates,
+        m: &crate::multi::MultiAxis,
+        phases_deg: &[f64],
+    ) -> Result<crate::sim::multi::MultiResult> {
         use crate::sim::multi::{assemble, AxisResult};
         let bh = &cands.buses[g];
         let mut axes = vec![];
@@ -170,8 +203,19 @@ impl BatchOut {
             axes.push(AxisResult::of(name, phases_deg[a], r));
         }
         let b = &self.buses[g];
-        let r = assemble(m, b.energy as f64, b.brake as f64, b.peak_grid as f64, b.capacitor as f64, (b.e_low as f64, b.e_high as f64), axes, bh.n_ticks as usize, None);
-        r.require_closed_ledger(F32_LEDGER_REL_TOL, 1e-6).map_err(|e| Error::Diverged(format!("machine candidate {g}: {}", e.message())))?;
+        let r = assemble(
+            m,
+            b.energy as f64,
+            b.brake as f64,
+            b.peak_grid as f64,
+            b.capacitor as f64,
+            (b.e_low as f64, b.e_high as f64),
+            axes,
+            bh.n_ticks as usize,
+            None,
+        );
+        r.require_closed_ledger(F32_LEDGER_REL_TOL, 1e-6)
+            .map_err(|e| Error::Diverged(format!("machine candidate {g}: {}", e.message())))?;
         Ok(r)
     }
 }

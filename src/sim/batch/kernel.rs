@@ -7,11 +7,11 @@
 //! `docs/kernel.md`; `model §N` tags name the section of `docs/model.md` that
 //! each step implements.
 
+use super::arith::{kahan_add, rsqrt, table_index};
+use super::cache::{Cell, IntervalMaxima, PieceCell, Sink};
+use super::lanes::{Arith, Simd, M, U, V};
 use super::layout::{Header, Out, Params, NO_TRACE, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 use super::prepare::{BatchMachine, Candidates};
-use super::cache::{Cell, IntervalMaxima, PieceCell, Sink};
-use super::arith::{kahan_add, rsqrt, table_index};
-use super::lanes::{Arith, Simd, M, U, V};
 use bytemuck::Zeroable;
 
 /// model §1 (tabulated): the first `Q` of `[1/J, J', dW/dθ, J]` at `th`,
@@ -86,7 +86,11 @@ fn deriv<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, tab: &[[f32; 4]], 
     f = V::fma::<A>(simd.splat(-0.5) * dj, w * w, f);
     let dwdt = f * inv_j;
     let did = V::fma::<A>(simd.splat(p.plq_ld) * w, iq, V::fma::<A>(-simd.splat(p.r_ld), id, vd * simd.splat(p.inv_ld)));
-    let diq = V::fma::<A>(-simd.splat(p.p_lq) * w, V::fma::<A>(simd.splat(p.ld), id, simd.splat(p.lambda)), V::fma::<A>(-simd.splat(p.r_lq), iq, vq * simd.splat(p.inv_lq)));
+    let diq = V::fma::<A>(
+        -simd.splat(p.p_lq) * w,
+        V::fma::<A>(simd.splat(p.ld), id, simd.splat(p.lambda)),
+        V::fma::<A>(-simd.splat(p.r_lq), iq, vq * simd.splat(p.inv_lq)),
+    );
     // ∫(i_d² + i_q²): the 3/2 R_s factor is applied per tick, since a factor
     // common to all RK4 stages invites a GPU compiler to factor it out (NIR does).
     let isq = V::fma::<A>(id, id, iq * iq);
@@ -141,7 +145,16 @@ fn stored<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, tab: &[[f32; 4]],
 /// (interval) index per lane; `cur` holds each lane's piece, moved forward
 /// (ticks come in time order) or back to the first piece at a new cycle.
 #[inline(always)]
-fn law<A: Arith, const N: usize>(simd: Simd<N>, c: &Candidates, hd: &[Header], period: V<N>, inv_period: V<N>, advance: V<N>, t: V<N>, cur: &mut PieceCell<N>) -> (V<N>, V<N>, U<N>) {
+fn law<A: Arith, const N: usize>(
+    simd: Simd<N>,
+    c: &Candidates,
+    hd: &[Header],
+    period: V<N>,
+    inv_period: V<N>,
+    advance: V<N>,
+    t: V<N>,
+    cur: &mut PieceCell<N>,
+) -> (V<N>, V<N>, U<N>) {
     let cyc = (t * inv_period).floor();
     let mut tm = V::fma::<A>(-cyc, period, t);
     let mut cy = cyc;
@@ -224,7 +237,17 @@ fn current_loop<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, iq_ref: V<N
 /// `n_sub` steps with the voltages held, the tick's integrals restarted, θ and
 /// ω by compensated sums (their carries `c_th`, `c_w`).
 #[inline(always)]
-fn plant_step<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, tab: &[[f32; 4]], x: &mut S<N>, c_th: &mut V<N>, c_w: &mut V<N>, vd: V<N>, vq: V<N>, cell: &mut Cell<N>) {
+fn plant_step<A: Arith, const N: usize>(
+    simd: Simd<N>,
+    p: &Params,
+    tab: &[[f32; 4]],
+    x: &mut S<N>,
+    c_th: &mut V<N>,
+    c_w: &mut V<N>,
+    vd: V<N>,
+    vq: V<N>,
+    cell: &mut Cell<N>,
+) {
     let z = simd.splat(0.0);
     x[QD] = z;
     x[QQ] = z;
@@ -311,7 +334,17 @@ struct Sums<const N: usize> {
 /// torque, in lanes `meas`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn accumulate<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, s: &Sums<N>, meas: M<N>, grid: V<N>, br: V<N>, e_in: V<N>, x: &S<N>, tq: V<N>) -> Sums<N> {
+fn accumulate<A: Arith, const N: usize>(
+    simd: Simd<N>,
+    p: &Params,
+    s: &Sums<N>,
+    meas: M<N>,
+    grid: V<N>,
+    br: V<N>,
+    e_in: V<N>,
+    x: &S<N>,
+    tq: V<N>,
+) -> Sums<N> {
     // A macro, not a closure: a closure does not inherit the caller's target
     // features, and its intrinsics stayed calls (the kernel ran 3x slower).
     macro_rules! kahan_add_in {
@@ -327,7 +360,23 @@ fn accumulate<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, s: &Sums<N>, 
     let (i2, c_i2) = kahan_add_in!(s.i2, s.c_i2, V::fma::<A>(x[ID], x[ID], x[IQ] * x[IQ]), meas);
     let (t2, c_t2) = kahan_add_in!(s.t2, s.c_t2, tq * tq, meas);
     let (inverter, c_inverter) = kahan_add_in!(s.inverter, s.c_inverter, e_in, meas);
-    Sums { e_grid, copper, friction, brake, i2, t2, inverter, peak: V::select(s.peak, s.peak.max(tq), meas), c_e_grid, c_copper, c_friction, c_brake, c_i2, c_t2, c_inverter }
+    Sums {
+        e_grid,
+        copper,
+        friction,
+        brake,
+        i2,
+        t2,
+        inverter,
+        peak: V::select(s.peak, s.peak.max(tq), meas),
+        c_e_grid,
+        c_copper,
+        c_friction,
+        c_brake,
+        c_i2,
+        c_t2,
+        c_inverter,
+    }
 }
 
 /// One machine cycle (warm-up and measured, model §6) for up to `N`
@@ -374,7 +423,23 @@ pub(super) fn cycle<A: Arith, const N: usize>(simd: Simd<N>, bm: &BatchMachine, 
     let mut e_cap = z;
     // The carries of θ's and ω's compensated sums.
     let (mut c_th, mut c_w) = (z, z);
-    let mut sums = Sums { e_grid: z, copper: z, friction: z, brake: z, i2: z, t2: z, inverter: z, peak: z, c_e_grid: z, c_copper: z, c_friction: z, c_brake: z, c_i2: z, c_t2: z, c_inverter: z };
+    let mut sums = Sums {
+        e_grid: z,
+        copper: z,
+        friction: z,
+        brake: z,
+        i2: z,
+        t2: z,
+        inverter: z,
+        peak: z,
+        c_e_grid: z,
+        c_copper: z,
+        c_friction: z,
+        c_brake: z,
+        c_i2: z,
+        c_t2: z,
+        c_inverter: z,
+    };
     let mut track = z;
     let mut start = Stored { kin: z, pot: z, mag: z };
     let mut start_cap = z;

@@ -419,9 +419,11 @@ pub mod binding {
     /// `bus_states: array<BusLoop>` (read_write).
     pub const BUS_STATES: u32 = 11;
     /// The storage bindings of `cycle` and whether each is read-only.
-    pub const STORAGE: [(u32, bool); 8] = [(PARAMS, true), (TABLE, true), (HEADERS, true), (PIECES, true), (OUTS, false), (IVS, false), (STATES, false), (EINS, false)];
+    pub const STORAGE: [(u32, bool); 8] =
+        [(PARAMS, true), (TABLE, true), (HEADERS, true), (PIECES, true), (OUTS, false), (IVS, false), (STATES, false), (EINS, false)];
     /// The storage bindings of `bus_cycle`.
-    pub const BUS_STORAGE: [(u32, bool); 7] = [(PARAMS, true), (HEADERS, true), (EINS, false), (BUS_HEADERS, true), (BUS_AXES, true), (BUS_OUTS, false), (BUS_STATES, false)];
+    pub const BUS_STORAGE: [(u32, bool); 7] =
+        [(PARAMS, true), (HEADERS, true), (EINS, false), (BUS_HEADERS, true), (BUS_AXES, true), (BUS_OUTS, false), (BUS_STATES, false)];
 }
 
 /// Bytes of each buffer element, from the Rust twins (never a literal).

@@ -28,9 +28,9 @@
 /// other bits. 2: θ, ω and the cycle's sums by compensated summation.
 pub const KERNEL_REVISION: u32 = 2;
 
-pub mod decode;
 mod arith;
 mod bus;
+pub mod decode;
 pub use bus::bus_over;
 mod cache;
 mod kernel;
@@ -40,7 +40,7 @@ pub mod prepare;
 pub mod runner;
 
 pub use decode::BatchOut;
-pub use layout::{Header, Loop, Out, Params, Piece, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 pub use lanes::WIDTHS;
+pub use layout::{Header, Loop, Out, Params, Piece, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 pub use prepare::{BatchMachine, Candidates, TABLE_NODES};
-pub use runner::{avx512, best_lanes, validate_lanes, cpu_model, lane_path, run_cpu, run_cpu_on, run_cpu_width, ArithMode, Avx512Check};
+pub use runner::{avx512, best_lanes, cpu_model, lane_path, run_cpu, run_cpu_on, run_cpu_width, validate_lanes, ArithMode, Avx512Check};

@@ -11,7 +11,6 @@ use crate::machine::{Machine, MechTable};
 /// reference-case energy by ~1e-7 relative (tested), well inside the 1e-5 of `docs/model.md` §1.
 pub const TABLE_NODES: usize = 4096;
 
-
 /// The machine prepared for the kernels: constants and the mechanism table
 /// (per node: `[J, J', dW/dθ, W]` and the differences to the next node).
 #[derive(Clone, Debug, PartialEq)]
@@ -51,7 +50,12 @@ impl BatchMachine {
         for i in 0..nodes {
             let k = (i + 1) % nodes;
             table.push([(1.0 / tab.j[i]) as f32, tab.dj[i] as f32, tab.dw[i] as f32, tab.j[i] as f32]);
-            table.push([(1.0 / tab.j[k] - 1.0 / tab.j[i]) as f32, (tab.dj[k] - tab.dj[i]) as f32, (tab.dw[k] - tab.dw[i]) as f32, (tab.j[k] - tab.j[i]) as f32]);
+            table.push([
+                (1.0 / tab.j[k] - 1.0 / tab.j[i]) as f32,
+                (tab.dj[k] - tab.dj[i]) as f32,
+                (tab.dw[k] - tab.dw[i]) as f32,
+                (tab.j[k] - tab.j[i]) as f32,
+            ]);
             table.push([wv[i] as f32, (wv[k] - wv[i]) as f32, 0.0, 0.0]);
         }
         let mo = &m.motor;
@@ -222,7 +226,10 @@ impl Candidates {
             Some(warmup) => {
                 let at = self.trace_len;
                 self.trace_len += n_ticks as usize * (warmup as usize + 1);
-                u32::try_from(at).ok().filter(|a| *a != super::layout::NO_TRACE).ok_or_else(|| Error::input("the batch's inverter-energy traces exceed 2^32 slots: split it"))?
+                u32::try_from(at)
+                    .ok()
+                    .filter(|a| *a != super::layout::NO_TRACE)
+                    .ok_or_else(|| Error::input("the batch's inverter-energy traces exceed 2^32 slots: split it"))?
             }
             None => super::layout::NO_TRACE,
         };
@@ -242,4 +249,3 @@ impl Candidates {
         Ok(())
     }
 }
-

@@ -3,13 +3,13 @@
 //! and the run-time choice of target features. Each candidate's result depends
 //! on nothing but its own inputs, whatever the thread count.
 
+use super::cache::Sink;
 use super::decode::BatchOut;
 use super::kernel;
-use super::cache::Sink;
+use super::lanes::{Arith, Fused, Simd, Unfused, WIDTHS};
 use super::layout::{Out, NO_TRACE};
 use super::prepare::{BatchMachine, Candidates};
 use crate::error::{Error, Result};
-use super::lanes::{Arith, Fused, Unfused, Simd, WIDTHS};
 use bytemuck::Zeroable;
 use rayon::prelude::*;
 
@@ -219,7 +219,13 @@ fn run_lanes<const N: usize>(ms: &[&BatchMachine], c: &Candidates, mode: ArithMo
     }
     let chunks: Vec<(usize, &[usize])> = by_machine.iter().enumerate().flat_map(|(k, ids)| ids.chunks(N).map(move |ch| (k, ch))).collect();
     // Ticks a traced lane of machine k writes: its chunk's trace stride.
-    let stride = |k: usize, ids: &[usize]| ids.iter().filter(|&&i| c.headers[i].trace != NO_TRACE).map(|&i| c.headers[i].n_ticks as usize * (ms[k].params.warmup as usize + 1)).max().unwrap_or(0);
+    let stride = |k: usize, ids: &[usize]| {
+        ids.iter()
+            .filter(|&&i| c.headers[i].trace != NO_TRACE)
+            .map(|&i| c.headers[i].n_ticks as usize * (ms[k].params.warmup as usize + 1))
+            .max()
+            .unwrap_or(0)
+    };
     let done: Vec<(Vec<Out>, Vec<[f32; 2]>, Vec<f32>, usize)> = chunks
         .par_iter()
         .map(|&(k, ids)| {
@@ -366,7 +372,14 @@ fn lane_by_lane(m: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn chunk_avx2<A: Arith, const N: usize>(t: Simd<N>, _avx2: Simd<8>, m: &BatchMachine, c: &Candidates, ids: &[usize], sink: &mut Sink) {
+unsafe fn chunk_avx2<A: Arith, const N: usize>(
+    t: Simd<N>,
+    _avx2: Simd<8>,
+    m: &BatchMachine,
+    c: &Candidates,
+    ids: &[usize],
+    sink: &mut Sink,
+) {
     kernel::cycle::<A, N>(t, m, c, ids, sink)
 }
 
@@ -389,7 +402,11 @@ mod tests {
         let bm = BatchMachine::new(&m);
         let mut c = Candidates::default();
         for (k, rpm) in [300.0, 500.0, 700.0, 900.0, 1100.0].iter().enumerate() {
-            let law = crate::law::Profile::reference().with_rpm(*rpm).and_then(|p| p.with_stroke(60.0 + 10.0 * k as f64)).and_then(|p| p.build()).unwrap();
+            let law = crate::law::Profile::reference()
+                .with_rpm(*rpm)
+                .and_then(|p| p.with_stroke(60.0 + 10.0 * k as f64))
+                .and_then(|p| p.build())
+                .unwrap();
             c.push(&law, m.drive.t_i).unwrap();
         }
         let ids: Vec<usize> = (0..5).collect();

@@ -10,13 +10,17 @@ pub use stream::ChunkSource;
 use super::batch::layout::binding;
 use super::batch::ArithMode;
 use crate::error::{Error, Result};
-use stream::Buffers;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
+use stream::Buffers;
 use wgpu::util::DeviceExt;
 
 /// The kernel: `arith.wgsl`, `cycle.wgsl` and `bus.wgsl` in one module (two entry points).
-const KERNEL: &str = concat!(include_str!("../../../shaders/arith.wgsl"), include_str!("../../../shaders/cycle.wgsl"), include_str!("../../../shaders/bus.wgsl"));
+const KERNEL: &str = concat!(
+    include_str!("../../../shaders/arith.wgsl"),
+    include_str!("../../../shaders/cycle.wgsl"),
+    include_str!("../../../shaders/bus.wgsl")
+);
 const PROBE: &str = include_str!("../../../shaders/probe.wgsl");
 /// `@workgroup_size` of the kernel's entry point.
 const WORKGROUP: u32 = 64;
@@ -62,7 +66,9 @@ fn caught_stderr<T>(f: impl FnOnce() -> T) -> (T, Vec<String>) {
         static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
         let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         let path = std::env::temp_dir().join(format!(".ecocam-stderr-{}-{:?}", std::process::id(), std::thread::current().id()));
-        let Ok(mut file) = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&path) else { return (f(), vec![]) };
+        let Ok(mut file) = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&path) else {
+            return (f(), vec![]);
+        };
         let _ = std::fs::remove_file(&path);
         // SAFETY: plain descriptor calls; fd 2 is restored before returning.
         let saved = unsafe { libc::dup(2) };
@@ -89,7 +95,10 @@ fn caught_stderr<T>(f: impl FnOnce() -> T) -> (T, Vec<String>) {
 }
 
 fn instance() -> wgpu::Instance {
-    wgpu::Instance::new(wgpu::InstanceDescriptor { backends: wgpu::Backends::PRIMARY, ..wgpu::InstanceDescriptor::new_without_display_handle() })
+    wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::PRIMARY,
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    })
 }
 
 /// Hardware first; llvmpipe and other software adapters last.
@@ -175,13 +184,24 @@ const PROBE_BINDINGS: [(u32, bool); 2] = [(0, true), (1, false)];
 
 /// A compute pipeline with an explicit layout (passthrough modules carry no
 /// reflection), from decorated SPIR-V when `exact`, else from WGSL.
-fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, entry: &'static str, storage: &[(u32, bool)], exact: bool) -> Result<wgpu::ComputePipeline> {
+fn make_pipeline(
+    d: &wgpu::Device,
+    wgsl: &str,
+    name: &str,
+    entry: &'static str,
+    storage: &[(u32, bool)],
+    exact: bool,
+) -> Result<wgpu::ComputePipeline> {
     let mut entries: Vec<wgpu::BindGroupLayoutEntry> = storage
         .iter()
         .map(|&(binding, read_only)| wgpu::BindGroupLayoutEntry {
             binding,
             visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only }, has_dynamic_offset: false, min_binding_size: None },
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
             count: None,
         })
         .collect();
@@ -197,14 +217,21 @@ fn make_pipeline(d: &wgpu::Device, wgsl: &str, name: &str, entry: &'static str, 
         );
     }
     let bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(name), entries: &entries });
-    let layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some(name), bind_group_layouts: &[Some(&bgl)], immediate_size: 0 });
+    let layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(name),
+        bind_group_layouts: &[Some(&bgl)],
+        immediate_size: 0,
+    });
     let module = if exact {
         let bindings: Vec<u32> = entries.iter().map(|e| e.binding).collect();
         let words = super::spirv::compile(wgsl, name, entry, &bindings)?;
         let desc = wgpu::ShaderModuleDescriptorPassthrough {
             label: Some(name),
             spirv: Some(std::borrow::Cow::Owned(words)),
-            entry_points: std::borrow::Cow::Owned(vec![wgpu::PassthroughShaderEntryPoint { name: std::borrow::Cow::Borrowed(entry), workgroup_size: (WORKGROUP, 1, 1) }]),
+            entry_points: std::borrow::Cow::Owned(vec![wgpu::PassthroughShaderEntryPoint {
+                name: std::borrow::Cow::Borrowed(entry),
+                workgroup_size: (WORKGROUP, 1, 1),
+            }]),
             ..Default::default()
         };
         // SAFETY: the SPIR-V comes from naga's validated module with bounds
@@ -281,7 +308,22 @@ impl Gpu {
             return Err(device_err("shader", e));
         }
         let max_binding = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
-        let mut g = Gpu { device, queue, pipeline, bus_pipeline, info: AdapterSummary::from(&info), arith: ArithMode::default(), bufs: [None, None], table: None, chunk: s.chunk.max(1), max_binding, lost, errors, exact, driver_notes: vec![] };
+        let mut g = Gpu {
+            device,
+            queue,
+            pipeline,
+            bus_pipeline,
+            info: AdapterSummary::from(&info),
+            arith: ArithMode::default(),
+            bufs: [None, None],
+            table: None,
+            chunk: s.chunk.max(1),
+            max_binding,
+            lost,
+            errors,
+            exact,
+            driver_notes: vec![],
+        };
         g.arith = g.probe()?;
         Ok(g)
     }
@@ -298,13 +340,30 @@ impl Gpu {
         // fma(a, a, -1) keeps 2^-24 only when fused; 2^-70 squared is denormal.
         let inp: [f32; 4] = [a, -1.0, 2f32.powi(-70), 0.0];
         let p = make_pipeline(d, PROBE, "probe.wgsl", PROBE_ENTRY, &PROBE_BINDINGS, self.exact)?;
-        let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: bytemuck::cast_slice(&inp), usage: wgpu::BufferUsages::STORAGE });
-        let ob = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false });
-        let rb = d.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
+        let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: None,
+            contents: bytemuck::cast_slice(&inp),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let ob = d.create_buffer(&wgpu::BufferDescriptor {
+            label: None,
+            size: 16,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let rb = d.create_buffer(&wgpu::BufferDescriptor {
+            label: None,
+            size: 16,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
         let bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
             label: None,
             layout: &p.get_bind_group_layout(0),
-            entries: &[wgpu::BindGroupEntry { binding: 0, resource: ib.as_entire_binding() }, wgpu::BindGroupEntry { binding: 1, resource: ob.as_entire_binding() }],
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: ib.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: ob.as_entire_binding() },
+            ],
         });
         let mut enc = d.create_command_encoder(&Default::default());
         {
@@ -323,7 +382,6 @@ impl Gpu {
         }
         Ok(ArithMode { fused_fma: fused, flush_denormals: out[1] == 0.0 })
     }
-
 }
 
 fn storage_buffer(d: &wgpu::Device, label: &str, size: u64) -> wgpu::Buffer {

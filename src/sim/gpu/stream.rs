@@ -28,12 +28,24 @@ struct Caps {
 
 impl Caps {
     fn holds(&self, o: &Caps) -> bool {
-        self.n >= o.n && self.pieces >= o.pieces && self.ivs >= o.ivs && self.eins >= o.eins && self.buses >= o.buses && self.bus_axes >= o.bus_axes
+        self.n >= o.n
+            && self.pieces >= o.pieces
+            && self.ivs >= o.ivs
+            && self.eins >= o.eins
+            && self.buses >= o.buses
+            && self.bus_axes >= o.bus_axes
     }
     /// Each at least `o`'s, and at least 64 (WebGPU buffers are never empty).
     fn grown(&self, o: &Caps) -> Caps {
         let g = |a: u64, b: u64| a.max(b).max(64);
-        Caps { n: g(self.n, o.n), pieces: g(self.pieces, o.pieces), ivs: g(self.ivs, o.ivs), eins: g(self.eins, o.eins), buses: g(self.buses, o.buses), bus_axes: g(self.bus_axes, o.bus_axes) }
+        Caps {
+            n: g(self.n, o.n),
+            pieces: g(self.pieces, o.pieces),
+            ivs: g(self.ivs, o.ivs),
+            eins: g(self.eins, o.eins),
+            buses: g(self.buses, o.buses),
+            bus_axes: g(self.bus_axes, o.bus_axes),
+        }
     }
 }
 
@@ -107,11 +119,23 @@ impl Gpu {
             // Grow to at least double, so repeated calls with growing batches reallocate rarely.
             let cap = self.bufs[slot].as_ref().map_or(Caps::default(), |b| b.cap).grown(&need);
             let storage = |label, size: u64, extra| {
-                d.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage: wgpu::BufferUsages::STORAGE | extra, mapped_at_creation: false })
+                d.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(label),
+                    size,
+                    usage: wgpu::BufferUsages::STORAGE | extra,
+                    mapped_at_creation: false,
+                })
             };
             let cd = wgpu::BufferUsages::COPY_DST;
             let cs = wgpu::BufferUsages::COPY_SRC;
-            let read = |label, size| d.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage: wgpu::BufferUsages::MAP_READ | cd, mapped_at_creation: false });
+            let read = |label, size| {
+                d.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(label),
+                    size,
+                    usage: wgpu::BufferUsages::MAP_READ | cd,
+                    mapped_at_creation: false,
+                })
+            };
             let out_sz = cap.n * bytes::OUT;
             let iv_sz = cap.ivs * bytes::INTERVAL;
             let ein_sz = cap.eins * bytes::EIN;
@@ -159,7 +183,12 @@ impl Gpu {
             let np = h.n_pieces as u64;
             let ne = if h.trace != NO_TRACE { h.n_ticks as u64 * (warmup[h.machine as usize] as u64 + 1) } else { 0 };
             let n = (end - start + 1) as u64;
-            if (pieces + np) * bytes::PIECE > lim || n * bytes::LOOP > lim || n * mi * bytes::INTERVAL > lim || (eins + ne) * bytes::EIN > lim || n > 4_000_000 {
+            if (pieces + np) * bytes::PIECE > lim
+                || n * bytes::LOOP > lim
+                || n * mi * bytes::INTERVAL > lim
+                || (eins + ne) * bytes::EIN > lim
+                || n > 4_000_000
+            {
                 break;
             }
             pieces += np;
@@ -213,7 +242,12 @@ impl Gpu {
     /// are read back and handed on while the GPU runs chunk k+1. A source
     /// chunk above `chunk` candidates or one binding is split further.
     /// A candidate's bits do not depend on its chunk (tested).
-    pub fn run_stream<S: ChunkSource>(&mut self, ms: &[&BatchMachine], mut next: impl FnMut() -> Option<S>, mut done: impl FnMut(S, BatchOut)) -> Result<()> {
+    pub fn run_stream<S: ChunkSource>(
+        &mut self,
+        ms: &[&BatchMachine],
+        mut next: impl FnMut() -> Option<S>,
+        mut done: impl FnMut(S, BatchOut),
+    ) -> Result<()> {
         self.check_lost()?;
         let mut params = Vec::with_capacity(ms.len());
         let warmup: Vec<u32> = ms.iter().map(|m| m.params.warmup).collect();
@@ -300,16 +334,42 @@ impl Gpu {
     /// submit their dispatches (the axes' `cycle`, then the buses of the
     /// machine candidates among them) and readback copies; returns without waiting.
     #[allow(clippy::too_many_arguments)]
-    fn submit(&mut self, slot: usize, machines: &[Params], table: &[[f32; 4]], c: &Candidates, start: usize, end: usize, mi: usize) -> Result<Inflight> {
+    fn submit(
+        &mut self,
+        slot: usize,
+        machines: &[Params],
+        table: &[[f32; 4]],
+        c: &Candidates,
+        start: usize,
+        end: usize,
+        mi: usize,
+    ) -> Result<Inflight> {
         let n = end - start;
         let p0 = c.headers[start].first_piece as usize;
         let p1 = c.headers[end - 1].first_piece as usize + c.headers[end - 1].n_pieces as usize;
         // This chunk's traces, from the first traced candidate's slot on.
         let t0 = c.headers[start..end].iter().filter(|h| h.trace != NO_TRACE).map(|h| h.trace).min().unwrap_or(0);
-        let trace_slots = c.headers[start..end].iter().filter(|h| h.trace != NO_TRACE).map(|h| (h.trace - t0) as u64 + h.n_ticks as u64 * (machines[h.machine as usize].warmup as u64 + 1)).max().unwrap_or(0);
-        let headers: Vec<Header> = c.headers[start..end].iter().map(|h| Header { first_piece: h.first_piece - p0 as u32, trace: if h.trace == NO_TRACE { NO_TRACE } else { h.trace - t0 }, ..*h }).collect();
+        let trace_slots = c.headers[start..end]
+            .iter()
+            .filter(|h| h.trace != NO_TRACE)
+            .map(|h| (h.trace - t0) as u64 + h.n_ticks as u64 * (machines[h.machine as usize].warmup as u64 + 1))
+            .max()
+            .unwrap_or(0);
+        let headers: Vec<Header> = c.headers[start..end]
+            .iter()
+            .map(|h| Header {
+                first_piece: h.first_piece - p0 as u32,
+                trace: if h.trace == NO_TRACE { NO_TRACE } else { h.trace - t0 },
+                ..*h
+            })
+            .collect();
         // The machine candidates wholly in this chunk (chunks never split one).
-        let buses: Vec<(usize, &BusHeader)> = c.buses.iter().enumerate().filter(|(_, b)| (c.bus_axes[b.first as usize] as usize) >= start && (c.bus_axes[b.first as usize] as usize) < end).collect();
+        let buses: Vec<(usize, &BusHeader)> = c
+            .buses
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| (c.bus_axes[b.first as usize] as usize) >= start && (c.bus_axes[b.first as usize] as usize) < end)
+            .collect();
         let b0 = buses.first().map_or(0, |b| b.0);
         let mut bus_axes: Vec<u32> = vec![];
         let bus_slice = |b: &BusHeader| (24_576 / (b.n_axes + 2)).max(16);
@@ -325,7 +385,14 @@ impl Gpu {
         let params: Vec<Params> = machines.iter().map(|p| Params { n_candidates: n as u32, max_intervals: mi as u32, ..*p }).collect();
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let need = Caps { n: n as u64, pieces: (p1 - p0) as u64, ivs: (n * mi) as u64, eins: trace_slots, buses: bus_headers.len() as u64, bus_axes: bus_axes.len() as u64 };
+        let need = Caps {
+            n: n as u64,
+            pieces: (p1 - p0) as u64,
+            ivs: (n * mi) as u64,
+            eins: trace_slots,
+            buses: bus_headers.len() as u64,
+            bus_axes: bus_axes.len() as u64,
+        };
         self.ensure(slot, table, params.len(), need);
         let b = self.bufs[slot].as_ref().unwrap();
         let tb = &self.table.as_ref().unwrap().0;
@@ -389,7 +456,8 @@ impl Gpu {
                     ],
                 });
                 let (bx, by) = groups(bus_headers.len() as u32);
-                let bus_total = bus_headers.iter().map(|h| (h.n_ticks as u64 * (h.warmup as u64 + 1)).div_ceil(h.slice as u64)).max().unwrap_or(1);
+                let bus_total =
+                    bus_headers.iter().map(|h| (h.n_ticks as u64 * (h.warmup as u64 + 1)).div_ceil(h.slice as u64)).max().unwrap_or(1);
                 cp.set_pipeline(&self.bus_pipeline);
                 cp.set_bind_group(0, &bbg, &[]);
                 for _ in 0..bus_total {
@@ -441,7 +509,8 @@ impl Gpu {
         for _ in 0..slices.len() {
             rx.recv().map_err(|e| device_err("map", e))?.map_err(|e| device_err("map", e))?;
         }
-        let bytes_of = |i: usize| -> Result<Vec<u8>> { Ok(slices[i].0.get_mapped_range().map_err(|e| device_err("map range", e))?.to_vec()) };
+        let bytes_of =
+            |i: usize| -> Result<Vec<u8>> { Ok(slices[i].0.get_mapped_range().map_err(|e| device_err("map range", e))?.to_vec()) };
         let o: Vec<Out> = bytemuck::pod_collect_to_vec(&bytes_of(0)?);
         let iv: Vec<[f32; 2]> = bytemuck::pod_collect_to_vec(&bytes_of(1)?);
         let mut k = 2;

@@ -357,16 +357,33 @@ impl<const N: usize> V<N> {
 }
 
 #[cfg(target_arch = "x86_64")]
-mod x8;
-#[cfg(target_arch = "x86_64")]
 mod x16;
+#[cfg(target_arch = "x86_64")]
+mod x8;
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
     /// Signed zeros, ties of `floor`, denormals, extremes and infinities.
-    const VALUES: [f32; 16] = [0.0, -0.0, 1.5, -1.5, 2.5, -2.5, 1e-40, -1e-40, f32::MAX, f32::MIN_POSITIVE, f32::INFINITY, f32::NEG_INFINITY, 0.499_999_97, -0.499_999_97, 8_388_609.0, -3.0];
+    const VALUES: [f32; 16] = [
+        0.0,
+        -0.0,
+        1.5,
+        -1.5,
+        2.5,
+        -2.5,
+        1e-40,
+        -1e-40,
+        f32::MAX,
+        f32::MIN_POSITIVE,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        0.499_999_97,
+        -0.499_999_97,
+        8_388_609.0,
+        -3.0,
+    ];
 
     fn bits<const N: usize>(v: V<N>) -> [u32; N] {
         v.0.map(f32::to_bits)
@@ -393,12 +410,20 @@ mod tests {
                 let ge = a.ge(b);
                 assert_eq!(gt, M::from_fn(|l| a.0[l] > b.0[l]), "gt");
                 assert_eq!(ge, M::from_fn(|l| a.0[l] >= b.0[l]), "ge");
-                assert_eq!(bits(V::select(b, c, gt)), std::array::from_fn(|l| if gt.lane(l) { c.0[l] } else { b.0[l] }.to_bits()), "select");
+                assert_eq!(
+                    bits(V::select(b, c, gt)),
+                    std::array::from_fn(|l| if gt.lane(l) { c.0[l] } else { b.0[l] }.to_bits()),
+                    "select"
+                );
                 assert_eq!(gt.not(), M::from_fn(|l| !gt.lane(l)), "not");
                 assert_eq!(gt.and(ge), M::from_fn(|l| gt.lane(l) && ge.lane(l)), "and");
                 assert_eq!(gt.any(), (0..N).any(|l| gt.lane(l)), "any");
                 assert_eq!(ge.all(), (0..N).all(|l| ge.lane(l)), "all");
-                assert_eq!(a.to_bits().and(0x7F).eq(b.to_bits().and(0x7F)), M::from_fn(|l| a.0[l].to_bits() & 0x7F == b.0[l].to_bits() & 0x7F), "integer and, eq");
+                assert_eq!(
+                    a.to_bits().and(0x7F).eq(b.to_bits().and(0x7F)),
+                    M::from_fn(|l| a.0[l].to_bits() & 0x7F == b.0[l].to_bits() & 0x7F),
+                    "integer and, eq"
+                );
                 let (ua, ub) = (a.to_bits(), b.to_bits());
                 assert_eq!(ua.gt(ub), M::from_fn(|l| ua.0[l] > ub.0[l]), "unsigned gt");
                 assert_eq!(ua.wrapping_sub(ub).0, std::array::from_fn(|l| ua.0[l].wrapping_sub(ub.0[l])), "wrapping sub");
