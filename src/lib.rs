@@ -1,15 +1,19 @@
 #![warn(missing_docs)]
 // Units are written in brackets (`[N m]`, `[rad/s]`): not intra-doc links.
 #![allow(rustdoc::broken_intra_doc_links)]
+// `!(x <= limit)` is how this crate refuses NaN together with a value out of
+// range (a NaN compares false both ways); `partial_cmp` would hide that.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 //! ecocam: energy-optimal motion laws for servo-driven mechanisms.
 //!
 //! Modules follow the domain and the data flow, each using only those before
 //! it: `machine` (mechanism, motor, drive, bus, files) → `law` (cam laws,
-//! splines, profiles, limits) → `sim` (the virtual prototype: f64 reference,
-//! f32 batch on CPU and GPU) → `opt` (the cam problem, CMA-ES, SQP) →
-//! `report` (tables, JSON, CSV, SVG, cam tables) → `sweep` (design points,
-//! resume, shards); `export` takes a law to the drive (cam tables, segments,
-//! the drive's rebuilt law re-simulated); `doctor` checks the backends. `observe` carries progress
+//! splines, profiles, limits) → `multi` (several axes on one bus) → `sim`
+//! (the virtual prototype: f64 reference, f32 batch on CPU and GPU) → `opt`
+//! (the cam problem, CMA-ES, SQP, the bound, several axes) → `report`
+//! (tables, JSON, CSV, SVG) → `sweep` (design points, resume, shards);
+//! `export` takes a law to the drive (cam tables, segments, the drive's
+//! rebuilt law re-simulated); `doctor` checks the backends. `observe` carries progress
 //! and notices back to the caller: the library prints nothing. All
 //! quantities are SI inside; degrees and rpm only at the edges. The model is
 //! defined in `docs/model.md`.

@@ -43,6 +43,7 @@ fn shared_struct_layouts_match_the_shader() {
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).expect("layout");
     use ecocam::sim::batch::layout::{BusHeader, BusLoop, BusOut};
+    #[allow(clippy::type_complexity)]
     let rust: [(&str, &[(&str, usize, usize)], usize); 8] = [
         ("Params", Params::FIELDS, size_of::<Params>()),
         ("Header", Header::FIELDS, size_of::<Header>()),
@@ -63,14 +64,17 @@ fn shared_struct_layouts_match_the_shader() {
     assert_eq!(Params::FIELDS.len(), 48, "every Params field is listed");
 }
 
-/// Function names of a source, in order (`fn name(` or `fn name<`).
+/// Function names of a source, in order (`fn name(` or `fn name<`, whatever
+/// its visibility: `pub`, `pub(super)`, `pub(crate)`).
 fn fn_names(src: &str) -> Vec<String> {
     src.lines()
         .filter_map(|l| {
-            let t = l.trim_start();
-            let t = t.strip_prefix("pub(super) ").unwrap_or(t);
+            let mut t = l.trim_start();
+            for vis in ["pub(super) ", "pub(crate) ", "pub "] {
+                t = t.strip_prefix(vis).unwrap_or(t);
+            }
             let t = t.strip_prefix("fn ")?;
-            Some(t.split(|c: char| c == '(' || c == '<').next()?.to_string())
+            Some(t.split(['(', '<']).next()?.to_string())
         })
         .collect()
 }
@@ -81,9 +85,15 @@ fn cycle_body(src: &str) -> &str {
     &src[at..]
 }
 
-/// The named steps of one tick (model §3-7), in the order both kernels call them.
-const STEPS: [&str; 9] =
-    ["position_loop", "velocity_loop", "current_loop", "plant_step", "inverter_energy", "bus", "diverged", "torque", "accumulate"];
+/// The named steps of one tick (model §3-7), in the order both kernels call
+/// them: the law's sample, the loops, the plant, the bus, the check.
+const STEPS: [&str; 10] =
+    ["law", "position_loop", "velocity_loop", "current_loop", "plant_step", "inverter_energy", "bus", "diverged", "torque", "accumulate"];
+
+/// Functions of the CPU twins that their shaders do not have, each for a
+/// reason: `bus_over` is `bus_cycle`'s loop over traces the caller keeps (the
+/// optimiser re-runs the bus on stored traces when one axis changes).
+const CPU_ONLY: [&str; 1] = ["bus_over"];
 
 /// Calls of the tick's steps inside `cycle`, in textual order.
 fn step_calls(body: &str) -> Vec<&'static str> {
@@ -116,7 +126,8 @@ fn cpu_kernel_mirrors_the_shader_function_for_function() {
     let at = |n: &str| wgsl.iter().position(|f| f == n).unwrap_or_else(|| panic!("no step {n}"));
     assert!(STEPS.windows(2).all(|w| at(w[0]) < at(w[1])), "the steps are defined in the spec's order: {wgsl:?}");
     let (wc, rc) = (step_calls(cycle_body(wgsl_src)), step_calls(cycle_body(rust_src)));
-    assert_eq!(wc, STEPS, "the shader's tick calls each step once, in order");
+    let once_at_rest_then_each_tick: Vec<&str> = std::iter::once("law").chain(STEPS).collect();
+    assert_eq!(wc, once_at_rest_then_each_tick, "the shader samples the law at rest, then its tick calls each step once, in order");
     assert_eq!(rc, wc, "the CPU kernel's tick calls the steps as the shader's does");
     // The arithmetic helpers, one file on each side.
     let (wa, ra) = (include_str!("../shaders/arith.wgsl"), include_str!("../src/sim/batch/arith.rs"));
@@ -124,8 +135,10 @@ fn cpu_kernel_mirrors_the_shader_function_for_function() {
     assert_eq!(fn_names(wa), ["rsqrt_step", "rsqrt", "table_index", "kahan_add"]);
     // The shared bus of several axes: one function, calling the same steps.
     let (wb, rb) = (include_str!("../shaders/bus.wgsl"), include_str!("../src/sim/batch/bus.rs"));
-    assert_eq!(fn_names(wb), fn_names(rb), "src/sim/batch/bus.rs and shaders/bus.wgsl");
+    let rust_bus: Vec<String> = fn_names(rb).into_iter().filter(|n| !CPU_ONLY.contains(&n.as_str())).collect();
+    assert_eq!(rust_bus, fn_names(wb), "src/sim/batch/bus.rs and shaders/bus.wgsl, beside the CPU-only {CPU_ONLY:?}");
     assert_eq!(fn_names(wb), ["bus_cycle"]);
+    assert!(CPU_ONLY.iter().all(|f| fn_names(rb).iter().any(|n| n == f)), "every CPU-only function exists: {CPU_ONLY:?}");
     let calls = |src: &str| -> Vec<String> {
         ["bus(", "kahan_add("]
             .iter()
@@ -134,6 +147,32 @@ fn cpu_kernel_mirrors_the_shader_function_for_function() {
     };
     assert_eq!(calls(wb), calls(rb), "both buses call the kernel's bus and compensated sums alike");
     assert_eq!(calls(wb).len(), 3, "one bus step, two compensated sums a tick");
+}
+
+/// The f64 reference is the third column: it defines the tick's named steps
+/// (model §3-5) and its `tick` calls them in the kernels' order, then the bus
+/// runs each tick as the kernels' `bus`.
+#[test]
+fn the_f64_reference_names_the_kernels_steps_and_calls_them_in_their_order() {
+    let src = include_str!("../src/sim/reference.rs");
+    let names = fn_names(src);
+    let reference_steps = ["position_loop", "velocity_loop", "current_loop", "plant_step", "inverter_energy", "bus", "diverged"];
+    for s in reference_steps {
+        assert!(names.iter().any(|n| n == s), "src/sim/reference.rs defines `{s}`: {names:?}");
+    }
+    let tick = &cycle_body_of(src, "tick")[..cycle_body_of(src, "tick").find("\n    }\n").expect("tick's end")];
+    let order: Vec<&str> = ["position_loop(", "velocity_loop(", "current_loop(", "plant_step(", "inverter_energy(", "diverged("]
+        .iter()
+        .map(|c| (tick.find(c).unwrap_or_else(|| panic!("tick calls {c}")), *c))
+        .collect::<std::collections::BTreeMap<_, _>>()
+        .into_values()
+        .collect();
+    assert_eq!(
+        order,
+        ["position_loop(", "velocity_loop(", "current_loop(", "plant_step(", "inverter_energy(", "diverged("],
+        "the reference's tick, in the kernels' order"
+    );
+    assert!(cycle_body_of(src, "tick(&mut self, k: usize, e_in").contains("bus(self.e_cap, e_in"), "the bus tick is `bus`");
 }
 
 /// The body of `fn name` in a source.
@@ -148,7 +187,7 @@ fn cpu_batch_reference_energy_is_the_documented_bits() {
     let (bm, c) = batch(&m, std::slice::from_ref(&law));
     let o = run_cpu(&bm, &c, ArithMode::default());
     // `ecocam simulate --backend cpu` on the reference case (f32, canonical fused mode).
-    assert_eq!(o.out[0].energy.to_bits(), 46.45714569091797f32.to_bits(), "{}", o.out[0].energy);
+    assert_eq!(o.out[0].energy.to_bits(), (46.45714569091797_f64 as f32).to_bits(), "{}", o.out[0].energy);
 }
 
 /// f32 batch against the f64 reference. Tolerances: candidates inside the

@@ -241,7 +241,7 @@ fn the_default_chain_axis_is_the_last_and_the_shipped_map_chains_its_strokes() {
         .unwrap();
     let sw = Sweep::from_file(&f).unwrap();
     assert_eq!(sw.chain.as_ref().unwrap().axis, "rpm");
-    assert_eq!(chains(&sw, &sw.points()), vec![vec![0, 2, 4], vec![1, 3, 5]]);
+    assert_eq!(chains(&sw, sw.points()), vec![vec![0, 2, 4], vec![1, 3, 5]]);
     let map = Sweep::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/map.toml")).unwrap();
     assert_eq!(
         map.chain,

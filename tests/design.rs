@@ -200,7 +200,7 @@ fn designs_are_ranked_and_the_pareto_front_is_non_dominated() {
         }
         assert!(["1.0", "2.0", "3.0", "4.0"].contains(&r[ratio].as_str()) && r[motor].starts_with("R-"));
     }
-    assert!(n_feasible >= 4 && n_feasible < 32, "{n_feasible} feasible designs");
+    assert!((4..32).contains(&n_feasible), "{n_feasible} feasible designs");
     // Pareto: front members are not dominated; every other feasible one is.
     let p = csv(&out.join("pareto.csv"));
     let (pd, pe, pt, pf, po) = (

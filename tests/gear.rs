@@ -142,7 +142,7 @@ fn direct_drive_bits_are_unchanged() {
     let mut c = Candidates::default();
     c.push(&law, m.drive.t_i).unwrap();
     let o = run_cpu(&BatchMachine::new(&m), &c, ArithMode::default());
-    assert_eq!(o.out[0].energy.to_bits(), 46.45714569091797f32.to_bits());
+    assert_eq!(o.out[0].energy.to_bits(), (46.45714569091797_f64 as f32).to_bits());
     let og = run_cpu(&BatchMachine::new(&mg), &c, ArithMode::default());
     assert_eq!(
         og.out[0],

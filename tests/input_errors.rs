@@ -132,7 +132,7 @@ fn bad_mechanism_type_and_table() {
 }
 
 #[test]
-fn profile_errors() {
+fn bad_profile_files_are_refused_naming_the_field_and_rule() {
     let p = ref_file("profile.toml");
     expect("profile", "master_rpm = 500.0\n", &["at least one [[segment]]"]);
     expect("profile", &p.replacen("master_deg = 30.0", "master_deg = 0.0", 1), &["segment[2].master_deg", "must be > 0"]);

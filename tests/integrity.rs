@@ -198,7 +198,8 @@ fn a_table_whose_dj_disagrees_with_j_is_refused_at_every_size_naming_the_rows() 
         };
         assert!(parse_table("t.csv", &csv(&|i| t.dj[i])).is_ok(), "{n} rows of the true table");
         let mean_dj = t.dj.iter().map(|x| x.abs()).sum::<f64>() / n as f64;
-        let variants: [(&str, Box<dyn Fn(usize) -> f64>); 6] = [
+        type Variant<'a> = (&'static str, Box<dyn Fn(usize) -> f64 + 'a>);
+        let variants: [Variant; 6] = [
             ("negated", Box::new(|i| -t.dj[i])),
             ("doubled", Box::new(|i| 2.0 * t.dj[i])),
             ("halved", Box::new(|i| 0.5 * t.dj[i])),

@@ -10,7 +10,7 @@ fn peak(law: ClassicLaw, d: usize) -> f64 {
 }
 
 #[test]
-fn end_conditions() {
+fn every_classic_law_rises_from_rest_to_rest_over_its_stroke() {
     for law in ALL {
         let s = law.shape();
         let a = s.eval(0.0);

@@ -55,7 +55,7 @@ fn check(p: &Hs, x0: &[f64], xs: &[f64], fs: f64) {
 }
 
 #[test]
-fn hs35() {
+fn sqp_finds_the_known_optimum_of_hock_schittkowski_35() {
     let p = Hs {
         n: 3,
         ne: 0,
@@ -78,7 +78,7 @@ fn hs35() {
 }
 
 #[test]
-fn hs71() {
+fn sqp_finds_the_known_optimum_of_hock_schittkowski_71_with_an_equality_and_an_inequality() {
     let p = Hs {
         n: 4,
         ne: 1,
@@ -93,7 +93,7 @@ fn hs71() {
 }
 
 #[test]
-fn hs76() {
+fn sqp_finds_the_known_optimum_of_hock_schittkowski_76_with_linear_inequalities() {
     let p = Hs {
         n: 4,
         ne: 0,

@@ -30,6 +30,7 @@ fn random_spline(deg: SplineDegree, n: usize, rng: &mut Rng) -> (SplineBasis, f6
     (b, q0, qn, x)
 }
 
+#[allow(clippy::needless_range_loop)] // the formula's indices d and k
 fn derivs(c: &[f64; 6], u: f64) -> [f64; 6] {
     let mut out = [0.0; 6];
     for d in 0..6 {
@@ -60,7 +61,7 @@ fn free_parameter_count_and_interpolation() {
 }
 
 #[test]
-fn end_conditions_hold() {
+fn every_spline_move_starts_and_ends_at_rest_with_its_stroke() {
     let mut rng = Rng(2);
     for deg in DEGREES {
         for n in [4, 7, 12, 64] {

@@ -298,7 +298,7 @@ impl Target<'_> {
     /// least two octaves above the law's intervals.
     fn cap(&self) -> usize {
         let ticks = crate::sim::reference::ticks_per_cycle(self.machine, self.law);
-        (4 * ticks).max(4 * min_intervals(self.law)).min(crate::report::MAX_CAM_ROWS)
+        (4 * ticks).max(4 * min_intervals(self.law)).min(super::table::MAX_CAM_ROWS)
     }
 }
 

@@ -26,8 +26,8 @@ fn reexpand(c: &[f64; 6], u0: f64, s: f64) -> [f64; 6] {
     let mut out = [0.0; 6];
     for (j, o) in out.iter_mut().enumerate() {
         let mut sum = 0.0;
-        for k in j..6 {
-            sum += c[k] * binom(k, j) * u0.powi((k - j) as i32);
+        for (k, ck) in c.iter().enumerate().skip(j) {
+            sum += ck * binom(k, j) * u0.powi((k - j) as i32);
         }
         *o = sum * s.powi(j as i32);
     }

@@ -5,7 +5,10 @@
 use super::DEG;
 use crate::error::{Error, Result};
 use crate::law::MotionLaw;
-use crate::report::MAX_CAM_ROWS;
+
+/// Most rows of a cam table: 10 million rows (0.000036° over a turn) are about
+/// 1 GB of CSV, beyond what a drive takes; `cam_step_deg` finer than that is refused.
+pub const MAX_CAM_ROWS: usize = 10_000_000;
 
 /// Which shaft the exported slave is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]

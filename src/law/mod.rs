@@ -116,6 +116,10 @@ pub struct MotionLaw {
     pub segments: Vec<Segment>,
 }
 
+/// One polynomial piece of a law: `(segment, t_start [s], duration h [s], c)`
+/// with `θ = Σ c_k u^k`, `u = (t − t_start)/h` (`MotionLaw::pieces`).
+pub type LawPiece = (usize, f64, f64, [f64; 6]);
+
 impl MotionLaw {
     fn segment_at(&self, t: f64) -> usize {
         self.segments.partition_point(|s| s.t0 <= t).saturating_sub(1)
@@ -168,13 +172,13 @@ impl MotionLaw {
         before + j
     }
 
-    /// The law as polynomial pieces in time order: `(segment, t_start [s],
+    /// The law as polynomial pieces (`LawPiece`) in time order: `(segment, t_start [s],
     /// duration h [s], c)` with `θ = Σ c_k u^k`, `u = (t − t_start)/h ∈ [0, 1]`
     /// [rad]; a dwell is one constant piece, the 3-4-5 law one quintic, a
     /// spline its intervals. The batch kernels run these pieces, and the
     /// `segments` export writes them. Err(segment index) for a classic law
     /// that is not a polynomial.
-    pub fn pieces(&self) -> std::result::Result<Vec<(usize, f64, f64, [f64; 6])>, usize> {
+    pub fn pieces(&self) -> std::result::Result<Vec<LawPiece>, usize> {
         let mut out = vec![];
         for (si, s) in self.segments.iter().enumerate() {
             match &s.motion {

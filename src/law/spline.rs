@@ -39,7 +39,7 @@ impl SplineDegree {
     }
     /// Derivatives that vanish at both ends.
     pub fn end_derivatives(self) -> usize {
-        (self.degree() + 1) / 2
+        self.degree().div_ceil(2)
     }
     /// `cubic` or `quintic`.
     pub fn name(self) -> &'static str {
@@ -211,7 +211,7 @@ impl SplineBasis {
     /// conditions, and the spline through given points with those conditions is
     /// unique.
     pub fn prolong(&self, q0: f64, qn: f64, free: &[f64], fine: &SplineBasis) -> Result<Vec<f64>> {
-        if fine.degree != self.degree || fine.n % self.n != 0 {
+        if fine.degree != self.degree || !fine.n.is_multiple_of(self.n) {
             return Err(Error::input(format!(
                 "intervals {} -> {}: a {} spline is prolonged exactly only to a multiple of its intervals",
                 self.n,

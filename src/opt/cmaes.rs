@@ -117,7 +117,7 @@ impl RankKey {
     /// A point that could not be evaluated: last of all.
     pub const FAILED: RankKey = RankKey { infeasible: true, value: f64::INFINITY };
     /// The total order of the ranking (`total_cmp` on the value).
-    pub fn cmp(&self, o: &RankKey) -> Ordering {
+    pub fn rank_cmp(&self, o: &RankKey) -> Ordering {
         self.infeasible.cmp(&o.infeasible).then(self.value.total_cmp(&o.value))
     }
 }
@@ -218,7 +218,7 @@ impl Cmaes {
     pub fn tell(&mut self, xs: &[DVector<f64>], keys: &[RankKey]) {
         let n = self.n as f64;
         let mut order: Vec<usize> = (0..xs.len()).collect();
-        order.sort_by(|&a, &b| keys[a].cmp(&keys[b]).then(a.cmp(&b)));
+        order.sort_by(|&a, &b| keys[a].rank_cmp(&keys[b]).then(a.cmp(&b)));
         let old = self.mean.clone();
         let ys: Vec<DVector<f64>> = order[..self.mu].iter().map(|&k| (&xs[k] - &old) / self.sigma).collect();
         let mut yw = DVector::zeros(self.n);

@@ -9,7 +9,7 @@ use nalgebra::{DMatrix, DVector};
 pub struct QpSolution {
     /// The minimiser.
     pub x: DVector<f64>,
-    /// Multipliers of the equalities and of the inequalities (≥ 0).
+    /// Multipliers of the equalities.
     pub y_eq: DVector<f64>,
     /// Multipliers of the inequalities (≥ 0).
     pub y_in: DVector<f64>,

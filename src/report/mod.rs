@@ -3,9 +3,6 @@
 pub mod json;
 pub mod multi;
 
-/// Most rows of a cam table: 10 million rows (0.000036° over a turn) are about
-/// 1 GB of CSV, beyond what a drive takes; `--cam-step-deg` finer than that is refused.
-pub const MAX_CAM_ROWS: usize = 10_000_000;
 pub mod svg;
 
 use crate::error::{Error, Result};
@@ -333,30 +330,6 @@ pub fn profile_toml(p: &crate::law::Profile, title: &str) -> String {
     s
 }
 
-/// Cam table: slave angle and its derivatives with respect to the master
-/// angle (speed-independent, as drives take them) every `step` master degrees.
-pub fn cam_table(law: &MotionLaw, step_deg: f64) -> String {
-    debug_assert!(law.cycle_deg / step_deg <= MAX_CAM_ROWS as f64 + 1.0);
-    let mut s = String::from("master_deg,slave_deg,velocity_deg_per_deg,acceleration_deg_per_deg2,jerk_deg_per_deg3\n");
-    // dφ/dt of the master in deg/s: t = φ / rate.
-    let rate = law.cycle_deg / law.period;
-    let n = (law.cycle_deg / step_deg).round() as usize;
-    for i in 0..=n {
-        let phi = (i as f64 * step_deg).min(law.cycle_deg);
-        let t = (phi / rate).min(law.period * (1.0 - 1e-15));
-        let k = law.eval(t);
-        s += &format!(
-            "{:.4},{:.9},{:.9e},{:.9e},{:.9e}\n",
-            phi,
-            k.pos * DEG,
-            k.vel * DEG / rate,
-            k.acc * DEG / (rate * rate),
-            k.jerk * DEG / (rate * rate * rate)
-        );
-    }
-    s
-}
-
 /// `--out DIR` of `optimize`: per optimum a profile and a cam table; plots
 /// comparing the laws and their mains power; the results as JSON.
 pub fn write_optimization(
@@ -378,7 +351,18 @@ pub fn write_optimization(
                 format!("{name}.toml"),
                 profile_toml(&r.profile, &format!("{name} spline, n = {}, {:.3} J per cycle", r.intervals, r.energy_j)),
             ),
-            (format!("cam-{}.csv", r.spline), cam_table(&law, cam_step)),
+            (
+                format!("cam-{}.csv", r.spline),
+                crate::export::write::points_csv(
+                    &crate::export::table::Table::sample(
+                        &law,
+                        crate::export::table::intervals_of_step(&law, cam_step, "setting `cam_step_deg`")?,
+                        0.0,
+                    ),
+                    &crate::export::table::Frame::degrees(),
+                    true,
+                ),
+            ),
         ];
         for (f, text) in files {
             let p = dir.join(f);

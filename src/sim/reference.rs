@@ -336,7 +336,7 @@ impl<'a> AxisRun<'a> {
             self.start = self.plant.stored(&self.x);
         }
         let iv = if measured { law.interval_of(tm) } else { 0 };
-        if k % d.pos_every as usize == 0 {
+        if k.is_multiple_of(d.pos_every as usize) {
             let (w_ref, ae) = position_loop(d, self.ratio, th_ref, kin.vel, self.x.th);
             self.w_ref = w_ref;
             if measured {
@@ -346,7 +346,7 @@ impl<'a> AxisRun<'a> {
                 s.tracking_samples += 1;
             }
         }
-        if k % d.vel_every as usize == 0 {
+        if k.is_multiple_of(d.vel_every as usize) {
             (self.iq_ref, self.i_v) = velocity_loop(d, self.i_max, self.t_v, self.w_ref, self.x.w, self.i_v);
         }
         let v = current_loop(d, self.v_lim, self.iq_ref, &self.x, self.i_d_int, self.i_q_int);

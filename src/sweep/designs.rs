@@ -330,7 +330,7 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
             let (cx, cy) = at(x);
             let label = super::design::describe(&x.row.design);
             let short = short_label(&x.row.design);
-            if x.rank.is_some() {
+            if let Some(rank) = x.rank {
                 let fill = if x.on_front { "#d62728" } else { "#1f77b4" };
                 let _ = writeln!(
                     s,
@@ -338,7 +338,7 @@ pub fn pareto_svg(sw: &Sweep, rows: &[Row], front: Front) -> String {
                     esc(&label),
                     x.energy_j.unwrap(),
                     x.peak_torque_nm.unwrap(),
-                    x.rank.unwrap()
+                    rank
                 );
                 if let Some((lx, ly, anchor)) = labels.place(cx, cy, &short, 9.0) {
                     let _ = writeln!(

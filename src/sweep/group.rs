@@ -4,7 +4,7 @@
 
 use super::chain::Chained;
 use super::integrity;
-use super::{Action, Point, Row, Sweep};
+use super::{Action, Point, Row, RowWithLaws, Sweep};
 use crate::error::{Error, Result};
 use crate::law::{Profile, SegmentSpec};
 use crate::observe::Observer;
@@ -54,7 +54,7 @@ pub(super) fn run_group(
     starts: &[Option<Chained>],
     exec: &Execution,
     obs: &mut dyn Observer,
-) -> Result<Vec<(Row, Vec<(String, String)>)>> {
+) -> Result<Vec<RowWithLaws>> {
     if sw.multi.is_some() {
         return super::multi_group::run_group(sw, group, exec, obs);
     }

@@ -79,6 +79,9 @@ impl Point {
     }
 }
 
+/// A finished row and the law files it names (file name, text).
+pub(crate) type RowWithLaws = (Row, Vec<(String, String)>);
+
 /// The result row of one point (JSON Lines and CSV).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Row {

@@ -4,7 +4,7 @@
 //! law and free phase (`opt::multi`). Points run one after another, each
 //! with both cores.
 
-use super::{integrity, Action, AxisLaw, Point, Row, Sweep};
+use super::{integrity, Action, AxisLaw, Point, Row, RowWithLaws, Sweep};
 use crate::error::Result;
 use crate::observe::Observer;
 use crate::opt::multi::{optimize_multi, MultiOptions, MultiPick};
@@ -20,12 +20,7 @@ fn worst(r: &MultiResult) -> (f64, f64, f64) {
 }
 
 /// The group's rows, each with its law files (name, text).
-pub(super) fn run_group(
-    sw: &Sweep,
-    group: &[Point],
-    exec: &Execution,
-    obs: &mut dyn Observer,
-) -> Result<Vec<(Row, Vec<(String, String)>)>> {
+pub(super) fn run_group(sw: &Sweep, group: &[Point], exec: &Execution, obs: &mut dyn Observer) -> Result<Vec<RowWithLaws>> {
     let mut out = vec![];
     for p in group {
         let t0 = std::time::Instant::now();

@@ -230,7 +230,7 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         });
         let mut ranked: Vec<(RankKey, Vec<f64>)> =
             refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
-        ranked.sort_by(|a, b| a.0.cmp(&b.0));
+        ranked.sort_by(|a, b| a.0.rank_cmp(&b.0));
         for (_, x) in ranked {
             let zs: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| p.z_of(&x, a).to_vec()).collect();
             let profiles: Vec<Profile> = (0..m.axes.len()).map(|a| p.axes[a].profile_at(&zs[a])).collect();
@@ -242,7 +242,7 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         obs.notice(&n);
     }
     candidates.sort_by(|a, b| {
-        RankKey::new(a.result.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.result.energy_j, (!b.feasible) as u8 as f64))
+        RankKey::new(a.result.energy_j, (!a.feasible) as u8 as f64).rank_cmp(&RankKey::new(b.result.energy_j, (!b.feasible) as u8 as f64))
     });
     let best = candidates[0].clone();
     Ok(MultiOpt {
@@ -321,7 +321,7 @@ pub fn best_phases(p: &MultiProblem, zs: &[Vec<f64>], start: &[f64], grid: usize
                     .collect();
                 for (c, r) in cands.iter().zip(p.simulate(&xs)) {
                     let k = key(&r);
-                    if k.cmp(best) == std::cmp::Ordering::Less {
+                    if k.rank_cmp(best) == std::cmp::Ordering::Less {
                         *best = k;
                         phases[v.axis] = crate::multi::wrap_phase(*c, p.m.cycle_deg());
                     }

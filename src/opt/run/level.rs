@@ -67,7 +67,7 @@ pub(super) fn optimize_level(
     // The distinct machines of the jobs: candidates of one machine share lanes.
     let mut machines: Vec<&Machine> = vec![];
     for (_, m, ..) in jobs {
-        if !machines.iter().any(|x| *x == *m) {
+        if !machines.contains(m) {
             machines.push(m);
         }
     }
@@ -181,7 +181,7 @@ pub(super) fn optimize_level(
             for (z, k) in asks[li].iter().zip(&keys) {
                 j.archive.push((*k, z.clone()));
             }
-            j.archive.sort_by(|x, y| x.0.cmp(&y.0));
+            j.archive.sort_by(|x, y| x.0.rank_cmp(&y.0));
             if let Some(&(k, _)) = j.archive.first() {
                 let (b, _) = j.best;
                 let better = (b.infeasible && !k.infeasible)
@@ -288,7 +288,7 @@ fn finish(j: Job) -> Result<OptResult> {
     if let Some((k, z)) = archive.first() {
         cands.push((*k, z.as_slice().to_vec()));
     }
-    cands.sort_by(|x, y| x.0.cmp(&y.0));
+    cands.sort_by(|x, y| x.0.rank_cmp(&y.0));
     // The f64 check runs the law as its profile file will give it back. A
     // coarser optimum, prolonged exactly, is checked too: the finer level then
     // never ends worse on the f64 reference (f32 ranking can err by ~1e-5).
@@ -305,7 +305,7 @@ fn finish(j: Job) -> Result<OptResult> {
         stop: None,
     });
     checked.sort_by(|a, b| {
-        RankKey::new(a.r.energy_j, (!a.feasible) as u8 as f64).cmp(&RankKey::new(b.r.energy_j, (!b.feasible) as u8 as f64))
+        RankKey::new(a.r.energy_j, (!a.feasible) as u8 as f64).rank_cmp(&RankKey::new(b.r.energy_j, (!b.feasible) as u8 as f64))
     });
     let F64Verdict { z, prof, r, feasible, violated } = checked.swap_remove(0);
     let zv = DVector::from_column_slice(&z);

@@ -34,8 +34,9 @@ pub struct SqpSettings {
     /// Start the quasi-Newton model from the problem's Hessian guess
     /// (`Problem::hessian_guess`; the cam problem's: the Gauss-Newton Hessian
     /// of the ideal-tracking copper energy) instead of a scaled identity.
-    /// Default true. Measured (2-core EPYC, `--backend cpu`): the paper's
-    /// Table 2 SQP 1 456 → 498 evaluations (cubic) at the same energy; a
+    /// Default true. Measured when it was introduced (2-core EPYC, `--backend
+    /// cpu`): the paper's Table 2 SQP 1 456 → 498 evaluations (cubic) at the
+    /// same energy (the main job's SQP takes 654 today, from other seeds); a
     /// chained 500 rpm map row 34 501 → 14 526 evaluations, every point at
     /// its old energy or up to 0.013 % below. From the identity the model
     /// needs about n iterations to learn the curvature: the seeds crawled

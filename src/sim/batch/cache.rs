@@ -5,6 +5,9 @@
 //! values the per-lane loads would give, so no bit changes (`docs/kernel.md`
 //! lists these differences).
 
+// Per-lane loops index several lane vectors by the lane (see lanes/).
+#![allow(clippy::needless_range_loop)]
+
 use super::lanes::{Simd, M, U, V};
 use super::layout::{Header, Out, Params};
 use super::prepare::Candidates;

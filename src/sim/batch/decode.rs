@@ -139,47 +139,7 @@ impl BatchOut {
             trace: None,
         })
     }
-}
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use bytemuck::Zeroable;
-
-    /// A batch result whose ledger does not close is an error naming the
-    /// candidate, the residual and the rule; one that closes is a result.
-    #[test]
-    fn a_batch_result_whose_ledger_does_not_close_is_not_a_result() {
-        let m = crate::machine::Machine::reference();
-        let law = crate::law::Profile::reference().build().unwrap();
-        let mut c = Candidates::default();
-        c.push(&law, m.drive.t_i).unwrap();
-        let mut o = Out::zeroed();
-        o.status = STATUS_OK;
-        o.energy = 10.0;
-        o.copper = 9.0;
-        o.friction = 1.0;
-        let mut b = BatchOut {
-            out: vec![o],
-            intervals: vec![[0.0; 2]; c.max_intervals().max(1)],
-            max_intervals: c.max_intervals().max(1),
-            eins: vec![],
-            buses: vec![],
-        };
-        let r = b.result_as(0, &c, 7).expect("closes: 10 = 9 + 1");
-        assert_eq!(r.ledger_residual_j, 0.0);
-        b.out[0].friction = 0.99;
-        let e = b.result_as(0, &c, 7).unwrap_err().to_string();
-        assert!(
-            e.contains("candidate 7") && e.contains("ledger does not close") && e.contains("1e-4") && e.contains("residual 1.000e-2 J"),
-            "{e}"
-        );
-        b.out[0].energy = f32::NAN;
-        assert!(b.result_as(0, &c, 7).is_err(), "a NaN energy is no result");
-    }
-}
-
-impl BatchOut {
     /// Machine candidate `g` (`Candidates::push_multi`) of the machine `m`
     /// at `phases_deg`, in SI f64: each axis's result on its own bus and the
     /// common bus's figures; a divergence or a ledger that does not close
@@ -217,5 +177,43 @@ impl BatchOut {
         r.require_closed_ledger(F32_LEDGER_REL_TOL, 1e-6)
             .map_err(|e| Error::Diverged(format!("machine candidate {g}: {}", e.message())))?;
         Ok(r)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bytemuck::Zeroable;
+
+    /// A batch result whose ledger does not close is an error naming the
+    /// candidate, the residual and the rule; one that closes is a result.
+    #[test]
+    fn a_batch_result_whose_ledger_does_not_close_is_not_a_result() {
+        let m = crate::machine::Machine::reference();
+        let law = crate::law::Profile::reference().build().unwrap();
+        let mut c = Candidates::default();
+        c.push(&law, m.drive.t_i).unwrap();
+        let mut o = Out::zeroed();
+        o.status = STATUS_OK;
+        o.energy = 10.0;
+        o.copper = 9.0;
+        o.friction = 1.0;
+        let mut b = BatchOut {
+            out: vec![o],
+            intervals: vec![[0.0; 2]; c.max_intervals().max(1)],
+            max_intervals: c.max_intervals().max(1),
+            eins: vec![],
+            buses: vec![],
+        };
+        let r = b.result_as(0, &c, 7).expect("closes: 10 = 9 + 1");
+        assert_eq!(r.ledger_residual_j, 0.0);
+        b.out[0].friction = 0.99;
+        let e = b.result_as(0, &c, 7).unwrap_err().to_string();
+        assert!(
+            e.contains("candidate 7") && e.contains("ledger does not close") && e.contains("1e-4") && e.contains("residual 1.000e-2 J"),
+            "{e}"
+        );
+        b.out[0].energy = f32::NAN;
+        assert!(b.result_as(0, &c, 7).is_err(), "a NaN energy is no result");
     }
 }

@@ -7,6 +7,10 @@
 //! `docs/kernel.md`; `model §N` tags name the section of `docs/model.md` that
 //! each step implements.
 
+// The functions take what their WGSL twins take, argument for argument (the
+// shader has no structs of borrowed state to group them in).
+#![allow(clippy::too_many_arguments)]
+
 use super::arith::{kahan_add, rsqrt, table_index};
 use super::cache::{Cell, IntervalMaxima, PieceCell, Sink};
 use super::lanes::{Arith, Simd, M, U, V};
@@ -333,7 +337,6 @@ struct Sums<const N: usize> {
 /// energy, `Σ(i_d² + i_q²)`, `Σ M_m²`, the inverter energy and the peak
 /// torque, in lanes `meas`.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn accumulate<A: Arith, const N: usize>(
     simd: Simd<N>,
     p: &Params,

@@ -6,7 +6,14 @@
 //! The parts, as vello keeps each WGSL stage beside its CPU twin:
 //! - `layout`: the structs shared with WGSL, status codes, bindings, sizes;
 //! - `prepare`: the machine and the laws turned into those structs;
+//! - `arith`: the CPU twin of `shaders/arith.wgsl` (Newton `1/sqrt`, the
+//!   table index, compensated sums);
 //! - `kernel`: the CPU twin of `shaders/cycle.wgsl`, function for function;
+//! - `bus`: the CPU twin of `shaders/bus.wgsl`, the common bus of several axes;
+//! - `cache`: what only the CPU kernel keeps (table cell, law piece, interval
+//!   maxima as lane vectors);
+//! - `lanes`: the lane vectors and the `Simd` token that proves their
+//!   instructions;
 //! - `runner`: threads, arithmetic modes and target features of the CPU run;
 //! - `decode`: the kernels' output back to SI results, and bit comparisons.
 //!

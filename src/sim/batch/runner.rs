@@ -13,6 +13,10 @@ use crate::error::{Error, Result};
 use bytemuck::Zeroable;
 use rayon::prelude::*;
 
+/// One chunk's outputs: its `Out`s, interval records, inverter-energy traces
+/// and trace stride.
+type ChunkOut = (Vec<Out>, Vec<[f32; 2]>, Vec<f32>, usize);
+
 /// Which arithmetic the CPU kernel uses (see `sim::batch`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct ArithMode {
@@ -136,7 +140,6 @@ fn calibrate() -> Avx512Check {
             run_halves(&bm, &c, &ids, &mut sink, fused);
         }
         let secs = t.elapsed();
-        drop(sink);
         (bytemuck::cast_slice::<Out, u8>(&o).to_vec(), iv, secs)
     };
     let mut same_bits = true;
@@ -226,7 +229,7 @@ fn run_lanes<const N: usize>(ms: &[&BatchMachine], c: &Candidates, mode: ArithMo
             .max()
             .unwrap_or(0)
     };
-    let done: Vec<(Vec<Out>, Vec<[f32; 2]>, Vec<f32>, usize)> = chunks
+    let done: Vec<ChunkOut> = chunks
         .par_iter()
         .map(|&(k, ids)| {
             let _ftz = mode.flush_denormals.then(denormal_guard);
@@ -392,6 +395,7 @@ unsafe fn chunk_avx512<A: Arith, const N: usize>(t: Simd<N>, m: &BatchMachine, c
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::type_complexity)]
     use super::*;
 
     /// The fallback of an x86-64 without AVX2 + FMA (and the 16-lane halves)

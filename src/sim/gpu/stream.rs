@@ -9,6 +9,10 @@ use crate::sim::batch::{BatchMachine, BatchOut, Candidates, Header, Out, Params}
 use bytemuck::Zeroable;
 use std::sync::atomic::Ordering;
 
+/// A chunk read back: outputs, interval records, inverter-energy traces and
+/// bus outputs.
+type Readback = (Vec<Out>, Vec<[f32; 2]>, Vec<f32>, Vec<BusOut>);
+
 /// Capacities of a buffer set, in elements.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct Caps {
@@ -489,7 +493,7 @@ impl Gpu {
 
     /// Wait for a submitted chunk (only that one: a later submission keeps
     /// running) and read its results back.
-    fn collect(&self, f: Inflight) -> Result<(Vec<Out>, Vec<[f32; 2]>, Vec<f32>, Vec<BusOut>)> {
+    fn collect(&self, f: Inflight) -> Result<Readback> {
         let b = self.bufs[f.slot].as_ref().unwrap();
         let mut slices = vec![(b.read_outs.slice(..f.out_bytes), &b.read_outs), (b.read_ivs.slice(..f.iv_bytes), &b.read_ivs)];
         if f.eins.0 > 0 {

@@ -18,6 +18,10 @@
 //! their lanes are private to this module, so no safe code outside it can
 //! make one otherwise.
 
+// The portable paths loop over lanes, indexing several vectors by the lane as
+// the shader indexes its one candidate; iterators would hide that mirror.
+#![allow(clippy::needless_range_loop)]
+
 use std::ops::{Add, Mul, Neg, Sub};
 
 /// Lane widths the runner can choose (`--lanes`).
@@ -299,7 +303,11 @@ impl<const N: usize> V<N> {
     /// `a·b + c` per lane in mode `A`.
     #[inline(always)]
     pub fn fma<A: Arith>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
-        simd_or!(fma_in::<A>(a, b, c), {
+        if !A::FUSED {
+            // Multiply, round, add, round: the lane-wise ops at every width.
+            return a * b + c;
+        }
+        simd_or!(fma(a, b, c), {
             let mut r = [0.0; N];
             for l in 0..N {
                 r[l] = A::fma(a.0[l], b.0[l], c.0[l]);

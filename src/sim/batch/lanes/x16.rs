@@ -7,7 +7,7 @@
 //! start-up check passed (`runner::avx512`): this session's CPU had none, so
 //! these ran first on the CI's and users' machines.
 
-use super::{Arith, M, U, V};
+use super::{M, U, V};
 use std::arch::x86_64::*;
 
 #[inline(always)]
@@ -70,14 +70,6 @@ bin!(max, _mm512_max_ps);
 #[inline(always)]
 pub fn fma<const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
     unsafe { from(_mm512_fmadd_ps(to(a), to(b), to(c))) }
-}
-#[inline(always)]
-pub fn fma_in<A: Arith, const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
-    if A::FUSED {
-        fma(a, b, c)
-    } else {
-        add(mul(a, b), c)
-    }
 }
 #[inline(always)]
 fn bits(a: __m512) -> __m512i {

@@ -2,7 +2,7 @@
 //! portable loop it replaces (same rounding, same NaN and signed-zero rules).
 //! Only for `N == 8`; the generic signatures let the callers stay generic.
 
-use super::{Arith, M, U, V};
+use super::{M, U, V};
 use std::arch::x86_64::*;
 
 #[inline(always)]
@@ -48,14 +48,6 @@ bin!(max, _mm256_max_ps);
 #[inline(always)]
 pub fn fma<const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
     unsafe { from(_mm256_fmadd_ps(to(a), to(b), to(c))) }
-}
-#[inline(always)]
-pub fn fma_in<A: Arith, const N: usize>(a: V<N>, b: V<N>, c: V<N>) -> V<N> {
-    if A::FUSED {
-        fma(a, b, c)
-    } else {
-        add(mul(a, b), c)
-    }
 }
 #[inline(always)]
 pub fn neg<const N: usize>(a: V<N>) -> V<N> {
