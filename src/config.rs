@@ -152,6 +152,8 @@ impl<'a> Source<'a> {
 /// Read a file for one of the loaders, mapping I/O errors.
 pub fn read(path: &std::path::Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    // An input of this run is never one of its outputs (`files::destination`).
+    crate::files::register_input(path);
     let text = String::from_utf8(bytes).map_err(|e| {
         let at = e.utf8_error().valid_up_to();
         let line = e.as_bytes()[..at].iter().filter(|b| **b == b'\n').count() + 1;

@@ -22,6 +22,7 @@ pub mod config;
 pub mod doctor;
 pub mod error;
 pub mod export;
+pub mod files;
 pub mod law;
 pub mod machine;
 pub mod multi;

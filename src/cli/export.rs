@@ -116,6 +116,10 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     };
     let sub = subject(a)?;
     let law = sub.profile.build()?;
+    // Inputs are read: an output that is one of them, or that cannot be written, is refused now.
+    if let Some(path) = &a.out {
+        ecocam::files::check_file_output(path)?;
+    }
     if let Some(p) = a.phase_deg {
         if !p.is_finite() {
             return Err(Error::input(format!("--phase-deg {p}: must be a finite number of master degrees")));

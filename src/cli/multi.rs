@@ -49,6 +49,9 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<
         return Err(Error::input("--law, --intervals: a machine of several axes runs each axis's profile as its file says"));
     }
     let label = format!("machine {} ({} axes)", a.case.machine.as_ref().map_or(String::new(), |p| p.display().to_string()), m.axes.len());
+    if let Some(dir) = &a.out {
+        ecocam::files::check_folder_output(dir)?;
+    }
     let (r, backend) = if a.backend == Backend::Reference {
         (simulate_multi(&m, &SimOptions { trace: a.out.is_some() })?, "reference".to_string())
     } else {
@@ -90,6 +93,9 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     use super::single::positive;
     use ecocam::opt::multi::{optimize_multi, MultiOptions};
     let m = multi_case(m, &a.case)?;
+    if let Some(dir) = &a.out {
+        ecocam::files::check_folder_output(dir)?;
+    }
     let mut o = MultiOptions::new(&m);
     o.spline = match a.spline {
         None => None,

@@ -69,6 +69,9 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution) -> Result<()> {
         }
     }
     let law = case.profile.build()?;
+    if let Some(dir) = &a.out {
+        ecocam::files::check_folder_output(dir)?;
+    }
     let (r, backend, adapter) = if a.backend == Backend::Reference {
         (simulate(&case.machine, &law, &SimOptions { trace: a.out.is_some() })?, "reference", None)
     } else {
@@ -168,6 +171,9 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
     let mut limits = ecocam::opt::cam::Limits::of_motor(&case.machine.motor);
     a.limits.apply(&mut limits)?;
     let baseline_law = case.profile.build()?;
+    if let Some(dir) = &a.out {
+        ecocam::files::check_folder_output(dir)?;
+    }
     let baseline = simulate(&case.machine, &baseline_law, &SimOptions { trace: a.out.is_some() })?;
     let v = limits.verdict(&baseline_law, &baseline);
     if !v.feasible {
@@ -279,6 +285,7 @@ pub fn run_sweep(a: &SweepArgs, exec: &Execution, max_points: usize) -> Result<(
     let sw = Sweep::from_file_capped(&a.file, max_points)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&sw.name));
+    ecocam::files::check_folder_output(&out)?;
     let o = RunOptions {
         out: out.clone(),
         resume: a.resume,
@@ -319,6 +326,7 @@ pub fn run_merge(a: &MergeArgs, max_points: usize) -> Result<()> {
     use ecocam::sweep::{self, Sweep};
     let sw = Sweep::from_file_capped(&a.sweep, max_points)?;
     let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
+    ecocam::files::check_folder_output(&out)?;
     let (rows, notes) = sweep::merge_into(&sw, &a.dirs, &out)?;
     for n in &notes {
         diag!("ecocam merge: {n}");

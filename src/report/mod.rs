@@ -22,11 +22,11 @@ pub fn create_dir(dir: &Path) -> Result<()> {
             match std::fs::symlink_metadata(a) {
                 Ok(m) if m.file_type().is_symlink() && std::fs::metadata(a).is_err() => {
                     let to = std::fs::read_link(a).map_or("?".into(), |t| t.display().to_string());
-                    return Error::input(format!(
-                        "{}: cannot create the folder: {} is a link to {to}, which does not exist",
-                        dir.display(),
-                        a.display()
-                    ));
+                    let why = match std::fs::metadata(a) {
+                        Err(e) if e.raw_os_error() == Some(40) => "which is part of a loop of links",
+                        _ => "which does not exist",
+                    };
+                    return Error::input(format!("{}: cannot create the folder: {} is a link to {to}, {why}", dir.display(), a.display()));
                 }
                 Ok(_) if std::fs::metadata(a).is_ok_and(|m| !m.is_dir()) => {
                     return Error::input(format!("{}: cannot create the folder: {} is a file, not a folder", dir.display(), a.display()));
@@ -41,7 +41,9 @@ pub fn create_dir(dir: &Path) -> Result<()> {
 /// Write a file, creating its folder; atomic (temporary file + rename), so an
 /// interrupted run never leaves a half-written output.
 pub fn write_file(path: &Path, contents: &str) -> Result<()> {
-    if let Some(dir) = path.parent() {
+    // What may be replaced: a regular file (through a link to one), or nothing.
+    let path = &crate::files::destination(path)?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         create_dir(dir)?;
     }
     // A temporary name of this process and call: concurrent writers (shards
