@@ -88,7 +88,8 @@ const RULE: &str = "ecocam replaces only a regular file or writes a new one";
 pub fn destination(path: &Path) -> Result<PathBuf> {
     let refuse = |what: String| Err(Error::input(format!("{}: {what}; {RULE} (choose another output path)", path.display())));
     match std::fs::symlink_metadata(path) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(path.to_path_buf()),
+        // Not there (ENOTDIR: a part of the way is a file, which the folder checks name).
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound || e.raw_os_error() == Some(20) => Ok(path.to_path_buf()),
         Err(e) => Err(Error::io(path, e)),
         Ok(m) if m.file_type().is_symlink() => {
             let to = std::fs::read_link(path).map_or("?".into(), |t| t.display().to_string());
@@ -142,7 +143,7 @@ fn nearest_existing(path: &Path, shown: &Path) -> Result<PathBuf> {
     for a in path.ancestors() {
         let a = if a.as_os_str().is_empty() { Path::new(".") } else { a };
         match std::fs::symlink_metadata(a) {
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound || e.raw_os_error() == Some(20) => continue,
             Err(e) => return Err(Error::io(a, e)),
             Ok(m) if m.file_type().is_symlink() => match std::fs::metadata(a) {
                 Ok(t) if t.is_dir() => return Ok(a.to_path_buf()),

@@ -160,7 +160,8 @@ fn the_f64_reference_names_the_kernels_steps_and_calls_them_in_their_order() {
     for s in reference_steps {
         assert!(names.iter().any(|n| n == s), "src/sim/reference.rs defines `{s}`: {names:?}");
     }
-    let tick = &cycle_body_of(src, "tick")[..cycle_body_of(src, "tick").find("\n    }\n").expect("tick's end")];
+    let body = cycle_body_of(src, "tick(&mut self, k: usize) -> Result<f64>");
+    let tick = &body[..body.find("\n    }\n").expect("tick's end")];
     let order: Vec<&str> = ["position_loop(", "velocity_loop(", "current_loop(", "plant_step(", "inverter_energy(", "diverged("]
         .iter()
         .map(|c| (tick.find(c).unwrap_or_else(|| panic!("tick calls {c}")), *c))
@@ -366,7 +367,7 @@ fn non_polynomial_laws_are_refused_by_the_batch() {
     let law = Profile::reference().with_law(&LawSpec::parse("cycloidal").unwrap()).build().unwrap();
     let mut c = Candidates::default();
     let e = c.push(&law, 62.5e-6).unwrap_err().to_string();
-    assert!(e.contains("piecewise polynomials") && e.contains("--backend reference"), "{e}");
+    assert!(e.contains("piecewise polynomials") && e.contains("setting `backend` reference"), "{e}");
     assert!(c.is_empty() && c.pieces.is_empty());
 }
 

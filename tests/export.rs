@@ -409,3 +409,68 @@ fn bad_export_input_is_named() {
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     assert!(left.iter().all(|f| !f.ends_with(".tmp")), "{left:?}");
 }
+
+/// Every value written is finite and representable in its format (f32 for a
+/// REAL, the digits a writer prints), or the export is refused naming the
+/// row and the scales; the row cap counts rows, the closing one included.
+#[test]
+fn an_export_writes_only_values_its_format_can_hold() {
+    let d = tempfile::tempdir().unwrap();
+    let prof = repo("sweeps/reference/optimal-cubic-n12.toml");
+    let export = |extra: &[&str]| {
+        let out = d.path().join("t.out");
+        let _ = std::fs::remove_file(&out);
+        let mut args = vec!["export", "--profile", prof.to_str().unwrap(), "--out", out.to_str().unwrap(), "--no-check"];
+        args.extend_from_slice(extra);
+        let o = ecocam().args(&args).output().unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned(), out.exists())
+    };
+    for (extra, says) in [
+        (vec!["--format", "points", "--points", "360", "--slave-scale", "1e308"], "is not finite in a double"),
+        (vec!["--format", "iec-st", "--points", "360", "--slave-scale", "1e308"], "is not finite in a double"),
+        (vec!["--format", "points", "--points", "360", "--slave-scale", "1e-320"], "below the smallest normal number of a double"),
+        (vec!["--format", "rockwell", "--points", "360", "--slave-scale", "1e308"], "is not finite in a 32-bit REAL"),
+        (vec!["--format", "rockwell", "--points", "360", "--slave-scale", "1e-50"], "below the smallest normal number of a 32-bit REAL"),
+        (vec!["--format", "rockwell", "--points", "360", "--master-units", "1e40"], "is not finite in a 32-bit REAL"),
+        (vec!["--format", "kas", "--points", "360", "--slave-scale", "1e-15"], "the largest slave value is 0"),
+    ] {
+        let (code, err, written) = export(&extra);
+        assert_eq!(code, Some(2), "{extra:?}: {err}");
+        assert!(err.contains(says), "{extra:?}: {err}");
+        assert!(!written, "{extra:?}: nothing written");
+    }
+    let (code, err, _) = export(&["--format", "points", "--points", "10000000"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("10000001 rows, above the cap of 10000000 rows"), "{err}");
+}
+
+/// The check re-simulates the file as written and read back: where the
+/// printed digits carry the law (KAS, 12 decimals, degrees), it agrees with
+/// the check of the unrounded table; where they do not (slave units of 1e-9
+/// degree: about five significant digits), the rounding shows in the energy
+/// (measured: 0.10 %).
+#[test]
+fn the_export_check_simulates_the_file_written_not_the_law() {
+    let m = Machine::reference();
+    let law = table2();
+    for (scale, agrees) in [(None, true), (Some(1e-9), false)] {
+        let t = Target { frame: Frame { slave_scale: scale, ..Frame::degrees() }, ..target(&m, &law, 0.0) };
+        let d = t.designed().unwrap();
+        let table = ecocam::export::Table::sample(&law, 360, 0.0);
+        let text = ecocam::export::write::kas_csv(&table, &t.frame).unwrap();
+        let idea = t.check(Interp::Cubic, 360, &d).unwrap();
+        let file = t.check_written(Interp::Cubic, ecocam::export::Format::Kas, &text, 360, &d).unwrap();
+        let gap = (file.rebuilt.energy_j - idea.rebuilt.energy_j).abs() / idea.rebuilt.energy_j;
+        if agrees {
+            assert!(gap < 1e-9, "12 decimals of degrees carry the law: {gap:e}");
+        } else {
+            eprintln!("slave units of {scale:?}°: the file's energy {gap:e} from the table's");
+            assert!(
+                gap > 1e-4,
+                "a few significant digits move the energy: {gap:e} ({} vs {} J)",
+                file.rebuilt.energy_j,
+                idea.rebuilt.energy_j
+            );
+        }
+    }
+}

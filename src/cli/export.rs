@@ -166,23 +166,56 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     let designed = if interp.is_some() || format.is_none() { Some(target.designed()?) } else { None };
     let mut rep = Report { case: &sub.label, file: None, format, rows: None, frame, check: None, designed_law: None, coarsest: vec![] };
     let mut failure: Option<String> = None;
+    // The file's text at `n` table intervals (any for segments) and its rows.
+    let render = |f: Format, n: usize| -> Result<(String, usize)> {
+        if f == Format::Segments {
+            let p = segments::pieces(&law, &frame)?;
+            return Ok((write::segments_csv(&p, &frame)?, p.len()));
+        }
+        let t = Table::sample(&law, n, frame.phase_deg);
+        let table_interp = interp.or(f.interp()).unwrap_or(Interp::Linear);
+        let title = format!("ecocam export: {}, {n} intervals over {}° master at {} rpm", sub.label, law.cycle_deg, sub.profile.master_rpm);
+        let text = match f {
+            Format::Points => write::points_csv(&t, &frame, a.derivatives)?,
+            Format::IecSt => write::iec_st(&t, &frame, table_interp, &a.name, &title)?,
+            Format::Kas => write::kas_csv(&t, &frame)?,
+            Format::Rockwell => write::rockwell_csv(&t, &frame, table_interp)?,
+            Format::Segments => unreachable!(),
+        };
+        Ok((text, n + 1))
+    };
+    // The file to write, made before its check: the check reads it back.
+    let writing = format.filter(|_| a.out.is_some());
+    let mut written: Option<(String, usize)> = None;
     match (interp, size) {
-        (Some(Interp::Segments), _) => {
-            let c = target.check(Interp::Segments, 0, designed.as_ref().expect("designed"))?;
+        (Some(i), n) if i == Interp::Segments || n.is_some() => {
+            let n = n.unwrap_or(0);
+            let c = match writing {
+                Some(f) => {
+                    let (text, rows) = render(f, n)?;
+                    let c = target.check_written(i, f, &text, n, designed.as_ref().expect("designed"))?;
+                    written = Some((text, rows));
+                    c
+                }
+                None => target.check(i, n, designed.as_ref().expect("designed"))?,
+            };
             failure = verdict(&c, a.max_energy_loss_pct);
             rep.check = Some(c);
         }
-        (Some(i), Some(n)) => {
-            let c = target.check(i, n, designed.as_ref().expect("designed"))?;
-            failure = verdict(&c, a.max_energy_loss_pct);
-            rep.check = Some(c);
-        }
-        (Some(i), None) => {
+        (Some(i), _) => {
             let c = target.coarsest(i, tol, designed.as_ref().expect("designed"))?;
             if c.points.is_none() {
                 failure = Some(no_table(&c));
             }
             rep.check = c.check.clone();
+            // The coarsest size found, checked again as the file written reads back.
+            if let (Some(f), Some(n)) = (writing, c.points) {
+                let (text, rows) = render(f, n)?;
+                let back = target.check_written(i, f, &text, n, designed.as_ref().expect("designed"))?;
+                failure = verdict(&back, Some(tol));
+                rep.check = Some(back);
+                written = Some((text, rows));
+            }
             rep.coarsest.push(c);
         }
         (None, _) if format.is_none() => {
@@ -203,27 +236,13 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     }
     // The table written is the one checked: the size given, or the coarsest found.
     if let (Some(f), Some(path)) = (format, &a.out) {
-        let n = size.or(rep.check.as_ref().map(|c| c.points));
-        let (text, rows) = match (f, n) {
-            (Format::Segments, _) => {
-                let p = segments::pieces(&law, &frame)?;
-                (write::segments_csv(&p, &frame), p.len())
-            }
-            (_, None) => return Err(Error::Infeasible(failure.unwrap_or_else(|| "no table size to write".into()))),
-            (_, Some(n)) => {
-                let t = Table::sample(&law, n, frame.phase_deg);
-                let table_interp = interp.or(f.interp()).unwrap_or(Interp::Linear);
-                let title =
-                    format!("ecocam export: {}, {n} intervals over {}° master at {} rpm", sub.label, law.cycle_deg, sub.profile.master_rpm);
-                let text = match f {
-                    Format::Points => write::points_csv(&t, &frame, a.derivatives),
-                    Format::IecSt => write::iec_st(&t, &frame, table_interp, &a.name, &title)?,
-                    Format::Kas => write::kas_csv(&t, &frame)?,
-                    Format::Rockwell => write::rockwell_csv(&t, &frame, table_interp)?,
-                    Format::Segments => unreachable!(),
-                };
-                (text, n + 1)
-            }
+        let (text, rows) = match written {
+            Some(w) => w,
+            None => match (f, size) {
+                (Format::Segments, _) => render(f, 0)?,
+                (_, Some(n)) => render(f, n)?,
+                (_, None) => return Err(Error::Infeasible(failure.unwrap_or_else(|| "no table size to write".into()))),
+            },
         };
         ecocam::report::write_file(path, &text)?;
         rep.file = Some(path.display().to_string());

@@ -6,6 +6,7 @@
 use super::rebuild::{from_table, Interp};
 use super::segments;
 use super::table::{min_intervals, validate_intervals, Frame, Table};
+use super::{readback, Format};
 use crate::error::{Error, Result};
 use crate::law::MotionLaw;
 use crate::machine::Machine;
@@ -171,7 +172,30 @@ impl Target<'_> {
 
     /// The designed law beside the rebuilt one.
     pub fn check(&self, interp: Interp, n: usize, designed: &Figures) -> Result<Check> {
-        let law = self.rebuilt(interp, n)?;
+        self.check_law(interp, self.rebuilt(interp, n)?, designed)
+    }
+
+    /// The designed law beside the law a drive rebuilds by `interp` from the
+    /// file `text` written in `format` (a table of `n` intervals, or the
+    /// segments): the file read back (`readback`), so its rounding and range
+    /// are checked, not the law's idea of it.
+    pub fn check_written(&self, interp: Interp, format: Format, text: &str, n: usize, designed: &Figures) -> Result<Check> {
+        let law = match format {
+            Format::Segments => {
+                let written = segments::pieces(self.law, &self.frame)?;
+                segments::rebuild(&readback::pieces(text, &written)?, self.law, &self.frame)?
+            }
+            _ => {
+                validate_intervals(self.law, n, "setting `points`")?;
+                let t = Table::sample(self.law, n, self.frame.phase_deg);
+                from_table(&readback::table(format, text, &t, &self.frame)?, interp)?
+            }
+        };
+        self.check_law(interp, law, designed)
+    }
+
+    /// The designed law beside `law`, the rebuilt one.
+    fn check_law(&self, interp: Interp, law: MotionLaw, designed: &Figures) -> Result<Check> {
         let r = simulate(self.machine, &law, &SimOptions::default())?;
         let rebuilt = Figures::of(&r, &self.limits, self.law, interp != Interp::Segments);
         let points = law.segments[0].intervals;
@@ -298,7 +322,7 @@ impl Target<'_> {
     /// least two octaves above the law's intervals.
     fn cap(&self) -> usize {
         let ticks = crate::sim::reference::ticks_per_cycle(self.machine, self.law);
-        (4 * ticks).max(4 * min_intervals(self.law)).min(super::table::MAX_CAM_ROWS)
+        (4 * ticks).max(4 * min_intervals(self.law)).min(super::table::MAX_CAM_ROWS - 1)
     }
 }
 

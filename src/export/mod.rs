@@ -6,6 +6,7 @@
 //! keeps the saving (`check`).
 
 pub mod check;
+pub mod readback;
 pub mod rebuild;
 pub mod segments;
 pub mod table;

@@ -114,8 +114,8 @@ pub fn validate_intervals(law: &MotionLaw, n: usize, flag: &str) -> Result<()> {
             "{flag}: {n} table intervals is below the law's own {min} intervals (each dwell and classic move counts one, a spline move its n): a coarser table cannot carry the law's shape"
         )));
     }
-    if n > MAX_CAM_ROWS {
-        return Err(Error::input(format!("{flag}: {n} table intervals is above the cap of {MAX_CAM_ROWS} rows")));
+    if n >= MAX_CAM_ROWS {
+        return Err(Error::input(format!("{flag}: {n} table intervals are {} rows, above the cap of {MAX_CAM_ROWS} rows", n + 1)));
     }
     Ok(())
 }
@@ -126,7 +126,7 @@ pub fn intervals_of_step(law: &MotionLaw, step_deg: f64, flag: &str) -> Result<u
         return Err(Error::input(format!("{flag} {step_deg}: the master step must be a finite number > 0")));
     }
     let n = law.cycle_deg / step_deg;
-    if n > MAX_CAM_ROWS as f64 {
+    if n + 1.0 > MAX_CAM_ROWS as f64 {
         return Err(Error::input(format!("{flag} {step_deg:e}: {n:.3e} table intervals, above the cap of {MAX_CAM_ROWS} rows")));
     }
     let k = n.round();

@@ -89,6 +89,46 @@ impl Format {
     }
 }
 
+/// The number type a format's values are read into by the drive.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Num {
+    /// f64 (`LREAL`, ecocam's CSV).
+    F64,
+    /// f32 (`REAL`).
+    F32,
+}
+
+/// Every value of `rows` (columns `cols`) is finite and, when non-zero, a
+/// normal number of `num` (no denormal, no value that rounds to 0 or ∞), or
+/// the error names the row, the value and the scales that set it.
+fn representable(rows: &[[f64; 6]], cols: usize, num: Num, format: Format) -> Result<()> {
+    let (min, max) = match num {
+        Num::F64 => (f64::MIN_POSITIVE, f64::MAX),
+        Num::F32 => (f32::MIN_POSITIVE as f64, f32::MAX as f64),
+    };
+    let ty = if num == Num::F32 { "a 32-bit REAL" } else { "a double" };
+    for (i, r) in rows.iter().enumerate() {
+        for (j, v) in r[..cols].iter().enumerate() {
+            let col = ["master", "slave", "slave velocity", "slave acceleration", "slave velocity per s", "slave acceleration per s²"][j];
+            let bad = if !v.is_finite() || v.abs() > max {
+                Some("is not finite in")
+            } else if *v != 0.0 && v.abs() < min {
+                Some("is below the smallest normal number of")
+            } else {
+                None
+            };
+            if let Some(why) = bad {
+                return Err(Error::input(format!(
+                    "setting `format` = {}: row {} {col} = {v:e} {why} {ty}: the export's scales (setting `master_units`, setting `slave_scale`) put the values out of the format's range",
+                    format.name(),
+                    i + 1
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// A number as CSV writes it: shortest form that reads back to the same
 /// f64, exponent form for very small and very large values.
 fn num(x: f64) -> String {
@@ -98,7 +138,7 @@ fn num(x: f64) -> String {
 /// `points`: one row per table point, `N + 1` rows (the last closes the
 /// cycle); with `derivatives` the slave's velocity and acceleration per
 /// master unit and per second.
-pub fn points_csv(t: &Table, f: &Frame, derivatives: bool) -> String {
+pub fn points_csv(t: &Table, f: &Frame, derivatives: bool) -> Result<String> {
     let (m, s) = f.names();
     let (mu, su) = f.units();
     let mut out = format!("{m},{s}");
@@ -106,18 +146,21 @@ pub fn points_csv(t: &Table, f: &Frame, derivatives: bool) -> String {
         out += &format!(",{s}_velocity_{su}_per_master_{mu},{s}_acceleration_{su}_per_master_{mu}2,{s}_velocity_{su}_per_s,{s}_acceleration_{su}_per_s2");
     }
     out.push('\n');
-    for i in 0..=t.intervals() {
-        let r = t.row(i, f);
-        let n = if derivatives { 6 } else { 2 };
+    let n = if derivatives { 6 } else { 2 };
+    let rows: Vec<[f64; 6]> = (0..=t.intervals()).map(|i| t.row(i, f)).collect();
+    representable(&rows, n, Num::F64, Format::Points)?;
+    for r in &rows {
         out += &r[..n].iter().map(|v| num(*v)).collect::<Vec<_>>().join(",");
         out.push('\n');
     }
-    out
+    Ok(out)
 }
 
 /// `segments`: one row per piece, `slave = Σ c_k u^k` over the piece with
 /// `u = (master − master_start)/(master_end − master_start)`.
-pub fn segments_csv(pieces: &[SegmentPiece], f: &Frame) -> String {
+pub fn segments_csv(pieces: &[SegmentPiece], f: &Frame) -> Result<String> {
+    let rows: Vec<[f64; 6]> = pieces.iter().flat_map(|p| [[p.master_start, p.master_end, 0.0, 0.0, 0.0, 0.0], p.c]).collect();
+    representable(&rows, 6, Num::F64, Format::Segments)?;
     let s = f.names().1;
     let msuf = if f.master_per_cycle.is_some() { "" } else { "_deg" };
     let mut out = format!("piece,master_start{msuf},master_end{msuf},c0_{s},c1_{s},c2_{s},c3_{s},c4_{s},c5_{s}\n");
@@ -128,7 +171,7 @@ pub fn segments_csv(pieces: &[SegmentPiece], f: &Frame) -> String {
         }
         out.push('\n');
     }
-    out
+    Ok(out)
 }
 
 /// An IEC 61131-3 `LREAL` literal: digits with a decimal point, exponent
@@ -167,6 +210,7 @@ pub fn iec_st(t: &Table, f: &Frame, interp: Interp, name: &str, title: &str) -> 
     validate_identifier(name)?;
     let func = if interp == Interp::Linear { "MOTIONFUNCTYPE_POLYNOM1" } else { "MOTIONFUNCTYPE_POLYNOM5_MM" };
     let rows: Vec<[f64; 6]> = (0..=t.intervals()).map(|i| t.row(i, f)).collect();
+    representable(&rows, 4, Num::F64, Format::IecSt)?;
     // A derivative within 1e-12 of the table's largest counts as zero.
     let vmax = rows.iter().map(|r| r[2].abs()).fold(0.0, f64::max);
     let amax = rows.iter().map(|r| r[3].abs()).fold(0.0, f64::max);
@@ -208,7 +252,9 @@ pub fn kas_csv(t: &Table, f: &Frame) -> Result<String> {
         return Err(Error::input(format!("setting `format` = kas: KAS takes at least 4 spline segments, got {n} table intervals")));
     }
     let rows: Vec<[f64; 6]> = (0..=n).map(|i| t.row(i, f)).collect();
-    let ymax = rows.iter().map(|r| r[1]).fold(f64::NEG_INFINITY, f64::max);
+    representable(&rows, 2, Num::F64, Format::Kas)?;
+    // The guard on the value as printed (12 decimals), which is what KAS divides by.
+    let ymax = rows.iter().map(|r| format!("{:.12}", r[1]).parse::<f64>().unwrap_or(f64::NAN)).fold(f64::NEG_INFINITY, f64::max);
     if !(ymax > 0.0) {
         return Err(Error::input(format!(
             "setting `format` = kas: the largest slave value is {ymax}; KAS divides every value by the largest, so it must be > 0 (shift the profile's start_deg, or flip the sign with setting `slave_scale` -1)"
@@ -228,9 +274,10 @@ pub fn kas_csv(t: &Table, f: &Frame) -> Result<String> {
 pub fn rockwell_csv(t: &Table, f: &Frame, interp: Interp) -> Result<String> {
     Format::Rockwell.check_interp(interp)?;
     let ty = if interp == Interp::Linear { 0 } else { 1 };
+    let rows: Vec<[f64; 6]> = (0..=t.intervals()).map(|i| t.row(i, f)).collect();
+    representable(&rows, 2, Num::F32, Format::Rockwell)?;
     let mut s = String::from("MASTER,SLAVE,SegmentType\n");
-    for i in 0..=t.intervals() {
-        let r = t.row(i, f);
+    for r in &rows {
         s += &format!("{},{},{ty}\n", r[0] as f32, r[1] as f32);
     }
     Ok(s)

@@ -363,7 +363,7 @@ pub fn write_optimization(
                     ),
                     &crate::export::table::Frame::degrees(),
                     true,
-                ),
+                )?,
             ),
         ];
         for (f, text) in files {
