@@ -12,7 +12,7 @@ fn intervals_flag_parses_a_level_a_list_or_auto() {
     assert_eq!(Levels::parse("12,24,48").unwrap(), (48, Levels::List(vec![12, 24, 48])));
     assert_eq!(Levels::parse("auto").unwrap(), (12, Levels::AUTO));
     let e = Levels::parse("12,18").unwrap_err().to_string();
-    assert!(e.contains("--intervals 12,18") && e.contains("multiple"), "{e}");
+    assert!(e.contains("setting `intervals` = 12,18") && e.contains("multiple"), "{e}");
     assert!(Levels::parse("3").unwrap_err().to_string().contains("3 < n"));
     assert!(Levels::parse("twelve").is_err());
     assert!(Levels::parse("24,12").is_err());

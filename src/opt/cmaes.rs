@@ -38,9 +38,6 @@ impl CmaesSettings {
         if self.population < MIN_POPULATION {
             return bad("population", self.population.to_string(), "a generation needs at least 4 points (half of them recombine)");
         }
-        if self.budget == 0 {
-            return Err(crate::Error::input("setting `budget` = 0: the population stage needs at least one generation's evaluations"));
-        }
         if let Some(s) = self.sigma0 {
             if !(s.is_finite() && s > 0.0) {
                 return bad("sigma0", s.to_string(), "the initial step must be a finite number > 0 (or None: the problem's own)");

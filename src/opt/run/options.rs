@@ -51,11 +51,7 @@ impl OptSettings {
     /// Every setting within its rule, or the first that is not, named by field.
     pub fn validate(&self) -> crate::Result<()> {
         self.cmaes.validate()?;
-        self.sqp.validate()?;
-        if self.seeds == 0 {
-            return Err(crate::Error::input("OptSettings.seeds = 0: the refinement needs at least one seed"));
-        }
-        Ok(())
+        self.sqp.validate()
     }
 }
 

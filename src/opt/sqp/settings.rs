@@ -48,9 +48,6 @@ impl SqpSettings {
     /// Every setting within its rule, or the first that is not, named by field.
     pub fn validate(&self) -> crate::Result<()> {
         let bad = |field: &str, v: f64, rule: &str| Err(crate::Error::input(format!("SqpSettings.{field} = {v}: {rule}")));
-        if self.max_iter == 0 && self.infeasible_iter == 0 {
-            return Err(crate::Error::input("setting `sqp_iterations` = 0: the refinement needs at least one iteration"));
-        }
         for (field, v, pos) in [
             ("fd_step", self.fd_step, true),
             ("trust0", self.trust0, true),
