@@ -52,7 +52,14 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<
     if let Some(dir) = &a.out {
         ecocam::files::check_folder_output(dir)?;
     }
-    let (r, backend) = if a.backend == Backend::Reference {
+    // Each axis's limits: its motor's, with the limit flags over them.
+    let mut limits: Vec<ecocam::opt::limits::Limits> =
+        m.axes.iter().map(|ax| ecocam::opt::limits::Limits::of_motor(&ax.machine.motor)).collect();
+    for l in &mut limits {
+        a.limits.apply(l)?;
+    }
+    let laws = m.laws()?;
+    let (mut r, backend) = if a.backend == Backend::Reference {
         (simulate_multi(&m, &SimOptions { trace: a.out.is_some() })?, "reference".to_string())
     } else {
         let mut ev = Evaluator::open(&Execution { backend: a.backend, ..exec.clone() })?;
@@ -71,12 +78,14 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<
         }
         (r, ev.active().to_string())
     };
-    let rep = report::multi::MultiReport::new(&m, &r, &backend, &label);
+    let verdict = ecocam::opt::limits::judge_multi(&limits, &laws, &[], None, &mut r);
+    let rep = report::multi::MultiReport::new(&m, &r, &backend, &label, &verdict);
     let json = serde_json::to_string_pretty(&rep).expect("json");
     if a.json {
         outln!("{json}");
     } else {
         out!("{}", report::multi::summary(&format!("ecocam simulate: {label} [backend {backend}]"), &m, &r));
+        out!("{}", report::multi::verdict_text(&verdict));
     }
     if let Some(dir) = &a.out {
         let files = report::multi::write_simulation(dir, &m, &r, &json)?;
@@ -150,6 +159,14 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
                 outln!("wrote {}", f.display());
             }
         }
+    }
+    // No candidate holds every limit: the best of them is reported, never as a success.
+    if !r.best.feasible {
+        return Err(Error::Infeasible(format!(
+            "NOT FEASIBLE: no candidate of the machine holds every limit; the best ({}) breaks {}",
+            r.best.label,
+            r.best.violated.join("; ")
+        )));
     }
     Ok(())
 }

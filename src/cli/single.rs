@@ -250,6 +250,12 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
             }
         }
     }
+    // A best law that breaks a limit is reported, never as a success.
+    let broken: Vec<String> =
+        results.iter().filter(|r| !r.feasible).map(|r| format!("the best {} law breaks {}", r.spline, r.violations.join("; "))).collect();
+    if !broken.is_empty() {
+        return Err(Error::Infeasible(format!("NOT FEASIBLE: {}", broken.join("; and "))));
+    }
     Ok(())
 }
 

@@ -143,6 +143,33 @@ impl Limits {
     }
 }
 
+/// The verdict on a machine of several axes (model §8): each axis's own
+/// (its limits on its drive's result, which runs as alone; `lin[a]` the
+/// kinematic excess of its via-points, 0 for a profile's law), written into
+/// `r.axes[a].feasible`/`violations`, and the machine's: every axis's
+/// violations named by axis, then the peak mains power against `grid_limit_w`.
+pub fn judge_multi(
+    limits: &[Limits],
+    laws: &[MotionLaw],
+    lin: &[f64],
+    grid_limit_w: Option<f64>,
+    r: &mut crate::sim::multi::MultiResult,
+) -> Verdict {
+    let mut violations = vec![];
+    for (a, ax) in r.axes.iter_mut().enumerate() {
+        let v = limits[a].verdict_with(&laws[a], &ax.alone, lin.get(a).copied().unwrap_or(0.0));
+        violations.extend(v.violations.iter().map(|s| format!("axis `{}`: {s}", ax.name)));
+        ax.feasible = Some(v.feasible);
+        ax.violations = Some(v.violations);
+    }
+    if let Some(lim) = grid_limit_w {
+        if r.peak_grid_power_w > lim * (1.0 + LIMIT_REL_TOL) {
+            violations.push(format!("peak mains power {:.1} W exceeds the limit {:.1} W", r.peak_grid_power_w, lim));
+        }
+    }
+    Verdict { feasible: violations.is_empty(), violations }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -251,8 +251,8 @@ pub fn optimize_table(label: &str, reference_case: bool, base: &SimResult, resul
             r.seconds,
             if reference_case && r.intervals == 12 { paper(&r.spline) } else { "" }
         );
-        if let Some(v) = &r.violated {
-            s += &format!("  infeasible: {v}\n");
+        for v in &r.violations {
+            s += &format!("  NOT FEASIBLE: {v}\n");
         }
         if r.levels.len() > 1 {
             for l in &r.levels {
@@ -347,14 +347,15 @@ pub fn write_optimization(
     let mut traces: Vec<(String, Vec<TraceRow>)> = vec![("3-4-5".into(), base.trace.clone().unwrap_or_default())];
     for r in results {
         let law = r.profile.build()?;
-        let name = format!("optimal-{}", r.spline);
+        // A law that breaks a limit is not an optimum: its files say so.
+        let name = format!("{}-{}", if r.feasible { "optimal" } else { "infeasible" }, r.spline);
         let files = [
             (
                 format!("{name}.toml"),
                 profile_toml(&r.profile, &format!("{name} spline, n = {}, {:.3} J per cycle", r.intervals, r.energy_j)),
             ),
             (
-                format!("cam-{}.csv", r.spline),
+                if r.feasible { format!("cam-{}.csv", r.spline) } else { format!("cam-infeasible-{}.csv", r.spline) },
                 crate::export::write::points_csv(
                     &crate::export::table::Table::sample(
                         &law,

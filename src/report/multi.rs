@@ -29,6 +29,10 @@ pub struct MultiReport<'a> {
     pub cycle_master_deg: f64,
     /// The common bus: capacitance [F], rectified level and brake clamp [V].
     pub bus: BusInfo,
+    /// Every axis's limits hold (each axis's own verdict is in `axes[]`).
+    pub feasible: bool,
+    /// The limits broken, each named by its axis.
+    pub violations: Vec<String>,
 }
 
 /// The common bus of a report.
@@ -44,8 +48,10 @@ pub struct BusInfo {
 
 impl<'a> MultiReport<'a> {
     /// The report of `r`, a cycle of `m`.
-    pub fn new(m: &MultiAxis, r: &'a MultiResult, backend: &'a str, case: &str) -> MultiReport<'a> {
+    pub fn new(m: &MultiAxis, r: &'a MultiResult, backend: &'a str, case: &str, verdict: &crate::opt::limits::Verdict) -> MultiReport<'a> {
         MultiReport {
+            feasible: verdict.feasible,
+            violations: verdict.violations.clone(),
             result: r,
             sharing_saves_j: r.separate_bus_energy_j - r.energy_j,
             backend,
@@ -55,6 +61,19 @@ impl<'a> MultiReport<'a> {
             bus: BusInfo { capacitance_f: m.bus.c, vdc_v: m.bus.vdc, vbrake_v: m.bus.vbrake },
         }
     }
+}
+
+/// The machine's verdict in words: every axis's limits hold, or each broken
+/// limit named by its axis.
+pub fn verdict_text(v: &crate::opt::limits::Verdict) -> String {
+    if v.feasible {
+        return "limits                   hold on every axis (peak torque, RMS torque against the rating, tracking)\n".into();
+    }
+    let mut s = String::from("NOT FEASIBLE: the machine breaks its limits with these laws:\n");
+    for x in &v.violations {
+        s += &format!("  - {x}\n");
+    }
+    s
 }
 
 /// The readable summary of one cycle of a machine.
@@ -306,7 +325,7 @@ pub fn optimize_table(title: &str, o: &crate::opt::multi::MultiOpt) -> String {
             super::fixed(p.result.brake_j, 4),
             p.result.peak_grid_power_w / 1e3,
             p.result.separate_bus_energy_j,
-            if p.feasible { "yes".to_string() } else { format!("NO: {}", p.violated.first().map_or("", |v| v.as_str())) }
+            if p.feasible { "yes".to_string() } else { format!("NO: {}", p.violated.join("; ")) }
         )
     };
     for p in &o.candidates {
@@ -314,7 +333,8 @@ pub fn optimize_table(title: &str, o: &crate::opt::multi::MultiOpt) -> String {
     }
     let (b, a) = (&o.baseline.result, &o.alone.result);
     s += &format!(
-        "optimum ({}): {:.4} J, {:.2} % below the baseline ({:.4} J), {:.2} % below the axes optimised alone ({:.4} J)\n",
+        "{} ({}): {:.4} J, {:.2} % below the baseline ({:.4} J), {:.2} % below the axes optimised alone ({:.4} J)\n",
+        if o.best.feasible { "optimum" } else { "NOT FEASIBLE: no candidate holds every limit; the least violating" },
         o.best.label,
         o.best.result.energy_j,
         crate::opt::saving_pct(o.best.result.energy_j, b.energy_j),
@@ -344,18 +364,24 @@ pub fn write_optimization(dir: &Path, m: &MultiAxis, o: &crate::opt::multi::Mult
     let mut files = vec![];
     let mut names = vec![];
     let mut best = m.clone();
+    // A best law that breaks a limit is not an optimum: its files say so.
+    let kind = if o.best.feasible { "optimal" } else { "infeasible" };
     for (a, (ax, prof)) in m.axes.iter().zip(&o.best.profiles).enumerate() {
-        let name = format!("{}-optimal.toml", ax.name);
+        let name = format!("{}-{kind}.toml", ax.name);
         let p = dir.join(&name);
         write_file(&p, &crate::report::profile_toml(prof, &format!("axis {} of {}: {}", ax.name, m.name, o.best.label)))?;
         files.push(p);
-        // The axis's machine file by its absolute path: the folder may move, the machine may not.
-        let mf = ax.files.as_ref().map(|f| f.0.canonicalize().unwrap_or_else(|_| f.0.clone()).display().to_string()).unwrap_or_default();
+        // The axis's machine file relative to the folder written: the folder
+        // and the files beside it move together.
+        let mf = ax.files.as_ref().map(|f| relative_to(dir, &f.0).display().to_string()).unwrap_or_default();
         names.push((mf, name));
         best.axes[a].phase_deg = o.best.result.axes[a].phase_deg;
     }
     for (name, text) in [
-        ("machine-optimal.toml", best.to_toml(&format!("{}: {} (ecocam optimize)", m.name, o.best.label), &names)),
+        (
+            if o.best.feasible { "machine-optimal.toml" } else { "machine-infeasible.toml" },
+            best.to_toml(&format!("{}: {} (ecocam optimize)", m.name, o.best.label), &names),
+        ),
         ("results.json", json.to_string()),
     ] {
         let p = dir.join(name);
@@ -363,4 +389,25 @@ pub fn write_optimization(dir: &Path, m: &MultiAxis, o: &crate::opt::multi::Mult
         files.push(p);
     }
     Ok(files)
+}
+
+/// `target` as a path relative to the folder `dir` (both made absolute
+/// first); `target` itself where they share no root.
+pub fn relative_to(dir: &Path, target: &Path) -> PathBuf {
+    let abs =
+        |p: &Path| p.canonicalize().unwrap_or_else(|_| std::env::current_dir().map(|c| c.join(p)).unwrap_or_else(|_| p.to_path_buf()));
+    let (d, t) = (abs(dir), abs(target));
+    let (dc, tc): (Vec<_>, Vec<_>) = (d.components().collect(), t.components().collect());
+    let common = dc.iter().zip(&tc).take_while(|(a, b)| a == b).count();
+    if common == 0 {
+        return t;
+    }
+    let mut r = PathBuf::new();
+    for _ in common..dc.len() {
+        r.push("..");
+    }
+    for c in &tc[common..] {
+        r.push(c.as_os_str());
+    }
+    r
 }

@@ -41,6 +41,13 @@ pub struct AxisResult {
     pub separate_bus_energy_j: f64,
     /// … and its brake energy [J].
     pub separate_bus_brake_j: f64,
+    /// Every limit of this axis holds (`opt::limits::judge_multi`; absent
+    /// where the result was not judged).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub feasible: Option<bool>,
+    /// The limits this axis breaks, the worst first.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub violations: Option<Vec<String>>,
     /// The whole one-axis result on its own bus (intervals, trace).
     #[serde(skip)]
     pub alone: SimResult,
@@ -65,6 +72,8 @@ impl AxisResult {
             max_tracking_error_rad: alone.max_tracking_error_rad,
             separate_bus_energy_j: alone.energy_j,
             separate_bus_brake_j: l.brake_j,
+            feasible: None,
+            violations: None,
             alone,
         }
     }

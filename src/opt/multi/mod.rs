@@ -275,18 +275,9 @@ fn verify(
     zs: Option<&[Vec<f64>]>,
     profiles: &[Profile],
 ) -> Result<MultiPick> {
-    let r = simulate_laws(&p.m, laws, phases, &SimOptions::default())?;
-    let mut violated = vec![];
-    for (a, ax) in r.axes.iter().enumerate() {
-        let lin = zs.map_or(0.0, |z| p.axes[a].lin_violation(&DVector::from_column_slice(&z[a])));
-        let v = o.limits[a].verdict_with(&laws[a], &ax.alone, lin);
-        violated.extend(v.violations.into_iter().map(|s| format!("axis `{}`: {s}", ax.name)));
-    }
-    if let Some(lim) = o.grid_limit_w {
-        if r.peak_grid_power_w > lim * (1.0 + crate::opt::limits::LIMIT_REL_TOL) {
-            violated.push(format!("peak mains power {:.1} W exceeds the limit {:.1} W", r.peak_grid_power_w, lim));
-        }
-    }
+    let mut r = simulate_laws(&p.m, laws, phases, &SimOptions::default())?;
+    let lin: Vec<f64> = (0..laws.len()).map(|a| zs.map_or(0.0, |z| p.axes[a].lin_violation(&DVector::from_column_slice(&z[a])))).collect();
+    let violated = crate::opt::limits::judge_multi(&o.limits, laws, &lin, o.grid_limit_w, &mut r).violations;
     let points = match zs {
         Some(z) => (0..laws.len()).map(|a| p.axes[a].points_deg(&z[a])).collect::<Result<_>>()?,
         None => vec![vec![]; laws.len()],

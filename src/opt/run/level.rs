@@ -307,7 +307,7 @@ fn finish(j: Job) -> Result<OptResult> {
     checked.sort_by(|a, b| {
         RankKey::new(a.r.energy_j, (!a.feasible) as u8 as f64).rank_cmp(&RankKey::new(b.r.energy_j, (!b.feasible) as u8 as f64))
     });
-    let F64Verdict { z, prof, r, feasible, violated } = checked.swap_remove(0);
+    let F64Verdict { z, prof, r, feasible, violations } = checked.swap_remove(0);
     let zv = DVector::from_column_slice(&z);
     let batch = p.simulate(std::slice::from_ref(&zv)).pop().expect("one")?;
     let points = p.points_deg(&z)?;
@@ -321,7 +321,8 @@ fn finish(j: Job) -> Result<OptResult> {
         rms_current_a: r.rms_current_a,
         rms_torque_nm: r.rms_torque_nm,
         feasible,
-        violated,
+        violated: violations.first().cloned(),
+        violations,
         evaluations: p.evaluations.load(Ordering::Relaxed),
         seconds: t0.elapsed().as_secs_f64(),
         points,

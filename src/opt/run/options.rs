@@ -194,6 +194,8 @@ pub struct OptResult {
     pub feasible: bool,
     /// The most violated constraint, when infeasible.
     pub violated: Option<String>,
+    /// Every violated limit, the worst first (empty when feasible).
+    pub violations: Vec<String>,
     /// Points evaluated in all.
     pub evaluations: usize,
     /// Wall time [s].

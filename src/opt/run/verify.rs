@@ -38,7 +38,7 @@ pub(super) struct F64Verdict {
     pub(super) prof: Profile,
     pub(super) r: SimResult,
     pub(super) feasible: bool,
-    pub(super) violated: Option<String>,
+    pub(super) violations: Vec<String>,
 }
 
 pub(super) fn f64_verify(machine: &Machine, p: &CamProblem, z: &[f64]) -> Result<F64Verdict> {
@@ -46,8 +46,7 @@ pub(super) fn f64_verify(machine: &Machine, p: &CamProblem, z: &[f64]) -> Result
     let law = prof.build()?;
     let r = simulate(machine, &law, &SimOptions::default())?;
     let v = p.limits.verdict_with(&law, &r, p.lin_violation(&DVector::from_column_slice(z)));
-    let (feasible, violated) = (v.feasible, v.violated());
-    Ok(F64Verdict { z: z.to_vec(), prof, r, feasible, violated })
+    Ok(F64Verdict { z: z.to_vec(), prof, r, feasible: v.feasible, violations: v.violations })
 }
 
 #[cfg(test)]
