@@ -12,6 +12,14 @@ fn main() {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // A closed standard output (`>&-`) would swallow the report: the Rust
+    // runtime reopens a closed fd 1 as /dev/null, read-write, before `main`.
+    // That is what it finds (a shell's `> /dev/null` opens it write-only).
+    #[cfg(unix)]
+    if stdout_was_closed() {
+        diag!("ecocam: i/o error: standard output is closed; the report would be lost (redirect it to a file or /dev/null instead)");
+        std::process::exit(1);
+    }
     let cli = match cli::args::Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
@@ -35,4 +43,23 @@ fn main() {
         diag!("ecocam: {e}");
         std::process::exit(e.exit_code());
     }
+}
+
+/// Standard output is the /dev/null the runtime opened read-write in place
+/// of a closed fd 1.
+#[cfg(unix)]
+fn stdout_was_closed() -> bool {
+    use std::os::unix::fs::MetadataExt;
+    let flags = unsafe { libc::fcntl(1, libc::F_GETFL) };
+    if flags == -1 {
+        return true;
+    }
+    if flags & libc::O_ACCMODE != libc::O_RDWR {
+        return false;
+    }
+    let mut st: libc::stat = unsafe { std::mem::zeroed() };
+    if unsafe { libc::fstat(1, &mut st) } != 0 {
+        return true;
+    }
+    std::fs::metadata("/dev/null").is_ok_and(|n| n.rdev() == st.st_rdev && (st.st_mode & libc::S_IFMT) == libc::S_IFCHR)
 }

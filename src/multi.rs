@@ -189,10 +189,26 @@ impl MultiAxis {
                         hi - lo
                     )));
                 }
-                if a.phase_deg < lo || a.phase_deg > hi {
+                // Phases are compared modulo the cycle: 745° is -5° of a 750° cycle.
+                let k = ((a.phase_deg - lo) / c).floor();
+                let wrapped = a.phase_deg - k * c;
+                if wrapped > hi {
                     return Err(Error::input(format!(
                         "{sec}: phase_deg = {} lies outside phase_free_deg = [{lo}, {hi}]: the given phase is the optimiser's start",
                         a.phase_deg
+                    )));
+                }
+            }
+        }
+        // One bus, one voltage: each axis's drive limits its voltage by its
+        // own file's bus, so that bus must be the common one's.
+        for (i, a) in self.axes.iter().enumerate() {
+            for (key, own, common) in [("vdc_v", a.machine.bus.vdc, self.bus.vdc), ("vbrake_v", a.machine.bus.vbrake, self.bus.vbrake)] {
+                if (own - common).abs() > 1e-9 * common.abs().max(1.0) {
+                    return Err(Error::input(format!(
+                        "axis[{}] `{}`: its machine file's bus.{key} = {own} V, the common bus's {common} V: each axis's drive limits its voltage by its own bus, so a common bus must have the axes' voltages (set bus.{key} alike in both files)",
+                        i + 1,
+                        a.name
                     )));
                 }
             }

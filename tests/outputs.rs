@@ -154,3 +154,17 @@ fn a_folder_output_that_is_a_file_is_refused() {
     assert!(err.contains("is a file, not a folder"), "{err}");
     assert_eq!(std::fs::read_to_string(&f).unwrap(), "keep");
 }
+
+/// A closed standard output loses the report: exit 1 with the reason on
+/// standard error, as for an unwritable one; `> /dev/null` is a choice and runs.
+#[test]
+fn a_closed_standard_output_is_an_error_not_a_lost_report() {
+    let bin = env!("CARGO_BIN_EXE_ecocam");
+    for args in ["simulate", "simulate --json"] {
+        let o = std::process::Command::new("sh").arg("-c").arg(format!("exec \"$0\" {args} >&-")).arg(bin).output().unwrap();
+        assert_eq!(o.status.code(), Some(1), "{args}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("standard output is closed"), "{args}");
+    }
+    let o = std::process::Command::new("sh").arg("-c").arg("exec \"$0\" simulate --json > /dev/null").arg(bin).output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+}

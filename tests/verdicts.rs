@@ -69,3 +69,43 @@ fn an_infeasible_optimum_lists_every_broken_limit_and_exits_3() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("NOT FEASIBLE") && err.contains("peak torque"), "{err}");
 }
+
+/// The line's file with `from` replaced by `to`, beside the axes' files.
+fn line_with(dir: &Path, from: &str, to: &str) -> String {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/line");
+    for e in std::fs::read_dir(&src).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, dir.join(p.file_name().unwrap())).unwrap();
+    }
+    let text = std::fs::read_to_string(src.join("line.toml")).unwrap();
+    assert!(text.contains(from), "{from}");
+    let f = dir.join("changed.toml");
+    std::fs::write(&f, text.replacen(from, to, 1)).unwrap();
+    f.to_str().unwrap().to_string()
+}
+
+/// A common bus whose voltage is not its drives' is refused naming the axis
+/// and the key (the drives limit their voltage by their own files' bus).
+#[test]
+fn a_common_bus_must_have_its_drives_voltages() {
+    let d = tempfile::tempdir().unwrap();
+    let f = line_with(d.path(), "vdc_v = 565.0", "vdc_v = 50.0");
+    let o = ecocam().args(["simulate", "--machine", &f]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("axis[1] `press`") && err.contains("bus.vdc_v = 565 V, the common bus's 50 V"), "{err}");
+}
+
+/// Phases are compared modulo the cycle: 745° of a 750° cycle is -5°,
+/// inside a free range of [-10°, 10°]; 30° is not.
+#[test]
+fn a_phase_lies_in_its_free_range_modulo_the_cycle() {
+    let d = tempfile::tempdir().unwrap();
+    let ok = line_with(d.path(), "phase_deg = 0.0\nphase_free_deg = [0.0, 750.0]", "phase_deg = 745.0\nphase_free_deg = [-10.0, 10.0]");
+    let o = ecocam().args(["simulate", "--machine", &ok]).output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let bad = line_with(d.path(), "phase_deg = 0.0\nphase_free_deg = [0.0, 750.0]", "phase_deg = 30.0\nphase_free_deg = [-10.0, 10.0]");
+    let o = ecocam().args(["simulate", "--machine", &bad]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("lies outside phase_free_deg"));
+}

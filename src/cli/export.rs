@@ -121,8 +121,10 @@ pub fn run(a: &ExportArgs) -> Result<()> {
         ecocam::files::check_file_output(path)?;
     }
     if let Some(p) = a.phase_deg {
-        if !p.is_finite() {
-            return Err(Error::input(format!("--phase-deg {p}: must be a finite number of master degrees")));
+        // The cap of the machine file's phases and the profiles' angles.
+        let cap = ecocam::law::profile::MAX_ANGLE_DEG;
+        if !(p.is_finite() && p.abs() <= cap) {
+            return Err(Error::input(format!("--phase-deg {p}: must be a finite number of master degrees in [-{cap}, {cap}]")));
         }
     }
     let frame = Frame {
