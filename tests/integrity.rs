@@ -345,3 +345,37 @@ fn a_sweep_axis_or_catalogue_that_repeats_a_value_is_refused_naming_it() {
     assert_eq!(code, 2, "{e}");
     assert!(e.contains("axes.motor") && e.contains("R-0.5") && e.contains("twice"), "{e}");
 }
+
+/// A folder holding ecocam output without its identity and without points
+/// (another run's leftovers: `points/` and `run.json` removed) is refused,
+/// naming the stray files; a whole run with `--resume --recompute` removes
+/// them, says which, and leaves only its own files.
+#[test]
+fn a_folder_of_another_runs_leftovers_is_refused_or_cleaned_by_name() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("o");
+    let sweep = |extra: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_ecocam"));
+        c.arg("sweep")
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/tiny.toml"))
+            .arg("--out")
+            .arg(&out)
+            .arg("--quiet")
+            .args(extra);
+        c.output().unwrap()
+    };
+    assert!(sweep(&[]).status.success());
+    std::fs::remove_dir_all(out.join("points")).unwrap();
+    std::fs::remove_file(out.join("run.json")).unwrap();
+    std::fs::write(out.join("laws/000099-cubic.toml"), "# another run's law\n").unwrap();
+    let o = sweep(&[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("no run identity (run.json) and no points") && err.contains("laws/000000-cubic.toml"), "{err}");
+    let o = sweep(&["--resume", "--recompute"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("removed another run's leftovers"), "{err}");
+    assert!(!out.join("laws/000099-cubic.toml").exists(), "the stray law is gone");
+    assert!(out.join("run.json").exists() && out.join("laws/000000-cubic.toml").exists());
+}

@@ -257,8 +257,30 @@ pub fn claim(dir: &Path, sw: &Sweep, want: &Fingerprint, name: &str, recompute: 
             }
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            // Outputs without points and without an identity are another run's
+            // leftovers: refused, or removed (each named) by a whole run that
+            // recomputes the folder.
+            let points = point_fingerprints(dir)?;
+            let stray = if points.is_empty() { leftovers(dir)? } else { vec![] };
+            if !stray.is_empty() {
+                let names: Vec<String> = stray.iter().take(6).map(|p| p.strip_prefix(dir).unwrap_or(p).display().to_string()).collect();
+                let more = if stray.len() > 6 { format!(" and {} more", stray.len() - 6) } else { String::new() };
+                if !(recompute && whole) {
+                    return Err(Error::input(format!(
+                        "{}: holds ecocam output ({}{more}) but no run identity ({IDENTITY_FILE}) and no points: another run's leftovers; remove them, use another setting `out`, or pass setting `resume` setting `recompute` (a whole run, without setting `shard`) to remove them and recompute every point",
+                        dir.display(),
+                        names.join(", ")
+                    )));
+                }
+                for p in &stray {
+                    let r = if p.is_dir() { std::fs::remove_dir_all(p) } else { std::fs::remove_file(p) };
+                    r.map_err(|e| Error::io(p, e))?;
+                }
+                let n = format!("{}: removed another run's leftovers without an identity: {}{more}", dir.display(), names.join(", "));
+                own.notice = Some(own.notice.take().map_or(n.clone(), |o| format!("{o}; {n}")));
+            }
             if !recompute {
-                for (f, fp) in point_fingerprints(dir)? {
+                for (f, fp) in points {
                     match fp {
                         Some(fp) => {
                             if let Some(why) = fp.differs(want) {
@@ -317,6 +339,32 @@ fn point_fingerprints(dir: &Path) -> Result<Vec<(PathBuf, Option<Fingerprint>)>>
             (f, fp)
         })
         .collect())
+}
+
+/// The ecocam outputs in `dir` a run without points can have left: the
+/// result files, the plots, `sweep.toml`, and the law files under `laws/`.
+fn leftovers(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = vec![];
+    let Ok(rd) = std::fs::read_dir(dir) else { return Ok(out) };
+    let known: Vec<&str> = super::output::RESULT_FILES
+        .iter()
+        .chain(&super::output::DESIGN_FILES)
+        .chain(&super::output::MACHINE_DESIGN_FILES)
+        .copied()
+        .chain(["sweep.toml", "results.json"])
+        .collect();
+    let mut names: Vec<(String, PathBuf)> = rd.flatten().map(|e| (e.file_name().to_string_lossy().into_owned(), e.path())).collect();
+    names.sort();
+    for (n, p) in names {
+        if n == "laws" {
+            let mut laws: Vec<PathBuf> = std::fs::read_dir(&p).map_err(|e| Error::io(&p, e))?.flatten().map(|e| e.path()).collect();
+            laws.sort();
+            out.extend(laws);
+        } else if known.contains(&n.as_str()) {
+            out.push(p);
+        }
+    }
+    Ok(out)
 }
 
 /// An exclusive lock on an output folder for one writer (`all`,
