@@ -47,6 +47,10 @@ struct Job {
 /// 312 generations; measured, no default run stalls that long.
 pub const STAGNATION_GENERATIONS: usize = 200;
 
+/// A refinement estimated to take longer than this [s] is announced with
+/// its estimate before it starts.
+const REFINE_NOTICE_S: f64 = 10.0;
+
 /// An improvement of the best feasible cost below this, relative, is f32
 /// noise, not progress (the kernel's energy is good to ~1e-5 of the f64
 /// reference, and neighbouring candidates differ by its rounding).
@@ -208,6 +212,26 @@ pub(super) fn optimize_level(
     }
     // Refinement and the f64 check: points side by side on rayon (on a GPU
     // their batch calls take turns). Each result depends on its point only.
+    // The refinement's cost, said before it starts: central differences
+    // cost 2n evaluations an iteration and seed, at the population stage's
+    // measured time per evaluation (a 1 024-interval level once sat 30 s
+    // here with no word).
+    for (_, j) in js.iter() {
+        let n = j.p.dim();
+        let iters = j.o.settings.sqp.max_iter + j.o.settings.sqp.infeasible_iter;
+        let seeds = j.o.settings.seeds + 2;
+        let per_eval = if j.used > 0 { j.cma_seconds / j.used as f64 } else { 0.0 };
+        let evals = iters * seeds * (2 * n + 2);
+        let secs = evals as f64 * per_eval;
+        if secs > REFINE_NOTICE_S {
+            obs.notice(&format!(
+                "the refinement of {n} variables may take up to about {} ({iters} iterations × up to {seeds} seeds × {} evaluations, {:.2} ms each as measured in its population stage); fewer intervals (setting `intervals`) or iterations (setting `sqp_iterations`) answer sooner",
+                crate::report::duration(secs),
+                2 * n + 2,
+                per_eval * 1e3
+            ));
+        }
+    }
     obs.progress("refinement (SQP)", 0.0);
     let gpu = ev.lock().expect("evaluator").cpu_only().is_none();
     // (On the CPU the lockstep changed nothing: map.toml chained, 25 iterations, 150.1 s with
