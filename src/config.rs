@@ -154,6 +154,13 @@ pub fn read(path: &std::path::Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     // An input of this run is never one of its outputs (`files::destination`).
     crate::files::register_input(path);
+    if let Some(at) = bytes.iter().position(|b| *b == 0) {
+        let line = bytes[..at].iter().filter(|b| **b == b'\n').count() + 1;
+        return Err(Error::input(format!(
+            "{}: a NUL byte at byte offset {at} (line {line}): not a text file; ecocam reads TOML and CSV text",
+            path.display()
+        )));
+    }
     let text = String::from_utf8(bytes).map_err(|e| {
         let at = e.utf8_error().valid_up_to();
         let line = e.as_bytes()[..at].iter().filter(|b| **b == b'\n').count() + 1;

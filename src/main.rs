@@ -3,7 +3,6 @@
 
 mod cli;
 
-use clap::Parser;
 use cli::out::{diag, stdout};
 
 fn main() {
@@ -20,7 +19,12 @@ fn main() {
         diag!("ecocam: i/o error: standard output is closed; the report would be lost (redirect it to a file or /dev/null instead)");
         std::process::exit(1);
     }
-    let cli = match cli::args::Cli::try_parse() {
+    // Negative numbers are values (`--rpm -500` is refused by the rule of
+    // `--rpm`, not taken for a flag).
+    let cmd = <cli::args::Cli as clap::CommandFactory>::command()
+        .allow_negative_numbers(true)
+        .mut_subcommands(|s| s.allow_negative_numbers(true));
+    let cli = match cmd.try_get_matches().and_then(|m| <cli::args::Cli as clap::FromArgMatches>::from_arg_matches(&m)) {
         Ok(c) => c,
         Err(e) => {
             use clap::error::ErrorKind;

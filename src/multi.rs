@@ -51,6 +51,8 @@ struct MultiFile {
     notes: Option<String>,
     master_rpm: Num,
     bus: BusFile,
+    // Absent: no axes, said as such below rather than as a missing field.
+    #[serde(default)]
     axis: Vec<AxisFile>,
 }
 
@@ -66,7 +68,9 @@ struct AxisFile {
 
 /// Whether machine-file text describes several axes (it has `[[axis]]` tables).
 pub fn is_multi_axis(text: &str) -> bool {
-    toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("axis"))
+    // `master_rpm` belongs to a machine of several axes alone: a file with it
+    // and no `[[axis]]` is one whose axes are missing (said as such).
+    toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("axis") || t.contains_key("master_rpm"))
 }
 
 /// Most axes on one bus: a machine of a thousand servo axes is beyond any
@@ -96,7 +100,10 @@ impl MultiAxis {
         }
         let bus = bus_of(&src, "bus", &f.bus)?;
         if f.axis.is_empty() {
-            return Err(src.err("axis", "a machine of several axes needs at least one [[axis]]"));
+            return Err(src.err(
+                "axis",
+                "no axes: the file has master_rpm (a machine of several axes) but no [[axis]] table; add one [[axis]] per axis (name, machine, profile), or drop master_rpm and [bus]'s sharing for a one-axis machine file",
+            ));
         }
         if f.axis.len() > MAX_AXES {
             return Err(src.err("axis", format!("{} axes: at most {MAX_AXES} on one bus", f.axis.len())));

@@ -187,3 +187,36 @@ fn bad_gear_and_drive_train_keys() {
         &["motor.rotor_inertia_kgm2", "must be >= 0"],
     );
 }
+
+/// Clear words (trust round three, class 9): each names what is wrong and how to fix it.
+#[test]
+fn vague_refusals_name_the_value_and_the_fix() {
+    let bin = env!("CARGO_BIN_EXE_ecocam");
+    let run = |args: &[&str], env: &[(&str, &str)]| {
+        let mut c = Command::new(bin);
+        c.args(args).env("ECOCAM_ADAPTER", "none-wanted-here");
+        for (k, v) in env {
+            c.env(k, v);
+        }
+        let o = c.output().unwrap();
+        (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    // A negative number is the value of its flag, judged by the flag's rule.
+    let (c, e) = run(&["simulate", "--rpm", "-500"], &[]);
+    assert!(c == 2 && e.contains("--rpm -500: the master speed must be a finite number > 0"), "{e}");
+    // A count too large for the machine is said so, not "digits only".
+    let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/tiny.toml");
+    let (c, e) = run(&["sweep", tiny.to_str().unwrap()], &[("ECOCAM_MAX_POINTS", "123456789012345678901")]);
+    assert!(c == 2 && e.contains("above the largest count this machine holds"), "{e}");
+    let d = tempfile::tempdir().unwrap();
+    // master_rpm and [bus] without [[axis]]: no axes.
+    let m = d.path().join("m.toml");
+    std::fs::write(&m, "master_rpm = 500.0\n[bus]\ncapacitance_uf = 60.0\nvdc_v = 565.0\nvbrake_v = 700.0\n").unwrap();
+    let (c, e) = run(&["simulate", "--machine", m.to_str().unwrap()], &[]);
+    assert!(c == 2 && e.contains("no axes") && e.contains("[[axis]]"), "{e}");
+    // A NUL byte: not a text file, with where.
+    let n = d.path().join("n.toml");
+    std::fs::write(&n, b"name = \"x\"\x00\n").unwrap();
+    let (c, e) = run(&["simulate", "--machine", n.to_str().unwrap()], &[]);
+    assert!(c == 2 && e.contains("a NUL byte at byte offset 10 (line 1)"), "{e}");
+}

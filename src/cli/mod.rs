@@ -25,6 +25,10 @@ fn env_count(name: &str, default: usize) -> Result<usize> {
         }
         Ok(v) => match v.trim().parse::<usize>() {
             Ok(n) if n > 0 => Ok(n),
+            Err(e) if *e.kind() == std::num::IntErrorKind::PosOverflow => Err(Error::input(format!(
+                "{name} = {v:?}: above the largest count this machine holds ({}); set a smaller whole number",
+                usize::MAX
+            ))),
             _ => Err(Error::input(format!(
                 "{name} = {v:?}: must be a positive whole number (digits only), or unset for the default {default}"
             ))),

@@ -275,7 +275,14 @@ impl Gpu {
         let mut all = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::PRIMARY));
         all.sort_by_key(|x| rank(&x.get_info()));
         if let Some(want) = &s.adapter {
+            let names: Vec<String> = all.iter().map(|a| a.get_info().name).collect();
             all.retain(|a| a.get_info().name.to_lowercase().contains(&want.to_lowercase()));
+            if all.is_empty() && !names.is_empty() {
+                return Err(Error::Device(format!(
+                    "ECOCAM_ADAPTER={want:?} matches none of this machine's GPU adapters ({}); name a part of one, or unset it",
+                    names.join(", ")
+                )));
+            }
         }
         let adapter = all.into_iter().next().ok_or_else(|| Error::Device("no GPU adapter found (Vulkan, Metal or DX12)".into()))?;
         let info = adapter.get_info();
