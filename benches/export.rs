@@ -4,7 +4,7 @@
 //! the coarsest-table search of every interpolation.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use ecocam::export::{segments, write, Frame, Interp, Table, Target};
+use ecocam::export::{segments, write, Format, Frame, Interp, Table, Target};
 use ecocam::law::Profile;
 use ecocam::machine::Machine;
 use ecocam::opt::limits::Limits;
@@ -20,13 +20,14 @@ fn export(c: &mut Criterion) {
     for (interp, n) in [(Interp::Linear, 360), (Interp::Cubic, 63), (Interp::Hermite5, 25), (Interp::Segments, 0)] {
         c.bench_function(&format!("export_check_table2_{}", interp.name()), |b| {
             b.iter(|| {
-                let text = match interp {
-                    Interp::Segments => write::segments_csv(&segments::pieces(&law, &f).unwrap(), &f),
-                    Interp::Linear => write::points_csv(&Table::sample(&law, n, 0.0), &f, true),
-                    Interp::Cubic => write::kas_csv(&Table::sample(&law, n, 0.0), &f).unwrap(),
-                    Interp::Hermite5 => write::iec_st(&Table::sample(&law, n, 0.0), &f, interp, "cam", "bench").unwrap(),
+                // The file written, then its check as the drive reads it back.
+                let (text, format) = match interp {
+                    Interp::Segments => (write::segments_csv(&segments::pieces(&law, &f).unwrap(), &f).unwrap(), Format::Segments),
+                    Interp::Linear => (write::points_csv(&Table::sample(&law, n, 0.0), &f, true).unwrap(), Format::Points),
+                    Interp::Cubic => (write::kas_csv(&Table::sample(&law, n, 0.0), &f).unwrap(), Format::Kas),
+                    Interp::Hermite5 => (write::iec_st(&Table::sample(&law, n, 0.0), &f, interp, "cam", "bench").unwrap(), Format::IecSt),
                 };
-                (text.len(), t.check(interp, n, &designed).unwrap().energy_change_pct)
+                (text.len(), t.check_written(interp, format, &text, n, &designed).unwrap().energy_change_pct)
             })
         });
     }

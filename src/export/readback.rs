@@ -32,6 +32,9 @@ fn rows(text: &str, skip: usize, sep: char, cols: usize, what: &str) -> Result<V
     Ok(out)
 }
 
+/// Master, slave, and the derivatives per master unit where the file has them.
+type Columns = (Vec<f64>, Vec<f64>, Option<Vec<f64>>, Option<Vec<f64>>);
+
 /// The value after `key := ` in an IEC structured-text element.
 fn st_field(line: &str, key: &str) -> Option<f64> {
     let at = line.find(&format!("{key} := "))? + key.len() + 4;
@@ -46,7 +49,7 @@ fn st_field(line: &str, key: &str) -> Option<f64> {
 /// `t`'s (a drive that rebuilds with them takes them from elsewhere).
 pub fn table(format: Format, text: &str, t: &Table, f: &Frame) -> Result<Table> {
     let what = format!("the {} file written", format.name());
-    let (master, slave, vel, acc): (Vec<f64>, Vec<f64>, Option<Vec<f64>>, Option<Vec<f64>>) = match format {
+    let (master, slave, vel, acc): Columns = match format {
         Format::Points => {
             let ncols = text.lines().next().map_or(0, |h| h.split(',').count());
             let r = rows(text, 1, ',', ncols.max(2), &what)?;
