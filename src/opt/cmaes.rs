@@ -111,6 +111,11 @@ impl RankKey {
             RankKey { infeasible: false, value: f }
         }
     }
+    /// The key of a verified result: feasible ones by cost, before every
+    /// infeasible one.
+    pub fn feasible_first(f: f64, feasible: bool) -> RankKey {
+        RankKey::new(f, (!feasible) as u8 as f64)
+    }
     /// A point that could not be evaluated: last of all.
     pub const FAILED: RankKey = RankKey { infeasible: true, value: f64::INFINITY };
     /// The total order of the ranking (`total_cmp` on the value).

@@ -138,10 +138,16 @@ pub fn summary(title: &str, m: &Machine, law: &MotionLaw, r: &SimResult) -> Stri
 
 /// A verdict as the text reports say it: every limit holds, or which break.
 pub fn verdict_text(v: &crate::opt::limits::Verdict) -> String {
+    verdict_words(v, "hold", "this law")
+}
+
+/// A verdict in words: the limits `hold` (where) or, NOT FEASIBLE, each
+/// broken one on its own line (`with` says with what).
+pub(crate) fn verdict_words(v: &crate::opt::limits::Verdict, hold: &str, with: &str) -> String {
     if v.feasible {
-        return "limits                   hold (peak torque, RMS torque against the rating, tracking)\n".into();
+        return format!("limits                   {hold} (peak torque, RMS torque against the rating, tracking)\n");
     }
-    let mut s = String::from("NOT FEASIBLE: the machine breaks its limits with this law:\n");
+    let mut s = format!("NOT FEASIBLE: the machine breaks its limits with {with}:\n");
     for x in &v.violations {
         s += &format!("  - {x}\n");
     }

@@ -66,14 +66,7 @@ impl<'a> MultiReport<'a> {
 /// The machine's verdict in words: every axis's limits hold, or each broken
 /// limit named by its axis.
 pub fn verdict_text(v: &crate::opt::limits::Verdict) -> String {
-    if v.feasible {
-        return "limits                   hold on every axis (peak torque, RMS torque against the rating, tracking)\n".into();
-    }
-    let mut s = String::from("NOT FEASIBLE: the machine breaks its limits with these laws:\n");
-    for x in &v.violations {
-        s += &format!("  - {x}\n");
-    }
-    s
+    super::verdict_words(v, "hold on every axis", "these laws")
 }
 
 /// The readable summary of one cycle of a machine.

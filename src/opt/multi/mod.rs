@@ -221,15 +221,13 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         let before = p.evaluations.load(Ordering::Relaxed);
         let seeds = vec![p.x_of(&z_alone, &ph_alone), p.x_of(&z_base, &ph_base)];
         let refined = sqp(&p, &seeds, &o.joint);
-        stages.push(Stage {
-            name: StageKind::JointSqp,
-            iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0),
-            evaluations: p.evaluations.load(Ordering::Relaxed) - before,
-            seconds: t.elapsed().as_secs_f64(),
-            stop: None,
-        });
-        let mut ranked: Vec<(RankKey, Vec<f64>)> =
-            refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
+        stages.push(Stage::of_sqp(
+            StageKind::JointSqp,
+            &refined,
+            p.evaluations.load(Ordering::Relaxed) - before,
+            t.elapsed().as_secs_f64(),
+        ));
+        let mut ranked: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (r.rank_key(), r.x.clone())).collect();
         ranked.sort_by(|a, b| a.0.rank_cmp(&b.0));
         for (_, x) in ranked {
             let zs: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| p.z_of(&x, a).to_vec()).collect();
@@ -242,7 +240,7 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         obs.notice(&n);
     }
     candidates.sort_by(|a, b| {
-        RankKey::new(a.result.energy_j, (!a.feasible) as u8 as f64).rank_cmp(&RankKey::new(b.result.energy_j, (!b.feasible) as u8 as f64))
+        RankKey::feasible_first(a.result.energy_j, a.feasible).rank_cmp(&RankKey::feasible_first(b.result.energy_j, b.feasible))
     });
     let best = candidates[0].clone();
     Ok(MultiOpt {

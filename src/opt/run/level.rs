@@ -299,16 +299,9 @@ fn finish(j: Job) -> Result<OptResult> {
     let t = Instant::now();
     let before = p.evaluations.load(Ordering::Relaxed);
     let refined = sqp(&p, &seeds, &o.settings.sqp);
-    stages.push(Stage {
-        name: StageKind::Sqp,
-        iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0),
-        evaluations: p.evaluations.load(Ordering::Relaxed) - before,
-        seconds: t.elapsed().as_secs_f64(),
-        stop: None,
-    });
+    stages.push(Stage::of_sqp(StageKind::Sqp, &refined, p.evaluations.load(Ordering::Relaxed) - before, t.elapsed().as_secs_f64()));
     // Winner: feasible first, then energy (the CMA-ES best competes too).
-    let mut cands: Vec<(RankKey, Vec<f64>)> =
-        refined.iter().map(|r| (RankKey::new(r.f, r.violation.max(0.0) - 1e-6), r.x.clone())).collect();
+    let mut cands: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (r.rank_key(), r.x.clone())).collect();
     if let Some((k, z)) = archive.first() {
         cands.push((*k, z.as_slice().to_vec()));
     }
@@ -328,9 +321,7 @@ fn finish(j: Job) -> Result<OptResult> {
         seconds: t.elapsed().as_secs_f64(),
         stop: None,
     });
-    checked.sort_by(|a, b| {
-        RankKey::new(a.r.energy_j, (!a.feasible) as u8 as f64).rank_cmp(&RankKey::new(b.r.energy_j, (!b.feasible) as u8 as f64))
-    });
+    checked.sort_by(|a, b| RankKey::feasible_first(a.r.energy_j, a.feasible).rank_cmp(&RankKey::feasible_first(b.r.energy_j, b.feasible)));
     let F64Verdict { z, prof, r, feasible, violations } = checked.swap_remove(0);
     let zv = DVector::from_column_slice(&z);
     let batch = p.simulate(std::slice::from_ref(&zv)).pop().expect("one")?;

@@ -171,6 +171,14 @@ pub struct Stage {
     pub stop: Option<crate::opt::cmaes::CmaesStop>,
 }
 
+impl Stage {
+    /// The stage of an SQP over `refined` seeds: its most iterations,
+    /// `evaluations` points and `seconds`.
+    pub fn of_sqp(name: StageKind, refined: &[crate::opt::sqp::SqpResult], evaluations: usize, seconds: f64) -> Stage {
+        Stage { name, iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0), evaluations, seconds, stop: None }
+    }
+}
+
 /// The optimal law of one spline degree and what it measured.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct OptResult {

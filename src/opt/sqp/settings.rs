@@ -146,6 +146,11 @@ pub struct SqpResult {
 }
 
 impl SqpResult {
+    /// Its key in a feasibility-first ranking: a violation within 1e-6 of the
+    /// (scaled) limits counts as none.
+    pub fn rank_key(&self) -> crate::opt::cmaes::RankKey {
+        crate::opt::cmaes::RankKey::new(self.f, self.violation.max(0.0) - 1e-6)
+    }
     /// Stopped at a (locally) optimal, feasible point.
     pub fn converged(&self) -> bool {
         self.status.converged()
