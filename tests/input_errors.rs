@@ -219,4 +219,23 @@ fn vague_refusals_name_the_value_and_the_fix() {
     std::fs::write(&n, b"name = \"x\"\x00\n").unwrap();
     let (c, e) = run(&["simulate", "--machine", n.to_str().unwrap()], &[]);
     assert!(c == 2 && e.contains("a NUL byte at byte offset 10 (line 1)"), "{e}");
+    // A range's count that is not a count names the key and its value.
+    let sw = d.path().join("s.toml");
+    for bad in ["2.5", "-3"] {
+        std::fs::write(&sw, format!("name = \"s\"\naction = \"simulate\"\n[axes]\nrpm = {{ from = 300.0, to = 600.0, steps = {bad} }}\n"))
+            .unwrap();
+        let (c, e) = run(&["sweep", sw.to_str().unwrap(), "--out", d.path().join("o").to_str().unwrap()], &[]);
+        assert!(c == 2 && e.contains(&format!("axes.rpm.steps: steps = {bad}: the number of points")), "{e}");
+    }
+    // Gains given directly obey the bandwidths' Nyquist rule (model §3a):
+    // K_P^p = 20 000 /s at T_p = 250 µs is ω T = 5 > π; 5 000 /s (1.25) is warned of.
+    let text = ref_file("machine.toml");
+    for (kp, code, says) in [("20000.0", 2, "beyond the loop's Nyquist limit π"), ("5000.0", 0, "loses its phase margin fast")] {
+        let m = d.path().join("g.toml");
+        let t: String =
+            text.lines().map(|l| if l.starts_with("kp_pos_per_s") { format!("kp_pos_per_s = {kp}\n") } else { format!("{l}\n") }).collect();
+        std::fs::write(&m, t).unwrap();
+        let (c, e) = run(&["simulate", "--machine", m.to_str().unwrap()], &[]);
+        assert!(c == code && e.contains(says) && e.contains("kp_pos_per_s"), "{kp}: {e}");
+    }
 }

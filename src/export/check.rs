@@ -144,8 +144,10 @@ impl Figures {
     }
 }
 
+/// The change from `old` to `new` [%], relative to `old`, or to 1 µJ where
+/// `old` is smaller (a law of 0 J is not a 0/0).
 fn change_pct(new: f64, old: f64) -> f64 {
-    100.0 * (new - old) / old
+    100.0 * (new - old) / old.abs().max(1e-6)
 }
 
 impl Target<'_> {

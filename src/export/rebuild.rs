@@ -102,7 +102,9 @@ pub(crate) fn one_segment(period: f64, cycle_deg: f64, advance: f64, theta0: f64
 fn periodic_cubic(t: &Table) -> Result<Vec<[f64; 6]>> {
     let n = t.intervals();
     if n < 3 {
-        return Err(Error::input(format!("a periodic cubic spline needs at least 3 table intervals, got {n}")));
+        return Err(Error::input(format!(
+            "a periodic cubic spline needs at least 3 table intervals, got {n}: give more points (setting `points` or a finer setting `step_deg`)"
+        )));
     }
     let lin = |i: usize| t.advance_rad * (i as f64 / n as f64);
     let d: Vec<f64> = (0..=n).map(|i| t.pos_rad[i] - lin(i)).collect();

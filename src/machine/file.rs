@@ -333,6 +333,15 @@ impl Machine {
         };
         let mut m = Machine { mechanism, friction, motor, drive, bus, gear, warmup_cycles };
         m.tune();
+        // Gains given directly get the bandwidths' Nyquist rule too (model §3a).
+        for (key, w, t) in m.loop_bandwidths() {
+            if w * t > std::f64::consts::PI {
+                return Err(src.err(
+                    "drive",
+                    format!("{key}: these gains make a loop of bandwidth {w:.4e} rad/s, ω T = {:.3} with T = {t:e} s, beyond the loop's Nyquist limit π (lower the gain or the period)", w * t),
+                ));
+            }
+        }
         Ok(m)
     }
 }

@@ -287,12 +287,32 @@ impl Machine {
         }
     }
 
+    /// Each loop's bandwidth as its gains make it (model §3a read backwards:
+    /// `ω_i = K_P^dq / L_q`, `ω_v = K_P^v k_T / J̄`, `ω_p = K_P^p`), with the
+    /// gain that sets it and the loop's period: (gain key, ω [rad/s], T [s]).
+    pub fn loop_bandwidths(&self) -> [(&'static str, f64, f64); 3] {
+        let d = &self.drive;
+        [
+            ("kp_cur_v_per_a (current loop)", d.kp_cur / self.motor.lq, d.t_i),
+            ("kp_vel_as_per_rad (velocity loop)", d.kp_vel * self.motor.torque_per_iq() / self.mean_inertia(), d.t_v()),
+            ("kp_pos_per_s (position loop)", d.kp_pos, d.t_p()),
+        ]
+    }
+
     /// The gains computed from bandwidths and every bandwidth too close to
     /// its sampling rate (`ω T > BANDWIDTH_WARN`), as lines for the user;
-    /// empty for a drive given by its gains.
+    /// for a drive given by its gains, the bandwidths those make that are.
     pub fn tuning_notes(&self) -> Vec<String> {
-        let Some(b) = &self.drive.bandwidths else { return vec![] };
         let d = &self.drive;
+        let Some(b) = &self.drive.bandwidths else {
+            // Gains given directly: the same warning on the bandwidths they make.
+            return self
+                .loop_bandwidths()
+                .iter()
+                .filter(|(_, w, t)| w * t > BANDWIDTH_WARN)
+                .map(|(key, w, t)| format!("the gain {key} makes a bandwidth of {w:.4e} rad/s, {:.2} of its sampling rate (ω T, T = {t:e} s): above {BANDWIDTH_WARN} the loop loses its phase margin fast", w * t))
+                .collect();
+        };
         let mut out = vec![];
         let mut warn = |name: &str, w: f64, t: f64| {
             if w * t > BANDWIDTH_WARN {

@@ -204,8 +204,15 @@ impl Sweep {
         let as_axis = |name: &str| -> Result<Option<AxisFile>> {
             typed(name)
                 .map(|v| {
-                    v.try_into::<AxisFile>()
-                        .map_err(|_| src.err(&format!("axes.{name}"), "expected a list of numbers or { from, to, steps }"))
+                    let steps = v.get("steps").cloned();
+                    v.try_into::<AxisFile>().map_err(|_| match steps {
+                        // A range whose count is not a count: say so, with the value.
+                        Some(st) if !st.as_integer().is_some_and(|n| n >= 1) => src.err(
+                            &format!("axes.{name}.steps"),
+                            format!("steps = {st}: the number of points of the range, a whole number >= 1"),
+                        ),
+                        _ => src.err(&format!("axes.{name}"), "expected a list of numbers or { from, to, steps }"),
+                    })
                 })
                 .transpose()
         };
