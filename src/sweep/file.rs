@@ -207,7 +207,7 @@ impl Sweep {
                     let steps = v.get("steps").cloned();
                     v.try_into::<AxisFile>().map_err(|_| match steps {
                         // A range whose count is not a count: say so, with the value.
-                        Some(st) if !st.as_integer().is_some_and(|n| n >= 1) => src.err(
+                        Some(st) if st.as_integer().is_none_or(|n| n < 1) => src.err(
                             &format!("axes.{name}.steps"),
                             format!("steps = {st}: the number of points of the range, a whole number >= 1"),
                         ),
