@@ -107,7 +107,14 @@ fn gpu_backend_without_adapter_is_a_clear_error_and_auto_falls_back() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(4));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("no GPU adapter"));
+    // With adapters on the machine (llvmpipe in CI) the name that matches none
+    // is said, with the adapters there are; without any, that there is none.
+    let err = String::from_utf8_lossy(&o.stderr);
+    let named = err.contains("ECOCAM_ADAPTER=\"no-such-adapter\" matches none of this machine's GPU adapters (");
+    assert!(named || err.contains("no GPU adapter found"), "{err}");
+    if std::env::var("ECOCAM_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+        assert!(named, "an adapter exists here (ECOCAM_REQUIRE_GPU=1): {err}");
+    }
     let (code, v, _) = {
         let o = Command::new(env!("CARGO_BIN_EXE_ecocam"))
             .env("ECOCAM_ADAPTER", "no-such-adapter")

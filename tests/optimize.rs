@@ -387,3 +387,25 @@ fn the_hessian_guess_cuts_the_refinement_at_the_same_optimum() {
     assert!(with.f <= without.f * (1.0 + 1e-6), "{} vs {}", with.f, without.f);
     assert!(2 * with.evaluations < without.evaluations, "{} vs {}", with.evaluations, without.evaluations);
 }
+
+/// A refinement that will take long says so, with its estimate, before it
+/// starts (trust round three, class 8): the n = 96 level of the reference case
+/// (about 94 variables, 200 iterations) is announced; the process is not
+/// waited for.
+#[test]
+fn a_long_refinement_is_announced_with_its_estimate_before_it_starts() {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ecocam"))
+        .args(["optimize", "--spline", "cubic", "--intervals", "96", "--budget", "64"])
+        .env("ECOCAM_ADAPTER", "none-wanted-here")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let err = child.stderr.take().unwrap();
+    let line = std::io::BufReader::new(err).lines().map_while(|l| l.ok()).find(|l| l.contains("the refinement of"));
+    let _ = child.kill();
+    let _ = child.wait();
+    let line = line.expect("an estimate before a long refinement");
+    assert!(line.contains("may take up to about") && line.contains("iterations × up to") && line.contains("ms each"), "{line}");
+}

@@ -109,3 +109,32 @@ fn a_phase_lies_in_its_free_range_modulo_the_cycle() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("lies outside phase_free_deg"));
 }
+
+/// A machine no candidate of which holds every limit (a 60 N m torque limit
+/// on every axis of the line: the indexer's 3-4-5 law needs 106 N m) is
+/// reported NOT FEASIBLE with exit 3, never with its baseline as the
+/// optimum, and its files say so; the machine file written names the axes'
+/// files relative to itself.
+#[test]
+fn a_machine_without_a_feasible_candidate_exits_3_and_its_files_say_so() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("o");
+    let o = ecocam()
+        .args(["optimize", "--machine", &line(), "--torque-limit-nm", "60", "--spline", "cubic", "--budget", "640", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let (text, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(err.contains("NOT FEASIBLE: no candidate of the machine holds every limit"), "{err}");
+    assert!(text.contains("NOT FEASIBLE: no candidate holds every limit; the least violating"), "{text}");
+    assert!(!text.lines().any(|l| l.starts_with("optimum (")), "{text}");
+    let m = std::fs::read_to_string(out.join("machine-infeasible.toml")).unwrap();
+    assert!(!out.join("machine-optimal.toml").exists() && out.join("pusher-infeasible.toml").exists());
+    for l in m.lines().filter(|l| l.starts_with("machine = ")) {
+        assert!(!l.starts_with("machine = \"/"), "relative, not absolute: {l}");
+    }
+    // Read back from the folder it names its files relative to.
+    let again = ecocam().args(["simulate", "--machine"]).arg(out.join("machine-infeasible.toml")).output().unwrap();
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+}
