@@ -163,7 +163,9 @@ fn bad_command_line_values() {
 #[test]
 fn diverging_run_exits_3_and_says_when() {
     let (code, err) =
-        simulate_with("machine", &machine_with("ld_mh = 10.35", "ld_mh = 0.001").replacen("lq_mh = 10.35", "lq_mh = 0.001", 1), &[]);
+        // A winding of 500 Ω (R T_i / L = 3, one RK4 step a tick): the
+        // integration, not the drive, leaves the physical range.
+        simulate_with("machine", &machine_with("resistance_ohm = 0.68", "resistance_ohm = 500.0").replacen("n_sub = 4", "n_sub = 1", 1), &[]);
     assert_eq!(code, 3, "{err}");
     assert!(err.contains("diverged") && err.contains("at t = "), "{err}");
 }
@@ -227,9 +229,19 @@ fn vague_refusals_name_the_value_and_the_fix() {
         let (c, e) = run(&["sweep", sw.to_str().unwrap(), "--out", d.path().join("o").to_str().unwrap()], &[]);
         assert!(c == 2 && e.contains(&format!("axes.rpm.steps: steps = {bad}: the number of points")), "{e}");
     }
+    // A [drive] with feed-forward alone: every loop's missing gains at once.
+    let text = ref_file("machine.toml");
+    let only_ff: String = text.lines().filter(|l| !(l.starts_with("kp_") || l.starts_with("ki_"))).map(|l| format!("{l}\n")).collect();
+    let m = d.path().join("ff.toml");
+    std::fs::write(&m, only_ff).unwrap();
+    let (c, e) = run(&["simulate", "--machine", m.to_str().unwrap()], &[]);
+    assert!(c == 2 && e.contains("missing for position") && e.contains("velocity:") && e.contains("current:"), "{e}");
+    // `axis.<name>.…` keys on a one-axis machine: said as such.
+    std::fs::write(&sw, "name = \"s\"\naction = \"simulate\"\n[axes]\n\"axis.press.phase_deg\" = [0.0, 10.0]\n").unwrap();
+    let (c, e) = run(&["sweep", sw.to_str().unwrap(), "--out", d.path().join("o2").to_str().unwrap()], &[]);
+    assert!(c == 2 && e.contains("belong to a machine of several axes"), "{e}");
     // Gains given directly obey the bandwidths' Nyquist rule (model §3a):
     // K_P^p = 20 000 /s at T_p = 250 µs is ω T = 5 > π; 5 000 /s (1.25) is warned of.
-    let text = ref_file("machine.toml");
     for (kp, code, says) in [("20000.0", 2, "beyond the loop's Nyquist limit π"), ("5000.0", 0, "loses its phase margin fast")] {
         let m = d.path().join("g.toml");
         let t: String =

@@ -257,6 +257,24 @@ impl Machine {
             ("velocity_bandwidth_rad_s", &d.velocity_bandwidth_rad_s),
         )?;
         let w_pos = one_of("position", &[("kp_pos_per_s", &d.kp_pos_per_s)], ("position_bandwidth_rad_s", &d.position_bandwidth_rad_s))?;
+        // Every loop without gains or bandwidth, named at once (not one key at a time).
+        let missing: Vec<&str> = [
+            (w_pos.is_none() && d.kp_pos_per_s.is_none(), "position: `kp_pos_per_s` or `position_bandwidth_rad_s`"),
+            (
+                w_vel.is_none() && (d.kp_vel_as_per_rad.is_none() || d.ki_vel_a_per_rad.is_none()),
+                "velocity: `kp_vel_as_per_rad` and `ki_vel_a_per_rad`, or `velocity_bandwidth_rad_s`",
+            ),
+            (
+                w_cur.is_none() && (d.kp_cur_v_per_a.is_none() || d.ki_cur_v_per_as.is_none()),
+                "current: `kp_cur_v_per_a` and `ki_cur_v_per_as`, or `current_bandwidth_rad_s`",
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(m, w)| m.then_some(w))
+        .collect();
+        if missing.len() > 1 {
+            return Err(src.err(s, format!("the loops need their gains or bandwidths (model §3, §3a); missing for {}", missing.join("; "))));
+        }
         if w_vel.is_none() && d.velocity_integral_ratio.is_some() {
             return Err(src.err(s, "`velocity_integral_ratio` belongs to `velocity_bandwidth_rad_s` (model §3a)"));
         }

@@ -366,6 +366,11 @@ fn strip_position(m: &str, label: &str) -> String {
 /// Write `value` at `section.key`; the section is created if the file has none.
 fn set_path(doc: &mut toml::Table, path: &str, value: toml::Value) -> Result<()> {
     let Some((sec, key)) = path.split_once('.').filter(|(s, k)| !s.is_empty() && !k.is_empty() && !k.contains('.')) else {
+        if path.starts_with("axis.") {
+            return Err(Error::input(format!(
+                "machine key `{path}`: `axis.<name>.…` keys belong to a machine of several axes (a machine file with [[axis]] tables); this sweep's machine has one axis: name its key as `section.key` (e.g. `gear.ratio`)"
+            )));
+        }
         return Err(Error::input(format!(
             "machine key `{path}`: a design axis names a machine-file key as `section.key` (e.g. `gear.ratio`)"
         )));
