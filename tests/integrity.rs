@@ -134,7 +134,8 @@ fn a_law_the_machine_does_not_follow_is_never_feasible() {
     // 900 rpm, 144°: the torque limit caps the current reference and the slider lags by radians.
     let (code, out, e) =
         ecocam(&["optimize", "--backend", "cpu", "--rpm", "900", "--stroke-deg", "144", "--spline", "cubic", "--budget", "128", "--json"]);
-    assert_eq!(code, 0, "{e}");
+    // Reported, and never as a success (trust round three: exit 3).
+    assert_eq!(code, 3, "{e}");
     assert!(e.contains("the baseline law already breaks a limit") && e.contains("tracking"), "{e}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     let r = &v["results"][0];

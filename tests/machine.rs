@@ -187,7 +187,7 @@ fn bad_machine_files_name_the_axis_and_the_rule() {
     let rev = text.replace("phase_deg = 0.0", "phase_free_deg = [90.0, 10.0]");
     assert!(err(&rev).contains("phase_free_deg") && err(&rev).contains("low to high"), "{}", err(&rev));
     let none = format!("axis = []\n{}", text.split("[[axis]]").next().unwrap());
-    assert!(err(&none).contains("at least one [[axis]]"), "{}", err(&none));
+    assert!(err(&none).contains("no axes") && err(&none).contains("[[axis]]"), "{}", err(&none));
     let nested = text.replace("machine = \"axis.toml\"", "machine = \"m.toml\"");
     assert!(err(&nested).contains("itself a machine of several axes"), "{}", err(&nested));
     let space = text.replace("name = \"a\"", "name = \"press one\"");
