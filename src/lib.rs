@@ -33,5 +33,6 @@ pub mod report;
 pub mod rng;
 pub mod sim;
 pub mod sweep;
+pub mod trace;
 
 pub use error::{Error, Result};
