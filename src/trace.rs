@@ -180,6 +180,118 @@ impl Trace {
     }
 }
 
+/// A TwinCAT Scope unit (the `Unit` row: `° (Degree)`, `Nm (Newton meter)`,
+/// …, or a `:UNIT` given by the user) as the role it measures and its factor to SI.
+pub fn unit_of(unit: &str) -> Option<(Role, f64)> {
+    let u = unit.split(" (").next().unwrap_or(unit).trim();
+    let d = std::f64::consts::PI / 180.0;
+    Some(match u {
+        "rad" => (Role::Position, 1.0),
+        "°" | "deg" | "Degree" => (Role::Position, d),
+        "rev" => (Role::Position, 2.0 * std::f64::consts::PI),
+        "rad/s" => (Role::Velocity, 1.0),
+        "rpm" | "1/min" => (Role::Velocity, 2.0 * std::f64::consts::PI / 60.0),
+        "°/s" | "deg/s" => (Role::Velocity, d),
+        "Nm" | "N m" => (Role::Torque, 1.0),
+        "A" => (Role::Iq, 1.0),
+        "V" => (Role::Vq, 1.0),
+        _ => return None,
+    })
+}
+
+impl Trace {
+    /// Read a TwinCAT Scope View CSV export: key/value header rows, a block
+    /// of channel rows (`Name`, `SymbolName`, `SampleTime[ms]`, `Unit`, … one
+    /// key and value per channel), then data rows of (time [ms], value)
+    /// pairs, one pair per channel, each channel on its own time stamps and
+    /// ending at its own row. The separator is the one after the first
+    /// `Name`; a decimal comma is read where the separator is not a comma.
+    /// `picks`: each role and the channel's `Name` or `SymbolName`, with an
+    /// optional unit overriding the `Unit` row. Values are taken as the
+    /// Scope exports them (its scale factors already applied).
+    pub fn from_twincat(file: &str, text: &str, picks: &[(Role, String, Option<String>)]) -> Result<Trace> {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let lines: Vec<&str> = text.lines().map(|l| l.trim_end_matches('\r')).collect();
+        let sep = lines.first().and_then(|l| l.strip_prefix("Name")).and_then(|r| r.chars().next()).ok_or_else(|| {
+            Error::input(format!("{file}: not a TwinCAT Scope export: its first row is not `Name` and the export's name"))
+        })?;
+        let num = |c: &str| -> Option<f64> {
+            let c = c.trim();
+            let c = if sep != ',' { c.replace(',', ".") } else { c.to_string() };
+            c.parse::<f64>().ok().filter(|v| v.is_finite())
+        };
+        // The channel block: the rows from the second `Name` row to the next blank line.
+        let start = lines
+            .iter()
+            .enumerate()
+            .skip(1)
+            .find(|(_, l)| l.starts_with(&format!("Name{sep}")))
+            .map(|(i, _)| i)
+            .ok_or_else(|| Error::input(format!("{file}: no channel block (a `Name` row after the export's header)")))?;
+        let end = (start..lines.len())
+            .find(|&i| lines[i].trim().is_empty())
+            .ok_or_else(|| Error::input(format!("{file}: no data after the channel block")))?;
+        let row = |key: &str| -> Option<Vec<String>> {
+            lines[start..end].iter().find(|l| l.starts_with(&format!("{key}{sep}"))).map(|l| {
+                l.split(sep).collect::<Vec<&str>>().chunks(2).map(|p| p.get(1).copied().unwrap_or("").trim().to_string()).collect()
+            })
+        };
+        let names = row("Name").unwrap_or_default();
+        let symbols = row("SymbolName").unwrap_or_else(|| vec![String::new(); names.len()]);
+        let units = row("Unit").unwrap_or_else(|| vec![String::new(); names.len()]);
+        let n = names.len();
+        let mut channels = vec![];
+        for (role, want, unit) in picks {
+            let hits: Vec<usize> = (0..n).filter(|&k| &names[k] == want || symbols.get(k).is_some_and(|s| s == want)).collect();
+            let k = match hits.as_slice() {
+                [k] => *k,
+                [] => return Err(Error::input(format!("{file}: no channel named `{want}` (its channels: {})", names.join(", ")))),
+                many => {
+                    return Err(Error::input(format!(
+                        "{file}: `{want}` names {} channels (columns {}): pick one by its SymbolName",
+                        many.len(),
+                        many.iter().map(|k| (k + 1).to_string()).collect::<Vec<_>>().join(", ")
+                    )))
+                }
+            };
+            let u = unit.clone().unwrap_or_else(|| units.get(k).cloned().unwrap_or_default());
+            let factor = match unit_of(&u) {
+                Some((r, f)) if r == *role || matches!((r, role), (Role::Iq, Role::CurrentRms | Role::Id) | (Role::Vq, Role::Vd)) => f,
+                Some((r, _)) => return Err(Error::input(format!("{file}: channel `{want}` is in {u}, a unit of {r:?}, not of {role:?}"))),
+                None => {
+                    return Err(Error::input(format!(
+                    "{file}: channel `{want}`: unit {u:?} is not one of rad, deg, rev, rad/s, rpm, deg/s, Nm, A, V; give it as `NAME:UNIT`"
+                )))
+                }
+            };
+            let (mut t_s, mut v) = (vec![], vec![]);
+            for (ln, l) in lines.iter().enumerate().skip(end + 1) {
+                if l.trim().is_empty() || l.trim() == "EOF" {
+                    continue;
+                }
+                let cells: Vec<&str> = l.split(sep).collect();
+                let (tc, vc) = (cells.get(2 * k).copied().unwrap_or(""), cells.get(2 * k + 1).copied().unwrap_or(""));
+                if tc.trim().is_empty() && vc.trim().is_empty() {
+                    continue; // this channel has ended
+                }
+                let (Some(t), Some(x)) = (num(tc), num(vc)) else {
+                    return Err(Error::input(format!("{file}:{}: channel `{want}`: ({tc:?}, {vc:?}) is not a time and a value", ln + 1)));
+                };
+                if t_s.last().is_some_and(|p| t * 1e-3 <= *p) {
+                    return Err(Error::input(format!("{file}:{}: channel `{want}`: time {t} ms does not increase", ln + 1)));
+                }
+                t_s.push(t * 1e-3);
+                v.push(x * factor);
+            }
+            if t_s.len() < 2 {
+                return Err(Error::input(format!("{file}: channel `{want}` has {} samples: at least two are needed", t_s.len())));
+            }
+            channels.push(Channel { role: *role, name: want.clone(), t_s, v });
+        }
+        Ok(Trace { file: file.to_string(), channels })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,6 +322,31 @@ mod tests {
         assert_eq!(tq.at(2e-3), Some(-0.5));
         assert_eq!(tq.at(2.5e-3), None);
         assert_eq!(tq.at(-1e-9), None);
+    }
+
+    /// A TwinCAT Scope export of the shape Scope View writes (tab separated,
+    /// decimal comma, CRLF, a 1 ms and a 0.2 ms channel ending at different
+    /// rows): each channel on its own time stamps, in SI by its `Unit` row.
+    #[test]
+    fn a_twincat_scope_export_gives_each_channel_its_own_time_stamps() {
+        let text = "Name\tpress\r\nFile\tC:\\scope.csv\r\nStarttime of export\t1\tMontag\t15:56:24.376\r\n\r\n\r\n\
+Name\tAxis position\tName\tMotor torque\r\nSymbolComment\t\tSymbolComment\t\r\nData-Type\tREAL64\tData-Type\tREAL32\r\n\
+SampleTime[ms]\t1\tSampleTime[ms]\t0,2\r\nSymbolName\tMAIN.fPos\tSymbolName\tMAIN.fTorque\r\nUnit\t° (Degree)\tUnit\tNm (Newton meter)\r\n\
+ScaleFactor\t1\tScaleFactor\t1\r\n\r\n0\t0\t0\t1,5\r\n1\t0,5\t0,2\t1,6\r\n2\t1\t0,4\t1,7\r\n\t\t0,6\t1,8\r\n";
+        let picks = vec![(Role::Position, "MAIN.fPos".to_string(), None), (Role::Torque, "Motor torque".to_string(), None)];
+        let t = Trace::from_twincat("scope.csv", text, &picks).unwrap();
+        let p = t.channel(Role::Position).unwrap();
+        assert_eq!(p.t_s, vec![0.0, 1e-3, 2e-3]);
+        assert!((p.v[2] - 1f64.to_radians()).abs() < 1e-15);
+        let m = t.channel(Role::Torque).unwrap();
+        assert_eq!(m.v, vec![1.5, 1.6, 1.7, 1.8]);
+        assert!((m.t_s[3] - 0.6e-3).abs() < 1e-15, "the 0.2 ms channel runs on past the 1 ms one");
+        // Joined on time stamps: the torque at the position's sample times.
+        assert!((m.at(p.t_s[0]).unwrap() - 1.5).abs() < 1e-12);
+        let e = Trace::from_twincat("scope.csv", text, &[(Role::Torque, "MAIN.fPos".into(), None)]).unwrap_err().to_string();
+        assert!(e.contains("a unit of Position, not of Torque"), "{e}");
+        let e = Trace::from_twincat("scope.csv", text, &[(Role::Torque, "speed".into(), None)]).unwrap_err().to_string();
+        assert!(e.contains("no channel named `speed`"), "{e}");
     }
 
     /// Bad input names the file, line, column, value and rule.
