@@ -5,7 +5,7 @@
 //! symbolic link is followed to the regular file it names and that file is
 //! replaced, the link kept, or the link is refused (dangling, looping, or to
 //! anything else); and a file this run read as an input is never an output.
-//! `check_file_output` and `check_folder_output` run these rules, and a
+//! `ensure_writable_file` and `ensure_writable_folder` run these rules, and a
 //! write probe, before a command computes anything, so an unwritable
 //! destination costs no computation.
 
@@ -172,7 +172,7 @@ fn nearest_existing(path: &Path, shown: &Path) -> Result<PathBuf> {
 
 /// Before the run: a file output at `path` obeys `destination`'s rules and
 /// its folder can take a new file.
-pub fn check_file_output(path: &Path) -> Result<()> {
+pub fn ensure_writable_file(path: &Path) -> Result<()> {
     let target = destination(path)?;
     let parent = match target.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
@@ -184,7 +184,7 @@ pub fn check_file_output(path: &Path) -> Result<()> {
 
 /// Before the run: a folder output at `dir` is a folder (or can be made one)
 /// that can take new files.
-pub fn check_folder_output(dir: &Path) -> Result<()> {
+pub fn ensure_writable_folder(dir: &Path) -> Result<()> {
     if let Ok(m) = std::fs::metadata(dir) {
         if !m.is_dir() {
             return Err(Error::input(format!(

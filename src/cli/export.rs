@@ -87,7 +87,7 @@ pub fn run(a: &ExportArgs) -> Result<()> {
         .transpose()?;
     let interp = a.check_interp.as_deref().map(parse_interp).transpose()?;
     if let (Some(f), Some(i)) = (format, interp) {
-        f.check_interp(i)?;
+        f.validate_interp(i)?;
     }
     if a.no_check && (interp.is_some() || a.max_energy_loss_pct.is_some()) {
         return Err(Error::input("--no-check: writes without re-simulating; drop --check-interp and --max-energy-loss-pct, or --no-check"));
@@ -118,7 +118,7 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     let law = sub.profile.build()?;
     // Inputs are read: an output that is one of them, or that cannot be written, is refused now.
     if let Some(path) = &a.out {
-        ecocam::files::check_file_output(path)?;
+        ecocam::files::ensure_writable_file(path)?;
     }
     if let Some(p) = a.phase_deg {
         // The cap of the machine file's phases and the profiles' angles.

@@ -50,7 +50,7 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<
     }
     let label = format!("machine {} ({} axes)", a.case.machine.as_ref().map_or(String::new(), |p| p.display().to_string()), m.axes.len());
     if let Some(dir) = &a.out {
-        ecocam::files::check_folder_output(dir)?;
+        ecocam::files::ensure_writable_folder(dir)?;
     }
     // Each axis's limits: its motor's, with the limit flags over them.
     let mut limits: Vec<ecocam::opt::limits::Limits> =
@@ -103,7 +103,7 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     use ecocam::opt::multi::{optimize_multi, MultiOptions};
     let m = multi_case(m, &a.case)?;
     if let Some(dir) = &a.out {
-        ecocam::files::check_folder_output(dir)?;
+        ecocam::files::ensure_writable_folder(dir)?;
     }
     let mut o = MultiOptions::new(&m);
     o.spline = match a.spline {

@@ -70,7 +70,7 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution) -> Result<()> {
     }
     let law = case.profile.build()?;
     if let Some(dir) = &a.out {
-        ecocam::files::check_folder_output(dir)?;
+        ecocam::files::ensure_writable_folder(dir)?;
     }
     let (r, backend, adapter) = if a.backend == Backend::Reference {
         (simulate(&case.machine, &law, &SimOptions { trace: a.out.is_some() })?, "reference", None)
@@ -172,7 +172,7 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
     a.limits.apply(&mut limits)?;
     let baseline_law = case.profile.build()?;
     if let Some(dir) = &a.out {
-        ecocam::files::check_folder_output(dir)?;
+        ecocam::files::ensure_writable_folder(dir)?;
     }
     let baseline = simulate(&case.machine, &baseline_law, &SimOptions { trace: a.out.is_some() })?;
     let v = limits.verdict(&baseline_law, &baseline);
@@ -291,7 +291,7 @@ pub fn run_sweep(a: &SweepArgs, exec: &Execution, max_points: usize) -> Result<(
     let sw = Sweep::from_file_capped(&a.file, max_points)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&sw.name));
-    ecocam::files::check_folder_output(&out)?;
+    ecocam::files::ensure_writable_folder(&out)?;
     let o = RunOptions {
         out: out.clone(),
         resume: a.resume,
@@ -332,7 +332,7 @@ pub fn run_merge(a: &MergeArgs, max_points: usize) -> Result<()> {
     use ecocam::sweep::{self, Sweep};
     let sw = Sweep::from_file_capped(&a.sweep, max_points)?;
     let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
-    ecocam::files::check_folder_output(&out)?;
+    ecocam::files::ensure_writable_folder(&out)?;
     let (rows, notes) = sweep::merge_into(&sw, &a.dirs, &out)?;
     for n in &notes {
         diag!("ecocam merge: {n}");

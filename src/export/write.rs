@@ -75,7 +75,7 @@ impl Format {
     }
 
     /// Refuse an interpolation the format cannot carry.
-    pub fn check_interp(self, i: Interp) -> Result<()> {
+    pub fn validate_interp(self, i: Interp) -> Result<()> {
         if self.takes().contains(&i) {
             return Ok(());
         }
@@ -206,7 +206,7 @@ pub fn validate_identifier(name: &str) -> Result<()> {
 /// acceleration (rest, velocity, turn or motion point); velocities and
 /// accelerations per master unit.
 pub fn iec_st(t: &Table, f: &Frame, interp: Interp, name: &str, title: &str) -> Result<String> {
-    Format::IecSt.check_interp(interp)?;
+    Format::IecSt.validate_interp(interp)?;
     validate_identifier(name)?;
     let func = if interp == Interp::Linear { "MOTIONFUNCTYPE_POLYNOM1" } else { "MOTIONFUNCTYPE_POLYNOM5_MM" };
     let rows: Vec<[f64; 6]> = (0..=t.intervals()).map(|i| t.row(i, f)).collect();
@@ -272,7 +272,7 @@ pub fn kas_csv(t: &Table, f: &Frame) -> Result<String> {
 /// `REAL` (32 bits: the values are rounded to the nearest f32),
 /// `SegmentType` 0 = linear, 1 = cubic.
 pub fn rockwell_csv(t: &Table, f: &Frame, interp: Interp) -> Result<String> {
-    Format::Rockwell.check_interp(interp)?;
+    Format::Rockwell.validate_interp(interp)?;
     let ty = if interp == Interp::Linear { 0 } else { 1 };
     let rows: Vec<[f64; 6]> = (0..=t.intervals()).map(|i| t.row(i, f)).collect();
     representable(&rows, 2, Num::F32, Format::Rockwell)?;
