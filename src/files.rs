@@ -139,7 +139,7 @@ fn probe(dir: &Path, shown: &Path) -> Result<()> {
 
 /// The nearest folder of `path` (itself or an ancestor) that exists, after
 /// checking that every existing part of the way is a folder (or a link to one).
-fn nearest_existing(path: &Path, shown: &Path) -> Result<PathBuf> {
+pub(crate) fn nearest_existing(path: &Path, shown: &Path) -> Result<PathBuf> {
     for a in path.ancestors() {
         let a = if a.as_os_str().is_empty() { Path::new(".") } else { a };
         match std::fs::symlink_metadata(a) {

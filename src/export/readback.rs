@@ -8,7 +8,6 @@ use super::segments::SegmentPiece;
 use super::table::{Frame, Table};
 use super::write::Format;
 use crate::error::{Error, Result};
-use crate::law::MotionLaw;
 
 /// The numbers of one row of `text` after its `skip` header lines.
 fn rows(text: &str, skip: usize, sep: char, cols: usize, what: &str) -> Result<Vec<Vec<f64>>> {
@@ -130,9 +129,4 @@ pub fn pieces(text: &str, written: &[SegmentPiece]) -> Result<Vec<SegmentPiece>>
         return Err(Error::input(format!("{what}: {} pieces read back, {} written", r.len(), written.len())));
     }
     Ok(r.iter().map(|x| SegmentPiece { master_start: x[1], master_end: x[2], c: [x[3], x[4], x[5], x[6], x[7], x[8]] }).collect())
-}
-
-/// The law a drive rebuilds from `pieces` read back (`segments::rebuild`).
-pub fn segments_law(pieces: &[SegmentPiece], law: &MotionLaw, f: &Frame) -> Result<MotionLaw> {
-    super::segments::rebuild(pieces, law, f)
 }

@@ -15,27 +15,10 @@ use svg::{Figure, Panel, Series, COLORS};
 const DEG: f64 = 180.0 / std::f64::consts::PI;
 
 /// Create a folder and its parents; where that fails because a part of the
-/// path is a file or a dangling link, the error says which part and what it is.
+/// path is a file or a dangling or looping link, the error says which part
+/// and what it is (`files::nearest_existing`, the preflight's own walk).
 pub fn create_dir(dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|e| {
-        for a in dir.ancestors().filter(|a| !a.as_os_str().is_empty()) {
-            match std::fs::symlink_metadata(a) {
-                Ok(m) if m.file_type().is_symlink() && std::fs::metadata(a).is_err() => {
-                    let to = std::fs::read_link(a).map_or("?".into(), |t| t.display().to_string());
-                    let why = match std::fs::metadata(a) {
-                        Err(e) if e.raw_os_error() == Some(40) => "which is part of a loop of links",
-                        _ => "which does not exist",
-                    };
-                    return Error::input(format!("{}: cannot create the folder: {} is a link to {to}, {why}", dir.display(), a.display()));
-                }
-                Ok(_) if std::fs::metadata(a).is_ok_and(|m| !m.is_dir()) => {
-                    return Error::input(format!("{}: cannot create the folder: {} is a file, not a folder", dir.display(), a.display()));
-                }
-                _ => {}
-            }
-        }
-        Error::io(dir, e)
-    })
+    std::fs::create_dir_all(dir).map_err(|e| crate::files::nearest_existing(dir, dir).err().unwrap_or_else(|| Error::io(dir, e)))
 }
 
 /// Write a file, creating its folder; atomic (temporary file + rename), so an

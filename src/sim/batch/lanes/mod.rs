@@ -126,14 +126,14 @@ impl Arith for Unfused {
 /// `x8::$f(args)` when `N` is 8 and `x16::$f(args)` when `N` is 16 on
 /// x86-64, else `$portable`.
 macro_rules! simd_or {
-    ($f:ident $(::<$A:ident>)? ($($arg:expr),*), $portable:expr) => {{
+    ($f:ident ($($arg:expr),*), $portable:expr) => {{
         #[cfg(target_arch = "x86_64")]
         {
             if N == 8 {
-                return x8::$f $(::<$A, N>)? ($($arg),*);
+                return x8::$f($($arg),*);
             }
             if N == 16 {
-                return x16::$f $(::<$A, N>)? ($($arg),*);
+                return x16::$f($($arg),*);
             }
         }
         $portable
