@@ -28,6 +28,9 @@ pub enum Error {
     /// that the machine does not follow, where the command promised one
     /// that holds (exit 3, as a diverged run: neither is a result).
     Infeasible(String),
+    /// Traces that do not determine what was asked of them (`identify`,
+    /// exit 3: nothing written).
+    Undetermined(String),
     /// Two backends gave different bits for the same candidates, or a
     /// start-up check failed (`ecocam doctor`).
     Mismatch(String),
@@ -49,7 +52,12 @@ impl Error {
     /// The message without its kind.
     pub fn message(&self) -> String {
         match self {
-            Error::Input(m) | Error::Diverged(m) | Error::Infeasible(m) | Error::Device(m) | Error::Mismatch(m) => m.clone(),
+            Error::Input(m)
+            | Error::Diverged(m)
+            | Error::Infeasible(m)
+            | Error::Undetermined(m)
+            | Error::Device(m)
+            | Error::Mismatch(m) => m.clone(),
             Error::Io { what, source } => format!("{what}: {source}"),
         }
     }
@@ -57,7 +65,7 @@ impl Error {
     pub fn exit_code(&self) -> i32 {
         match self {
             Error::Input(_) => 2,
-            Error::Diverged(_) | Error::Infeasible(_) => 3,
+            Error::Diverged(_) | Error::Infeasible(_) | Error::Undetermined(_) => 3,
             Error::Io { .. } => 1,
             Error::Device(_) => 4,
             Error::Mismatch(_) => 5,
@@ -83,6 +91,7 @@ impl fmt::Display for Error {
             Error::Input(m) => write!(f, "input error: {m}"),
             Error::Diverged(m) => write!(f, "simulation diverged: {m}"),
             Error::Infeasible(m) => write!(f, "not feasible: {m}"),
+            Error::Undetermined(m) => write!(f, "not determined: {m}"),
             Error::Io { what, source } => write!(f, "i/o error: {what}: {source}"),
             Error::Device(m) => write!(f, "GPU unavailable: {m}"),
             Error::Mismatch(m) => write!(f, "backends disagree: {m}"),

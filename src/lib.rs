@@ -23,6 +23,7 @@ pub mod doctor;
 pub mod error;
 pub mod export;
 pub mod files;
+pub mod identify;
 pub mod law;
 pub mod machine;
 pub mod multi;

@@ -143,7 +143,10 @@ impl Trace {
         if !cols.iter().any(|c| c.0 == Role::Position) {
             return Err(Error::input(format!("{file}:{hline}: no position column: give position_rad, position_deg or position_rev")));
         }
-        let mut data: Vec<Vec<f64>> = vec![vec![]; cols.len()];
+        // Each column's (row, value): an empty cell is a channel not sampled
+        // at that time stamp (channels of other sample times in one file).
+        let mut data: Vec<Vec<(usize, f64)>> = vec![vec![]; cols.len()];
+        let mut rows = 0;
         for (ln, line) in lines {
             let cells: Vec<&str> = line.split(sep).collect();
             if cells.len() != cols.len() {
@@ -151,14 +154,18 @@ impl Trace {
             }
             for (j, c) in cells.iter().enumerate() {
                 let s = c.trim();
+                if s.is_empty() && j != ti {
+                    continue;
+                }
                 let s = if sep == ';' { s.replace(',', ".") } else { s.to_string() };
                 let v: f64 = s.parse().ok().filter(|v: &f64| v.is_finite()).ok_or_else(|| {
                     Error::input(format!("{file}:{ln}: column {} `{}` = {:?}: not a finite number", j + 1, cols[j].2, c.trim()))
                 })?;
-                data[j].push(v * cols[j].1);
+                data[j].push((rows, v * cols[j].1));
             }
+            rows += 1;
         }
-        let t = &data[ti];
+        let t: Vec<f64> = data[ti].iter().map(|x| x.1).collect();
         if t.len() < 2 {
             return Err(Error::input(format!("{file}: {} data rows: a trace needs at least two samples", t.len())));
         }
@@ -170,13 +177,60 @@ impl Trace {
                 k + 2
             )));
         }
-        let channels = cols
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != ti)
-            .map(|(j, (role, _, name))| Channel { role: *role, name: name.clone(), t_s: t.clone(), v: data[j].clone() })
-            .collect();
+        let mut channels = vec![];
+        for (j, (role, _, name)) in cols.iter().enumerate().filter(|(j, _)| *j != ti) {
+            if data[j].len() < 2 {
+                return Err(Error::input(format!(
+                    "{file}: column {} `{name}` has {} values: a channel needs at least two samples",
+                    j + 1,
+                    data[j].len()
+                )));
+            }
+            channels.push(Channel {
+                role: *role,
+                name: name.clone(),
+                t_s: data[j].iter().map(|(r, _)| t[*r]).collect(),
+                v: data[j].iter().map(|(_, v)| *v).collect(),
+            });
+        }
         Ok(Trace { file: file.to_string(), channels })
+    }
+}
+
+impl Role {
+    /// The generic CSV's column name of this role in SI (`COLUMNS`).
+    pub fn si_column(self) -> &'static str {
+        COLUMNS.iter().find(|(_, r, f)| *r == self && *f == 1.0).map(|c| c.0).unwrap_or("time_s")
+    }
+}
+
+impl Trace {
+    /// The trace as the generic CSV that `from_csv` reads: one `time_s`
+    /// column over the union of the channels' time stamps, each channel in
+    /// SI, an empty cell where a channel has no sample at that stamp.
+    pub fn to_csv(&self) -> String {
+        let mut stamps: Vec<f64> = self.channels.iter().flat_map(|c| c.t_s.iter().copied()).collect();
+        stamps.sort_by(f64::total_cmp);
+        stamps.dedup();
+        let mut s = String::from("time_s");
+        for c in &self.channels {
+            s += ",";
+            s += c.role.si_column();
+        }
+        s += "\n";
+        let mut next = vec![0usize; self.channels.len()];
+        for t in stamps {
+            s += &format!("{t:.9}");
+            for (c, k) in self.channels.iter().zip(next.iter_mut()) {
+                s += ",";
+                if *k < c.t_s.len() && c.t_s[*k] == t {
+                    s += &format!("{:.9e}", c.v[*k]);
+                    *k += 1;
+                }
+            }
+            s += "\n";
+        }
+        s
     }
 }
 
@@ -199,27 +253,37 @@ pub fn unit_of(unit: &str) -> Option<(Role, f64)> {
     })
 }
 
-impl Trace {
-    /// Read a TwinCAT Scope View CSV export: key/value header rows, a block
-    /// of channel rows (`Name`, `SymbolName`, `SampleTime[ms]`, `Unit`, … one
-    /// key and value per channel), then data rows of (time [ms], value)
-    /// pairs, one pair per channel, each channel on its own time stamps and
-    /// ending at its own row. The separator is the one after the first
-    /// `Name`; a decimal comma is read where the separator is not a comma.
-    /// `picks`: each role and the channel's `Name` or `SymbolName`, with an
-    /// optional unit overriding the `Unit` row. Values are taken as the
-    /// Scope exports them (its scale factors already applied).
-    pub fn from_twincat(file: &str, text: &str, picks: &[(Role, String, Option<String>)]) -> Result<Trace> {
+/// The header of a TwinCAT Scope export: its separator, lines, where the
+/// channel block ends, and each channel's `Name`, `SymbolName` and `Unit`.
+pub struct TwinCat<'a> {
+    /// The separator (the character after the first `Name`).
+    pub sep: char,
+    /// The file's lines.
+    pub lines: Vec<&'a str>,
+    /// The blank line after the channel block.
+    pub end: usize,
+    /// Each channel's `Name`.
+    pub names: Vec<String>,
+    /// Each channel's `SymbolName` (empty where the export has none).
+    pub symbols: Vec<String>,
+    /// Each channel's `Unit` (empty where the export has none).
+    pub units: Vec<String>,
+}
+
+impl<'a> TwinCat<'a> {
+    /// Whether `text` is a TwinCAT Scope export (its first row is `Name` and a separator).
+    pub fn is_one(text: &str) -> bool {
+        let t = text.strip_prefix('\u{feff}').unwrap_or(text);
+        t.strip_prefix("Name").and_then(|r| r.chars().next()).is_some_and(|c| matches!(c, '\t' | ' ' | ':' | ';' | ','))
+    }
+
+    /// Read the header of a TwinCAT Scope export.
+    pub fn header(file: &str, text: &'a str) -> Result<TwinCat<'a>> {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let lines: Vec<&str> = text.lines().map(|l| l.trim_end_matches('\r')).collect();
         let sep = lines.first().and_then(|l| l.strip_prefix("Name")).and_then(|r| r.chars().next()).ok_or_else(|| {
             Error::input(format!("{file}: not a TwinCAT Scope export: its first row is not `Name` and the export's name"))
         })?;
-        let num = |c: &str| -> Option<f64> {
-            let c = c.trim();
-            let c = if sep != ',' { c.replace(',', ".") } else { c.to_string() };
-            c.parse::<f64>().ok().filter(|v| v.is_finite())
-        };
         // The channel block: the rows from the second `Name` row to the next blank line.
         let start = lines
             .iter()
@@ -239,6 +303,38 @@ impl Trace {
         let names = row("Name").unwrap_or_default();
         let symbols = row("SymbolName").unwrap_or_else(|| vec![String::new(); names.len()]);
         let units = row("Unit").unwrap_or_else(|| vec![String::new(); names.len()]);
+        Ok(TwinCat { sep, lines, end, names, symbols, units })
+    }
+
+    /// The one channel whose unit is of `role`, where exactly one is.
+    pub fn by_unit(&self, role: Role) -> Option<String> {
+        let hits: Vec<usize> = (0..self.names.len()).filter(|&k| unit_of(&self.units[k]).is_some_and(|(r, _)| r == role)).collect();
+        match hits.as_slice() {
+            [k] => Some(self.names[*k].clone()),
+            _ => None,
+        }
+    }
+}
+
+impl Trace {
+    /// Read a TwinCAT Scope View CSV export: key/value header rows, a block
+    /// of channel rows (`Name`, `SymbolName`, `SampleTime[ms]`, `Unit`, … one
+    /// key and value per channel), then data rows of (time [ms], value)
+    /// pairs, one pair per channel, each channel on its own time stamps and
+    /// ending at its own row. The separator is the one after the first
+    /// `Name`; a decimal comma is read where the separator is not a comma.
+    /// `picks`: each role and the channel's `Name` or `SymbolName`, with an
+    /// optional unit overriding the `Unit` row. Values are taken as the
+    /// Scope exports them (its scale factors already applied).
+    pub fn from_twincat(file: &str, text: &str, picks: &[(Role, String, Option<String>)]) -> Result<Trace> {
+        let h = TwinCat::header(file, text)?;
+        let (sep, lines, end) = (h.sep, &h.lines, h.end);
+        let num = |c: &str| -> Option<f64> {
+            let c = c.trim();
+            let c = if sep != ',' { c.replace(',', ".") } else { c.to_string() };
+            c.parse::<f64>().ok().filter(|v| v.is_finite())
+        };
+        let (names, symbols, units) = (&h.names, &h.symbols, &h.units);
         let n = names.len();
         let mut channels = vec![];
         for (role, want, unit) in picks {

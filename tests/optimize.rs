@@ -82,7 +82,7 @@ fn finite_difference_gradient_is_consistent_across_steps() {
     // f32 evaluations carry rounding noise: measure it, then pick steps where
     // noise/h is small against the gradient.
     let m = Machine::reference();
-    let lim = Limits { torque_nm: 118.8, tracking_rad: None, rms_current_a: None, rms_torque_nm: None };
+    let lim = Limits { torque_nm: 118.8, tracking_rad: None, rms_current_a: None, rms_torque_nm: None, range_rad: None };
     let p = CamProblem::new(
         &m,
         &Profile::reference(),
@@ -132,7 +132,7 @@ fn an_impossible_torque_limit_is_reported_with_the_violated_constraint() {
     o.exec.backend = Backend::Cpu;
     o.settings.cmaes.budget = 640;
     o.settings.sqp.max_iter = 3;
-    o.problem.limits = Some(Limits { torque_nm: 5.0, tracking_rad: None, rms_current_a: None, rms_torque_nm: None });
+    o.problem.limits = Some(Limits { torque_nm: 5.0, tracking_rad: None, rms_current_a: None, rms_torque_nm: None, range_rad: None });
     let r = run(&o);
     assert!(!r.feasible);
     let v = r.violated.unwrap();

@@ -34,6 +34,47 @@ pub enum Cmd {
     /// Write a law as a drive takes it (cam table, polynomial segments, vendor
     /// files) and check, on the f64 reference, that the law the drive rebuilds keeps the saving.
     Export(ExportArgs),
+    /// Fit the machine to its drive's traces (inertia and gravity torque over the angle,
+    /// friction, motor constants) and write the fitted machine file.
+    Identify(IdentifyArgs),
+}
+
+#[derive(clap::Args)]
+pub struct IdentifyArgs {
+    /// The nominal machine file (its motor, drive, bus and gear start the fit; its mechanism and friction are the prior); default: the embedded reference machine.
+    #[arg(long, value_name = "F")]
+    pub machine: Option<PathBuf>,
+    /// A trace: generic CSV (columns named with units) or a TwinCAT Scope CSV export. Repeat for several (two master speeds, two laws).
+    #[arg(long = "trace", value_name = "FILE", required = true)]
+    pub traces: Vec<PathBuf>,
+    /// Where to write the fitted machine file (its mechanism table goes beside it as <name>-mechanism.csv).
+    #[arg(long, value_name = "FITTED.toml")]
+    pub out: PathBuf,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Write torque_fit.svg and inertia.svg into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+    /// Pick a TwinCAT channel: ROLE=NAME[:UNIT], ROLE one of position, velocity, torque, iq, current, id, vd, vq;
+    /// NAME the channel's Name or SymbolName; UNIT one of rad deg rev rad/s rpm deg/s Nm A V. Repeatable.
+    #[arg(long = "column", value_name = "ROLE=NAME[:UNIT]")]
+    pub columns: Vec<String>,
+    /// Positions are the mechanism's (load side), not the motor encoder's.
+    #[arg(long = "load-side")]
+    pub load_side: bool,
+    /// What to fit: mechanism,friction,motor (default: all that the channels determine).
+    #[arg(long, value_name = "PARTS")]
+    pub fit: Option<String>,
+    /// The law that ran (profile TOML): re-simulated at each trace's master speed on the nominal and the fitted machine.
+    #[arg(long, value_name = "P")]
+    pub profile: Option<PathBuf>,
+    /// Width of one fit window [ms] (default: 8 ms or 8 position samples, whichever is longer).
+    #[arg(long = "window-ms", value_name = "W")]
+    pub window_ms: Option<f64>,
+    /// Legendre terms of each of J(θ) and dW/dθ over the traced range.
+    #[arg(long, default_value_t = ecocam::identify::Settings::default().terms)]
+    pub terms: usize,
 }
 
 #[derive(clap::Args)]

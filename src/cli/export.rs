@@ -157,7 +157,7 @@ pub fn run(a: &ExportArgs) -> Result<()> {
         Some(p) => p,
         None => DEFAULT_MAX_ENERGY_LOSS_PCT,
     };
-    let mut limits = Limits::of_motor(&sub.machine.motor);
+    let mut limits = Limits::of_machine(&sub.machine);
     a.limits.apply(&mut limits)?;
     let target = Target { machine: &sub.machine, law: &law, limits, frame, multi: sub.multi.as_ref().map(|(m, i)| (m, *i)) };
     // The interpolation to check: the one named, else the format's own.

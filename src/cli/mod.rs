@@ -4,6 +4,7 @@
 
 pub mod args;
 mod export;
+mod identify;
 mod multi;
 pub mod out;
 mod progress;
@@ -62,5 +63,6 @@ pub fn run(cli: &Cli) -> Result<()> {
         Cmd::Merge(a) => single::run_merge(a, max_points()?),
         Cmd::Bound(a) => single::run_bound(a),
         Cmd::Export(a) => export::run(a),
+        Cmd::Identify(a) => identify::run(a),
     }
 }

@@ -54,7 +54,7 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution, m: MultiAxis) -> Result<
     }
     // Each axis's limits: its motor's, with the limit flags over them.
     let mut limits: Vec<ecocam::opt::limits::Limits> =
-        m.axes.iter().map(|ax| ecocam::opt::limits::Limits::of_motor(&ax.machine.motor)).collect();
+        m.axes.iter().map(|ax| ecocam::opt::limits::Limits::of_machine(&ax.machine)).collect();
     for l in &mut limits {
         a.limits.apply(l)?;
     }

@@ -87,7 +87,7 @@ pub fn run_simulate(a: &SimulateArgs, exec: &Execution) -> Result<()> {
         (r, ev.active(), ev.gpu_name().map(str::to_string))
     };
     // The limits optimize holds a law to: the motor's, the default tracking limit, and the flags'.
-    let mut limits = ecocam::opt::limits::Limits::of_motor(&case.machine.motor);
+    let mut limits = ecocam::opt::limits::Limits::of_machine(&case.machine);
     a.limits.apply(&mut limits)?;
     let verdict = limits.verdict(&law, &r);
     let text = report::verdict_text(&verdict);
@@ -168,7 +168,7 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
     let (intervals, levels) = ecocam::opt::run::Levels::parse(&a.intervals)?;
     // The cam table repeats every cycle: its step divides the cycle.
     ecocam::export::table::intervals_of_step(&case.profile.build()?, a.cam_step, "--cam-step-deg")?;
-    let mut limits = ecocam::opt::cam::Limits::of_motor(&case.machine.motor);
+    let mut limits = ecocam::opt::cam::Limits::of_machine(&case.machine);
     a.limits.apply(&mut limits)?;
     let baseline_law = case.profile.build()?;
     if let Some(dir) = &a.out {

@@ -44,6 +44,8 @@ struct MechanismFile {
     gravity_m_s2: Num,
     /// Table: CSV path, relative to the machine file.
     file: Option<String>,
+    /// Where traces determined the mechanism (`ecocam identify`), degrees mechanism side.
+    identified_range_deg: Option<Vec<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -349,7 +351,19 @@ impl Machine {
             None => 1,
             Some(sim) => src.int("simulation", "warmup_cycles", &sim.warmup_cycles, 0, 1000, Some(1))? as u32,
         };
-        let mut m = Machine { mechanism, friction, motor, drive, bus, gear, warmup_cycles };
+        let identified_range = match &f.mechanism.identified_range_deg {
+            None => None,
+            Some(r) => match r.as_slice() {
+                [lo, hi] if lo.is_finite() && hi.is_finite() && lo < hi && hi - lo < 360.0 => Some([lo.to_radians(), hi.to_radians()]),
+                _ => {
+                    return Err(src.err(
+                        "mechanism",
+                        format!("identified_range_deg = {r:?}: must be [lo, hi], two finite angles with lo < hi within one turn"),
+                    ))
+                }
+            },
+        };
+        let mut m = Machine { mechanism, friction, motor, drive, bus, gear, warmup_cycles, identified_range };
         m.tune();
         // Gains given directly get the bandwidths' Nyquist rule too (model §3a).
         for (key, w, t) in m.loop_bandwidths() {

@@ -212,7 +212,15 @@ pub struct Machine {
     pub gear: Gear,
     /// Warm-up cycles before the measured one.
     pub warmup_cycles: u32,
+    /// The mechanism angles that traces determined (`ecocam identify`),
+    /// mechanism side [rad]: a law beyond them (by `RANGE_MARGIN_DEG`) runs
+    /// where the model is the nominal machine's, and is a violation.
+    pub identified_range: Option<[f64; 2]>,
 }
+
+/// How far a law may leave a fitted machine's identified range [deg]
+/// (the tracking error of the traced law itself reaches about 1°).
+pub const RANGE_MARGIN_DEG: f64 = 2.0;
 
 impl Machine {
     /// The embedded default: the seed paper's machine with this project's
@@ -258,6 +266,7 @@ impl Machine {
             bus: Bus { c: 470e-6, vdc: 565.0, vbrake: 820.0 },
             gear: Gear::direct(),
             warmup_cycles: 1,
+            identified_range: None,
         }
     }
 
@@ -340,6 +349,13 @@ impl Machine {
         }
         out.insert(0, s.trim_end_matches(';').to_string());
         out
+    }
+
+    /// The mechanism angles a law may reach [rad]: the identified range
+    /// widened by `RANGE_MARGIN_DEG`, where the machine was identified.
+    pub fn allowed_range(&self) -> Option<[f64; 2]> {
+        let m = RANGE_MARGIN_DEG.to_radians();
+        self.identified_range.map(|[lo, hi]| [lo - m, hi + m])
     }
 
     /// Gear ratio `i` (1 for direct drive).

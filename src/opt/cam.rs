@@ -121,7 +121,7 @@ impl CamProblem {
     /// pieces (or, with `FreeMoves::ProfileSplines`, its spline moves are
     /// free as they are), started from the 3-4-5 law's knot samples.
     pub fn new(machine: &Machine, profile: &Profile, spec: &CamSpec, evaluator: Arc<Mutex<Evaluator>>) -> Result<CamProblem> {
-        let limits = spec.limits.unwrap_or_else(|| Limits::of_motor(&machine.motor));
+        let limits = spec.limits.unwrap_or_else(|| Limits::of_machine(machine));
         let mut profile = profile.clone();
         let mut moves = vec![];
         let mut at = profile.start_deg;
@@ -158,7 +158,13 @@ impl CamProblem {
         for mv in &moves {
             let seg = &law.segments[mv.segment];
             let basis = &mv.basis;
-            let lim = spline_limits(basis, seg.theta0, seg.theta1, seg.dt, &profile.limits, 16);
+            // A fitted machine keeps the law inside the angles it was identified over.
+            let mut kin = profile.limits;
+            if let Some([lo, hi]) = limits.range_rad {
+                kin.pos_min = Some(kin.pos_min.map_or(lo, |p| p.max(lo)));
+                kin.pos_max = Some(kin.pos_max.map_or(hi, |p| p.min(hi)));
+            }
+            let lim = spline_limits(basis, seg.theta0, seg.theta1, seg.dt, &kin, 16);
             let stroke = (mv.to_deg - mv.from_deg).to_radians().abs();
             let base: Vec<f64> = mv.base_deg.iter().map(|d| d.to_radians()).collect();
             for r in 0..lim.rows() {

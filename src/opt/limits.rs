@@ -17,6 +17,9 @@ pub struct Limits {
     pub rms_current_a: Option<f64>,
     /// RMS motor torque [N m] (default: the motor's rated torque, if given).
     pub rms_torque_nm: Option<f64>,
+    /// Mechanism angles the law may reach [rad] (default: a fitted
+    /// machine's identified range and its margin, `Machine::allowed_range`).
+    pub range_rad: Option<[f64; 2]>,
 }
 
 /// The default tracking limit as a fraction of the smallest stroke: the
@@ -56,7 +59,37 @@ impl Limits {
     /// The default limits of a motor: its torque limit `M_max`, its rated
     /// torque if given, nothing else.
     pub fn of_motor(motor: &Motor) -> Limits {
-        Limits { torque_nm: motor.m_max, tracking_rad: None, rms_current_a: None, rms_torque_nm: motor.rated_torque }
+        Limits { torque_nm: motor.m_max, tracking_rad: None, rms_current_a: None, rms_torque_nm: motor.rated_torque, range_rad: None }
+    }
+
+    /// The default limits of a machine: its motor's, and the angles a
+    /// fitted machine was identified over.
+    pub fn of_machine(m: &crate::machine::Machine) -> Limits {
+        Limits { range_rad: m.allowed_range(), ..Limits::of_motor(&m.motor) }
+    }
+
+    /// Where `law` leaves `range_rad`, if it does: its lowest and highest angle
+    /// (sampled on 4 000 points a cycle and at every segment's ends).
+    pub fn out_of_range(&self, law: &MotionLaw) -> Option<String> {
+        let [lo, hi] = self.range_rad?;
+        let mut ts: Vec<f64> = (0..4000).map(|k| law.period * k as f64 / 4000.0).collect();
+        let mut t = 0.0;
+        for sg in &law.segments {
+            ts.push(t);
+            t += sg.dt;
+            ts.push(t.min(law.period));
+        }
+        let (a, b) = ts.iter().map(|&t| law.eval(t).pos).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        let m = crate::machine::RANGE_MARGIN_DEG;
+        (a < lo - 1e-9 || b > hi + 1e-9).then(|| {
+            format!(
+                "the law reaches {:.2}° … {:.2}°, beyond the range the machine was identified over, {:.2}° … {:.2}° (±{m}°): the model there is the nominal machine's, not measured",
+                a.to_degrees(),
+                b.to_degrees(),
+                (lo + m.to_radians()).to_degrees(),
+                (hi - m.to_radians()).to_degrees()
+            )
+        })
     }
 
     /// The tracking error a result may show: the limit given, else
@@ -138,6 +171,7 @@ impl Limits {
         if lin > 1e-9 {
             violations.push(format!("the profile's kinematic limits or position bounds (violated by {lin:.3e})"));
         }
+        violations.extend(self.out_of_range(law));
         violations.extend(self.untracked(law, r));
         Verdict { feasible: violations.is_empty(), violations }
     }

@@ -1,5 +1,6 @@
 //! Output: readable summaries, CSV traces, SVG plots of laws and power.
 
+pub mod identify;
 pub mod json;
 pub mod multi;
 

@@ -59,8 +59,9 @@ pub struct LimitSpec {
 impl LimitSpec {
     /// The limits on machine `m`.
     pub fn on(&self, m: &Machine) -> Limits {
-        let d = Limits::of_motor(&m.motor);
+        let d = Limits::of_machine(m);
         Limits {
+            range_rad: d.range_rad,
             torque_nm: self.torque_nm.unwrap_or(d.torque_nm),
             tracking_rad: self.tracking_rad,
             rms_current_a: self.rms_current_a,

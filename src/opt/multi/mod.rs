@@ -66,7 +66,7 @@ impl MultiOptions {
             spline: None,
             intervals: 12,
             levels: Levels::Halving,
-            limits: m.axes.iter().map(|a| Limits::of_motor(&a.machine.motor)).collect(),
+            limits: m.axes.iter().map(|a| Limits::of_machine(&a.machine)).collect(),
             grid_limit_w: None,
             settings: OptSettings::default(),
             joint: SqpSettings { max_iter: 100, ..SqpSettings::default() },
