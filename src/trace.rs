@@ -268,6 +268,8 @@ pub struct TwinCat<'a> {
     pub symbols: Vec<String>,
     /// Each channel's `Unit` (empty where the export has none).
     pub units: Vec<String>,
+    /// Each channel's (time column, value column) in the data rows.
+    pub columns: Vec<(usize, usize)>,
 }
 
 impl<'a> TwinCat<'a> {
@@ -295,15 +297,43 @@ impl<'a> TwinCat<'a> {
         let end = (start..lines.len())
             .find(|&i| lines[i].trim().is_empty())
             .ok_or_else(|| Error::input(format!("{file}: no data after the channel block")))?;
-        let row = |key: &str| -> Option<Vec<String>> {
-            lines[start..end].iter().find(|l| l.starts_with(&format!("{key}{sep}"))).map(|l| {
-                l.split(sep).collect::<Vec<&str>>().chunks(2).map(|p| p.get(1).copied().unwrap_or("").trim().to_string()).collect()
-            })
+        // The `Name` row lays out the columns: each `Name` cell starts a group
+        // of channels sharing one time column ("exclude double timestamp"; a
+        // group of one otherwise), and every key row repeats that layout.
+        let cells = |key: &str| -> Option<Vec<String>> {
+            let l = lines[start..end].iter().find(|l| l.starts_with(&format!("{key}{sep}")))?;
+            let mut c: Vec<String> = l.split(sep).map(|x| x.trim().to_string()).collect();
+            if sep == ' ' && key == "Unit" {
+                // "° (Degree)" is one unit: join a "(…)" to the unit before it.
+                let mut joined: Vec<String> = vec![];
+                for x in c {
+                    match joined.last_mut() {
+                        Some(p) if p.matches('(').count() > p.matches(')').count() => *p = format!("{p} {x}"),
+                        Some(p) if x.starts_with('(') && p != "Unit" && !p.ends_with(')') => *p = format!("{p} {x}"),
+                        _ => joined.push(x),
+                    }
+                }
+                c = joined;
+            }
+            Some(c)
         };
-        let names = row("Name").unwrap_or_default();
-        let symbols = row("SymbolName").unwrap_or_else(|| vec![String::new(); names.len()]);
-        let units = row("Unit").unwrap_or_else(|| vec![String::new(); names.len()]);
-        Ok(TwinCat { sep, lines, end, names, symbols, units })
+        let name_row = cells("Name").unwrap_or_default();
+        let (mut names, mut columns) = (vec![], vec![]);
+        let mut time_col = 0;
+        for (i, c) in name_row.iter().enumerate() {
+            if c == "Name" {
+                time_col = i;
+            } else if !c.is_empty() {
+                names.push(c.clone());
+                columns.push((time_col, i));
+            }
+        }
+        let pick = |row: Option<Vec<String>>| -> Vec<String> {
+            columns.iter().map(|(_, i)| row.as_ref().and_then(|r| r.get(*i).cloned()).unwrap_or_default()).collect()
+        };
+        let symbols = pick(cells("SymbolName"));
+        let units = pick(cells("Unit"));
+        Ok(TwinCat { sep, lines, end, names, symbols, units, columns })
     }
 
     /// The one channel whose unit is of `role`, where exactly one is.
@@ -344,9 +374,12 @@ impl Trace {
                 [] => return Err(Error::input(format!("{file}: no channel named `{want}` (its channels: {})", names.join(", ")))),
                 many => {
                     return Err(Error::input(format!(
-                        "{file}: `{want}` names {} channels (columns {}): pick one by its SymbolName",
+                        "{file}: `{want}` names {} channels ({}): pick one by a name no other channel has",
                         many.len(),
-                        many.iter().map(|k| (k + 1).to_string()).collect::<Vec<_>>().join(", ")
+                        many.iter()
+                            .map(|k| format!("column {} `{}`, SymbolName `{}`", h.columns[*k].1 + 1, names[*k], symbols[*k]))
+                            .collect::<Vec<_>>()
+                            .join("; ")
                     )))
                 }
             };
@@ -366,7 +399,8 @@ impl Trace {
                     continue;
                 }
                 let cells: Vec<&str> = l.split(sep).collect();
-                let (tc, vc) = (cells.get(2 * k).copied().unwrap_or(""), cells.get(2 * k + 1).copied().unwrap_or(""));
+                let (ct, cv) = h.columns[k];
+                let (tc, vc) = (cells.get(ct).copied().unwrap_or(""), cells.get(cv).copied().unwrap_or(""));
                 if tc.trim().is_empty() && vc.trim().is_empty() {
                     continue; // this channel has ended
                 }
@@ -443,6 +477,55 @@ ScaleFactor\t1\tScaleFactor\t1\r\n\r\n0\t0\t0\t1,5\r\n1\t0,5\t0,2\t1,6\r\n2\t1\t
         assert!(e.contains("a unit of Position, not of Torque"), "{e}");
         let e = Trace::from_twincat("scope.csv", text, &[(Role::Torque, "speed".into(), None)]).unwrap_err().to_string();
         assert!(e.contains("no channel named `speed`"), "{e}");
+    }
+
+    /// The layouts of TwinCAT Scope exports: channels sharing one time
+    /// column ("exclude double timestamp"), each separator Scope offers (a
+    /// comma separator meets the decimal comma of `SampleTime[ms]` and the
+    /// comma of the export's date; a space separator splits `° (Degree)`),
+    /// sorted channels, the `EOF` tag: each channel read by its own time column.
+    #[test]
+    fn every_twincat_layout_and_separator_reads_each_channel_on_its_own_time_column() {
+        // Group 1: position and torque on one 1 ms time column; group 2: a 0.5 ms current.
+        let grouped = |sep: &str| {
+            let r = |cells: &[&str]| cells.join(sep) + "\r\n";
+            let mut s = r(&["Name", "scope", ""]);
+            s += &r(&["Starttime of export", "1329", "Montag, 2. Mai 2022", "15:56:24.376"]);
+            s += "\r\n";
+            s += &r(&["Name", "pos", "tq", "Name", "cur"]);
+            s += &r(&["SampleTime[ms]", "1", "1", "SampleTime[ms]", "0,5"]);
+            s += &r(&["SymbolName", "MAIN.fPos", "MAIN.fTq", "SymbolName", "MAIN.fCur"]);
+            s += &r(&["Unit", "° (Degree)", "Nm (Newton meter)", "Unit", "A (Ampere)"]);
+            s += &r(&["Unit ScaleFactor", "1", "1", "Unit ScaleFactor", "1"]);
+            s += "\r\n";
+            let dec = |x: &str| if sep == "," { x.to_string() } else { x.replace('.', ",") };
+            s += &r(&["0", "0", "1.5", "0", "2"].map(dec).iter().map(String::as_str).collect::<Vec<_>>());
+            s += &r(&["1", "0.5", "1.6", "0.5", "2.5"].map(dec).iter().map(String::as_str).collect::<Vec<_>>());
+            s += &r(&["", "", "", "1", "3"]);
+            s += "EOF\r\n";
+            s
+        };
+        let picks = vec![
+            (Role::Position, "MAIN.fPos".to_string(), None),
+            (Role::Torque, "tq".to_string(), None),
+            (Role::Iq, "MAIN.fCur".to_string(), None),
+        ];
+        for sep in ["\t", ",", ";", ":", " "] {
+            let text = grouped(sep);
+            let t = Trace::from_twincat("s.csv", &text, &picks).unwrap_or_else(|e| panic!("separator {sep:?}: {e}"));
+            let p = t.channel(Role::Position).unwrap();
+            assert_eq!(p.t_s, vec![0.0, 1e-3], "separator {sep:?}");
+            assert!((p.v[1] - 0.5f64.to_radians()).abs() < 1e-15, "separator {sep:?}: the ° unit");
+            assert_eq!(t.channel(Role::Torque).unwrap().v, vec![1.5, 1.6], "separator {sep:?}");
+            let c = t.channel(Role::Iq).unwrap();
+            assert_eq!((c.t_s.clone(), c.v.clone()), (vec![0.0, 0.5e-3, 1e-3], vec![2.0, 2.5, 3.0]), "separator {sep:?}");
+            let h = TwinCat::header("s.csv", &text).unwrap();
+            assert_eq!(h.by_unit(Role::Position).as_deref(), Some("pos"), "separator {sep:?}");
+        }
+        // A name two channels share is refused, naming both.
+        let text = grouped("\t").replace("MAIN.fTq", "MAIN.fPos");
+        let e = Trace::from_twincat("s.csv", &text, &[(Role::Position, "MAIN.fPos".into(), None)]).unwrap_err().to_string();
+        assert!(e.contains("names 2 channels") && e.contains("`pos`") && e.contains("`tq`"), "{e}");
     }
 
     /// Bad input names the file, line, column, value and rule.

@@ -381,8 +381,56 @@ fn the_law_optimised_on_the_fitted_machine_is_as_good_on_the_true_machine() {
         dir.join("optimal-cubic.toml")
     };
     let on_fit = Profile::from_file(&optimum(&fitted, "fit")).unwrap();
+    // optimize keeps the law inside the range the machine was identified over.
+    let lim = ecocam::opt::limits::Limits::of_machine(&Machine::from_file(&fitted).unwrap());
+    assert!(lim.range_rad.is_some() && lim.out_of_range(&on_fit.build().unwrap()).is_none());
     let on_true = Profile::from_file(&optimum(&d.join("heavier.toml"), "true")).unwrap();
     let (a, b) = (energy(&truth(), &on_fit), energy(&truth(), &on_true));
     assert!(a <= b * 1.01, "the fitted machine's optimum costs {a} J on the true machine, its own optimum {b} J");
     assert!(b < energy(&truth(), &profile()) * 0.8, "the optimum saves on the true machine");
+}
+
+/// Behind a gearbox the rotor, gear inertia and gear losses stay the
+/// datasheet's and the rest is the mechanism's: positions from the motor
+/// encoder or (`load_side`) the mechanism, torque or RMS current, the same fit.
+#[test]
+fn behind_a_gearbox_the_mechanism_is_fitted_from_motor_or_load_positions_and_any_torque_channel() {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/gear/machine.toml"))
+        .unwrap()
+        .replace("ratio = 1.0 ", "ratio = 3.0 ");
+    assert!(text.contains("ratio = 3.0"));
+    let src = |t: &str| Machine::from_toml(ecocam::config::Source { file: "geared.toml", text: t }, None).unwrap();
+    let nom = src(&text);
+    let heavy = src(&text.replace("slider_mass_kg = 2.0", "slider_mass_kg = 3.1").replace("coulomb_nm = 0.3 ", "coulomb_nm = 0.5 "));
+    let e = energy(&heavy, &profile());
+    assert!(rel(energy(&nom, &profile()), e) > 0.1);
+    for (chan, load_side) in [(Role::Torque, false), (Role::CurrentRms, false), (Role::Torque, true)] {
+        let mut traces = vec![traced(&heavy, 500.0, &[chan], 1, 0.0, 5), traced(&heavy, 350.0, &[chan], 2, 0.0, 5)];
+        if load_side {
+            for t in &mut traces {
+                for c in t.channels.iter_mut().filter(|c| c.role == Role::Position) {
+                    c.v.iter_mut().for_each(|v| *v /= 3.0);
+                }
+            }
+        }
+        let f = identify(&nom, &traces, &Settings { load_side, ..Settings::default() }).unwrap();
+        assert!(f.notes.iter().any(|n| n.contains("kept from the datasheet")), "{:?}", f.notes);
+        let m = f.machine().unwrap();
+        assert_eq!((m.gear.ratio, m.motor.rotor_inertia), (3.0, nom.motor.rotor_inertia));
+        let got = energy(&m, &profile());
+        let th5 = 50f64.to_radians();
+        assert!(
+            rel(got, e) < 0.005,
+            "{chan:?}, load side {load_side}: {got} J against {e} J; friction {:?}; J(50°) {} vs {}; W'(50°) {} vs {}; delays {:?}",
+            f.friction(),
+            f.band(th5).0[0],
+            heavy.mechanism.eval(th5).j,
+            f.band(th5).1[0],
+            heavy.mechanism.eval(th5).dw,
+            f.traces.iter().map(|t| t.current_delay_s).collect::<Vec<_>>()
+        );
+        let (hi, th) = (f.range_rad[1].to_degrees(), 50f64.to_radians());
+        assert!(hi > 100.0 && hi < 106.0, "the range is the mechanism's: {hi}°");
+        assert!(rel(f.band(th).0[0], heavy.mechanism.eval(th).j) < 0.01);
+    }
 }
