@@ -48,16 +48,32 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10).measurement_time(Duration::from_secs(60)).warm_up_time(Duration::from_secs(1));
     let mut o = MultiOptions::new(&line);
     o.spline = Some(ecocam::law::SplineDegree::Cubic);
-    o.settings.cmaes.budget = 640;
+    o.alone_budget = 640;
     o.joint.max_iter = 20;
     o.exec = Execution::on(Backend::Cpu);
     g.bench_function("line_3_axes_cubic_cma640_joint20_cpu", |b| {
         b.iter(|| optimize_multi(&line, &o, &mut ecocam::observe::Quiet).unwrap().best.result.energy_j)
     });
+    g.finish();
+    // The default optimisation of 3, 10 and 30 axes (`optimize --machine … --spline cubic`):
+    // the cost in the axes (issue 34: 30 axes within 45 s and 3.5x ten axes' time).
+    let mut g = c.benchmark_group("machine_scale");
+    g.sample_size(10).measurement_time(Duration::from_secs(30)).warm_up_time(Duration::from_secs(1));
+    for (name, file) in [("3", "line/line.toml"), ("10", "line/line10.toml"), ("30", "line/line30.toml")] {
+        let m = MultiAxis::from_file(&root.join(file)).unwrap();
+        let mut o = MultiOptions::new(&m);
+        o.spline = Some(ecocam::law::SplineDegree::Cubic);
+        o.exec = Execution::on(Backend::Cpu);
+        g.bench_function(format!("optimize_{name}_axes_cubic_default_cpu"), |b| {
+            b.iter(|| optimize_multi(&m, &o, &mut ecocam::observe::Quiet).unwrap().best.result.energy_j)
+        });
+    }
     let text = std::fs::read_to_string(root.join("line.toml"))
         .unwrap()
         .replace("action = \"optimize\"", "action = \"simulate\"")
-        .replace("[30.0, 60.0, 120.0, 250.0, 500.0, 1000.0, 2000.0]", "[60.0, 500.0, 2000.0]");
+        .replace("[30.0, 60.0, 120.0, 250.0, 500.0, 1000.0, 2000.0]", "[60.0, 500.0, 2000.0]")
+        // A simulate sweep does not chain.
+        .replace("[chain]\naxis = \"bus.capacitance_uf\"", "");
     assert!(text.contains("[60.0, 500.0, 2000.0]"), "sweeps/line.toml changed: update this benchmark");
     let sw = Sweep::from_toml(ecocam::config::Source { file: "line.toml", text: &text }, Some(&root)).unwrap();
     g.bench_function("line_capacitor_sweep_3_points_simulate", |b| {

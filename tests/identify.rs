@@ -219,6 +219,16 @@ fn ecocam(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_ecocam")).args(args).output().unwrap()
 }
 
+/// `ecocam identify` on the example's nominal machine and both traces, into `out`.
+fn identify_example(out: &Path, extra: &[&str]) -> std::process::Output {
+    let d = dir();
+    let (m, a, b) = (d.join("nominal.toml"), d.join("trace-500rpm.csv"), d.join("trace-350rpm.csv"));
+    let mut args = vec!["identify", "--machine", m.to_str().unwrap(), "--trace", a.to_str().unwrap(), "--trace", b.to_str().unwrap()];
+    args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+    args.extend_from_slice(extra);
+    ecocam(&args)
+}
+
 /// The command end to end on the example: exit 0, the fitted machine file
 /// and its table written and read by `simulate`, the JSON keys, the plots.
 #[test]
@@ -226,22 +236,9 @@ fn identify_writes_a_machine_file_that_simulate_reads() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("fitted.toml");
     let d = dir();
-    let o = ecocam(&[
-        "identify",
-        "--machine",
-        d.join("nominal.toml").to_str().unwrap(),
-        "--trace",
-        d.join("trace-500rpm.csv").to_str().unwrap(),
-        "--trace",
-        d.join("trace-350rpm.csv").to_str().unwrap(),
-        "--profile",
-        d.join("profile.toml").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--plots",
-        tmp.path().join("plots").to_str().unwrap(),
-        "--json",
-    ]);
+    let plots = tmp.path().join("plots");
+    let profile_file = d.join("profile.toml");
+    let o = identify_example(&out, &["--profile", profile_file.to_str().unwrap(), "--plots", plots.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     for k in ["parameters", "residual_rms_nm", "r2", "identified_range_deg", "traces"] {
@@ -352,17 +349,7 @@ fn the_law_optimised_on_the_fitted_machine_is_as_good_on_the_true_machine() {
     let tmp = tempfile::tempdir().unwrap();
     let d = dir();
     let fitted = tmp.path().join("fitted.toml");
-    let o = ecocam(&[
-        "identify",
-        "--machine",
-        d.join("nominal.toml").to_str().unwrap(),
-        "--trace",
-        d.join("trace-500rpm.csv").to_str().unwrap(),
-        "--trace",
-        d.join("trace-350rpm.csv").to_str().unwrap(),
-        "--out",
-        fitted.to_str().unwrap(),
-    ]);
+    let o = identify_example(&fitted, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let optimum = |machine: &Path, out: &str| -> PathBuf {
         let dir = tmp.path().join(out);

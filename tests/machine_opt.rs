@@ -77,7 +77,7 @@ fn the_joint_optimum_is_never_worse_than_its_starts() {
     let m = MultiAxis::from_file(&machine(d.path())).unwrap();
     let mut o = MultiOptions::new(&m);
     o.spline = Some(ecocam::law::SplineDegree::Cubic);
-    o.settings.cmaes.budget = 640;
+    o.alone_budget = 640;
     o.joint.max_iter = 15;
     o.exec = Execution::on(Backend::Cpu);
     let r = optimize_multi(&m, &o, &mut ecocam::observe::Quiet).unwrap();
@@ -93,6 +93,15 @@ fn the_joint_optimum_is_never_worse_than_its_starts() {
     assert!(e < 0.7 * r.baseline.result.energy_j, "laws and phases together: {e}");
     assert!(e < r.alone.result.energy_j, "sharing the bus pays: {e} vs {}", r.alone.result.energy_j);
     assert!(r.axis_runs > 0);
+    // The two axes are the same machine, profile and limits: optimised alone once.
+    let alone = r.stages.iter().find(|s| s.name == ecocam::opt::run::StageKind::EachAxisAlone).unwrap();
+    assert_eq!(alone.iterations, 1, "one distinct axis");
+    let (za, zb) = (&r.alone_results[0].as_ref().unwrap().z, &r.alone_results[1].as_ref().unwrap().z);
+    assert_eq!(za, zb);
+    // Every joint SQP stage says, typed, what stopped it.
+    for st in r.stages.iter().filter(|s| s.name == ecocam::opt::run::StageKind::JointSqp) {
+        assert!(matches!(st.stop, Some(ecocam::opt::run::StageStop::Sqp(_))), "{:?}", st.stop);
+    }
 }
 
 /// A limit on the peak mains power is met by the result, or the result says it is not.
@@ -102,7 +111,7 @@ fn a_grid_power_limit_is_held() {
     let m = MultiAxis::from_file(&machine(d.path())).unwrap();
     let mut o = MultiOptions::new(&m);
     o.spline = Some(ecocam::law::SplineDegree::Cubic);
-    o.settings.cmaes.budget = 640;
+    o.alone_budget = 640;
     o.joint.max_iter = 15;
     o.grid_limit_w = Some(4_500.0);
     o.exec = Execution::on(Backend::Cpu);
@@ -139,6 +148,12 @@ fn optimize_out_files_read_back_to_the_bit() {
     for k in ["name", "phase_deg", "inverter_energy_j", "points"] {
         assert!(!r["axes"][0][k].is_null(), "results[].axes[].{k}");
     }
+    // Beside the bound, the gap that remains; each stage's typed stop in words.
+    let (bound, gap) = (v["ideal_bound_j"].as_f64().unwrap(), v["gap_to_bound_j"].as_f64().unwrap());
+    assert!((r["energy_j"].as_f64().unwrap() - bound - gap).abs() < 1e-9 && gap > 0.0, "bound {bound}, gap {gap}");
+    assert!(v["gap_to_bound_pct"].as_f64().unwrap() > 0.0 && v["share_of_reachable_saving_pct"].as_f64().unwrap() > 0.0);
+    let joint = v["stages"].as_array().unwrap().iter().find(|s| s["name"] == "joint sqp").unwrap();
+    assert!(joint["stop"].as_str().is_some_and(|w| !w.is_empty()), "{joint}");
     for top in ["baseline", "alone"] {
         for k in ["energy_j", "brake_j", "peak_grid_power_w", "feasible", "axes"] {
             assert!(!v[top][k].is_null(), "{top}.{k}");

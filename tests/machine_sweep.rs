@@ -124,3 +124,29 @@ fn bad_machine_sweep_keys_are_named() {
         assert!(e.contains(want), "{body}: {e}");
     }
 }
+
+/// The shipped capacitor sweep of the line (`sweeps/line.toml`) chains along
+/// the capacitor: each point starts from its smaller neighbour's optimum and
+/// checks it on its own bus, so the joint energy never rises with the
+/// capacitor (a larger capacitor only stores more of what the brake burns).
+#[test]
+fn the_line_capacitor_sweep_never_rises_with_the_capacitor() {
+    let d = tempfile::tempdir().unwrap();
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps");
+    let body = std::fs::read_to_string(src.join("line.toml")).unwrap();
+    assert!(body.contains("[chain]") && body.contains("bus.capacitance_uf"), "the shipped sweep chains along the capacitor");
+    let f = line(d.path(), &body.lines().filter(|l| !l.starts_with("name") && !l.starts_with("machine")).collect::<Vec<_>>().join("\n"));
+    let out = d.path().join("o");
+    let o = sweep(&f, &out, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut r = rows(&out);
+    r.sort_by(|a, b| a["design"]["bus.capacitance_uf"].as_f64().partial_cmp(&b["design"]["bus.capacitance_uf"].as_f64()).unwrap());
+    assert_eq!(r.len(), 7);
+    for w in r.windows(2) {
+        let (a, b) = (w[0]["energy_j"].as_f64().unwrap(), w[1]["energy_j"].as_f64().unwrap());
+        let c = w[1]["design"]["bus.capacitance_uf"].as_f64().unwrap();
+        assert!(w[1]["feasible"] == true, "{}", w[1]);
+        assert!(!w[1]["chained_from"].is_null(), "point at {c} µF chained");
+        assert!(b <= a * (1.0 + 1e-9), "{c} µF: {b} J above the smaller capacitor's {a} J");
+    }
+}

@@ -227,9 +227,11 @@ pub struct OptimizeArgs {
     /// Seed of the population stage: same seed, same bits.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Evaluations of the population stage (CMA-ES) per spline.
-    #[arg(long, default_value_t = 20_000)]
-    pub budget: usize,
+    /// Evaluations of the population stage (CMA-ES) per spline [default: 20000]; on a machine of
+    /// several axes, per distinct axis optimised alone [default: 2000; identical axes are
+    /// optimised once, and the joint search does the rest].
+    #[arg(long)]
+    pub budget: Option<usize>,
     #[command(flatten)]
     pub limits: LimitArgs,
     /// Master resolution of the cam tables written by --out [deg].

@@ -126,7 +126,7 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     }
     o.grid_limit_w = positive("--grid-power-limit-kw", a.grid_power_limit_kw)?.map(|k| k * 1e3);
     o.settings.seed = a.seed;
-    o.settings.cmaes.budget = a.budget;
+    o.alone_budget = a.budget.unwrap_or(o.alone_budget);
     o.settings.sqp.max_iter = a.sqp_iterations;
     o.settings.refine_budget = a.refine_budget;
     o.settings.refine_iterations = a.refine_iterations;
@@ -139,7 +139,7 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
     // The bound beside the result; one that cannot be computed costs the comparison only.
     let limits: Vec<f64> = o.limits.iter().map(|l| l.torque_nm).collect();
     match ecocam::opt::multi::multi_bound(&m, &limits, &ecocam::opt::bound::BoundSettings::default()) {
-        Ok(b) if b.reason.is_none() => rep.ideal_bound_j = Some(b.ideal_bound_j),
+        Ok(b) if b.reason.is_none() => rep = rep.with_bound(b.ideal_bound_j),
         Ok(b) => diag!("ecocam: no ideal-tracking bound for this machine ({})", b.reason.unwrap_or_default()),
         Err(e) => diag!("ecocam: no ideal-tracking bound for this machine ({e})"),
     }
@@ -148,8 +148,8 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution, m: MultiAxis) -> Result<
         outln!("{json}");
     } else {
         out!("{}", report::multi::optimize_table(&format!("ecocam optimize: {label}"), &r));
-        if let Some(b) = rep.ideal_bound_j {
-            outln!("ideal-tracking bound (ecocam bound): any laws and phases >= {b:.4} J on that model, the sum of the axes' bounds");
+        if let Some(line) = rep.bound_text() {
+            outln!("{line}");
         }
     }
     if let Some(dir) = &a.out {

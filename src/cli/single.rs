@@ -213,7 +213,7 @@ pub fn run_optimize(a: &OptimizeArgs, exec: &Execution) -> Result<()> {
         o.settings.refine_iterations = a.refine_iterations;
         o.problem.limits = Some(limits);
         o.settings.seed = a.seed;
-        o.settings.cmaes.budget = a.budget;
+        o.settings.cmaes.budget = a.budget.unwrap_or(ecocam::opt::cmaes::CmaesSettings::default().budget);
         o.exec = Execution { backend: a.backend, ..exec.clone() };
         let mut term = Term::new(&format!("{} spline", d.name()), a.json);
         let r = optimize(&case.machine, &case.profile, &o, &mut term)?;

@@ -94,6 +94,13 @@ pub trait Problem: Sync {
     fn hessian_guess(&self, _x: &DVector<f64>) -> Option<DMatrix<f64>> {
         None
     }
+    /// Blocks of variables whose curvature couples only within the block
+    /// (a partially separable cost): the SQP's BFGS model is then updated
+    /// block by block and stays block-diagonal, so its QP stays sparse.
+    /// `None` (default): one dense model.
+    fn hessian_blocks(&self) -> Option<Vec<std::ops::Range<usize>>> {
+        None
+    }
     /// Name of nonlinear constraint `i`, for reports.
     fn constraint_name(&self, i: usize) -> String {
         format!("constraint {i}")

@@ -283,6 +283,12 @@ pub struct OptimizeReport<'a> {
     pub grid_power_limit_w: Option<f64>,
     /// The machine's ideal-tracking bound, the sum of its axes' (`ecocam bound`) [J].
     pub ideal_bound_j: Option<f64>,
+    /// What remains between the optimum and the bound [J] (`ideal_bound_j` given).
+    pub gap_to_bound_j: Option<f64>,
+    /// The same as a share of the optimum [%].
+    pub gap_to_bound_pct: Option<f64>,
+    /// Share of the saving the bound allows (baseline − bound) that the optimum reaches [%].
+    pub share_of_reachable_saving_pct: Option<f64>,
 }
 
 impl<'a> OptimizeReport<'a> {
@@ -302,7 +308,31 @@ impl<'a> OptimizeReport<'a> {
             seconds: o.seconds,
             grid_power_limit_w,
             ideal_bound_j: None,
+            gap_to_bound_j: None,
+            gap_to_bound_pct: None,
+            share_of_reachable_saving_pct: None,
         }
+    }
+
+    /// With the machine's bound: the gap that remains and the share of the reachable saving.
+    pub fn with_bound(mut self, bound_j: f64) -> Self {
+        let (best, base) = (self.results[0].energy_j, self.baseline.energy_j);
+        self.ideal_bound_j = Some(bound_j);
+        self.gap_to_bound_j = Some(best - bound_j);
+        self.gap_to_bound_pct = Some(100.0 * (best - bound_j) / best);
+        self.share_of_reachable_saving_pct = (base > bound_j).then(|| 100.0 * (base - best) / (base - bound_j));
+        self
+    }
+
+    /// The bound line of the text report.
+    pub fn bound_text(&self) -> Option<String> {
+        let b = self.ideal_bound_j?;
+        Some(format!(
+            "ideal-tracking bound (ecocam bound): any laws and phases >= {b:.4} J on that model, the sum of the axes' bounds; the optimum is {:.4} J ({:.1} %) above it{}",
+            self.gap_to_bound_j.unwrap_or(0.0),
+            self.gap_to_bound_pct.unwrap_or(0.0),
+            self.share_of_reachable_saving_pct.map_or(String::new(), |s| format!(", {s:.1} % of the saving the bound allows reached"))
+        ))
     }
 }
 
@@ -343,7 +373,14 @@ pub fn optimize_table(title: &str, o: &crate::opt::multi::MultiOpt) -> String {
         );
     }
     for st in &o.stages {
-        s += &format!("  {:<18} {:>6} iterations {:>8} evaluations {:>8.2} s\n", st.name, st.iterations, st.evaluations, st.seconds);
+        s += &format!(
+            "  {:<18} {:>6} iterations {:>8} evaluations {:>8.2} s{}\n",
+            st.name,
+            st.iterations,
+            st.evaluations,
+            st.seconds,
+            st.stop.as_ref().map_or(String::new(), |w| format!("  (stopped: {w})"))
+        );
     }
     s += &format!("  {} axes simulated by the joint stages; {:.1} s in all\n", o.axis_runs, o.seconds);
     s

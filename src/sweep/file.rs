@@ -457,11 +457,6 @@ impl Sweep {
                 "limits the peak mains power of a machine of several axes (a machine file with [[axis]] tables)",
             ));
         }
-        if multi.is_some() && f.chain.is_some() {
-            return Err(
-                src.err("chain", "a sweep over a machine of several axes runs every point cold (its starts are the axes' own optima)")
-            );
-        }
         let chain = f.chain.as_ref().map(|c| super::chain::parse(&src, c, f.action, axes, designs.as_ref())).transpose()?;
         // Every design's machine, built once (an invalid combination is an input error now).
         let named = |x: &super::design::Design, e: Error| {

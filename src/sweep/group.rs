@@ -56,7 +56,7 @@ pub(super) fn run_group(
     obs: &mut dyn Observer,
 ) -> Result<Vec<RowWithLaws>> {
     if sw.multi.is_some() {
-        return super::multi_group::run_group(sw, group, exec, obs);
+        return super::multi_group::run_group(sw, group, starts, exec, obs);
     }
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();

@@ -4,6 +4,7 @@
 //! law and free phase (`opt::multi`). Points run one after another, each
 //! with both cores.
 
+use super::chain::Chained;
 use super::{integrity, Action, AxisLaw, Point, Row, RowWithLaws, Sweep};
 use crate::error::Result;
 use crate::observe::Observer;
@@ -20,9 +21,17 @@ fn worst(r: &MultiResult) -> (f64, f64, f64) {
 }
 
 /// The group's rows, each with its law files (name, text).
-pub(super) fn run_group(sw: &Sweep, group: &[Point], exec: &Execution, obs: &mut dyn Observer) -> Result<Vec<RowWithLaws>> {
+/// A chained point (`starts`) starts its joint search from its neighbour's
+/// optimum too, and checks that optimum on its own machine.
+pub(super) fn run_group(
+    sw: &Sweep,
+    group: &[Point],
+    starts: &[Option<Chained>],
+    exec: &Execution,
+    obs: &mut dyn Observer,
+) -> Result<Vec<RowWithLaws>> {
     let mut out = vec![];
-    for p in group {
+    for (k, p) in group.iter().enumerate() {
         let t0 = std::time::Instant::now();
         let mut row = Row::blank(p);
         let mut files = vec![];
@@ -71,7 +80,11 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], exec: &Execution, obs: &mut
             o.levels = levels;
             o.limits = limits;
             o.grid_limit_w = grid_limit_w;
-            o.settings.cmaes.budget = sw.budget;
+            o.alone_budget = sw.budget;
+            if let Some(c) = starts.get(k).and_then(Option::as_ref) {
+                o.warm = Some(c.z.clone());
+                row.chained_from = Some(c.from);
+            }
             // Each point its own stream: results do not depend on grouping or shards.
             o.settings.seed = sw.seed.wrapping_mul(1_000_003).wrapping_add(p.index as u64);
             o.exec = exec.clone();
@@ -95,6 +108,8 @@ pub(super) fn run_group(sw: &Sweep, group: &[Point], exec: &Execution, obs: &mut
                     row.feasible = r.best.feasible;
                     row.reason = r.best.violated.first().cloned();
                     row.evaluations = r.stages.iter().map(|s| s.evaluations).sum();
+                    // The next point of a chain starts from these variables.
+                    row.variables = r.best.x.clone();
                 }
             }
         }

@@ -47,16 +47,26 @@ pub struct MultiOptions {
     pub limits: Vec<Limits>,
     /// Limit on the peak mains power [W] (`--grid-power-limit-kw`). Default none.
     pub grid_limit_w: Option<f64>,
-    /// The solvers of each axis alone (its seed is `seed + axis`).
+    /// The solvers of each axis alone (its seed is `seed + axis`; its
+    /// population budget `alone_budget`).
     pub settings: OptSettings,
+    /// Population evaluations of each distinct axis alone (then its SQP).
+    /// Default `ALONE_BUDGET`.
+    pub alone_budget: usize,
     /// The joint SQP. Default: `SqpSettings::default` with 100 iterations (the
     /// joint problem starts near the alone optima, but has many variables).
     pub joint: SqpSettings,
     /// Phases per free range in the phase scans (then a finer scan around the
     /// best). Default 72: 10.4° steps over the reference cycle.
     pub phase_grid: usize,
+    /// Rounds of the joint SQP, each after a phase scan with the last
+    /// round's laws, while a round gains `ROUND_GAIN`. Default `ROUNDS`.
+    pub rounds: usize,
     /// Where the evaluations run.
     pub exec: Execution,
+    /// The joint variables of a neighbour's optimum (a chained sweep point):
+    /// checked on this machine and a seed of the joint SQP. Default none.
+    pub warm: Option<Vec<f64>>,
 }
 
 impl MultiOptions {
@@ -69,17 +79,39 @@ impl MultiOptions {
             limits: m.axes.iter().map(|a| Limits::of_machine(&a.machine)).collect(),
             grid_limit_w: None,
             settings: OptSettings::default(),
+            alone_budget: ALONE_BUDGET,
             joint: SqpSettings { max_iter: 100, ..SqpSettings::default() },
             phase_grid: 72,
+            rounds: ROUNDS,
             exec: Execution::default(),
+            warm: None,
         }
     }
 }
 
+/// Default `alone_budget`: 2 000 population evaluations per distinct axis,
+/// then its SQP (about 0.8 s an axis of `sweeps/line/`). Measured on the
+/// line of three and of ten axes: the SQP alone from the 3-4-5 law gave
+/// joint optima of 249.8 J and 494.0 J, a population of 2 000 243.7 J and
+/// 475.8 J, of 20 000 (4-5 s an axis) no better; the joint search moves
+/// every law anyway, but where it starts decides its basin.
+pub const ALONE_BUDGET: usize = 2000;
+
+/// The joint SQP starts from `START_VARIABLES / variables` phase starts, at
+/// most `MAX_STARTS` (three for the ten-axis line, one for thirty axes).
+pub const START_VARIABLES: usize = 600;
+/// Most starts of the joint SQP.
+pub const MAX_STARTS: usize = 3;
+
+/// Default `rounds` of the joint SQP: 4.
+pub const ROUNDS: usize = 4;
+/// A round of the joint SQP that gains less than this (relative) is the last.
+pub const ROUND_GAIN: f64 = 1e-3;
+
 /// One candidate of the machine as the f64 reference measured it.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct MultiPick {
-    /// Where it comes from: `baseline`, `baseline at best phases`, `alone`,
+    /// Where it comes from: `baseline`, `baseline at best phases`, `alone`, `chained` (a sweep neighbour's optimum),
     /// `alone at best phases`, `joint`.
     pub label: String,
     /// The machine's cycle.
@@ -95,6 +127,9 @@ pub struct MultiPick {
     /// Each axis's law as a profile.
     #[serde(skip)]
     pub profiles: Vec<Profile>,
+    /// The joint variables (where the candidate has them: its laws are the problem's splines).
+    #[serde(skip)]
+    pub x: Option<Vec<f64>>,
 }
 
 /// The result of `optimize_multi`.
@@ -155,13 +190,21 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
     // (b) each axis alone on its own bus.
     obs.progress("each axis alone", 0.0);
     let t = Instant::now();
+    // Identical axes (the same machine, profile, limits and start) are
+    // optimised once: the first of them stands for the others.
+    let same = |b: usize, a: usize| {
+        m.axes[b].machine == m.axes[a].machine && m.axes[b].profile == m.axes[a].profile && specs[b] == specs[a] && z_base[b] == z_base[a]
+    };
+    let stands_for: Vec<usize> = (0..m.axes.len()).map(|a| (0..a).find(|&b| same(b, a)).unwrap_or(a)).collect();
     let jobs: Vec<(usize, OptOptions)> = (0..m.axes.len())
-        .filter(|&a| p.axes[a].dim() > 0)
+        .filter(|&a| p.axes[a].dim() > 0 && stands_for[a] == a)
         .map(|a| {
             let mut oo = OptOptions::new(specs[a].degree);
             oo.problem = specs[a].clone();
             oo.levels = if free == FreeMoves::All { o.levels.clone() } else { Levels::List(vec![p.axes[a].intervals]) };
-            oo.settings = OptSettings { seed: o.settings.seed.wrapping_add(a as u64), ..o.settings.clone() };
+            let mut settings = OptSettings { seed: o.settings.seed.wrapping_add(a as u64), ..o.settings.clone() };
+            settings.cmaes.budget = o.alone_budget;
+            oo.settings = settings;
             oo.exec = o.exec.clone();
             if free == FreeMoves::ProfileSplines && z_base[a].iter().any(|z| *z != 0.0) {
                 oo.start = Some(z_base[a].clone());
@@ -176,7 +219,12 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
     for ((a, _), r) in jobs.iter().zip(done) {
         alone_results[*a] = Some(r.map_err(|e| Error::input(format!("axis `{}` alone: {}", m.axes[*a].name, e.message())))?);
     }
-    let evals: usize = alone_results.iter().flatten().map(|r| r.evaluations).sum();
+    for a in 0..m.axes.len() {
+        if stands_for[a] != a {
+            alone_results[a] = alone_results[stands_for[a]].clone();
+        }
+    }
+    let evals: usize = jobs.iter().filter_map(|(a, _)| alone_results[*a].as_ref()).map(|r| r.evaluations).sum();
     stages.push(Stage {
         name: StageKind::EachAxisAlone,
         iterations: jobs.len(),
@@ -194,12 +242,12 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
 
     // The best phases of both.
     let mut baseline_best_phase = None;
-    let (mut ph_base, mut ph_alone) = (file_phases.clone(), file_phases.clone());
+    let mut ph_alone = file_phases.clone();
     if !p.phases.is_empty() {
         obs.progress("phase scans", 0.0);
         let t = Instant::now();
         let before = p.evaluations.load(Ordering::Relaxed);
-        ph_base = best_phases(&p, &z_base, &file_phases, o.phase_grid)?;
+        let ph_base = best_phases(&p, &z_base, &file_phases, o.phase_grid)?;
         ph_alone = best_phases(&p, &z_alone, &file_phases, o.phase_grid)?;
         stages.push(Stage {
             name: StageKind::PhaseScans,
@@ -214,26 +262,81 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         candidates.push(verify(&p, o, "alone at best phases", &alone_laws, &ph_alone, Some(&z_alone), &alone_profiles)?);
     }
 
-    // The joint SQP from the alone optima and from the baseline, each at its best phases.
+    // The joint SQP from the alone optima and from the baseline, each at its
+    // best phases; then rounds of phase scans with the joint laws and the SQP
+    // again from there, while a round gains `ROUND_GAIN` (a phase moved by a
+    // scan lands in another basin the SQP alone does not reach).
     if p.dim() > 0 {
         obs.progress("joint refinement (SQP)", 0.0);
-        let t = Instant::now();
-        let before = p.evaluations.load(Ordering::Relaxed);
-        let seeds = vec![p.x_of(&z_alone, &ph_alone), p.x_of(&z_base, &ph_base)];
-        let refined = sqp(&p, &seeds, &o.joint);
-        stages.push(Stage::of_sqp(
-            StageKind::JointSqp,
-            &refined,
-            p.evaluations.load(Ordering::Relaxed) - before,
-            t.elapsed().as_secs_f64(),
-        ));
-        let mut ranked: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (r.rank_key(), r.x.clone())).collect();
-        ranked.sort_by(|a, b| a.0.rank_cmp(&b.0));
-        for (_, x) in ranked {
-            let zs: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| p.z_of(&x, a).to_vec()).collect();
-            let profiles: Vec<Profile> = (0..m.axes.len()).map(|a| p.axes[a].profile_at(&zs[a])).collect();
-            let laws = built(m, &profiles)?;
-            candidates.push(verify(&p, o, "joint", &laws, &p.phases_at(&x), Some(&zs), &profiles)?);
+        // From the alone optima at their best phases (the baseline at its
+        // best phases stays a candidate: a second seed doubled the stage's
+        // cost and never won on sweeps/line/).
+        let mut seeds = vec![p.x_of(&z_alone, &ph_alone)];
+        // A chained point: its neighbour's optimum, checked here, and a seed.
+        if let Some(w) = o.warm.as_ref().filter(|w| w.len() == p.dim()) {
+            candidates.push(verify_x(&p, o, "chained", w)?);
+            seeds.insert(0, w.clone());
+        }
+        // More starts where the problem is small enough that they cost little:
+        // the phase scan begun elsewhere in the cycle ends in another basin.
+        let starts = (START_VARIABLES / p.dim().max(1)).clamp(1, MAX_STARTS);
+        for k in 1..starts {
+            let cycle = m.cycle_deg();
+            let shifted: Vec<f64> = file_phases
+                .iter()
+                .enumerate()
+                .map(|(a, f)| if p.phases.iter().any(|v| v.axis == a) { f + cycle * k as f64 / starts as f64 } else { *f })
+                .collect();
+            let ph = best_phases(&p, &z_alone, &shifted, o.phase_grid)?;
+            seeds.push(p.x_of(&z_alone, &ph));
+        }
+        let mut best: Option<(RankKey, Vec<f64>)> = None;
+        for round in 0..o.rounds.max(1) {
+            let t = Instant::now();
+            let before = p.evaluations.load(Ordering::Relaxed);
+            let refined = sqp(&p, &seeds, &o.joint);
+            stages.push(Stage::of_sqp(
+                StageKind::JointSqp,
+                &refined,
+                p.evaluations.load(Ordering::Relaxed) - before,
+                t.elapsed().as_secs_f64(),
+            ));
+            let mut ranked: Vec<(RankKey, Vec<f64>)> = refined.iter().map(|r| (r.rank_key(), r.x.clone())).collect();
+            ranked.sort_by(|a, b| a.0.rank_cmp(&b.0));
+            for (_, x) in &ranked {
+                candidates.push(verify_x(&p, o, "joint", x)?);
+            }
+            let Some(top) = ranked.into_iter().next() else { break };
+            let gained = match &best {
+                None => true,
+                Some((k, _)) => {
+                    top.0.rank_cmp(k) == std::cmp::Ordering::Less && (k.infeasible || top.0.value < k.value * (1.0 - ROUND_GAIN))
+                }
+            };
+            if !gained {
+                break;
+            }
+            best = Some(top.clone());
+            if round + 1 == o.rounds.max(1) || p.phases.is_empty() {
+                break;
+            }
+            // The phases again, for the joint laws.
+            let t = Instant::now();
+            let before = p.evaluations.load(Ordering::Relaxed);
+            let zs: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| p.z_of(&top.1, a).to_vec()).collect();
+            let here = p.phases_at(&top.1);
+            let ph = best_phases(&p, &zs, &here, o.phase_grid)?;
+            stages.push(Stage {
+                name: StageKind::PhaseScans,
+                iterations: 1,
+                evaluations: p.evaluations.load(Ordering::Relaxed) - before,
+                seconds: t.elapsed().as_secs_f64(),
+                stop: None,
+            });
+            if ph == here {
+                break;
+            }
+            seeds = vec![p.x_of(&zs, &ph)];
         }
     }
     for n in ev.lock().expect("evaluator").take_notices() {
@@ -261,6 +364,15 @@ fn built(m: &MultiAxis, profiles: &[Profile]) -> Result<Vec<MotionLaw>> {
     profiles.iter().zip(&m.axes).map(|(p, a)| p.build().map_err(|e| Error::input(format!("axis `{}`: {}", a.name, e.message())))).collect()
 }
 
+/// The candidate of the joint variables `x` on the f64 reference (`verify`).
+fn verify_x(p: &MultiProblem, o: &MultiOptions, label: &str, x: &[f64]) -> Result<MultiPick> {
+    let n = p.axes.len();
+    let zs: Vec<Vec<f64>> = (0..n).map(|a| p.z_of(x, a).to_vec()).collect();
+    let profiles: Vec<Profile> = (0..n).map(|a| p.axes[a].profile_at(&zs[a])).collect();
+    let laws = built(&p.m, &profiles)?;
+    verify(p, o, label, &laws, &p.phases_at(x), Some(&zs), &profiles)
+}
+
 /// A candidate on the f64 reference, with the verdict on every limit: each
 /// axis's (its kinematic rows too where its variables are known) and the
 /// peak mains power's.
@@ -280,7 +392,8 @@ fn verify(
         Some(z) => (0..laws.len()).map(|a| p.axes[a].points_deg(&z[a])).collect::<Result<_>>()?,
         None => vec![vec![]; laws.len()],
     };
-    Ok(MultiPick { label: label.into(), feasible: violated.is_empty(), violated, result: r, points, profiles: profiles.to_vec() })
+    let x = zs.map(|z| p.x_of(z, phases));
+    Ok(MultiPick { label: label.into(), feasible: violated.is_empty(), violated, result: r, points, profiles: profiles.to_vec(), x })
 }
 
 /// The phases of the free axes that draw the least mains energy with the

@@ -227,7 +227,8 @@ impl MultiProblem {
             cache.map.retain(|_, (_, used)| *used + 2 >= call);
         }
         drop(cache);
-        xs.iter().zip(got).map(|(x, axes)| self.bus_of(&self.phases_at(x.as_slice()), &axes)).collect()
+        use rayon::prelude::*;
+        xs.par_iter().zip(got).map(|(x, axes)| self.bus_of(&self.phases_at(x.as_slice()), &axes)).collect()
     }
 
     /// The common bus over the axes' traces (model §8), and the machine's result.
@@ -333,6 +334,15 @@ impl Problem for MultiProblem {
             h[(v.var, v.var)] = mean;
         }
         Some(h)
+    }
+    fn hessian_blocks(&self) -> Option<Vec<std::ops::Range<usize>>> {
+        // The axes meet only in the bus: each axis's own curvature, and the phases'.
+        let mut b: Vec<std::ops::Range<usize>> =
+            (0..self.axes.len()).map(|a| self.offsets[a]..self.offsets[a] + self.axes[a].dim()).filter(|r| !r.is_empty()).collect();
+        if let (Some(first), Some(last)) = (self.phases.first(), self.phases.last()) {
+            b.push(first.var..last.var + 1);
+        }
+        Some(b)
     }
     fn constraint_name(&self, i: usize) -> String {
         let mut i = i;

@@ -2,7 +2,7 @@
 //! shared batch calls, then each point's SQP refinement and f64 check.
 
 use super::verify::{f64_verify, verified_in_rank_order, F64Verdict};
-use super::{OptOptions, OptResult, Stage, StageKind, Start};
+use super::{OptOptions, OptResult, Stage, StageKind, StageStop, Start};
 use crate::error::Result;
 use crate::law::{MotionLaw, Profile};
 use crate::machine::Machine;
@@ -274,7 +274,13 @@ fn finish(j: Job) -> Result<OptResult> {
     let machine = &p.machine;
     let n = p.dim();
     let z0: Vec<f64> = start.as_ref().map_or_else(|| vec![0.0; n], |s| s.as_slice().to_vec());
-    let mut stages = vec![Stage { name: StageKind::Cmaes, iterations: es.generation, evaluations: used, seconds: cma_seconds, stop }];
+    let mut stages = vec![Stage {
+        name: StageKind::Cmaes,
+        iterations: es.generation,
+        evaluations: used,
+        seconds: cma_seconds,
+        stop: stop.map(StageStop::Cmaes),
+    }];
     // Best distinct points (∞-distance above 1 % of a stroke) go on to SQP.
     let distinct =
         |seeds: &[Vec<f64>], z: &[f64]| seeds.iter().all(|s| s.iter().zip(z).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 0.01);

@@ -166,16 +166,49 @@ pub struct Stage {
     pub evaluations: usize,
     /// Wall time [s].
     pub seconds: f64,
-    /// Why the stage stopped before its budget, if it did (JSON: its words).
+    /// What stopped the stage, where it says: a population search that
+    /// stagnated before its budget, an SQP's reason (JSON: its words).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub stop: Option<crate::opt::cmaes::CmaesStop>,
+    pub stop: Option<StageStop>,
+}
+
+/// Why a stage stopped, typed: the population search's or the SQP's own reason.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StageStop {
+    /// The population search stopped before its budget.
+    Cmaes(crate::opt::cmaes::CmaesStop),
+    /// Why the SQP of the best seed stopped.
+    Sqp(crate::opt::sqp::SqpStatus),
+}
+
+impl std::fmt::Display for StageStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StageStop::Cmaes(c) => write!(f, "{c}"),
+            StageStop::Sqp(s) => write!(f, "{s}"),
+        }
+    }
+}
+
+impl serde::Serialize for StageStop {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
 }
 
 impl Stage {
     /// The stage of an SQP over `refined` seeds: its most iterations,
     /// `evaluations` points and `seconds`.
     pub fn of_sqp(name: StageKind, refined: &[crate::opt::sqp::SqpResult], evaluations: usize, seconds: f64) -> Stage {
-        Stage { name, iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0), evaluations, seconds, stop: None }
+        // The best seed's reason (the ranking the stage's caller uses).
+        let best = refined.iter().min_by(|a, b| a.rank_key().rank_cmp(&b.rank_key()));
+        Stage {
+            name,
+            iterations: refined.iter().map(|r| r.iterations).max().unwrap_or(0),
+            evaluations,
+            seconds,
+            stop: best.map(|r| StageStop::Sqp(r.status.clone())),
+        }
     }
 }
 

@@ -141,6 +141,7 @@ impl Sqp<'_> {
     /// BFGS update.
     fn gradients(&self, seeds: &mut [Seed], active: &[usize]) {
         let (n, m, h) = (self.n, self.m, self.s.fd_step);
+        let blocks = self.p.hessian_blocks();
         // After a rejected step x has not moved: the differences there would
         // come out the same bits (a candidate does not depend on its batch), so
         // they are reused; the BFGS model restarts as it always did there.
@@ -148,7 +149,7 @@ impl Sqp<'_> {
         for i in again {
             let s = &mut seeds[i];
             let (g, jac) = (s.g.clone(), s.jac.clone());
-            bfgs_update(s, &g, &jac);
+            bfgs_update(s, &g, &jac, blocks.as_deref());
         }
         let active = &active[..];
         let mut pts = Vec::with_capacity(active.len() * 2 * n);
@@ -181,7 +182,7 @@ impl Sqp<'_> {
                 s.done = Some(SqpStatus::NeighbourNotEvaluable);
                 continue;
             }
-            bfgs_update(s, &g, &jac);
+            bfgs_update(s, &g, &jac, blocks.as_deref());
             s.g = g;
             s.jac = jac;
             s.current = true;

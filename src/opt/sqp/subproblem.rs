@@ -10,23 +10,19 @@ use nalgebra::{DMatrix, DVector};
 /// taken. At the first iteration (and after a rejected step) B is the
 /// problem's Hessian guess, or else an identity scaled so that the
 /// unconstrained step has the trust radius.
-pub(super) fn bfgs_update(s: &mut Seed, g: &DVector<f64>, jac: &DMatrix<f64>) {
+pub(super) fn bfgs_update(s: &mut Seed, g: &DVector<f64>, jac: &DMatrix<f64>, blocks: Option<&[std::ops::Range<usize>]>) {
     let n = g.len();
     if let Some((x_old, gl_old)) = s.grad_l.take() {
         let gl = g + jac.transpose() * &s.lam;
         let sv = &s.x - x_old;
-        let mut y = gl - gl_old;
-        let bs = &s.b * &sv;
-        let sbs = sv.dot(&bs);
-        let sy = sv.dot(&y);
-        if sbs > 1e-300 {
-            if sy < 0.2 * sbs {
-                let th = 0.8 * sbs / (sbs - sy);
-                y = th * y + (1.0 - th) * &bs;
-            }
-            let sy = sv.dot(&y);
-            if sy > 1e-300 {
-                s.b += &y * y.transpose() / sy - &bs * bs.transpose() / sbs;
+        let y = gl - gl_old;
+        match blocks {
+            None => damped_bfgs(&mut s.b, &sv, y, 0..n),
+            // Block by block: the model stays block-diagonal.
+            Some(bs) => {
+                for r in bs {
+                    damped_bfgs(&mut s.b, &sv, y.clone(), r.clone());
+                }
             }
         }
     } else if let Some(b0) = &s.b0 {
@@ -34,6 +30,30 @@ pub(super) fn bfgs_update(s: &mut Seed, g: &DVector<f64>, jac: &DMatrix<f64>) {
     } else {
         let gn = g.amax().max(1e-12);
         s.b = DMatrix::identity(n, n) * (gn / s.trust);
+    }
+}
+
+/// Powell's damped BFGS update of the block `r` of `b` with the step `sv`
+/// and the gradient change `y` (both restricted to the block).
+fn damped_bfgs(b: &mut DMatrix<f64>, sv: &DVector<f64>, y: DVector<f64>, r: std::ops::Range<usize>) {
+    let (o, k) = (r.start, r.len());
+    let sv = sv.rows(o, k).into_owned();
+    let mut y = y.rows(o, k).into_owned();
+    let bb = b.view((o, o), (k, k)).into_owned();
+    let bs = &bb * &sv;
+    let sbs = sv.dot(&bs);
+    let sy = sv.dot(&y);
+    if sbs > 1e-300 {
+        if sy < 0.2 * sbs {
+            let th = 0.8 * sbs / (sbs - sy);
+            y = th * y + (1.0 - th) * &bs;
+        }
+        let sy = sv.dot(&y);
+        if sy > 1e-300 {
+            let upd = &y * y.transpose() / sy - &bs * bs.transpose() / sbs;
+            let mut v = b.view_mut((o, o), (k, k));
+            v += upd;
+        }
     }
 }
 
