@@ -150,3 +150,23 @@ fn the_line_capacitor_sweep_never_rises_with_the_capacitor() {
         assert!(b <= a * (1.0 + 1e-9), "{c} µF: {b} J above the smaller capacitor's {a} J");
     }
 }
+
+/// Along a speed, a neighbour's optimum can break a limit at the next point
+/// (the indexer's torque at a faster master): the row says why that point is
+/// not bound by it.
+#[test]
+fn a_chained_machine_point_says_why_its_neighbours_optimum_does_not_bind_it() {
+    let d = tempfile::tempdir().unwrap();
+    let f = line(
+        d.path(),
+        "action = \"optimize\"\nbudget = 300\n[axes]\nspline = [\"cubic\"]\nrpm = [500.0, 650.0]\n[chain]\naxis = \"rpm\"\n",
+    );
+    let out = d.path().join("o");
+    let o = sweep(&f, &out, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = rows(&out);
+    let fast = r.iter().find(|x| x["rpm"] == 650.0).unwrap();
+    assert_eq!(fast["chained_from"], 0);
+    let note = fast["chain_note"].as_str().unwrap_or_default();
+    assert!(note.contains("the optimum of point 0 breaks a limit on this machine") && note.contains("torque"), "{fast}");
+}

@@ -150,6 +150,10 @@ pub struct Row {
     /// the chain's next point, exact (shortest round-trip decimals).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub variables: Option<Vec<f64>>,
+    /// Chained sweeps of a machine of several axes: why this point is not
+    /// bound by its neighbour's optimum (it breaks a limit here), where it is not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chain_note: Option<String>,
     /// Wall time of the point (not part of the result: excluded from comparisons).
     pub seconds: f64,
     /// What determined this result beyond the axis values (`integrity::Fingerprint`).
@@ -207,6 +211,7 @@ impl Row {
             axis_laws: vec![],
             chained_from: None,
             variables: None,
+            chain_note: None,
             seconds: 0.0,
             fingerprint: None,
             law_checksum: None,

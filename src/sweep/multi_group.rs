@@ -110,6 +110,18 @@ pub(super) fn run_group(
                     row.evaluations = r.stages.iter().map(|s| s.evaluations).sum();
                     // The next point of a chain starts from these variables.
                     row.variables = r.best.x.clone();
+                    // A neighbour's optimum that breaks a limit here does not bind this point.
+                    if let (Some(c), Some(ch)) =
+                        (starts.get(k).and_then(Option::as_ref), r.candidates.iter().find(|c| c.label == "chained"))
+                    {
+                        if !ch.feasible {
+                            row.chain_note = Some(format!(
+                                "the optimum of point {} breaks a limit on this machine ({}): this point may cost more",
+                                c.from,
+                                ch.violated.first().cloned().unwrap_or_default()
+                            ));
+                        }
+                    }
                 }
             }
         }
