@@ -18,10 +18,19 @@ pub fn multi_axis(path: Option<&Path>) -> Result<Option<MultiAxis>> {
         return Ok(None);
     }
     let m = MultiAxis::from_file(p)?;
-    for a in &m.axes {
-        for n in a.machine.tuning_notes() {
-            diag!("ecocam: axis `{}`: {n}", a.name);
+    // A note once per machine: the axes that share it named together.
+    let mut seen: Vec<usize> = vec![];
+    for (i, a) in m.axes.iter().enumerate() {
+        if seen.contains(&i) {
+            continue;
         }
+        let same: Vec<usize> = (i..m.axes.len()).filter(|&j| m.axes[j].machine == a.machine).collect();
+        let names: Vec<String> = same.iter().map(|&j| format!("`{}`", m.axes[j].name)).collect();
+        let who = if names.len() == 1 { format!("axis {}", names[0]) } else { format!("axes {}", names.join(", ")) };
+        for n in a.machine.tuning_notes() {
+            diag!("ecocam: {who}: {n}");
+        }
+        seen.extend(same);
     }
     Ok(Some(m))
 }
