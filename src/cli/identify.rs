@@ -98,13 +98,16 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
     }
     let (nominal, nominal_text, nominal_name) = match &a.machine {
         Some(p) => {
-            if super::multi::multi_axis(Some(p))?.is_some() {
+            // Read once: the text is both the machine and the fitted file's start.
+            let text = ecocam::config::read(p)?;
+            let name = p.display().to_string();
+            if ecocam::multi::is_multi_axis(&text) {
                 return Err(Error::input(format!(
-                    "--machine {}: a machine of several axes; identify one axis at a time with its own machine file",
-                    p.display()
+                    "--machine {name}: a machine of several axes; identify one axis at a time with its own machine file"
                 )));
             }
-            (Machine::from_file(p)?, ecocam::config::read(p)?, p.display().to_string())
+            let m = Machine::from_toml(ecocam::config::Source { file: &name, text: &text }, p.parent())?;
+            (m, text, name)
         }
         None => (Machine::reference(), REFERENCE_MACHINE_TOML.to_string(), "reference".to_string()),
     };

@@ -195,8 +195,6 @@ pub struct Fit {
     pub p: DVector<f64>,
     /// Their posterior covariance.
     pub cov: DMatrix<f64>,
-    /// Their prior's covariance (the nominal machine, loosely).
-    pub prior_cov: DMatrix<f64>,
     /// `R_s` [Ω]: fitted, or the nominal's.
     pub rs: f64,
     /// `λ_m` [Wb]: fitted, or the nominal's.
@@ -247,8 +245,9 @@ fn hann(t: f64, t0: f64, w: f64) -> (f64, f64) {
     if !(0.0..=1.0).contains(&u) {
         return (0.0, 0.0);
     }
-    let s = (PI * u).sin();
-    (s * s, PI / w * (TAU * u).sin())
+    // φ = sin²(πu), φ' = (π/w) sin(2πu) = (2π/w) sin(πu) cos(πu).
+    let (s, c) = (PI * u).sin_cos();
+    (s * s, 2.0 * PI / w * s * c)
 }
 
 /// `∫ c(t − δ) φ(t) dt` and `∫ c(t − δ) φ'(t) dt` by the trapezoid rule on the channel's own samples.
@@ -286,11 +285,13 @@ fn bayes(a: &DMatrix<f64>, y: &DVector<f64>, p0: &DVector<f64>, s: &DVector<f64>
         Some((ch.solve(&g), ch.inverse()))
     };
     let scale = y.norm_squared().max(1e-300) / n.max(1) as f64;
-    let (p_weak, _) = solve(scale, 1e3).ok_or_else(|| Error::Infeasible("the fit's equations are singular".into()))?;
+    let singular =
+        || Error::Undetermined("the fit's equations are singular: the traces do not determine the unknowns. Nothing written".into());
+    let (p_weak, _) = solve(scale, 1e3).ok_or_else(singular)?;
     let r = a * &p_weak - y;
     let dof = (n as f64 - k as f64).max(1.0);
     let sig2 = (r.norm_squared() / dof).max(1e-30 * scale) * OVERLAP_INFLATION;
-    let (p, cov) = solve(sig2, 1.0).ok_or_else(|| Error::Infeasible("the fit's equations are singular".into()))?;
+    let (p, cov) = solve(sig2, 1.0).ok_or_else(singular)?;
     Ok((p, cov, sig2))
 }
 
@@ -560,13 +561,13 @@ pub fn identify(m: &Machine, traces: &[Trace], s: &Settings) -> Result<Fit> {
     let nom = |th: f64| m.load_point(th);
     let gear_loss = |w: f64| ratio * m.gear.friction.torque(ratio * w);
     let eps = m.friction.w_eps;
-    let mut rows_a: Vec<Vec<Vec<f64>>> = vec![];
-    let mut rows_h: Vec<Vec<f64>> = vec![];
+    // One row of `a` (and of `h`) per window, every trace's stacked.
+    let n_eq: usize = windows.iter().map(Vec::len).sum();
+    let mut a = DMatrix::zeros(n_eq, np);
+    let mut h = DVector::zeros(n_eq);
+    let mut r = 0;
     for (p, starts) in prepared.iter().zip(&windows) {
-        let (mut ra, mut rh) = (vec![], vec![]);
         for &t0 in starts {
-            let mut a = vec![0.0; np];
-            let mut h = 0.0;
             let k0 = p.t.partition_point(|&t| t < t0).saturating_sub(1);
             let mut k = k0;
             while k + 1 < p.t.len() && p.t[k] <= t0 + width {
@@ -581,19 +582,16 @@ pub fn identify(m: &Machine, traces: &[Trace], s: &Settings) -> Result<Fit> {
                 let w = dth / dt;
                 let (bp, bd) = basis.eval(thm);
                 for j in 0..kt {
-                    a[j] += -dph * bp[j] * dth - 0.5 * bd[j] * w * w * ph * dt;
-                    a[kt + j] += ph * bp[j] * dt;
+                    a[(r, j)] += -dph * bp[j] * dth - 0.5 * bd[j] * w * w * ph * dt;
+                    a[(r, kt + j)] += ph * bp[j] * dt;
                 }
-                a[2 * kt] += ph * dth;
-                a[2 * kt + 1] += ph * (w / eps).clamp(-1.0, 1.0) * dt;
+                a[(r, 2 * kt)] += ph * dth;
+                a[(r, 2 * kt + 1)] += ph * (w / eps).clamp(-1.0, 1.0) * dt;
                 let q = nom(thm);
-                h += -dph * q.j * dth - 0.5 * q.dj * w * w * ph * dt + q.dw * ph * dt + gear_loss(w) * ph * dt;
+                h[r] += -dph * q.j * dth - 0.5 * q.dj * w * w * ph * dt + q.dw * ph * dt + gear_loss(w) * ph * dt;
             }
-            ra.push(a);
-            rh.push(h);
+            r += 1;
         }
-        rows_a.push(ra);
-        rows_h.push(rh);
     }
 
     // Prior: the nominal machine, loosely.
@@ -629,39 +627,27 @@ pub fn identify(m: &Machine, traces: &[Trace], s: &Settings) -> Result<Fit> {
     let prior_cov = DMatrix::from_diagonal(&sd.map(|x| x * x));
 
     // The torque of each window from the torque channel, as a function of the delay and λ.
-    let torque_y = |p: &Prepared, starts: &[f64], delay: f64, lambda: f64| -> Vec<f64> {
-        let per_a = 1.5 * p_nom * lambda;
-        let rel = 1.5 * p_nom * (m.motor.ld - m.motor.lq);
+    // Each trace's motor torque at its torque channel's samples for a flux
+    // linkage λ (the d current read at those stamps once, not per delay).
+    let id_at: Vec<Vec<f64>> =
+        prepared.iter().map(|p| p.torque.t_s.iter().map(|&t| p.id.and_then(|d| d.at(t)).unwrap_or(0.0)).collect()).collect();
+    let torque_samples = |ti: usize, lambda: f64| -> Vec<f64> {
+        let (p, per_a, rel) = (&prepared[ti], 1.5 * p_nom * lambda, 1.5 * p_nom * (m.motor.ld - m.motor.lq));
         let c = p.torque;
-        let value = |k: usize| -> f64 {
-            match p.kind {
+        (0..c.v.len())
+            .map(|k| match p.kind {
                 Role::Torque => c.v[k],
-                Role::Iq => {
-                    let id = p.id.and_then(|d| d.at(c.t_s[k])).unwrap_or(0.0);
-                    (per_a + rel * id) * c.v[k]
-                }
+                Role::Iq => (per_a + rel * id_at[ti][k]) * c.v[k],
                 _ => per_a * std::f64::consts::SQRT_2 * c.v[k],
-            }
-        };
-        starts.iter().map(|&t0| ratio * channel_integral(c, value, delay, t0, width).0).collect()
+            })
+            .collect()
+    };
+    // The windows' torque integrals of a trace at a delay (mechanism side).
+    let torque_y = |ti: usize, samples: &[f64], delay: f64| -> Vec<f64> {
+        let c = prepared[ti].torque;
+        windows[ti].iter().map(|&t0| ratio * channel_integral(c, |k| samples[k], delay, t0, width).0).collect()
     };
 
-    // Stack the equations of every trace.
-    let n_eq: usize = windows.iter().map(Vec::len).sum();
-    let mut a = DMatrix::zeros(n_eq, np);
-    let mut h = DVector::zeros(n_eq);
-    {
-        let mut r = 0;
-        for (ra, rh) in rows_a.iter().zip(&rows_h) {
-            for (row, hv) in ra.iter().zip(rh) {
-                for j in 0..np {
-                    a[(r, j)] = row[j];
-                }
-                h[r] = *hv;
-                r += 1;
-            }
-        }
-    }
     let stack = |ys: &[Vec<f64>]| -> DVector<f64> { DVector::from_iterator(n_eq, ys.iter().flatten().copied()) };
     let lambda_nom = m.motor.lambda();
     let rss_of = |ys: &[Vec<f64>]| -> f64 {
@@ -674,9 +660,10 @@ pub fn identify(m: &Machine, traces: &[Trace], s: &Settings) -> Result<Fit> {
 
     // Delay per trace: grid, then a parabola through the best three; two sweeps.
     let mut delays = vec![0.0; prepared.len()];
-    let mut ys: Vec<Vec<f64>> = prepared.iter().zip(&windows).map(|(p, st)| torque_y(p, st, 0.0, lambda_nom)).collect();
+    let nominal_samples: Vec<Vec<f64>> = (0..prepared.len()).map(|ti| torque_samples(ti, lambda_nom)).collect();
+    let mut ys: Vec<Vec<f64>> = (0..prepared.len()).map(|ti| torque_y(ti, &nominal_samples[ti], 0.0)).collect();
     for _sweep in 0..2 {
-        for (ti, (p, st)) in prepared.iter().zip(&windows).enumerate() {
+        for (ti, p) in prepared.iter().enumerate() {
             let dts = (p.torque.t_s[p.torque.t_s.len() - 1] - p.torque.t_s[0]) / (p.torque.t_s.len() - 1) as f64;
             let max = (4.0 * dts).clamp(0.25e-3, 0.25 * width);
             let step = max / 40.0;
@@ -684,7 +671,7 @@ pub fn identify(m: &Machine, traces: &[Trace], s: &Settings) -> Result<Fit> {
             let mut grid = vec![];
             for g in -40..=40 {
                 let d = g as f64 * step;
-                ys[ti] = torque_y(p, st, d, lambda_nom);
+                ys[ti] = torque_y(ti, &nominal_samples[ti], d);
                 let c = rss_of(&ys);
                 grid.push((d, c));
                 if c < best.0 {
@@ -707,7 +694,7 @@ pub fn identify(m: &Machine, traces: &[Trace], s: &Settings) -> Result<Fit> {
                 ));
             }
             delays[ti] = d;
-            ys[ti] = torque_y(p, st, d, lambda_nom);
+            ys[ti] = torque_y(ti, &nominal_samples[ti], d);
         }
     }
 
@@ -759,7 +746,7 @@ pub fn identify(m: &Machine, traces: &[Trace], s: &Settings) -> Result<Fit> {
                 "the voltage equations give R_s = {rs:.4} Ω and λ_m = {lambda:.5} Wb: not a motor; check the units and signs of vd_v, vq_v, iq_a. Nothing written"
             )));
         }
-        ys = prepared.iter().zip(&windows).zip(&delays).map(|((p, st), d)| torque_y(p, st, *d, lambda)).collect();
+        ys = (0..prepared.len()).map(|ti| torque_y(ti, &torque_samples(ti, lambda), delays[ti])).collect();
     } else if prepared.iter().any(|p| p.kind != Role::Torque) {
         notes.push(format!(
             "torque from current through the nominal torque constant {} N m/A: without voltage channels K_t is not fitted, and the inertia, gravity torque and friction scale with it",
@@ -893,7 +880,7 @@ pub fn identify(m: &Machine, traces: &[Trace], s: &Settings) -> Result<Fit> {
             let (a, b) = p.th.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
             TraceFit {
                 file: p.file.clone(),
-                position_samples: p.t.iter().filter(|t| **t >= p.span.0 && **t <= p.span.1).count(),
+                position_samples: p.raw.t_s.iter().filter(|t| **t >= p.span.0 && **t <= p.span.1).count(),
                 torque_samples: p.torque.t_s.iter().filter(|t| **t >= p.span.0 && **t <= p.span.1).count(),
                 windows: st.len(),
                 duration_s: dur,
@@ -911,7 +898,6 @@ pub fn identify(m: &Machine, traces: &[Trace], s: &Settings) -> Result<Fit> {
         basis,
         p,
         cov,
-        prior_cov,
         rs,
         lambda,
         rs_se,

@@ -109,11 +109,15 @@ pub fn record(m: &Machine, law: &MotionLaw, scope: &Scope, file: &str) -> Result
             }
         };
         let mut c = Channel { role: *role, name: role.si_column().into(), t_s: vec![], v: vec![] };
-        for k in (mean_ticks..ticks).step_by(cur_every) {
+        let first = if scope.mean_over_s > 0.0 { mean_ticks } else { 0 };
+        for k in (first..ticks).step_by(cur_every) {
             // The mean over the window before the stamp (ticks k − w … k − 1
-            // hold over [t_{k−w}, t_k)): a filtered scope channel.
-            let mean = (k - mean_ticks..k).map(|j| value(row(j).0)).sum::<f64>() / mean_ticks as f64;
-            let mean = if scope.mean_over_s > 0.0 { mean } else { value(row(k).0) };
+            // hold over [t_{k−w}, t_k)): a filtered scope channel; else a point sample.
+            let mean = if scope.mean_over_s > 0.0 {
+                (k - mean_ticks..k).map(|j| value(row(j).0)).sum::<f64>() / mean_ticks as f64
+            } else {
+                value(row(k).0)
+            };
             let x = mean + noise * rng.normal();
             c.t_s.push(k as f64 * t_i);
             c.v.push(if step > 0.0 { (x / step).round() * step } else { x });

@@ -427,6 +427,8 @@ impl Sweep {
             Some(o) => return Err(src.err("backend", format!("unknown backend `{o}`: use auto, gpu, cpu or reference"))),
         };
         let budget = match f.budget {
+            // A machine's budget is each distinct axis's alone, as `optimize --machine`'s.
+            None if multi.is_some() => crate::opt::multi::ALONE_BUDGET,
             None => 20_000,
             Some(b) if b >= 0 => b as usize,
             Some(b) => return Err(src.err("budget", format!("value {b} must be >= 0"))),
