@@ -96,5 +96,49 @@ fn gpu_host(cr: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, backends, gpu_host);
+/// The FMA peak of this CPU: ten independent chains of 8-lane fused
+/// multiply-adds per core (the FMA latency is 4 cycles and Zen 3 and Intel
+/// cores issue two a cycle, so ten chains keep both units busy), on every core
+/// at once. The kernel's fraction of this peak is in docs/benchmarks.md.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_chains(iters: u64) -> f32 {
+    use std::arch::x86_64::*;
+    let (x, y) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
+    let mut a: [__m256; 10] = std::array::from_fn(|k| _mm256_set1_ps(k as f32));
+    for _ in 0..iters {
+        for v in &mut a {
+            *v = _mm256_fmadd_ps(*v, x, y);
+        }
+    }
+    let s = a.iter().fold(_mm256_setzero_ps(), |s, v| _mm256_add_ps(s, *v));
+    let mut r = [0f32; 8];
+    _mm256_storeu_ps(r.as_mut_ptr(), s);
+    r[0]
+}
+
+fn peak(cr: &mut Criterion) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use rayon::prelude::*;
+        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+            return eprintln!("no AVX2 + FMA: no FMA peak");
+        }
+        let threads = rayon::current_num_threads();
+        let iters = 20_000_000u64;
+        let mut g = cr.benchmark_group("peak");
+        g.sample_size(10).measurement_time(Duration::from_secs(5)).warm_up_time(Duration::from_secs(1));
+        // Flops: two per lane of each FMA.
+        g.throughput(Throughput::Elements(threads as u64 * iters * 10 * 8 * 2));
+        g.bench_function(format!("fma_flops_all_cores [{}, {threads} threads]", ecocam::sim::batch::cpu_model()), |b| {
+            b.iter(|| {
+                // SAFETY: AVX2 and FMA detected above.
+                (0..threads).into_par_iter().map(|_| unsafe { fma_chains(std::hint::black_box(iters)) }).sum::<f32>()
+            })
+        });
+        g.finish();
+    }
+}
+
+criterion_group!(benches, backends, gpu_host, peak);
 criterion_main!(benches);
