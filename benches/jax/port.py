@@ -50,7 +50,9 @@ dJ = (mech(th_n + d)[0] - mech(th_n - d)[0]) / (2 * d)
 dW = (mech(th_n + d)[1] - mech(th_n - d)[1]) / (2 * d)
 inv_j = 1.0 / J
 f32 = np.float32
-tab = {k: (jnp.asarray(v[:-1], f32), jnp.asarray(v[1:] - v[:-1], f32)) for k, v in dict(ij=inv_j, dj=dJ, dw=dW).items()}
+# Rows of 1/J, J', dW/dθ at the nodes, then their increments to the next node:
+# one gathered row per lookup (six gathers per lookup ran at half the rate).
+TAB = jnp.asarray(np.stack([c[:-1] for c in (inv_j, dJ, dW)] + [c[1:] - c[:-1] for c in (inv_j, dJ, dW)], 1), f32)
 scale = f32(NT / (2 * np.pi))
 
 # --- law: rise 0->100 deg in 0.12 s, dwell 0.01 s, return in 0.12 s ---
@@ -69,7 +71,8 @@ def law(t):
 def look(th):
     x = th * scale; fl = jnp.floor(x); u = x - fl
     i = jnp.bitwise_and(fl.astype(jnp.int32), NT - 1)
-    return [v[i] + u * dv[i] for (v, dv) in (tab['ij'], tab['dj'], tab['dw'])]
+    row = TAB.at[i].get(mode='promise_in_bounds')  # i is masked into range
+    return [row[q] + u * row[3 + q] for q in range(3)]
 
 def deriv(th, w, i_d, i_q, vd, vq):
     ij, dj, dw = look(th)
