@@ -24,6 +24,13 @@ fn sweep(f: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     ecocam().arg("sweep").arg(f).arg("--out").arg(out).args(["--quiet", "--backend", "cpu"]).args(extra).output().unwrap()
 }
 
+/// The rows of a sweep of `f` into `out` that must succeed.
+fn swept(f: &Path, out: &Path) -> Vec<serde_json::Value> {
+    let o = sweep(f, out, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    rows(out)
+}
+
 /// A simulate sweep over the common capacitor and a phase: one row per
 /// design with the machine's bus figures; a larger capacitor burns less in
 /// the brake; both fronts are written; shards merged equal the whole run.
@@ -35,9 +42,7 @@ fn a_machine_sweep_varies_the_bus_and_the_phases() {
         "action = \"simulate\"\n[axes]\n\"bus.capacitance_uf\" = [60.0, 2000.0]\n\"axis.pusher.phase_deg\" = [0.0, 375.0]\n",
     );
     let out = d.path().join("o");
-    let o = sweep(&f, &out, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r = rows(&out);
+    let r = swept(&f, &out);
     assert_eq!(r.len(), 4);
     for x in &r {
         for k in ["baseline_energy_j", "peak_grid_power_w", "brake_j", "separate_bus_energy_j"] {
@@ -88,9 +93,7 @@ fn a_machine_optimize_sweep_writes_laws_that_read_back() {
     let d = tempfile::tempdir().unwrap();
     let f = line(d.path(), "action = \"optimize\"\nbudget = 320\n[axes]\n\"bus.capacitance_uf\" = [500.0]\n");
     let out = d.path().join("o");
-    let o = sweep(&f, &out, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r = &rows(&out)[0];
+    let r = &swept(&f, &out)[0];
     assert!(r["energy_j"].as_f64().unwrap() <= r["baseline_energy_j"].as_f64().unwrap());
     assert_eq!(r["axis_laws"].as_array().unwrap().len(), 3);
     let mf = out.join(r["law_file"].as_str().unwrap());
@@ -137,9 +140,7 @@ fn the_line_capacitor_sweep_never_rises_with_the_capacitor() {
     assert!(body.contains("[chain]") && body.contains("bus.capacitance_uf"), "the shipped sweep chains along the capacitor");
     let f = line(d.path(), &body.lines().filter(|l| !l.starts_with("name") && !l.starts_with("machine")).collect::<Vec<_>>().join("\n"));
     let out = d.path().join("o");
-    let o = sweep(&f, &out, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let mut r = rows(&out);
+    let mut r = swept(&f, &out);
     r.sort_by(|a, b| a["design"]["bus.capacitance_uf"].as_f64().partial_cmp(&b["design"]["bus.capacitance_uf"].as_f64()).unwrap());
     assert_eq!(r.len(), 7);
     for w in r.windows(2) {
@@ -162,9 +163,7 @@ fn a_chained_machine_point_says_why_its_neighbours_optimum_does_not_bind_it() {
         "action = \"optimize\"\nbudget = 300\n[axes]\nspline = [\"cubic\"]\nrpm = [500.0, 650.0]\n[chain]\naxis = \"rpm\"\n",
     );
     let out = d.path().join("o");
-    let o = sweep(&f, &out, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r = rows(&out);
+    let r = swept(&f, &out);
     let fast = r.iter().find(|x| x["rpm"] == 650.0).unwrap();
     assert_eq!(fast["chained_from"], 0);
     let note = fast["chain_note"].as_str().unwrap_or_default();

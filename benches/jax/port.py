@@ -6,7 +6,7 @@ rate; docs/benchmarks.md ("Against JAX") runs it one pinned process per core:
 
     python port.py [batch=4096] [repetitions=2]
 """
-import os, sys, time, math
+import sys, time, math
 import numpy as np
 import jax, jax.numpy as jnp
 from jax import lax
@@ -44,7 +44,7 @@ def mech(th, d=1e-6):
     W = g * (ms * xs + mb * G[1])
     return J, W
 th_n = np.arange(NT + 1) * 2 * np.pi / NT
-J, Wp = mech(th_n)
+J = mech(th_n)[0]
 d = 1e-5
 dJ = (mech(th_n + d)[0] - mech(th_n - d)[0]) / (2 * d)
 dW = (mech(th_n + d)[1] - mech(th_n - d)[1]) / (2 * d)

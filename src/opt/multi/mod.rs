@@ -225,13 +225,7 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         }
     }
     let evals: usize = jobs.iter().filter_map(|(a, _)| alone_results[*a].as_ref()).map(|r| r.evaluations).sum();
-    stages.push(Stage {
-        name: StageKind::EachAxisAlone,
-        iterations: jobs.len(),
-        evaluations: evals,
-        seconds: t.elapsed().as_secs_f64(),
-        stop: None,
-    });
+    stages.push(Stage::timed(StageKind::EachAxisAlone, jobs.len(), evals, t));
     let z_alone: Vec<Vec<f64>> =
         (0..m.axes.len()).map(|a| alone_results[a].as_ref().map_or_else(|| z_base[a].clone(), |r| r.z.clone())).collect();
     // The f64 check runs each law as its profile file will give it back.
@@ -249,13 +243,7 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
         let before = p.evaluations.load(Ordering::Relaxed);
         let ph_base = best_phases(&p, &z_base, &file_phases, o.phase_grid)?;
         ph_alone = best_phases(&p, &z_alone, &file_phases, o.phase_grid)?;
-        stages.push(Stage {
-            name: StageKind::PhaseScans,
-            iterations: 2,
-            evaluations: p.evaluations.load(Ordering::Relaxed) - before,
-            seconds: t.elapsed().as_secs_f64(),
-            stop: None,
-        });
+        stages.push(Stage::timed(StageKind::PhaseScans, 2, p.evaluations.load(Ordering::Relaxed) - before, t));
         let b = verify(&p, o, "baseline at best phases", &base_laws, &ph_base, None, &base_profiles)?;
         baseline_best_phase = Some(b.clone());
         candidates.push(b);
@@ -326,13 +314,7 @@ pub fn optimize_multi(m: &MultiAxis, o: &MultiOptions, obs: &mut dyn Observer) -
             let zs: Vec<Vec<f64>> = (0..m.axes.len()).map(|a| p.z_of(&top.1, a).to_vec()).collect();
             let here = p.phases_at(&top.1);
             let ph = best_phases(&p, &zs, &here, o.phase_grid)?;
-            stages.push(Stage {
-                name: StageKind::PhaseScans,
-                iterations: 1,
-                evaluations: p.evaluations.load(Ordering::Relaxed) - before,
-                seconds: t.elapsed().as_secs_f64(),
-                stop: None,
-            });
+            stages.push(Stage::timed(StageKind::PhaseScans, 1, p.evaluations.load(Ordering::Relaxed) - before, t));
             if ph == here {
                 break;
             }

@@ -320,13 +320,7 @@ fn finish(j: Job) -> Result<OptResult> {
     if start.is_some() && checked.iter().all(|c| c.z != z0) {
         checked.push(f64_verify(machine, &p, &z0)?);
     }
-    stages.push(Stage {
-        name: StageKind::F64Verify,
-        iterations: 1,
-        evaluations: checked.len(),
-        seconds: t.elapsed().as_secs_f64(),
-        stop: None,
-    });
+    stages.push(Stage::timed(StageKind::F64Verify, 1, checked.len(), t));
     checked.sort_by(|a, b| RankKey::feasible_first(a.r.energy_j, a.feasible).rank_cmp(&RankKey::feasible_first(b.r.energy_j, b.feasible)));
     let F64Verdict { z, prof, r, feasible, violations } = checked.swap_remove(0);
     let zv = DVector::from_column_slice(&z);

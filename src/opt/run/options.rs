@@ -197,6 +197,11 @@ impl serde::Serialize for StageStop {
 }
 
 impl Stage {
+    /// A stage without a typed stop (phase scans, checks), timed from `since`.
+    pub fn timed(name: StageKind, iterations: usize, evaluations: usize, since: std::time::Instant) -> Stage {
+        Stage { name, iterations, evaluations, seconds: since.elapsed().as_secs_f64(), stop: None }
+    }
+
     /// The stage of an SQP over `refined` seeds: its most iterations,
     /// `evaluations` points and `seconds`.
     pub fn of_sqp(name: StageKind, refined: &[crate::opt::sqp::SqpResult], evaluations: usize, seconds: f64) -> Stage {
