@@ -31,23 +31,82 @@ impl<const N: usize> Cell<N> {
 }
 
 impl<const N: usize> Cell<N> {
-    /// Load every lane's cell `idx` (table node index) as whole vectors:
-    /// per-lane stores into a vector that is then loaded whole stall store
-    /// forwarding (measured).
+    /// Load every lane's cell `idx` (table node index) as whole vectors, a
+    /// row of four per lane transposed (`Simd::rows`): per-lane stores into a
+    /// vector that is then loaded whole stall store forwarding, and per-lane
+    /// loads with inserts cost twice the transpose (measured).
     #[inline(always)]
     pub(super) fn load(&mut self, p: &Params, tab: &[[f32; 4]], idx: U<N>) {
         assert!(tab.len() >= 3 * (p.tab_base + p.tab_n) as usize);
         self.idx = idx;
         let base: [usize; N] = std::array::from_fn(|l| 3 * (p.tab_base as usize + (idx[l] & (p.tab_n - 1)) as usize));
-        // Per-lane loads, not gathers: `vgatherdps` (AVX2) made the 8-lane
-        // kernel 2-3 % slower on Zen 1 (measured), and Intel's Downfall
-        // microcode slows gathers further.
-        for q in 0..4 {
-            // SAFETY: base[l] + 1 < 3 (tab_base + tab_n) ≤ tab.len() (masked index, assert above).
-            self.val[q] = self.simd.vector(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l])[q] }));
-            self.del[q] = self.simd.vector(std::array::from_fn(|l| unsafe { tab.get_unchecked(base[l] + 1)[q] }));
-        }
+        let next: [usize; N] = std::array::from_fn(|l| base[l] + 1);
+        // Row loads, not gathers: `vgatherdps` (AVX2) made the 8-lane kernel
+        // 2-3 % slower on Zen 1 (measured), and Intel's Downfall microcode
+        // slows gathers further.
+        // SAFETY: base[l] + 1 < 3 (tab_base + tab_n) ≤ tab.len() (masked index, assert above).
+        (self.val, self.del) = unsafe { (self.simd.rows(tab, &base), self.simd.rows(tab, &next)) };
     }
+}
+
+/// The speeds from which the friction's clamps bind (model §1a: `M_c`'s and
+/// the gearbox's `M_g`'s `clamp(ω/ω_ε, −1, 1)` is ±1): where every lane is at
+/// least that fast, the Coulomb term is `±M_c (± M_g)` by sign bits, the bits
+/// the clamp gives, without its multiply, min and max on ω's chain from one
+/// RK4 stage to the next (the chain that bounds the kernel, docs/benchmarks.md).
+#[derive(Clone, Copy)]
+pub(super) struct Clamps<const N: usize> {
+    /// `|ω|` from which both clamps give ±1 (+inf: never taken as bound),
+    /// and its negative.
+    pub(super) w_bound: V<N>,
+    pub(super) w_bound_neg: V<N>,
+    /// The Coulomb term where every lane has ω ≥ bound, and ω ≤ −bound.
+    pub(super) mc_pos: V<N>,
+    pub(super) mc_neg: V<N>,
+}
+
+impl<const N: usize> Clamps<N> {
+    pub(super) fn new(simd: Simd<N>, p: &Params) -> Self {
+        let mut w = binds_from(p.fr_inv_weps);
+        // `M_c·(±1)`, then `fma(M_g, ±1, ·)` = the rounded sum, as the kernel forms them.
+        let (mut pos, mut neg) = (p.fr_mc, -p.fr_mc);
+        if p.fr_mg != 0.0 {
+            w = w.max(binds_from(p.fr_inv_wepsg));
+            pos += p.fr_mg;
+            neg += -p.fr_mg;
+        }
+        Clamps { w_bound: simd.splat(w), w_bound_neg: simd.splat(-w), mc_pos: simd.splat(pos), mc_neg: simd.splat(neg) }
+    }
+
+    /// Never taken as bound: the clamps' arithmetic in every lane (tests).
+    #[cfg(test)]
+    pub(super) fn never(simd: Simd<N>, p: &Params) -> Self {
+        let c = Self::new(simd, p);
+        Clamps { w_bound: simd.splat(f32::INFINITY), w_bound_neg: simd.splat(f32::NEG_INFINITY), ..c }
+    }
+}
+
+/// The least `t ≥ 0` with `fl(t·c) ≥ 1` in f32, so that `|ω| ≥ t` gives
+/// `|fl(ω·c)| ≥ 1` (rounding is monotone); +inf where `c` is not a positive
+/// finite number or no such `t` is found near `1/c`.
+pub(super) fn binds_from(c: f32) -> f32 {
+    if !(c > 0.0 && c.is_finite()) {
+        return f32::INFINITY;
+    }
+    let mut t = (1.0 / c as f64) as f32;
+    for _ in 0..4 {
+        if !t.is_finite() || t * c >= 1.0 {
+            break;
+        }
+        t = t.next_up();
+    }
+    if !(t.is_finite() && t * c >= 1.0) {
+        return f32::INFINITY;
+    }
+    while t > 0.0 && t.next_down() * c >= 1.0 {
+        t = t.next_down();
+    }
+    t
 }
 
 /// The piece of the law each lane is in, its coefficients as lane vectors:
@@ -196,5 +255,24 @@ impl Sink<'_> {
     pub(super) fn lanes(&mut self, from: usize, to: usize) -> Sink<'_> {
         let (mi, st) = (self.mi, self.stride);
         Sink { o: &mut self.o[from..to], iv: &mut self.iv[from * mi..to * mi], mi, eins: &mut self.eins[from * st..to * st], stride: st }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::binds_from;
+
+    /// The bound is the least f32 from which `t·c` rounds to 1 or more, so
+    /// every |ω| at or above it clamps to ±1 and no smaller one is taken.
+    #[test]
+    fn the_clamp_bound_is_the_least_speed_at_which_the_clamp_binds() {
+        for c in [20.0f32, 1.0 / 0.05, 1.0 / 0.031, 3.0, 7.0, 1e-30, 1e30, 0.1, 1.0 / 3.0] {
+            let t = binds_from(c);
+            assert!(t.is_finite() && t * c >= 1.0, "c = {c}: t = {t}");
+            assert!(t.next_down() * c < 1.0, "c = {c}: {t} is not the least");
+        }
+        for c in [0.0, -1.0, f32::INFINITY, f32::NAN] {
+            assert_eq!(binds_from(c), f32::INFINITY, "c = {c}: never taken as bound");
+        }
     }
 }

@@ -12,7 +12,7 @@
 #![allow(clippy::too_many_arguments)]
 
 use super::arith::{kahan_add, rsqrt, table_index};
-use super::cache::{Cell, IntervalMaxima, PieceCell, Sink};
+use super::cache::{Cell, Clamps, IntervalMaxima, PieceCell, Sink};
 use super::lanes::{Arith, Simd, M, U, V};
 use super::layout::{Header, Out, Params, NO_TRACE, STATUS_NONFINITE, STATUS_OK, STATUS_OVERCURRENT};
 use super::prepare::{BatchMachine, Candidates};
@@ -69,22 +69,48 @@ const FR: usize = 7;
 /// Right-hand side of the plant: model §1 eq. 1 (mechanism with friction) and
 /// model §2 (d-q currents), plus the integrands of model §4.
 #[inline(always)]
-fn deriv<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, tab: &[[f32; 4]], x: &S<N>, vd: V<N>, vq: V<N>, cell: &mut Cell<N>) -> S<N> {
+fn deriv<A: Arith, const N: usize>(
+    simd: Simd<N>,
+    p: &Params,
+    tab: &[[f32; 4]],
+    x: &S<N>,
+    vd: V<N>,
+    vq: V<N>,
+    cell: &mut Cell<N>,
+    clamps: &Clamps<N>,
+) -> S<N> {
     let th = x[TH];
     let w = x[W];
     let id = x[ID];
     let iq = x[IQ];
     let [inv_j, dj, dw] = mech::<A, N, 3>(simd, p, tab, th, cell);
     let tm = V::fma::<A>(simd.splat(p.k_rel), id, simd.splat(p.k_lambda)) * iq;
-    let wc = (w * simd.splat(p.fr_inv_weps)).max(simd.splat(-1.0)).min(simd.splat(1.0));
-    // model §1a: the gearbox's own Coulomb term. Without one (M_g = 0) it would
-    // add a zero of ω's sign to a term of ω's sign: skipped, the same bits
-    // (4 of the ~40 vector operations of a derivative).
-    let mut mc = simd.splat(p.fr_mc) * wc;
-    if p.fr_mg != 0.0 {
-        let wg = (w * simd.splat(p.fr_inv_wepsg)).max(simd.splat(-1.0)).min(simd.splat(1.0));
-        mc = V::fma::<A>(simd.splat(p.fr_mg), wg, mc);
-    }
+    // model §1a: M_c and the gearbox's own Coulomb term M_g. Without a gearbox
+    // term (M_g = 0) it would add a zero of ω's sign to a term of ω's sign:
+    // skipped, the same bits. Where both clamps bind in every lane, ±M_c (± M_g)
+    // comes without the clamps' multiply, max and min (cache.rs `Clamps`): the
+    // same bits, off ω's path from one RK4 stage to the next.
+    let mc = if w.ge(clamps.w_bound).all() {
+        clamps.mc_pos
+    } else if clamps.w_bound_neg.ge(w).all() {
+        clamps.mc_neg
+    } else if w.abs().ge(clamps.w_bound).all() {
+        // Both signs: `M_c·(±1)` and `fma(M_g, ±1, ·)` by sign bits.
+        let mc = simd.splat(p.fr_mc).signed_by(w);
+        if p.fr_mg != 0.0 {
+            mc + simd.splat(p.fr_mg).signed_by(w)
+        } else {
+            mc
+        }
+    } else {
+        let wc = (w * simd.splat(p.fr_inv_weps)).max(simd.splat(-1.0)).min(simd.splat(1.0));
+        let mut mc = simd.splat(p.fr_mc) * wc;
+        if p.fr_mg != 0.0 {
+            let wg = (w * simd.splat(p.fr_inv_wepsg)).max(simd.splat(-1.0)).min(simd.splat(1.0));
+            mc = V::fma::<A>(simd.splat(p.fr_mg), wg, mc);
+        }
+        mc
+    };
     let mr = V::fma::<A>(simd.splat(p.fr_b), w, mc);
     let mut f = (tm - mr) - dw;
     f = V::fma::<A>(simd.splat(-0.5) * dj, w * w, f);
@@ -228,6 +254,16 @@ fn current_loop<A: Arith, const N: usize>(simd: Simd<N>, p: &Params, iq_ref: V<N
     let vq = V::fma::<A>(simd.splat(p.kp_cur), eq, i_q_int);
     let v2 = V::fma::<A>(vd, vd, vq * vq);
     let over = v2.gt(simd.splat(p.v_lim2));
+    // No lane at the limit: its three Newton steps, on the chain from one
+    // tick to the next, skipped (the selects below would keep these values).
+    if !over.any() {
+        return Volts {
+            vd,
+            vq,
+            i_d_int: V::fma::<A>(simd.splat(p.ki_cur_ti), ed, i_d_int),
+            i_q_int: V::fma::<A>(simd.splat(p.ki_cur_ti), eq, i_q_int),
+        };
+    }
     let sc = simd.splat(p.v_lim) * rsqrt::<A, N>(simd, V::select(simd.splat(1.0), v2, over));
     Volts {
         vd: V::select(vd, vd * sc, over),
@@ -251,6 +287,7 @@ fn plant_step<A: Arith, const N: usize>(
     vd: V<N>,
     vq: V<N>,
     cell: &mut Cell<N>,
+    clamps: &Clamps<N>,
 ) {
     let z = simd.splat(0.0);
     x[QD] = z;
@@ -260,10 +297,10 @@ fn plant_step<A: Arith, const N: usize>(
     let h = simd.splat(p.h);
     let hh = simd.splat(p.h_half);
     for _ in 0..p.n_sub {
-        let k1 = deriv::<A, N>(simd, p, tab, x, vd, vq, cell);
-        let k2 = deriv::<A, N>(simd, p, tab, &axpy::<A, N>(x, &k1, hh), vd, vq, cell);
-        let k3 = deriv::<A, N>(simd, p, tab, &axpy::<A, N>(x, &k2, hh), vd, vq, cell);
-        let k4 = deriv::<A, N>(simd, p, tab, &axpy::<A, N>(x, &k3, h), vd, vq, cell);
+        let k1 = deriv::<A, N>(simd, p, tab, x, vd, vq, cell, clamps);
+        let k2 = deriv::<A, N>(simd, p, tab, &axpy::<A, N>(x, &k1, hh), vd, vq, cell, clamps);
+        let k3 = deriv::<A, N>(simd, p, tab, &axpy::<A, N>(x, &k2, hh), vd, vq, cell, clamps);
+        let k4 = deriv::<A, N>(simd, p, tab, &axpy::<A, N>(x, &k3, h), vd, vq, cell, clamps);
         (x[TH], *c_th) = kahan_add(x[TH], *c_th, rk4_increment::<A, N>(simd, p, k1[TH], k2[TH], k3[TH], k4[TH]));
         (x[W], *c_w) = kahan_add(x[W], *c_w, rk4_increment::<A, N>(simd, p, k1[W], k2[W], k3[W], k4[W]));
         for q in ID..8 {
@@ -451,6 +488,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(simd: Simd<N>, bm: &BatchMachine, 
     let mut alive = simd.mask(|_| true);
     let mut tick_out = [0u32; N];
     let mut cell = Cell::new(simd);
+    let clamps = Clamps::new(simd, p);
     let mut ivm = IntervalMaxima::new(simd, mi);
 
     for k in 0..max_total {
@@ -489,7 +527,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(simd: Simd<N>, bm: &BatchMachine, 
         let v = current_loop::<A, N>(simd, p, iq_ref, &x, i_d_int, i_q_int);
         (i_d_int, i_q_int) = (v.i_d_int, v.i_q_int);
         let x_old = x;
-        plant_step::<A, N>(simd, p, tab, &mut x, &mut c_th, &mut c_w, v.vd, v.vq, &mut cell);
+        plant_step::<A, N>(simd, p, tab, &mut x, &mut c_th, &mut c_w, v.vd, v.vq, &mut cell, &clamps);
         let e_in = inverter_energy::<A, N>(simd, v.vd, v.vq, &x);
         let (e_cap_n, grid, br) = bus(simd, p, e_cap, e_in);
         let (finite, over) = diverged::<A, N>(simd, p, &x, e_cap_n);
@@ -513,8 +551,10 @@ pub(super) fn cycle<A: Arith, const N: usize>(simd: Simd<N>, bm: &BatchMachine, 
         // WGSL invocation breaks out of its loop at the same point).
         let ok = run.and(alive);
         let meas = meas.and(ok);
-        for q in 0..8 {
-            x[q] = V::select(x_old[q], x[q], run);
+        if !run.all() {
+            for q in 0..8 {
+                x[q] = V::select(x_old[q], x[q], run);
+            }
         }
         // (The carries of a lane that stopped run on unseen: its state is
         // restored every tick, so they reach no output.)
@@ -526,9 +566,12 @@ pub(super) fn cycle<A: Arith, const N: usize>(simd: Simd<N>, bm: &BatchMachine, 
                 }
             }
         }
-        let tq = torque::<A, N>(simd, p, &x);
-        sums = accumulate::<A, N>(simd, p, &sums, meas, grid, br, e_in, &x, tq);
-        ivm.torque(tq, meas);
+        // The warm-up cycle adds nothing (every select keeps the sums).
+        if meas.any() {
+            let tq = torque::<A, N>(simd, p, &x);
+            sums = accumulate::<A, N>(simd, p, &sums, meas, grid, br, e_in, &x, tq);
+            ivm.torque(tq, meas);
+        }
     }
     let ivl = ivm.finish();
     let st = stored::<A, N>(simd, p, tab, &x);
@@ -555,3 +598,7 @@ pub(super) fn cycle<A: Arith, const N: usize>(simd: Simd<N>, bm: &BatchMachine, 
         sink.iv[l * mi..(l + 1) * mi].copy_from_slice(&ivl[l * mi..(l + 1) * mi]);
     }
 }
+
+// Its own file: the functions of this one mirror the shader's (tests/batch.rs).
+#[cfg(test)]
+mod tests;

@@ -82,6 +82,16 @@ impl<const N: usize> Simd<N> {
     }
 }
 
+/// `Simd::rows` by per-lane loads.
+///
+/// # Safety
+/// As `Simd::rows`.
+#[inline(always)]
+unsafe fn rows_portable<const N: usize>(tab: &[[f32; 4]], at: &[usize; N]) -> [V<N>; 4] {
+    // SAFETY: at[l] < tab.len() (the caller's contract).
+    std::array::from_fn(|q| V(std::array::from_fn(|l| unsafe { tab.get_unchecked(at[l])[q] })))
+}
+
 impl Simd<1> {
     /// One lane is plain scalar code on every CPU.
     pub const SCALAR: Simd<1> = Simd(());
@@ -160,6 +170,18 @@ macro_rules! lanewise {
 lanewise!(Add, add, +);
 lanewise!(Sub, sub, -);
 lanewise!(Mul, mul, *);
+
+impl<const N: usize> Simd<N> {
+    /// `r[q][l] = tab[at[l]][q]`: one row of four per lane, as four lane
+    /// vectors (a table cell of every lane).
+    ///
+    /// # Safety
+    /// Every `at[l] < tab.len()`.
+    #[inline(always)]
+    pub unsafe fn rows(self, tab: &[[f32; 4]], at: &[usize; N]) -> [V<N>; 4] {
+        simd_or!(rows(tab, at), rows_portable(tab, at))
+    }
+}
 
 impl<const N: usize> Neg for V<N> {
     type Output = V<N>;
@@ -331,6 +353,12 @@ impl<const N: usize> V<N> {
     pub fn abs(self) -> V<N> {
         simd_or!(abs(self), self.map(f32::abs))
     }
+    /// `self · (±1)`, the sign of `s` per lane (its sign bit XORed in):
+    /// exactly what `self * clamp(s·c, −1, 1)` gives where the clamp binds.
+    #[inline(always)]
+    pub fn signed_by(self, s: V<N>) -> V<N> {
+        simd_or!(signed_by(self, s), self.zip(s, |a, b| f32::from_bits(a.to_bits() ^ (b.to_bits() & 0x8000_0000))))
+    }
     /// `floor(x)` per lane.
     #[inline(always)]
     pub fn floor(self) -> V<N> {
@@ -438,6 +466,19 @@ mod tests {
             }
             assert_eq!(bits(-a), a.0.map(|x| (-x).to_bits()), "neg");
             assert_eq!(bits(a.abs()), a.0.map(|x| x.abs().to_bits()), "abs");
+            let tab: Vec<[f32; 4]> = (0..2 * N + 3).map(|r| std::array::from_fn(|q| VALUES[(r * 4 + q + off) % 16])).collect();
+            let at: [usize; N] = std::array::from_fn(|l| (l * 7 + off * 3) % tab.len());
+            // SAFETY: every at[l] < tab.len().
+            let r = unsafe { simd.rows(&tab, &at) };
+            for q in 0..4 {
+                assert_eq!(bits(r[q]), std::array::from_fn(|l| tab[at[l]][q].to_bits()), "rows, column {q}");
+            }
+            let b = simd.vector(std::array::from_fn(|l| VALUES[(off * N + l + 3) % 16]));
+            assert_eq!(
+                bits(a.signed_by(b)),
+                std::array::from_fn(|l| (a.0[l] * if b.0[l].is_sign_negative() { -1.0 } else { 1.0 }).to_bits()),
+                "signed by: times ±1"
+            );
             assert_eq!(bits(a.floor()), a.0.map(|x| x.floor().to_bits()), "floor");
             assert_eq!(a.to_bits().shr1().0, a.0.map(|x| x.to_bits() >> 1), "shift");
             assert_eq!(bits(a.to_bits().to_float()), bits(a), "bits round trip");

@@ -84,6 +84,11 @@ pub fn neg<const N: usize>(a: V<N>) -> V<N> {
     unsafe { from(float(_mm512_xor_si512(bits(to(a)), _mm512_set1_epi32(i32::MIN)))) }
 }
 #[inline(always)]
+pub fn signed_by<const N: usize>(a: V<N>, s: V<N>) -> V<N> {
+    let sign = unsafe { _mm512_and_si512(bits(to(s)), _mm512_set1_epi32(i32::MIN)) };
+    unsafe { from(float(_mm512_xor_si512(bits(to(a)), sign))) }
+}
+#[inline(always)]
 pub fn abs<const N: usize>(a: V<N>) -> V<N> {
     unsafe { from(float(_mm512_andnot_si512(_mm512_set1_epi32(i32::MIN), bits(to(a))))) }
 }
@@ -148,4 +153,15 @@ pub fn usub<const N: usize>(a: U<N>, b: U<N>) -> U<N> {
 #[inline(always)]
 pub fn ushr1<const N: usize>(a: U<N>) -> U<N> {
     unsafe { ufrom(_mm512_srli_epi32::<1>(uto(a))) }
+}
+
+/// `Simd::rows` on 16 lanes: per-lane loads (no AVX-512 machine was at hand
+/// to measure a transpose on).
+///
+/// # Safety
+/// Every `at[l] < tab.len()`.
+#[inline(always)]
+pub unsafe fn rows<const N: usize>(tab: &[[f32; 4]], at: &[usize; N]) -> [V<N>; 4] {
+    // SAFETY: the caller's contract.
+    unsafe { super::rows_portable(tab, at) }
 }

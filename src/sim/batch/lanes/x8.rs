@@ -58,6 +58,10 @@ pub fn abs<const N: usize>(a: V<N>) -> V<N> {
     unsafe { from(_mm256_andnot_ps(_mm256_set1_ps(-0.0), to(a))) }
 }
 #[inline(always)]
+pub fn signed_by<const N: usize>(a: V<N>, s: V<N>) -> V<N> {
+    unsafe { from(_mm256_xor_ps(to(a), _mm256_and_ps(to(s), _mm256_set1_ps(-0.0)))) }
+}
+#[inline(always)]
 pub fn floor<const N: usize>(a: V<N>) -> V<N> {
     unsafe { from(_mm256_floor_ps(to(a))) }
 }
@@ -125,4 +129,39 @@ pub fn usub<const N: usize>(a: U<N>, b: U<N>) -> U<N> {
 #[inline(always)]
 pub fn ushr1<const N: usize>(a: U<N>) -> U<N> {
     unsafe { ufrom(_mm256_srli_epi32::<1>(uto(a))) }
+}
+
+/// `Simd::rows` on 8 lanes: a 128-bit load per row, lanes l and l + 4 in the
+/// halves of one register, then the 4 × 4 transpose within each half (16
+/// instructions where per-lane loads took ~50 loads and inserts).
+///
+/// # Safety
+/// Every `at[l] < tab.len()`.
+#[inline(always)]
+pub unsafe fn rows<const N: usize>(tab: &[[f32; 4]], at: &[usize; N]) -> [V<N>; 4] {
+    debug_assert!(N == 8);
+    let p = tab.as_ptr();
+    macro_rules! pair {
+        ($a:expr, $b:expr) => {
+            // SAFETY: at[l] < tab.len() (the caller's contract): 16 readable bytes each.
+            unsafe {
+                _mm256_insertf128_ps::<1>(
+                    _mm256_castps128_ps256(_mm_loadu_ps(p.add(at[$a]) as *const f32)),
+                    _mm_loadu_ps(p.add(at[$b]) as *const f32),
+                )
+            }
+        };
+    }
+    let (r0, r1, r2, r3) = (pair!(0, 4), pair!(1, 5), pair!(2, 6), pair!(3, 7));
+    // SAFETY: AVX as in `bin!`.
+    unsafe {
+        let (t0, t1) = (_mm256_unpacklo_ps(r0, r1), _mm256_unpacklo_ps(r2, r3));
+        let (t2, t3) = (_mm256_unpackhi_ps(r0, r1), _mm256_unpackhi_ps(r2, r3));
+        [
+            from(_mm256_shuffle_ps::<0x44>(t0, t1)),
+            from(_mm256_shuffle_ps::<0xEE>(t0, t1)),
+            from(_mm256_shuffle_ps::<0x44>(t2, t3)),
+            from(_mm256_shuffle_ps::<0xEE>(t2, t3)),
+        ]
+    }
 }
