@@ -51,9 +51,10 @@ impl<const N: usize> Cell<N> {
 
 /// The speeds from which the friction's clamps bind (model §1a: `M_c`'s and
 /// the gearbox's `M_g`'s `clamp(ω/ω_ε, −1, 1)` is ±1): where every lane is at
-/// least that fast, the Coulomb term is `±M_c (± M_g)` by sign bits, the bits
-/// the clamp gives, without its multiply, min and max on ω's chain from one
-/// RK4 stage to the next (the chain that bounds the kernel, docs/benchmarks.md).
+/// least that fast, the Coulomb term is `±M_c (± M_g)`, a constant where the
+/// lanes share a sign and by sign bits where not: the bits the clamp gives,
+/// without its multiplies, min and max on ω's chain from one RK4 stage to the
+/// next (the chain that bounds the kernel, docs/benchmarks.md).
 #[derive(Clone, Copy)]
 pub(super) struct Clamps<const N: usize> {
     /// `|ω|` from which both clamps give ±1 (+inf: never taken as bound),

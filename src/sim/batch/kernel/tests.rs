@@ -40,8 +40,8 @@ fn the_friction_shortcut_gives_the_bits_of_the_clamps() {
         if gear {
             (p.fr_mg, p.fr_inv_wepsg) = (0.37, 1.0 / 0.031);
         }
-        let b = Clamps::new(Simd::<1>::SCALAR, &p).w_bound[0];
-        let eps = if gear { 0.05f32.max(0.031) } else { 0.05 };
+        // The bound is the larger ω_ε: the machine's (0.05 rad/s), not the gearbox's 0.031.
+        let (b, eps) = (Clamps::new(Simd::<1>::SCALAR, &p).w_bound[0], 1.0 / p.fr_inv_weps);
         assert!((b / eps - 1.0).abs() < 1e-6, "the bound is ω_ε = {eps}: {b}");
         shortcut_keeps_bits::<super::super::lanes::Fused, 1>(Simd::<1>::SCALAR, &p, tab);
         shortcut_keeps_bits::<super::super::lanes::Unfused, 1>(Simd::<1>::SCALAR, &p, tab);
